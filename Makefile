@@ -1,0 +1,44 @@
+# Each target creates .venv when it is missing and installs in the order these machines need:
+# torch==2.13.0 first (a CPU wheel), then the project with its extras.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+RUNS ?= 10
+
+.PHONY: install demo test test-slow bench lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e '.[rl,dev]'
+	rm -f $(VENV)/.installed-*
+	touch $@
+
+install: $(STAMP)
+
+$(VENV)/.bench-installed: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[rl,dev,bench]'
+	touch $@
+
+demo: $(STAMP)
+	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
+
+bench: $(VENV)/.bench-installed
+	$(BIN)/python benchmarks/bench_core.py
+	$(BIN)/python benchmarks/bench_env.py
+	$(BIN)/python benchmarks/bench_pso.py
+
+lint: $(STAMP)
+	$(BIN)/ruff check tdoa_env baselines agents tests benchmarks
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) results runs .pytest_cache .ruff_cache .mypy_cache

@@ -1,0 +1,347 @@
+"""Scenario configuration: one frozen dataclass, SI units, the paper scenario by default.
+
+``ScenarioConfig()`` with no arguments is the scenario of Section V.A of the source paper
+(DESIGN.md section 5). Every constant of the simulation lives here, once; derived values are
+properties. Values the paper does not give are ours and are documented field by field.
+
+All lengths are metres, times seconds, speeds m/s, angles radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ScenarioConfig", "TrackerConfig"]
+
+_KMH = 1000.0 / 3600.0
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Constant-velocity Kalman tracker settings.
+
+    Attributes:
+        accel_std: std of the white (piecewise-constant) acceleration of the emitter, m/s^2.
+        init_speed_std: std of each velocity component at track start, m/s.
+        gate: chi-square gate on the normalised innovation squared (3 dof); a fix above it is
+            rejected as an outlier (0.999 quantile: 16.27). ``inf`` disables gating.
+        max_misses: consecutive rejected fixes after which the track restarts from the fix.
+    """
+
+    accel_std: float = 0.02
+    init_speed_std: float = 20.0
+    gate: float = 16.27
+    max_misses: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("accel_std", "init_speed_std", "gate"):
+            v = getattr(self, name)
+            if not _is_number(v) or math.isnan(v) or v < 0:
+                raise ValueError(f"tracker.{name} must be a non-negative number, got {v!r}")
+        if self.init_speed_std <= 0:
+            raise ValueError("tracker.init_speed_std must be > 0")
+        if self.gate <= 0:
+            raise ValueError("tracker.gate must be > 0")
+        if not isinstance(self.max_misses, int) or isinstance(self.max_misses, bool) or self.max_misses < 1:
+            raise ValueError(f"tracker.max_misses must be an int >= 1, got {self.max_misses!r}")
+
+
+_EMITTER_MOTIONS = ("waypoints", "static", "random")
+_NOISE_MODELS = ("constant", "range")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """A TDOA swarm localisation scenario. The no-argument form is the paper scenario.
+
+    Swarm and mission (paper Section V.A unless marked *ours*):
+        n_uavs: M, UAVs in the swarm (20).
+        n_select: UAVs in the localisation set (4; >= 4, the first is the TDOA reference).
+        start_area: (x_min, x_max, y_min, y_max) of the uniform start positions, m
+            ((0, 20, 0, 100) km).
+        start_altitude: start altitude of every UAV, m (5 km).
+        min_start_separation: *ours*, start positions are redrawn until every pair is at least
+            this far apart horizontally, m (1 km).
+        dt: decision step, s (60). duration: mission length, s (6000 = 100 min).
+
+    UAV motion (DESIGN section 4; only ``v_max`` is the paper's, the rest are ours):
+        v_max: max horizontal speed, m/s (30 km/h). v_min: min horizontal speed, m/s (0:
+            rotorcraft that may hover). dv_max: max change of horizontal speed per step, m/s (4).
+        dtheta_max: max heading change per step, rad (pi/2). vz_max: max climb/descent rate,
+            m/s (5). dvz_max: max change of climb rate per step, m/s (5).
+        z_min, z_max: altitude limits, m (0.5 km, 10 km).
+
+    Emitter:
+        emitter_waypoints: polyline of (x, y, z) points, m ((80, 20, 0) -> (100, 100, 0) km).
+        emitter_speed: speed along it, m/s (50 km/h); it stops at the last waypoint.
+        emitter_motion: "waypoints" (paper), "static" (stays at the first waypoint) or "random"
+            (*ours*: constant speed from the first waypoint, heading a random walk).
+        emitter_turn_std: heading random-walk std per step for "random", rad (0.2).
+
+    Noise (the paper states none; ours, chosen so that the best static set errs ~3.4 km):
+        sigma_toa: time-of-arrival std expressed as range, m (50; c * sigma_t).
+        sigma_pos: std of each UAV's own position per axis, m (10).
+        noise_model: "constant" or "range": sigma_toa scales as
+            (range / noise_reference_range) ** noise_range_exponent (weaker signal farther away).
+        noise_reference_range: m (50 km). noise_range_exponent: (1.0).
+
+    Swarm constraints (*ours*; reported in info and penalised, never enforced silently):
+        min_separation: pairs closer than this (3-D) are a collision violation, m (200).
+        comm_range: a UAV whose nearest neighbour is farther is out of communication, m (50 km).
+        no_fly_zones: (x, y, radius) vertical cylinders, m (none).
+        penalty_separation, penalty_comm, penalty_no_fly: reward penalty per violation (1.0).
+
+    Tracker: ``tracker`` is a :class:`TrackerConfig`.
+    """
+
+    n_uavs: int = 20
+    n_select: int = 4
+    start_area: tuple[float, float, float, float] = (0.0, 20_000.0, 0.0, 100_000.0)
+    start_altitude: float = 5_000.0
+    min_start_separation: float = 1_000.0
+    dt: float = 60.0
+    duration: float = 6_000.0
+    v_max: float = 30.0 * _KMH
+    v_min: float = 0.0
+    dv_max: float = 4.0
+    dtheta_max: float = math.pi / 2
+    vz_max: float = 5.0
+    dvz_max: float = 5.0
+    z_min: float = 500.0
+    z_max: float = 10_000.0
+    emitter_waypoints: tuple[tuple[float, float, float], ...] = (
+        (80_000.0, 20_000.0, 0.0),
+        (100_000.0, 100_000.0, 0.0),
+    )
+    emitter_speed: float = 50.0 * _KMH
+    emitter_motion: str = "waypoints"
+    emitter_turn_std: float = 0.2
+    sigma_toa: float = 50.0
+    sigma_pos: float = 10.0
+    noise_model: str = "constant"
+    noise_reference_range: float = 50_000.0
+    noise_range_exponent: float = 1.0
+    min_separation: float = 200.0
+    comm_range: float = 50_000.0
+    no_fly_zones: tuple[tuple[float, float, float], ...] = ()
+    penalty_separation: float = 1.0
+    penalty_comm: float = 1.0
+    penalty_no_fly: float = 1.0
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self) -> None:
+        # Normalise sequences to tuples (TOML and users give lists) so the config stays hashable.
+        object.__setattr__(self, "start_area", self._tuple_of_numbers("start_area", self.start_area, 4))
+        object.__setattr__(
+            self, "emitter_waypoints", self._points("emitter_waypoints", self.emitter_waypoints, 3)
+        )
+        object.__setattr__(self, "no_fly_zones", self._points("no_fly_zones", self.no_fly_zones, 3))
+        if isinstance(self.tracker, dict):
+            object.__setattr__(self, "tracker", _tracker_from_dict(self.tracker))
+        if not isinstance(self.tracker, TrackerConfig):
+            raise ValueError(f"tracker must be a TrackerConfig, got {type(self.tracker).__name__}")
+
+        for name in ("n_uavs", "n_select"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ValueError(f"{name} must be an int, got {v!r}")
+        if self.n_select < 4:
+            raise ValueError(f"n_select must be >= 4 (3-D TDOA needs 4 receivers), got {self.n_select}")
+        if self.n_uavs < self.n_select:
+            raise ValueError(f"n_uavs ({self.n_uavs}) must be >= n_select ({self.n_select})")
+
+        floats = [f.name for f in fields(self) if f.type in ("float", float)]
+        for name in floats:
+            v = getattr(self, name)
+            if not _is_number(v) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        positive = ("dt", "duration", "v_max", "dtheta_max", "vz_max", "dvz_max", "dv_max",
+                    "emitter_speed", "noise_reference_range", "comm_range")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        non_negative = ("v_min", "sigma_toa", "sigma_pos", "min_separation", "min_start_separation",
+                        "emitter_turn_std", "noise_range_exponent", "penalty_separation",
+                        "penalty_comm", "penalty_no_fly", "z_min")
+        for name in non_negative:
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.v_min > self.v_max:
+            raise ValueError(f"v_min ({self.v_min}) must be <= v_max ({self.v_max})")
+        if self.z_min >= self.z_max:
+            raise ValueError(f"z_min ({self.z_min}) must be < z_max ({self.z_max})")
+        if not self.z_min <= self.start_altitude <= self.z_max:
+            raise ValueError(f"start_altitude ({self.start_altitude}) must lie in [z_min, z_max]")
+        if self.duration < self.dt:
+            raise ValueError(f"duration ({self.duration}) must be >= dt ({self.dt})")
+        x0, x1, y0, y1 = self.start_area
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError(f"start_area must be (x_min, x_max, y_min, y_max) with min < max, got {self.start_area}")
+        if len(self.emitter_waypoints) < 1:
+            raise ValueError("emitter_waypoints must hold at least 1 waypoint")
+        if self.emitter_motion not in _EMITTER_MOTIONS:
+            raise ValueError(f"emitter_motion must be one of {_EMITTER_MOTIONS}, got {self.emitter_motion!r}")
+        if self.noise_model not in _NOISE_MODELS:
+            raise ValueError(f"noise_model must be one of {_NOISE_MODELS}, got {self.noise_model!r}")
+        if self.sigma_toa == 0 and self.sigma_pos == 0:
+            raise ValueError("sigma_toa and sigma_pos are both 0: the CRLB is 0 and the tracker undefined")
+        for _zx, _zy, zr in self.no_fly_zones:
+            if zr <= 0:
+                raise ValueError(f"no_fly_zones radius must be > 0, got {zr}")
+        # The start area must hold n_uavs points at min_start_separation (loose packing bound).
+        area = (x1 - x0) * (y1 - y0)
+        if self.n_uavs * (self.min_start_separation ** 2) > 0.5 * area:
+            raise ValueError("min_start_separation is too large for n_uavs in start_area")
+
+    @staticmethod
+    def _tuple_of_numbers(name: str, value: Any, length: int) -> tuple[float, ...]:
+        if not isinstance(value, (tuple, list)) or len(value) != length:
+            raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}")
+        if not all(_is_number(v) and math.isfinite(v) for v in value):
+            raise ValueError(f"{name} must hold finite numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    @classmethod
+    def _points(cls, name: str, value: Any, length: int) -> tuple[tuple[float, ...], ...]:
+        if not isinstance(value, (tuple, list)):
+            raise ValueError(f"{name} must be a list of {length}-number points, got {value!r}")
+        return tuple(cls._tuple_of_numbers(f"{name}[{i}]", p, length) for i, p in enumerate(value))
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def n_steps(self) -> int:
+        """Decision steps in a mission: floor(duration / dt) (100 for the paper)."""
+        return int(math.floor(self.duration / self.dt + 1e-9))
+
+    @property
+    def sigma_eff(self) -> float:
+        """Per-receiver range std combining timing and own-position error, m."""
+        return math.hypot(self.sigma_toa, self.sigma_pos)
+
+    @property
+    def start_centre(self) -> tuple[float, float]:
+        x0, x1, y0, y1 = self.start_area
+        return (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+
+    @property
+    def length_scale(self) -> float:
+        """A length for normalising observations: the start box diagonal plus the emitter's
+        distance from it plus what the swarm can fly in a mission, m."""
+        x0, x1, y0, y1 = self.start_area
+        cx, cy = self.start_centre
+        ex, ey, _ = self.emitter_waypoints[0]
+        return float(math.hypot(x1 - x0, y1 - y0) + math.hypot(ex - cx, ey - cy)
+                     + self.v_max * self.duration)
+
+    # ------------------------------------------------------------------ I/O
+    def replace(self, **changes: Any) -> ScenarioConfig:
+        """A copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of TOML-friendly values (tuples as lists, the tracker as a table)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "tracker":
+                out[f.name] = dataclasses.asdict(v)
+            elif isinstance(v, tuple):
+                out[f.name] = [list(p) if isinstance(p, tuple) else p for p in v]
+            else:
+                out[f.name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ScenarioConfig:
+        """Build from a dict; unknown keys and wrong types raise ``ValueError`` naming the key."""
+        if not isinstance(data, dict):
+            raise ValueError(f"scenario must be a table, got {type(data).__name__}")
+        known = {f.name: f for f in fields(cls)}
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            if key not in known:
+                raise ValueError(f"unknown scenario key {key!r}")
+            typ = known[key].type
+            if typ in ("int", int) and (not isinstance(value, int) or isinstance(value, bool)):
+                raise ValueError(f"{key} must be an int, got {value!r}")
+            if typ in ("float", float):
+                if not _is_number(value):
+                    raise ValueError(f"{key} must be a number, got {value!r}")
+                value = float(value)
+            if typ in ("str", str) and not isinstance(value, str):
+                raise ValueError(f"{key} must be a string, got {value!r}")
+            if key == "tracker":
+                value = _tracker_from_dict(value)
+            kwargs[key] = value
+        return cls(**kwargs)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> ScenarioConfig:
+        """Read a scenario from TOML: top-level keys are the field names, ``[tracker]`` a table.
+
+        A ``[scenario]`` table holding the fields is accepted too. Raises ``ValueError`` for
+        malformed TOML, unknown keys, wrong types and impossible values.
+        """
+        try:
+            with open(path, "rb") as fh:
+                data = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"malformed TOML in {path}: {exc}") from exc
+        if set(data) == {"scenario"} and isinstance(data["scenario"], dict):
+            data = data["scenario"]
+        return cls.from_dict(data)
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write the scenario as TOML that :meth:`from_toml` reads back to an equal config."""
+        Path(path).write_text(self.to_toml_string())
+
+    def to_toml_string(self) -> str:
+        d = self.to_dict()
+        tracker = d.pop("tracker")
+        lines = ["# tdoa-swarm scenario (SI units: m, s, m/s, rad)"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in d.items()]
+        lines += ["", "[tracker]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in tracker.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _tracker_from_dict(value: Any) -> TrackerConfig:
+    if isinstance(value, TrackerConfig):
+        return value
+    if not isinstance(value, dict):
+        raise ValueError(f"tracker must be a table, got {value!r}")
+    known = {f.name: f for f in fields(TrackerConfig)}
+    for key, v in value.items():
+        if key not in known:
+            raise ValueError(f"unknown tracker key {key!r}")
+        if key == "max_misses" and (not isinstance(v, int) or isinstance(v, bool)):
+            raise ValueError(f"tracker.max_misses must be an int, got {v!r}")
+        if key != "max_misses" and not _is_number(v):
+            raise ValueError(f"tracker.{key} must be a number, got {v!r}")
+    return TrackerConfig(**{k: (float(v) if k != "max_misses" else v) for k, v in value.items()})
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")

@@ -1,0 +1,439 @@
+"""TDOA geometry: range differences, GDOP, CRLB and exhaustive localisation-set ranking.
+
+All functions are batched over leading axes and take SI units (metres). For a set of n >= 4
+receivers at S_i and an emitter at X, with unit vectors u_i = (X - S_i) / r_i and independent
+per-receiver range noise of std sigma_i (timing and own-position error combined,
+sigma_i^2 = sigma_toa_i^2 + sigma_pos^2), the Fisher information of the TDOA measurements is
+
+    G = sum_i w_i u_i u_i^T - (sum_i w_i u_i)(sum_i w_i u_i)^T / sum_i w_i,   w_i = 1 / sigma_i^2,
+
+the CRLB is G^-1 (m^2) and GDOP = sqrt(trace G^-1) (m). This is the corrected paper form
+P = C^-1 R C^-T for four receivers (DESIGN.md section 3) written without a reference receiver, so
+it is independent of which receiver is the reference and of the order of the set.
+Rank-deficient geometry gives GDOP = +inf, never NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "range_differences",
+    "toa_sigma",
+    "fisher_information",
+    "crlb",
+    "gdop",
+    "gdop_components",
+    "SubsetTable",
+    "combinations_index",
+    "best_subsets",
+]
+
+FloatArray = NDArray[np.float64]
+
+# det(G) below this fraction of (trace(G) / 3)^3 is treated as rank deficient: a condition
+# number above ~1e12, where the 3x3 inverse has no correct digits left anyway.
+_DEGENERATE_RTOL = 1e-12
+
+
+def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatArray:
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim < 1 or arr.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (..., 3), got {arr.shape}")
+    if min_points is not None and (arr.ndim < 2 or arr.shape[-2] < min_points):
+        raise ValueError(f"{name} must have shape (..., n, 3) with n >= {min_points}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} holds NaN or inf")
+    return arr
+
+
+def _sigma(name: str, x: ArrayLike) -> FloatArray:
+    arr = np.asarray(x, dtype=np.float64)
+    if not np.isfinite(arr).all() or (arr < 0).any():
+        raise ValueError(f"{name} must be finite and >= 0")
+    return arr
+
+
+def range_differences(sensors: ArrayLike, emitter: ArrayLike) -> FloatArray:
+    """Noise-free range differences against the first sensor of the set.
+
+    Args:
+        sensors: (..., n, 3) receiver positions, m; sensor 0 is the reference.
+        emitter: (..., 3) emitter position, m.
+
+    Returns:
+        (..., n - 1) array, dr_i = r_0 - r_i for i = 1..n-1, m.
+    """
+    s = _as_points("sensors", sensors, min_points=2)
+    x = _as_points("emitter", emitter)
+    r = np.linalg.norm(x[..., None, :] - s, axis=-1)
+    return r[..., :1] - r[..., 1:]
+
+
+def toa_sigma(
+    sensors: ArrayLike,
+    emitter: ArrayLike,
+    sigma_toa: float,
+    reference_range: float,
+    exponent: float = 1.0,
+) -> FloatArray:
+    """Range-dependent timing noise: sigma_toa * (r_i / reference_range) ** exponent.
+
+    Models the weaker signal (lower SNR, larger timing jitter) of a farther receiver. The result
+    can be passed as ``sigma_toa`` to :func:`gdop`, :func:`crlb`, :func:`best_subsets` and
+    ``simulate_tdoa``.
+
+    Args:
+        sensors: (..., n, 3) receiver positions, m. emitter: (..., 3), m.
+        sigma_toa: timing std at ``reference_range``, expressed in metres.
+        reference_range: range at which the std equals ``sigma_toa``, m (> 0).
+        exponent: power of the range law (1: std proportional to range).
+
+    Returns:
+        (..., n) per-receiver timing std, m.
+    """
+    if not reference_range > 0:
+        raise ValueError(f"reference_range must be > 0, got {reference_range}")
+    s = _as_points("sensors", sensors, min_points=1)
+    x = _as_points("emitter", emitter)
+    r = np.linalg.norm(x[..., None, :] - s, axis=-1)
+    return float(sigma_toa) * (np.maximum(r, 1e-9) / reference_range) ** exponent
+
+
+def _unit_vectors(s: FloatArray, x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    d = x[..., None, :] - s
+    r = np.linalg.norm(d, axis=-1)
+    coincident = r == 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d / np.where(coincident, 1.0, r)[..., None]
+    return u, coincident
+
+
+def _weights(sigma_toa: ArrayLike, sigma_pos: ArrayLike, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+    """Relative weights (max 1 per set) and the per-set variance scale, both broadcast to shape."""
+    st = _sigma("sigma_toa", sigma_toa)
+    sp = _sigma("sigma_pos", sigma_pos)
+    var = np.broadcast_to(st * st + sp * sp, shape) if (st.ndim or sp.ndim) else None
+    if var is None:
+        v = float(st * st + sp * sp)
+        return np.ones(shape), np.full(shape[:-1], v)
+    scale = var.max(axis=-1)
+    if ((var == 0) & (scale[..., None] > 0)).any():
+        raise ValueError("per-sensor sigma_toa**2 + sigma_pos**2 must be > 0 for every sensor of a set")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w = np.where(scale[..., None] > 0, scale[..., None] / np.where(var > 0, var, 1.0), 1.0)
+    return w, scale
+
+
+def _info_elements(u: FloatArray, w: FloatArray) -> tuple[FloatArray, ...]:
+    """The six unique elements (xx, yy, zz, xy, xz, yz) of the information with relative weights."""
+    wu = w[..., None] * u
+    sw = w.sum(-1)
+    su = wu.sum(-2)
+    g = np.einsum("...ni,...nj->...ij", wu, u) - su[..., :, None] * (su / sw[..., None])[..., None, :]
+    return g[..., 0, 0], g[..., 1, 1], g[..., 2, 2], g[..., 0, 1], g[..., 0, 2], g[..., 1, 2]
+
+
+def _inverse_parts(g: tuple[FloatArray, ...]) -> tuple[tuple[FloatArray, ...], FloatArray, NDArray[np.bool_]]:
+    """Adjugate elements (xx, yy, zz, xy, xz, yz), determinant and degeneracy mask of
+    symmetric 3x3 matrices given by their six unique elements."""
+    gxx, gyy, gzz, gxy, gxz, gyz = g
+    axx = gyy * gzz
+    axx -= gyz * gyz
+    ayy = gxx * gzz
+    ayy -= gxz * gxz
+    azz = gxx * gyy
+    azz -= gxy * gxy
+    axy = gxz * gyz
+    axy -= gxy * gzz
+    axz = gxy * gyz
+    axz -= gxz * gyy
+    ayz = gxy * gxz
+    ayz -= gxx * gyz
+    det = gxx * axx
+    det += gxy * axy
+    det += gxz * axz
+    return (axx, ayy, azz, axy, axz, ayz), det, _degenerate(det, gxx + gyy + gzz)
+
+
+def _degenerate(det: FloatArray, trace: FloatArray) -> NDArray[np.bool_]:
+    """Rank-deficient information: det <= rtol * (trace / 3)^3, NaN or infinite det.
+
+    ``trace`` may be overwritten."""
+    trace *= 1.0 / 3.0
+    cube = trace * trace
+    cube *= trace
+    cube *= _DEGENERATE_RTOL
+    # "not (det > threshold)" also catches NaN.
+    return ~(det > cube) | (det == np.inf)
+
+
+def _prepare(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike, sigma_pos: ArrayLike):
+    s = _as_points("sensors", sensors, min_points=4)
+    x = _as_points("emitter", emitter)
+    u, coincident = _unit_vectors(s, x)
+    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1])
+    return u, w, scale, coincident.any(axis=-1)
+
+
+def fisher_information(
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+) -> FloatArray:
+    """Fisher information of the TDOA fix, (..., 3, 3), 1/m^2.
+
+    Args:
+        sensors: (..., n, 3) receivers (n >= 4), m. emitter: (..., 3), m.
+        sigma_toa: timing std as range, m: scalar or per sensor (..., n).
+        sigma_pos: std of each receiver's own position per axis, m: scalar or (..., n).
+    """
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    g = _info_elements(u, w)
+    gxx, gyy, gzz, gxy, gxz, gyz = g
+    out = np.stack(
+        [np.stack([gxx, gxy, gxz], -1), np.stack([gxy, gyy, gyz], -1), np.stack([gxz, gyz, gzz], -1)], -2
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = out / scale[..., None, None]
+    return np.where(coincident[..., None, None], 0.0, out)
+
+
+def crlb(
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+) -> FloatArray:
+    """Cramer-Rao lower bound of the emitter position, (..., 3, 3), m^2.
+
+    Same arguments as :func:`fisher_information`. For degenerate geometry (rank-deficient
+    information, or the emitter on a receiver) the result has +inf on the diagonal and 0 off it.
+    """
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    adj, det, degenerate = _inverse_parts(_info_elements(u, w))
+    degenerate = degenerate | coincident
+    axx, ayy, azz, axy, axz, ayz = adj
+    p = np.stack(
+        [np.stack([axx, axy, axz], -1), np.stack([axy, ayy, ayz], -1), np.stack([axz, ayz, azz], -1)], -2
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = p * (scale / np.where(degenerate, 1.0, det))[..., None, None]
+    eye = np.eye(3, dtype=bool)
+    return np.where(degenerate[..., None, None], np.where(eye, np.inf, 0.0), p)
+
+
+def gdop(
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+) -> FloatArray:
+    """Geometric dilution of precision, sqrt(trace CRLB), shape (...).
+
+    With the defaults (sigma_toa = 1, sigma_pos = 0) it is the unitless GDOP per metre of range
+    noise; with the scenario's sigmas it is the predicted RMS fix error in metres. Equal scalar
+    sigmas give GDOP = sqrt(sigma_toa^2 + sigma_pos^2) * GDOP_unitless.
+
+    Args:
+        sensors: (..., n, 3) receivers, n >= 4, m; order (and reference) does not matter.
+        emitter: (..., 3) emitter position, m.
+        sigma_toa: timing std as range, m, scalar or per sensor (..., n) (see :func:`toa_sigma`).
+        sigma_pos: receiver position std per axis, m, scalar or per sensor.
+
+    Returns:
+        (...) GDOP; +inf for degenerate geometry.
+    """
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    adj, det, degenerate = _inverse_parts(_info_elements(u, w))
+    degenerate = degenerate | coincident
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tr = (adj[0] + adj[1] + adj[2]) / np.where(degenerate, 1.0, det)
+        out = np.sqrt(np.maximum(tr, 0.0) * scale)
+    return np.where(degenerate, np.inf, out)
+
+
+def gdop_components(
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+) -> tuple[FloatArray, FloatArray]:
+    """Horizontal and vertical parts of GDOP: sqrt(P_xx + P_yy) and sqrt(P_zz), each (...).
+
+    hdop**2 + vdop**2 == gdop**2. For a ground emitter seen from altitude the vertical part
+    dominates. Same arguments as :func:`gdop`; +inf for degenerate geometry.
+    """
+    p = crlb(sensors, emitter, sigma_toa, sigma_pos)
+    return np.sqrt(p[..., 0, 0] + p[..., 1, 1]), np.sqrt(p[..., 2, 2])
+
+
+@dataclass(frozen=True, eq=False)
+class SubsetTable:
+    """All k-subsets of M receivers, precomputed for :func:`best_subsets`.
+
+    Attributes:
+        indices: (C, k) receiver indices of each subset, lexicographic order, read-only.
+        indicator: (M, C) 0/1 matrix, ``indicator[i, c] = 1`` when receiver i is in subset c.
+    """
+
+    indices: NDArray[np.intp]
+    indicator: FloatArray
+
+    @property
+    def m(self) -> int:
+        return int(self.indicator.shape[0])
+
+    @property
+    def k(self) -> int:
+        return int(self.indices.shape[1])
+
+    def __len__(self) -> int:
+        return int(self.indices.shape[0])
+
+    @classmethod
+    def from_indices(cls, indices: ArrayLike, m: int) -> SubsetTable:
+        """Any (C, k) index array into m receivers (duplicates within a row are rejected)."""
+        idx = np.array(indices, dtype=np.intp)
+        if idx.ndim != 2 or idx.shape[0] < 1:
+            raise ValueError(f"subsets must be a (C, k) index array, got shape {idx.shape}")
+        if idx.min() < 0 or idx.max() >= m:
+            raise ValueError(f"subsets index outside [0, {m})")
+        if (np.diff(np.sort(idx, axis=1), axis=1) == 0).any():
+            raise ValueError("subsets rows must not repeat a receiver")
+        ind = np.zeros((m, idx.shape[0]))
+        ind[idx, np.arange(idx.shape[0])[:, None]] = 1.0
+        idx.setflags(write=False)
+        ind.setflags(write=False)
+        return cls(idx, ind)
+
+
+def combinations_index(m: int, k: int) -> SubsetTable:
+    """All k-subsets of range(m), lexicographic, as a :class:`SubsetTable` (C(m, k) rows).
+
+    Compute once and pass as ``subsets=`` to :func:`best_subsets` in loops; ``.indices`` is the
+    (C, k) array.
+    """
+    if not (isinstance(m, (int, np.integer)) and isinstance(k, (int, np.integer))) or k < 1 or m < k:
+        raise ValueError(f"need integers 1 <= k <= m, got m={m!r}, k={k!r}")
+    n = math.comb(int(m), int(k))
+    flat = np.fromiter(
+        (i for c in combinations(range(int(m)), int(k)) for i in c), dtype=np.intp, count=n * int(k)
+    )
+    return SubsetTable.from_indices(flat.reshape(n, int(k)), int(m))
+
+
+def best_subsets(
+    positions: ArrayLike,
+    emitter: ArrayLike,
+    k: int = 4,
+    top: int = 1,
+    sigma_toa: ArrayLike = 1.0,
+    sigma_pos: ArrayLike = 0.0,
+    subsets: SubsetTable | ArrayLike | None = None,
+    return_all: bool = False,
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """Rank every k-subset of M receivers by GDOP and return the best ``top``.
+
+    The per-receiver terms (w_i, w_i u_i, w_i u_i u_i^T) are summed over each subset with one
+    matrix product against the subset indicator matrix; the 3x3 trace-of-inverse is closed form.
+
+    Args:
+        positions: (..., M, 3) receiver positions, m.
+        emitter: (..., 3) emitter position (in practice the tracker's prediction), m.
+        k: set size (>= 4). top: how many of the best sets to return (1 <= top <= C(M, k)).
+        sigma_toa, sigma_pos: as in :func:`gdop`; per-receiver arrays have shape (..., M).
+        subsets: optional precomputed ``combinations_index(M, k)`` (the fast path in loops), or
+            any (C, k) index array (then only those sets are ranked).
+        return_all: also return the GDOP of every subset, (..., C), as a third value.
+
+    Returns:
+        ``(indices, values)``: indices (..., top, k) into the M receivers, best first, each set in
+        ascending receiver order (the first is the TDOA reference); values (..., top) GDOP.
+        With top = 1, ties go to the lexicographically first set.
+    """
+    p = _as_points("positions", positions, min_points=k)
+    x = _as_points("emitter", emitter)
+    m = p.shape[-2]
+    if k < 4:
+        raise ValueError(f"k must be >= 4, got {k}")
+    if subsets is None:
+        table = combinations_index(m, k)
+    elif isinstance(subsets, SubsetTable):
+        table = subsets
+    else:
+        table = SubsetTable.from_indices(subsets, m)
+    if table.m != m or table.k != k:
+        raise ValueError(f"subsets is a table of {table.k}-subsets of {table.m}, need {k}-subsets of {m}")
+    n_sets = len(table)
+    if not isinstance(top, (int, np.integer)) or not 1 <= top <= n_sets:
+        raise ValueError(f"top must be an int in [1, {n_sets}], got {top!r}")
+    indicator = table.indicator
+
+    u, coincident = _unit_vectors(p, x)
+    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1])
+    # Per-receiver features (..., 10, M): w, w u (3), w u u^T (6 unique).
+    wu = w[..., None] * u
+    feats = np.stack(
+        [w, wu[..., 0], wu[..., 1], wu[..., 2],
+         wu[..., 0] * u[..., 0], wu[..., 1] * u[..., 1], wu[..., 2] * u[..., 2],
+         wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
+        axis=-2,
+    )
+    vals = _subset_gdop(feats, indicator, scale)
+    if coincident.any():  # a set holding a receiver on the emitter is degenerate
+        vals[(coincident.astype(np.float64) @ indicator) > 0] = np.inf
+    if top == 1:
+        best = np.argmin(vals, axis=-1)[..., None]
+    else:
+        part = np.argpartition(vals, top - 1, axis=-1)[..., :top] if top < n_sets else np.broadcast_to(
+            np.arange(n_sets), vals.shape).copy()
+        order = np.argsort(np.take_along_axis(vals, part, -1), axis=-1, kind="stable")
+        best = np.take_along_axis(part, order, -1)
+    values = np.take_along_axis(vals, best, -1)
+    idx = table.indices[best]
+    if return_all:
+        return idx, values, vals.copy()  # type: ignore[return-value]
+    return idx, values
+
+
+def _subset_gdop(feats: FloatArray, indicator: FloatArray, scale: FloatArray) -> FloatArray:
+    """GDOP of every subset from per-receiver features (..., 10, M) and the indicator (M, C).
+
+    Works in one buffer with in-place operations: with ~20 temporaries of C floats each, the
+    plain expression form spends more time in page faults (glibc hands the freed memory back to
+    the OS on every call) than in arithmetic. Returns a (..., C) view into that buffer.
+    """
+    n_sets = indicator.shape[1]
+    buf = np.empty(feats.shape[:-2] + (19, n_sets))
+    s = buf[..., :10, :]
+    np.matmul(feats, indicator, out=s)
+    r = [buf[..., i, :] for i in range(19)]
+    sw, sx, sy, sz, gxx, gyy, gzz, gxy, gxz, gyz = r[:10]
+    mx, my, mz, tmp, axx, ayy, azz, axy, axz = r[10:]
+    np.divide(1.0, sw, out=sw)
+    np.multiply(sx, sw, out=mx)
+    np.multiply(sy, sw, out=my)
+    np.multiply(sz, sw, out=mz)
+    for g, a, m in ((gxx, sx, mx), (gyy, sy, my), (gzz, sz, mz), (gxy, sx, my), (gxz, sx, mz), (gyz, sy, mz)):
+        np.multiply(a, m, out=tmp)
+        g -= tmp  # centred information: sum w u u^T - (sum w u)(sum w u)^T / sum w
+    for out, a, b, c, d in ((axx, gyy, gzz, gyz, gyz), (ayy, gxx, gzz, gxz, gxz), (azz, gxx, gyy, gxy, gxy),
+                            (axy, gxz, gyz, gxy, gzz), (axz, gxy, gyz, gxz, gyy)):
+        np.multiply(a, b, out=out)
+        np.multiply(c, d, out=tmp)
+        out -= tmp
+    det = mx
+    np.multiply(gxx, axx, out=det)
+    np.multiply(gxy, axy, out=tmp)
+    det += tmp
+    np.multiply(gxz, axz, out=tmp)
+    det += tmp
+    trace = my
+    np.add(gxx, gyy, out=trace)
+    trace += gzz
+    degenerate = _degenerate(det, trace)
+    vals = tmp
+    np.add(axx, ayy, out=vals)
+    vals += azz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vals /= det
+    np.maximum(vals, 0.0, out=vals)
+    vals *= scale[..., None]
+    np.sqrt(vals, out=vals)
+    vals[degenerate] = np.inf
+    return vals

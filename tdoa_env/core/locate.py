@@ -1,0 +1,301 @@
+"""TDOA position fixes: the closed form for 4 receivers and Chan-Ho weighted least squares for more.
+
+Notation (DESIGN.md section 2): receivers S_0..S_{n-1}, S_0 the reference, range differences
+dr_i = r_0 - r_i. Every solver first moves the origin to S_0 (translation invariance, and better
+conditioning with coordinates of 1e5 m), so with s_i = S_i - S_0 and x = X - S_0:
+
+    s_i^T x = D_i + r_0 dr_i,   D_i = (|s_i|^2 - dr_i^2) / 2,   r_0 = |x|.
+
+Four receivers: x = n r_0 + m (n = A^-1 dr, m = A^-1 D, A's rows s_i^T) and
+(|n|^2 - 1) r_0^2 + 2 n.m r_0 + |m|^2 = 0. A root is admissible when r_0 >= 0 and every
+r_i = r_0 - dr_i >= 0. Two admissible roots are told apart by a prior (the tracker's
+prediction); without one the root nearer the ground plane z = 0 is taken. A negative
+discriminant (noise) takes the real part of the roots.
+
+Coplanar receivers (all at one altitude: the paper's start) make A rank 2. Then the unknowns are
+the in-plane coordinates (a, b) and r_0, a linear system, and the offset from the plane is
+c = +-sqrt(r_0^2 - a^2 - b^2), the sign chosen as for the two roots.
+
+Five or more receivers: Chan & Ho (1994) two-step WLS. Step 1 solves for (x, r_0) as independent
+unknowns, weighted by Psi = B Q B with B = diag(r_1..r_{n-1}) (recomputed once from the first
+pass) and Q the range-difference covariance. Step 2 imposes r_0 = |x|; we solve it as Gauss-Newton
+iterations of the step-1 estimate under that constraint, weighted by the step-1 covariance. This
+has Chan-Ho's efficiency at small noise without its squared-coordinate sign ambiguity or the
+singularity of step 2 when a coordinate is near zero. Receivers at nearly one altitude see the
+emitter and its mirror image across their plane almost alike, so step 2 is also run from the
+mirror image and the two candidates are chosen between like the two roots of n = 4.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["locate"]
+
+FloatArray = NDArray[np.float64]
+
+_COPLANAR_RTOL = 1e-8  # smallest / largest singular value of the offsets below this: coplanar
+_MIRROR_COST_RATIO = 4.0  # a mirror-image fix is kept when its WLS cost is within this factor
+_MIRROR_SIGMAS = 5.0  # ... or when its range differences are within this many sigmas
+
+
+def _inverse3(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Batched 3x3 adjugate (..., 3, 3) and determinant (...), no exception when singular."""
+    a00, a01, a02 = a[..., 0, 0], a[..., 0, 1], a[..., 0, 2]
+    a10, a11, a12 = a[..., 1, 0], a[..., 1, 1], a[..., 1, 2]
+    a20, a21, a22 = a[..., 2, 0], a[..., 2, 1], a[..., 2, 2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    adj = np.stack([
+        np.stack([c00, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11], -1),
+        np.stack([c01, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12], -1),
+        np.stack([c02, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10], -1),
+    ], -2)
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    return adj, det
+
+
+def _solve3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Batched 3x3 solve by the adjugate; singular systems give non-finite rows, no exception."""
+    adj, det = _inverse3(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.einsum("...ij,...j->...i", adj, b) / det[..., None]
+
+
+def _covariance_dr(sigma: FloatArray) -> FloatArray:
+    """Covariance of dr_i = r_0 - r_i for independent per-receiver range noise (..., n) -> (..., n-1, n-1)."""
+    v = sigma * sigma
+    q = np.broadcast_to(v[..., :1, None], v.shape[:-1] + (v.shape[-1] - 1, v.shape[-1] - 1)).copy()
+    idx = np.arange(v.shape[-1] - 1)
+    q[..., idx, idx] += v[..., 1:]
+    return q
+
+
+def _solve_spd(a: FloatArray, b: FloatArray) -> FloatArray:
+    try:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.einsum("...ij,...j->...i", np.linalg.pinv(a), b)
+
+
+def _pick(candidates: FloatArray, ok: NDArray[np.bool_], prior: FloatArray | None, s0: FloatArray) -> FloatArray:
+    """Choose among candidate fixes (..., r, 3) (origin at S_0): admissible first, then the prior.
+
+    ``ok`` (..., r) marks admissible candidates; where none is, all are considered.
+    """
+    finite = np.isfinite(candidates).all(-1)
+    usable = ok & finite
+    usable = np.where(usable.any(-1, keepdims=True), usable, finite)
+    absolute = candidates + s0[..., None, :]
+    if prior is None:
+        score = np.abs(absolute[..., 2])
+    else:
+        score = np.linalg.norm(absolute - prior[..., None, :], axis=-1)
+    score = np.where(usable & np.isfinite(score), score, np.inf)
+    best = np.argmin(score, axis=-1)
+    out = np.take_along_axis(absolute, best[..., None, None], -2)[..., 0, :]
+    none = ~usable.any(-1)
+    return np.where(none[..., None], np.inf, out)
+
+
+def _closed_form4(s: FloatArray, dr: FloatArray, tol: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Both roots of the 4-receiver solution, (..., 2, 3) relative to S_0, and their admissibility."""
+    d = 0.5 * (np.einsum("...ij,...ij->...i", s, s) - dr * dr)
+    adj, det = _inverse3(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = np.einsum("...ij,...j->...i", adj, dr) / det[..., None]
+        m = np.einsum("...ij,...j->...i", adj, d) / det[..., None]
+    a0 = np.einsum("...i,...i->...", n, n) - 1.0
+    a1 = 2.0 * np.einsum("...i,...i->...", n, m)
+    a2 = np.einsum("...i,...i->...", m, m)
+    disc = a1 * a1 - 4.0 * a0 * a2
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(a0) > 1e-12 * (np.abs(a1) + 1e-300) / (np.sqrt(np.abs(a2)) + 1e-300)
+        # Numerically stable roots: q = -(a1 + sign(a1) sq) / 2, roots q / a0 and a2 / q.
+        q = -0.5 * (a1 + np.copysign(sq, a1))
+        r_a = np.where(quad, q / a0, -a2 / a1)
+        r_b = np.where(quad, a2 / q, -a2 / a1)
+        # Complex pair (noise): both take the real part -a1 / (2 a0).
+        r_a = np.where(quad & (disc < 0), -0.5 * a1 / a0, r_a)
+        r_b = np.where(quad & (disc < 0), -0.5 * a1 / a0, r_b)
+    roots = np.stack([r_a, r_b], -1)  # (..., 2)
+    x = n[..., None, :] * roots[..., None] + m[..., None, :]
+    ok = (roots >= -tol[..., None]) & ((roots[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
+    ok = ok & np.isfinite(roots)
+    return x, ok
+
+
+def _coplanar(
+    s: FloatArray, dr: FloatArray, basis: FloatArray, weights: FloatArray | None, tol: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """In-plane solve for (a, b, r_0), then c = +-sqrt(r_0^2 - a^2 - b^2). (..., 2, 3), (..., 2)."""
+    e1, e2, e3 = basis[..., 0, :], basis[..., 1, :], basis[..., 2, :]
+    pa = np.einsum("...ij,...j->...i", s, e1)
+    pb = np.einsum("...ij,...j->...i", s, e2)
+    d = 0.5 * (np.einsum("...ij,...ij->...i", s, s) - dr * dr)
+    a = np.stack([pa, pb, -dr], -1)  # (..., n-1, 3)
+    if a.shape[-2] == 3:
+        sol = _solve3(a, d)
+    else:
+        w = weights if weights is not None else np.broadcast_to(np.eye(a.shape[-2]), a.shape[:-1] + (a.shape[-2],))
+        at_w = np.swapaxes(a, -1, -2) @ w
+        with np.errstate(invalid="ignore"):
+            sol = _solve3(at_w @ a, np.einsum("...ij,...j->...i", at_w, d))
+    ca, cb, r0 = sol[..., 0], sol[..., 1], sol[..., 2]
+    c = np.sqrt(np.maximum(r0 * r0 - ca * ca - cb * cb, 0.0))
+    inplane = ca[..., None] * e1 + cb[..., None] * e2
+    x = np.stack([inplane + c[..., None] * e3, inplane - c[..., None] * e3], -2)
+    ok = np.broadcast_to(((r0[..., None] - dr) >= -tol[..., None]).all(-1) & (r0 >= -tol), x.shape[:-1])
+    return x, ok
+
+
+def _chan_ho(s: FloatArray, dr: FloatArray, sigma: FloatArray) -> FloatArray:
+    """Chan-Ho two-step WLS relative to S_0: two candidates (..., 2, 3).
+
+    Step 1 is the WLS of (x, r_0); step 2 imposes r_0 = |x| by Gauss-Newton, started once from
+    the step-1 position and once from its mirror image across the receivers' best-fit plane:
+    near-coplanar receivers (one altitude, plus own-position noise) see an emitter and its mirror
+    almost alike, and step 1 alone can land on either side. The caller picks with the prior.
+    """
+    q = _covariance_dr(sigma)
+    d = 0.5 * (np.einsum("...ij,...ij->...i", s, s) - dr * dr)
+    ga = np.concatenate([s, -dr[..., None]], -1)  # (..., n-1, 4): s_i^T x - dr_i r_0 = D_i
+    ga_t = np.swapaxes(ga, -1, -2)
+    b = np.ones_like(dr)
+    theta = None
+    cov = None
+    for _ in range(2):  # first pass B = I, second with ranges from the first estimate
+        psi = b[..., :, None] * q * b[..., None, :]
+        psi_inv = np.linalg.inv(psi)
+        normal = ga_t @ psi_inv @ ga
+        theta = _solve_spd(normal, np.einsum("...ij,...jk,...k->...i", ga_t, psi_inv, d))
+        cov = np.linalg.pinv(normal)
+        r0 = np.maximum(theta[..., 3], 0.0)
+        b = np.maximum(r0[..., None] - dr, 1e-6 * (np.abs(r0[..., None]) + 1.0))
+    assert theta is not None and cov is not None
+    w = np.linalg.pinv(cov)
+    # Best-fit plane of all receivers (S_0 = origin plus the offsets s).
+    pts = np.concatenate([np.zeros_like(s[..., :1, :]), s], -2)
+    centre = pts.mean(-2)
+    _, _, vt = np.linalg.svd(pts - centre[..., None, :], full_matrices=False)
+    normal_vec = vt[..., 2, :]
+    x1, cost1 = _constrained_refine(theta[..., :3], theta, w)
+    off = np.einsum("...i,...i->...", x1 - centre, normal_vec)
+    x2, cost2 = _constrained_refine(x1 - 2.0 * off[..., None] * normal_vec, theta, w)
+    # The mirror is a genuine alternative where it fits about as well, or where the geometry
+    # cannot tell the two apart: their noise-free range differences lie within
+    # _MIRROR_SIGMAS standard deviations (Mahalanobis under Q). Elsewhere it is dropped.
+    def predicted(x: FloatArray) -> FloatArray:
+        return np.linalg.norm(x, axis=-1)[..., None] - np.linalg.norm(x[..., None, :] - s, axis=-1)
+
+    delta = predicted(x1) - predicted(x2)
+    d2 = np.einsum("...i,...ij,...j->...", delta, np.linalg.inv(q), delta)
+    off2 = np.einsum("...i,...i->...", x2 - centre, normal_vec)
+    other_side = (off * off2) < 0  # a start that slid back to x1's side is the same minimum
+    keep = other_side & ((cost2 <= _MIRROR_COST_RATIO * cost1 + 1e-9) | (d2 <= _MIRROR_SIGMAS**2))
+    x2 = np.where(keep[..., None], x2, np.inf)
+    return np.stack([x1, x2], -2)
+
+
+def _constrained_refine(
+    x: FloatArray, theta: FloatArray, w: FloatArray, iterations: int = 5
+) -> tuple[FloatArray, FloatArray]:
+    """Gauss-Newton on J(x) = (theta - g(x))^T W (theta - g(x)), g(x) = (x, |x|), from x.
+
+    Returns the point and its cost J."""
+    x = x.copy()
+    for _ in range(iterations + 1):
+        rng = np.linalg.norm(x, axis=-1, keepdims=True)
+        res = theta - np.concatenate([x, rng], -1)
+        if _ == iterations:
+            break
+        jac = np.concatenate([np.broadcast_to(np.eye(3), x.shape[:-1] + (3, 3)),
+                              (x / np.maximum(rng, 1e-12))[..., None, :]], -2)  # (..., 4, 3)
+        jt_w = np.swapaxes(jac, -1, -2) @ w
+        x = x + _solve_spd(jt_w @ jac, np.einsum("...ij,...j->...i", jt_w, res))
+    return x, np.einsum("...i,...ij,...j->...", res, w, res)
+
+
+def locate(
+    sensors: ArrayLike,
+    range_differences: ArrayLike,
+    prior: ArrayLike | None = None,
+    sigma: ArrayLike | None = None,
+) -> FloatArray:
+    """Emitter position from TDOA range differences.
+
+    Args:
+        sensors: (..., n, 3) receiver positions (as the swarm believes them), m; n >= 4, sensor 0
+            the reference.
+        range_differences: (..., n - 1), dr_i = r_0 - r_i, m.
+        prior: optional (..., 3) expected emitter position (tracker prediction), m, used to choose
+            between two admissible roots (n = 4) and the side of a coplanar set. Without it the
+            candidate nearest the ground plane z = 0 is taken.
+        sigma: optional (..., n) per-receiver range std, m (1 m when omitted). For n >= 5 it
+            weights the least squares and decides whether the mirror image of the fix across the
+            receivers' plane is distinguishable (range differences more than 5 sigma apart) or is
+            a second candidate for the prior to choose.
+
+    Returns:
+        (..., 3) fix, m. Where no fix exists (collinear or coincident receivers) the row is +inf:
+        never NaN. Where no root is admissible the one violating least is not preferred; the
+        finite candidate nearest the prior (or ground) is returned.
+    """
+    s_abs = np.asarray(sensors, dtype=np.float64)
+    dr = np.asarray(range_differences, dtype=np.float64)
+    if s_abs.ndim < 2 or s_abs.shape[-1] != 3 or s_abs.shape[-2] < 4:
+        raise ValueError(f"sensors must have shape (..., n, 3) with n >= 4, got {s_abs.shape}")
+    n = s_abs.shape[-2]
+    if dr.shape[-1:] != (n - 1,):
+        raise ValueError(f"range_differences must have shape (..., {n - 1}), got {dr.shape}")
+    if not (np.isfinite(s_abs).all() and np.isfinite(dr).all()):
+        raise ValueError("sensors and range_differences must be finite")
+    batch = np.broadcast_shapes(s_abs.shape[:-2], dr.shape[:-1])
+    s_abs = np.broadcast_to(s_abs, batch + (n, 3))
+    dr = np.broadcast_to(dr, batch + (n - 1,))
+    pr = None
+    if prior is not None:
+        pr = np.broadcast_to(np.asarray(prior, dtype=np.float64), batch + (3,))
+        if not np.isfinite(pr).all():
+            raise ValueError("prior must be finite")
+    if sigma is None:
+        sig = np.ones(batch + (n,))
+    else:
+        sig = np.broadcast_to(np.asarray(sigma, dtype=np.float64), batch + (n,))
+        if not (np.isfinite(sig).all() and (sig > 0).all()):
+            raise ValueError("sigma must be finite and > 0")
+
+    s0 = s_abs[..., 0, :]
+    s = s_abs[..., 1:, :] - s0[..., None, :]
+    scale = np.abs(s).max(axis=(-1, -2))
+    tol = 1e-9 * (scale + np.abs(dr).max(-1)) + 1e-9
+    if n == 4:  # |det| against the product of the row norms: the sine of the solid angle
+        _, det = _inverse3(s)
+        coplanar = np.abs(det) <= _COPLANAR_RTOL * np.prod(np.linalg.norm(s, axis=-1), axis=-1)
+    else:
+        sv = np.linalg.svd(s, compute_uv=False)
+        coplanar = sv[..., 2] <= _COPLANAR_RTOL * sv[..., 0]
+
+    if n == 4:
+        x_gen, ok_gen = _closed_form4(s, dr, tol)
+        cand, ok = x_gen, ok_gen
+    else:
+        with np.errstate(all="ignore"):
+            cand = _chan_ho(s, dr, sig) if (~coplanar).any() else np.full(batch + (2, 3), np.inf)
+            r0 = np.linalg.norm(cand, axis=-1)
+            ok = ((r0[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
+    if coplanar.any():
+        weights = None
+        if n > 4:
+            weights = np.linalg.inv(_covariance_dr(sig))
+        _, _, vt = np.linalg.svd(s, full_matrices=False)
+        with np.errstate(all="ignore"):
+            x_cp, ok_cp = _coplanar(s, dr, vt, weights, tol)
+        cand = np.where(coplanar[..., None, None], x_cp, cand)
+        ok = np.where(coplanar[..., None], ok_cp, ok)
+    with np.errstate(all="ignore"):
+        out = _pick(cand, ok, pr, s0)
+    return np.where(np.isfinite(out).all(-1, keepdims=True), out, np.inf)

@@ -1,0 +1,377 @@
+"""The batched swarm simulation that every front-end (Gymnasium, PettingZoo, vector env) runs.
+
+A :class:`SwarmState` holds B independent episodes. :func:`reset_state` and :func:`step_state`
+are pure: all randomness arrives as standard-normal / uniform draws made beforehand by
+:func:`draw_reset` and :func:`draw_step` from each episode's own ``np.random.Generator``, so a
+batch of B episodes reproduces B single episodes draw for draw.
+
+One step (``cfg.dt`` seconds):
+ 1. the UAVs apply their actions (:func:`~tdoa_env.core.motion.uav_step`);
+ 2. the emitter moves (waypoints, static or random);
+ 3. the tracker predicts to the new time;
+ 4. the localisation set is chosen: ``"best"`` (exhaustive best GDOP at the tracker's predicted
+    emitter position), ``"scores"`` (the n_select UAVs with the highest scores) or ``"fixed"``
+    (the set chosen at reset);
+ 5. the set measures TDOA from the true emitter, the fusion centre solves the fix from the
+    receivers' believed positions with the prediction as prior, and the tracker is updated
+    with the fix's CRLB (evaluated at the fix, as the swarm cannot know the truth);
+ 6. outputs: GDOP at the truth (m), fix and track errors (m), per-UAV violations, reward.
+
+At reset the whole swarm takes an acquisition fix (all M receivers, Chan-Ho or the coplanar
+fallback) that starts the track, so the first decision already has an estimate to work with.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import ScenarioConfig
+from .geometry import SubsetTable, best_subsets, combinations_index, crlb, gdop, toa_sigma
+from .locate import locate
+from .measurement import tdoa_from_noise
+from .motion import constraint_violations, emitter_random_step, sample_start, uav_step, waypoint_position
+from .tracker import kf_init, kf_predict, kf_update
+
+__all__ = [
+    "SELECTIONS",
+    "SwarmState",
+    "StepOutput",
+    "draw_reset",
+    "draw_step",
+    "stack_draws",
+    "reset_state",
+    "step_state",
+    "sigma_toa_for",
+    "shared_reward",
+    "predicted_emitter",
+    "subset_table",
+]
+
+FloatArray = NDArray[np.float64]
+SELECTIONS = ("best", "scores", "fixed")
+
+# Rewards are minus decades of unitless GDOP; a degenerate set (GDOP = inf) scores this.
+_REWARD_FLOOR = -6.0
+
+
+@dataclass(frozen=True)
+class SwarmState:
+    """B episodes of the swarm. Shapes: B episodes, M UAVs, k = n_select.
+
+    Attributes:
+        step: (B,) int steps taken. uav_pos: (B, M, 3) m. uav_speed, uav_heading, uav_climb:
+        (B, M) m/s, rad, m/s. emitter_pos: (B, 3) true emitter, m. emitter_heading: (B,) rad.
+        track_mean: (B, 6) tracker state (m, m/s). track_cov: (B, 6, 6). track_misses: (B,) int
+        consecutive rejected fixes. selected: (B, k) int current localisation set (reference
+        first). fixed_set: (B, k) the set chosen at reset. fix: (B, 3) last fix, m (+inf: none).
+    """
+
+    step: NDArray[np.int64]
+    uav_pos: FloatArray
+    uav_speed: FloatArray
+    uav_heading: FloatArray
+    uav_climb: FloatArray
+    emitter_pos: FloatArray
+    emitter_heading: FloatArray
+    track_mean: FloatArray
+    track_cov: FloatArray
+    track_misses: NDArray[np.int64]
+    selected: NDArray[np.intp]
+    fixed_set: NDArray[np.intp]
+    fix: FloatArray
+
+    def replace(self, **changes: object) -> SwarmState:
+        return dataclasses.replace(self, **changes)
+
+    def take(self, index: NDArray[np.intp] | slice) -> SwarmState:
+        """The episodes at ``index`` (keeps the batch axis)."""
+        return SwarmState(**{f.name: getattr(self, f.name)[index] for f in dataclasses.fields(self)})
+
+    def put(self, mask: NDArray[np.bool_], other: SwarmState) -> SwarmState:
+        """This state with the episodes where ``mask`` (B,) is true taken from ``other``."""
+        out = {}
+        for f in dataclasses.fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            out[f.name] = np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+        return SwarmState(**out)
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.step.shape[0])
+
+    @property
+    def velocity(self) -> FloatArray:
+        """(B, M, 3) UAV velocities, m/s."""
+        s, h = self.uav_speed, self.uav_heading
+        return np.stack([s * np.cos(h), s * np.sin(h), self.uav_climb], -1)
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What a step (or reset) reports, batched over B.
+
+    Attributes:
+        gdop: (B,) sqrt(trace CRLB) of the set at the true emitter, m (the predicted RMS fix error).
+        gdop_estimate: (B,) the same at the tracker's predicted emitter position (what the swarm
+            can compute), m.
+        fix_error: (B,) |fix - truth|, m (+inf when no fix). track_error: (B,) |track - truth|, m.
+        fix_accepted: (B,) bool, the tracker took the fix.
+        selected: (B, k) the set that measured.
+        violations: dict of (B, M) bool: ``separation``, ``comm``, ``no_fly``.
+    """
+
+    gdop: FloatArray
+    gdop_estimate: FloatArray
+    fix_error: FloatArray
+    track_error: FloatArray
+    fix_accepted: NDArray[np.bool_]
+    selected: NDArray[np.intp]
+    violations: dict[str, NDArray[np.bool_]]
+
+
+def subset_table(cfg: ScenarioConfig) -> SubsetTable:
+    """All C(n_uavs, n_select) localisation sets of the scenario."""
+    return combinations_index(cfg.n_uavs, cfg.n_select)
+
+
+def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray | float:
+    """Timing std for receivers (..., n, 3) seeing an emitter (..., 3): the scalar ``sigma_toa``
+    for the constant model, (..., n) per receiver for ``noise_model = "range"``."""
+    if cfg.noise_model == "constant":
+        return cfg.sigma_toa
+    return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent)
+
+
+def shared_reward(cfg: ScenarioConfig, gdop_m: FloatArray) -> FloatArray:
+    """Team reward of a step: -log10(GDOP / sigma_eff), minus decades of unitless GDOP.
+
+    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85; a
+    degenerate set scores -6. Maximising its discounted sum minimises the discounted sum of
+    log-GDOP, the scale-free form of the paper's objective (eq 32).
+    """
+    with np.errstate(divide="ignore"):
+        r = -np.log10(np.asarray(gdop_m) / cfg.sigma_eff)
+    return np.maximum(np.where(np.isfinite(r), r, _REWARD_FLOOR), _REWARD_FLOOR)
+
+
+def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """All random draws of one episode's reset, from its generator (fixed order)."""
+    pos, heading = sample_start(cfg, rng)
+    m = cfg.n_uavs
+    return {
+        "uav_pos": pos,
+        "uav_heading": heading,
+        "toa": rng.standard_normal(m),
+        "pos_noise": rng.standard_normal((m, 3)),
+        "emitter_heading": rng.uniform(-np.pi, np.pi, ()),
+    }
+
+
+def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """All random draws of one episode's step, from its generator (fixed order)."""
+    k = cfg.n_select
+    z = rng.standard_normal(k * 4 + 1)
+    return {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
+
+
+def stack_draws(draws: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
+    """Stack per-episode draws into batched arrays (leading axis B)."""
+    return {key: np.stack([np.asarray(d[key]) for d in draws]) for key in draws[0]}
+
+
+def predicted_emitter(state: SwarmState) -> FloatArray:
+    """(B, 3) the tracker's emitter position estimate, m."""
+    return state.track_mean[:, :3]
+
+
+def _measure(
+    cfg: ScenarioConfig,
+    uav_pos: FloatArray,
+    selected: NDArray[np.intp],
+    emitter: FloatArray,
+    prior: FloatArray | None,
+    toa: FloatArray,
+    pos_noise: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The set measures and is solved: returns (fix (B, 3), fix covariance (B, 3, 3), true-sensor
+    positions (B, k, 3))."""
+    sensors = np.take_along_axis(uav_pos, selected[..., None], axis=1)
+    sig = sigma_toa_for(cfg, sensors, emitter)
+    dr, believed = tdoa_from_noise(sensors, emitter, toa, pos_noise, sig, cfg.sigma_pos)
+    sig_eff = np.sqrt(np.asarray(sig) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
+    fix = locate(believed, dr, prior=prior, sigma=sig_eff)
+    ok = np.isfinite(fix).all(-1)
+    safe_fix = np.where(ok[:, None], fix, believed.mean(1) + np.array([0.0, 0.0, -1.0]))
+    cov = crlb(believed, safe_fix, sigma_toa_for(cfg, believed, safe_fix), cfg.sigma_pos)
+    cov = np.where(ok[:, None, None], cov, np.inf)
+    return fix, cov, sensors
+
+
+def _emitter_at(cfg: ScenarioConfig, step: NDArray[np.int64], pos: FloatArray, heading: FloatArray,
+                turn: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+    if cfg.emitter_motion == "waypoints":
+        return waypoint_position(cfg.emitter_waypoints, cfg.emitter_speed, step * cfg.dt), heading
+    if cfg.emitter_motion == "static":
+        return np.broadcast_to(np.asarray(cfg.emitter_waypoints[0]), pos.shape).copy(), heading
+    if turn is None:
+        return pos, heading
+    return emitter_random_step(pos, heading, turn, cfg.emitter_speed, cfg.dt, cfg.emitter_turn_std)
+
+
+def _select(
+    cfg: ScenarioConfig,
+    selection: str,
+    uav_pos: FloatArray,
+    predicted: FloatArray,
+    fixed_set: NDArray[np.intp],
+    scores: FloatArray | None,
+    table: SubsetTable,
+) -> NDArray[np.intp]:
+    if selection == "best":
+        sig = sigma_toa_for(cfg, uav_pos, predicted)
+        idx, _ = best_subsets(uav_pos, predicted, k=cfg.n_select, sigma_toa=sig, sigma_pos=cfg.sigma_pos,
+                              subsets=table)
+        return idx[:, 0, :]
+    if selection == "fixed":
+        return fixed_set
+    if selection == "scores":
+        if scores is None:
+            raise ValueError("selection 'scores' needs scores of shape (B, M)")
+        # Highest scores win; ties go to the lower index (stable sort of -score).
+        order = np.argsort(-scores, axis=-1, kind="stable")[:, : cfg.n_select]
+        return np.sort(order, axis=-1)
+    raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+
+
+def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, accepted: NDArray[np.bool_]) -> StepOutput:
+    sensors = np.take_along_axis(state.uav_pos, state.selected[..., None], axis=1)
+    truth = state.emitter_pos
+    # GDOP at the truth and at the prediction in one batched call: (2, B).
+    both = np.stack([truth, predicted])
+    g_true, g_est = gdop(sensors, both, sigma_toa_for(cfg, sensors, both), cfg.sigma_pos)
+    with np.errstate(invalid="ignore"):
+        fix_err = np.linalg.norm(state.fix - truth, axis=-1)
+    fix_err = np.where(np.isfinite(fix_err), fix_err, np.inf)
+    track_err = np.linalg.norm(state.track_mean[:, :3] - truth, axis=-1)
+    return StepOutput(
+        gdop=g_true,
+        gdop_estimate=g_est,
+        fix_error=fix_err,
+        track_error=track_err,
+        fix_accepted=accepted,
+        selected=state.selected,
+        violations=constraint_violations(cfg, state.uav_pos),
+    )
+
+
+def reset_state(
+    cfg: ScenarioConfig, draws: dict[str, FloatArray], table: SubsetTable | None = None
+) -> tuple[SwarmState, StepOutput]:
+    """Start B episodes from stacked :func:`draw_reset` draws.
+
+    UAVs start at rest (speed 0, climb 0) with the drawn headings; the emitter at its first
+    waypoint. The acquisition fix of all M receivers starts the track, and the first set is the
+    best one at the track position (it becomes ``fixed_set``).
+    """
+    table = subset_table(cfg) if table is None else table
+    uav_pos = np.asarray(draws["uav_pos"], dtype=np.float64)
+    b, m = uav_pos.shape[:2]
+    emitter = np.broadcast_to(np.asarray(cfg.emitter_waypoints[0], dtype=np.float64), (b, 3)).copy()
+    wps = cfg.emitter_waypoints
+    if cfg.emitter_motion == "random" and len(wps) > 1:
+        d = np.asarray(wps[1]) - np.asarray(wps[0])
+        e_heading = np.full(b, np.arctan2(d[1], d[0]))
+    else:
+        e_heading = np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b)
+    everyone = np.broadcast_to(np.arange(m), (b, m))
+    fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"])
+    ok = np.isfinite(fix).all(-1)
+    # A failed acquisition (degenerate swarm) starts the track at the start-box centre, uncertain.
+    cx, cy = cfg.start_centre
+    fallback = np.array([cx, cy, 0.0])
+    big = (cfg.length_scale**2) * np.eye(3)
+    mean, pcov = kf_init(np.where(ok[:, None], fix, fallback), np.where(ok[:, None, None], cov, big),
+                         cfg.tracker.init_speed_std)
+    zeros = np.zeros((b, m))
+    state = SwarmState(
+        step=np.zeros(b, dtype=np.int64),
+        uav_pos=uav_pos,
+        uav_speed=zeros.copy(),
+        uav_heading=np.asarray(draws["uav_heading"], dtype=np.float64).copy(),
+        uav_climb=zeros.copy(),
+        emitter_pos=emitter,
+        emitter_heading=e_heading,
+        track_mean=mean,
+        track_cov=pcov,
+        track_misses=np.zeros(b, dtype=np.int64),
+        selected=np.zeros((b, cfg.n_select), dtype=np.intp),
+        fixed_set=np.zeros((b, cfg.n_select), dtype=np.intp),
+        fix=np.where(ok[:, None], fix, np.inf),
+    )
+    first = _select(cfg, "best", uav_pos, mean[:, :3], state.fixed_set, None, table)
+    state = state.replace(selected=first, fixed_set=first.copy())
+    return state, _outputs(cfg, state, mean[:, :3], ok)
+
+
+def step_state(
+    cfg: ScenarioConfig,
+    state: SwarmState,
+    action: FloatArray,
+    draws: dict[str, FloatArray],
+    selection: str = "best",
+    scores: FloatArray | None = None,
+    table: SubsetTable | None = None,
+) -> tuple[SwarmState, StepOutput]:
+    """Advance B episodes one step.
+
+    Args:
+        cfg: the scenario. state: B episodes.
+        action: (B, M, 3) validated actions in [-1, 1].
+        draws: stacked :func:`draw_step` draws (B, ...).
+        selection: "best", "scores" or "fixed" (see module doc). scores: (B, M) for "scores".
+        table: ``subset_table(cfg)``, precomputed (built on the fly when omitted).
+
+    Returns:
+        the new state and its :class:`StepOutput`.
+    """
+    table = subset_table(cfg) if (table is None and selection == "best") else table
+    pos, speed, heading, climb = uav_step(cfg, state.uav_pos, state.uav_speed, state.uav_heading,
+                                          state.uav_climb, action)
+    step = state.step + 1
+    e_pos, e_heading = _emitter_at(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
+    t = cfg.tracker
+    mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, t.accel_std)
+    predicted = mean[:, :3]
+    selected = _select(cfg, selection, pos, predicted, state.fixed_set, scores, table)  # type: ignore[arg-type]
+    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"])
+    new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
+    misses = np.where(accepted, 0, state.track_misses + 1)
+    # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
+    restart = (misses >= t.max_misses) & np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
+    if restart.any():
+        rm, rc = kf_init(np.where(restart[:, None], fix, 0.0),
+                         np.where(restart[:, None, None], fix_cov, np.eye(3)), t.init_speed_std)
+        new_mean = np.where(restart[:, None], rm, new_mean)
+        new_cov = np.where(restart[:, None, None], rc, new_cov)
+        misses = np.where(restart, 0, misses)
+        accepted = accepted | restart
+    new_state = SwarmState(
+        step=step,
+        uav_pos=pos,
+        uav_speed=speed,
+        uav_heading=heading,
+        uav_climb=climb,
+        emitter_pos=e_pos,
+        emitter_heading=e_heading,
+        track_mean=new_mean,
+        track_cov=new_cov,
+        track_misses=misses,
+        selected=selected,
+        fixed_set=state.fixed_set,
+        fix=fix,
+    )
+    return new_state, _outputs(cfg, new_state, predicted, accepted)

@@ -1,0 +1,87 @@
+import math
+
+import pytest
+
+from tdoa_env import ScenarioConfig, TrackerConfig
+
+
+def test_defaults_are_the_paper_scenario():
+    c = ScenarioConfig()
+    assert c.n_uavs == 20 and c.n_select == 4
+    assert c.start_area == (0.0, 20_000.0, 0.0, 100_000.0)
+    assert c.start_altitude == 5_000.0
+    assert c.v_max == pytest.approx(30 / 3.6)
+    assert c.emitter_waypoints == ((80_000.0, 20_000.0, 0.0), (100_000.0, 100_000.0, 0.0))
+    assert c.emitter_speed == pytest.approx(50 / 3.6)
+    assert c.dt == 60.0 and c.duration == 6000.0 and c.n_steps == 100
+    assert c.sigma_eff == pytest.approx(math.hypot(c.sigma_toa, c.sigma_pos))
+    hash(c)
+
+
+def test_toml_round_trip(tmp_path):
+    c = ScenarioConfig(n_uavs=8, noise_model="range", no_fly_zones=((1.0, 2.0, 3.0),), emitter_motion="random",
+                       tracker=TrackerConfig(gate=float("inf"), max_misses=5))
+    path = tmp_path / "s.toml"
+    c.to_toml(path)
+    assert ScenarioConfig.from_toml(path) == c
+    ScenarioConfig().to_toml(path)
+    assert ScenarioConfig.from_toml(path) == ScenarioConfig()
+
+
+def test_toml_scenario_table_and_partial(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('[scenario]\nn_uavs = 10\nsigma_toa = 20\nemitter_waypoints = [[0, 0, 0]]\n')
+    c = ScenarioConfig.from_toml(path)
+    assert c.n_uavs == 10 and c.sigma_toa == 20.0 and c.emitter_waypoints == ((0.0, 0.0, 0.0),)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("bogus = 1", "unknown scenario key 'bogus'"),
+        ("n_uavs = 3", "n_uavs"),
+        ("n_select = 3", "n_select"),
+        ('n_uavs = "twenty"', "n_uavs"),
+        ("n_uavs = 20.5", "n_uavs"),
+        ("v_min = 10.0\nv_max = 5.0", "v_min"),
+        ("sigma_toa = -1.0", "sigma_toa"),
+        ("sigma_pos = -1.0", "sigma_pos"),
+        ("emitter_waypoints = []", "emitter_waypoints"),
+        ("emitter_waypoints = [[1, 2]]", "emitter_waypoints"),
+        ('dt = "fast"', "dt"),
+        ("dt = 0.0", "dt"),
+        ("start_area = [0, 1]", "start_area"),
+        ("start_area = [10, 0, 0, 10]", "start_area"),
+        ("z_min = 5000.0\nz_max = 100.0", "z_min"),
+        ('emitter_motion = "teleport"', "emitter_motion"),
+        ('noise_model = "loud"', "noise_model"),
+        ("[tracker]\ngate = -1.0", "tracker.gate"),
+        ("[tracker]\nfoo = 1.0", "unknown tracker key"),
+        ("n_uavs = ", "malformed TOML"),
+        ("start_altitude = 20000.0", "start_altitude"),
+        ("sigma_toa = 0.0\nsigma_pos = 0.0", "sigma_toa"),
+    ],
+)
+def test_bad_toml_values_are_rejected(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ValueError, match=match):
+        ScenarioConfig.from_toml(path)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_uavs": 3}, "n_uavs"),
+        ({"n_select": 2, "n_uavs": 5}, "n_select"),
+        ({"v_min": 20.0}, "v_min"),
+        ({"sigma_toa": -0.1}, "sigma_toa"),
+        ({"emitter_waypoints": ()}, "emitter_waypoints"),
+        ({"duration": 10.0}, "duration"),
+        ({"tracker": TrackerConfig}, "tracker"),
+        ({"min_start_separation": 1e5}, "min_start_separation"),
+    ],
+)
+def test_bad_constructor_values(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ScenarioConfig(**kwargs)
