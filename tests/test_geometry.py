@@ -227,3 +227,15 @@ def test_paper_start_best_set_magnitude():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_tiny_cluster_far_away_is_degenerate_not_zero():
+    # Found by hypothesis: unit vectors almost identical; one-pass sums cancel to noise and a
+    # rank-2 matrix looked full rank (GDOP 0, CRLB NaN) before the two-pass form.
+    s = np.array([[1.0, 0, 0], [0, 0, 0], [0, 0, 0.0], [0, 1e-4, 0]])
+    s[2] = [0, 0, 0]
+    x = np.array([1.3473e4, 2.0, 0.0])
+    assert gdop(s, x) == np.inf
+    p = crlb(s, x)
+    assert not np.isnan(p).any() and np.isinf(np.diag(p)).all()
+    assert best_subsets(s, x)[1][0] == np.inf

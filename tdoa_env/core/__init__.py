@@ -32,6 +32,7 @@ from .sim import (
     SELECTIONS,
     StepOutput,
     SwarmState,
+    SwarmView,
     draw_reset,
     draw_step,
     predicted_emitter,
@@ -41,6 +42,7 @@ from .sim import (
     stack_draws,
     step_state,
     subset_table,
+    view_of,
 )
 from .tracker import cv_process_noise, cv_transition, kf_init, kf_predict, kf_update
 
@@ -49,7 +51,7 @@ __all__ = [
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma", "locate",
     "simulate_tdoa", "tdoa_from_noise", "check_action", "constraint_violations", "emitter_random_step",
     "pairwise_distances", "sample_start", "uav_step", "uav_velocity", "waypoint_position", "SELECTIONS",
-    "StepOutput", "SwarmState", "draw_reset", "draw_step", "predicted_emitter", "reset_state",
-    "shared_reward", "sigma_toa_for", "stack_draws", "step_state", "subset_table", "cv_process_noise",
-    "cv_transition", "kf_init", "kf_predict", "kf_update",
+    "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step", "predicted_emitter",
+    "reset_state", "shared_reward", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
+    "cv_process_noise", "cv_transition", "kf_init", "kf_predict", "kf_update",
 ]

@@ -22,6 +22,8 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import norm
+
 __all__ = [
     "range_differences",
     "toa_sigma",
@@ -39,6 +41,8 @@ FloatArray = NDArray[np.float64]
 # det(G) below this fraction of (trace(G) / 3)^3 is treated as rank deficient: a condition
 # number above ~1e12, where the 3x3 inverse has no correct digits left anyway.
 _DEGENERATE_RTOL = 1e-12
+_DEGENERATE_ATOL = 1e-14
+_CACHE_BYTES = 1 << 20  # working set of best_subsets per chunk of swarms
 
 
 def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatArray:
@@ -71,7 +75,7 @@ def range_differences(sensors: ArrayLike, emitter: ArrayLike) -> FloatArray:
     """
     s = _as_points("sensors", sensors, min_points=2)
     x = _as_points("emitter", emitter)
-    r = np.linalg.norm(x[..., None, :] - s, axis=-1)
+    r = norm(x[..., None, :] - s)
     return r[..., :1] - r[..., 1:]
 
 
@@ -101,29 +105,31 @@ def toa_sigma(
         raise ValueError(f"reference_range must be > 0, got {reference_range}")
     s = _as_points("sensors", sensors, min_points=1)
     x = _as_points("emitter", emitter)
-    r = np.linalg.norm(x[..., None, :] - s, axis=-1)
+    r = norm(x[..., None, :] - s)
     return float(sigma_toa) * (np.maximum(r, 1e-9) / reference_range) ** exponent
 
 
 def _unit_vectors(s: FloatArray, x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
     d = x[..., None, :] - s
-    r = np.linalg.norm(d, axis=-1)
+    r = norm(d)
     coincident = r == 0.0
     with np.errstate(invalid="ignore", divide="ignore"):
         u = d / np.where(coincident, 1.0, r)[..., None]
     return u, coincident
 
 
-def _weights(sigma_toa: ArrayLike, sigma_pos: ArrayLike, shape: tuple[int, ...]) -> tuple[FloatArray, FloatArray]:
+def _weights(
+    sigma_toa: ArrayLike, sigma_pos: ArrayLike, shape: tuple[int, ...], check: bool = True
+) -> tuple[FloatArray, FloatArray]:
     """Relative weights (max 1 per set) and the per-set variance scale, both broadcast to shape."""
-    st = _sigma("sigma_toa", sigma_toa)
-    sp = _sigma("sigma_pos", sigma_pos)
+    st = _sigma("sigma_toa", sigma_toa) if check else np.asarray(sigma_toa, dtype=np.float64)
+    sp = _sigma("sigma_pos", sigma_pos) if check else np.asarray(sigma_pos, dtype=np.float64)
     var = np.broadcast_to(st * st + sp * sp, shape) if (st.ndim or sp.ndim) else None
     if var is None:
         v = float(st * st + sp * sp)
         return np.ones(shape), np.full(shape[:-1], v)
     scale = var.max(axis=-1)
-    if ((var == 0) & (scale[..., None] > 0)).any():
+    if check and ((var == 0) & (scale[..., None] > 0)).any():
         raise ValueError("per-sensor sigma_toa**2 + sigma_pos**2 must be > 0 for every sensor of a set")
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(scale[..., None] > 0, scale[..., None] / np.where(var > 0, var, 1.0), 1.0)
@@ -131,11 +137,13 @@ def _weights(sigma_toa: ArrayLike, sigma_pos: ArrayLike, shape: tuple[int, ...])
 
 
 def _info_elements(u: FloatArray, w: FloatArray) -> tuple[FloatArray, ...]:
-    """The six unique elements (xx, yy, zz, xy, xz, yz) of the information with relative weights."""
-    wu = w[..., None] * u
-    sw = w.sum(-1)
-    su = wu.sum(-2)
-    g = np.einsum("...ni,...nj->...ij", wu, u) - su[..., :, None] * (su / sw[..., None])[..., None, :]
+    """The six unique elements (xx, yy, zz, xy, xz, yz) of the information with relative weights.
+
+    Two-pass (centre on the weighted mean first): the one-pass difference of sums cancels
+    catastrophically when every unit vector is nearly the same."""
+    ubar = np.einsum("...n,...nk->...k", w, u) / w.sum(-1)[..., None]
+    c = u - ubar[..., None, :]
+    g = np.einsum("...n,...ni,...nj->...ij", w, c, c)
     return g[..., 0, 0], g[..., 1, 1], g[..., 2, 2], g[..., 0, 1], g[..., 0, 2], g[..., 1, 2]
 
 
@@ -162,22 +170,38 @@ def _inverse_parts(g: tuple[FloatArray, ...]) -> tuple[tuple[FloatArray, ...], F
 
 
 def _degenerate(det: FloatArray, trace: FloatArray) -> NDArray[np.bool_]:
-    """Rank-deficient information: det <= rtol * (trace / 3)^3, NaN or infinite det.
-
-    ``trace`` may be overwritten."""
+    """Rank-deficient information: det <= (rtol * t + atol) * t^2 with t = trace / 3, or a NaN or
+    infinite det. With relative weights (at most 1) the information of a useful geometry is O(1),
+    so the absolute part (smallest eigenvalue ~ 1e-14, unitless GDOP ~ 1e7) marks what roundoff
+    alone can produce. ``trace`` may be overwritten."""
     trace *= 1.0 / 3.0
-    cube = trace * trace
+    cube = trace * _DEGENERATE_RTOL
+    cube += _DEGENERATE_ATOL
     cube *= trace
-    cube *= _DEGENERATE_RTOL
+    cube *= trace
     # "not (det > threshold)" also catches NaN.
     return ~(det > cube) | (det == np.inf)
 
 
-def _prepare(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike, sigma_pos: ArrayLike):
-    s = _as_points("sensors", sensors, min_points=4)
-    x = _as_points("emitter", emitter)
+def _symmetric(e: tuple[FloatArray, ...]) -> FloatArray:
+    """(..., 3, 3) symmetric matrices from their elements (xx, yy, zz, xy, xz, yz)."""
+    out = np.empty(e[0].shape + (3, 3))
+    for (i, j), v in zip(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)), e, strict=True):
+        out[..., i, j] = v
+        out[..., j, i] = v
+    return out
+
+
+def _prepare(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike, sigma_pos: ArrayLike, check: bool = True):
+    """Unit vectors, relative weights, variance scale and coincidence mask; ``check=False`` skips
+    input validation (the simulation's internal calls, whose inputs are already valid)."""
+    if check:
+        s = _as_points("sensors", sensors, min_points=4)
+        x = _as_points("emitter", emitter)
+    else:
+        s, x = np.asarray(sensors), np.asarray(emitter)
     u, coincident = _unit_vectors(s, x)
-    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1])
+    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1], check)
     return u, w, scale, coincident.any(axis=-1)
 
 
@@ -193,10 +217,7 @@ def fisher_information(
     """
     u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
     g = _info_elements(u, w)
-    gxx, gyy, gzz, gxy, gxz, gyz = g
-    out = np.stack(
-        [np.stack([gxx, gxy, gxz], -1), np.stack([gxy, gyy, gyz], -1), np.stack([gxz, gyz, gzz], -1)], -2
-    )
+    out = _symmetric(g)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = out / scale[..., None, None]
     return np.where(coincident[..., None, None], 0.0, out)
@@ -210,15 +231,20 @@ def crlb(
     Same arguments as :func:`fisher_information`. For degenerate geometry (rank-deficient
     information, or the emitter on a receiver) the result has +inf on the diagonal and 0 off it.
     """
-    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    return _crlb(*_prepare(sensors, emitter, sigma_toa, sigma_pos))
+
+
+def unchecked_crlb(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike) -> FloatArray:
+    """:func:`crlb` without input validation, for the simulation's internal calls."""
+    return _crlb(*_prepare(sensors, emitter, sigma_toa, sigma_pos, check=False))
+
+
+def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_]) -> FloatArray:
     adj, det, degenerate = _inverse_parts(_info_elements(u, w))
     degenerate = degenerate | coincident
-    axx, ayy, azz, axy, axz, ayz = adj
-    p = np.stack(
-        [np.stack([axx, axy, axz], -1), np.stack([axy, ayy, ayz], -1), np.stack([axz, ayz, azz], -1)], -2
-    )
+    p = _symmetric(adj)
     with np.errstate(divide="ignore", invalid="ignore"):
-        p = p * (scale / np.where(degenerate, 1.0, det))[..., None, None]
+        p *= (scale / np.where(degenerate, 1.0, det))[..., None, None]
     eye = np.eye(3, dtype=bool)
     return np.where(degenerate[..., None, None], np.where(eye, np.inf, 0.0), p)
 
@@ -241,7 +267,15 @@ def gdop(
     Returns:
         (...) GDOP; +inf for degenerate geometry.
     """
-    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    return _gdop(*_prepare(sensors, emitter, sigma_toa, sigma_pos))
+
+
+def unchecked_gdop(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike) -> FloatArray:
+    """:func:`gdop` without input validation, for the simulation's internal calls."""
+    return _gdop(*_prepare(sensors, emitter, sigma_toa, sigma_pos, check=False))
+
+
+def _gdop(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_]) -> FloatArray:
     adj, det, degenerate = _inverse_parts(_info_elements(u, w))
     degenerate = degenerate | coincident
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -362,20 +396,35 @@ def best_subsets(
     n_sets = len(table)
     if not isinstance(top, (int, np.integer)) or not 1 <= top <= n_sets:
         raise ValueError(f"top must be an int in [1, {n_sets}], got {top!r}")
-    indicator = table.indicator
+    return unchecked_best_subsets(p, x, top, sigma_toa, sigma_pos, table, return_all, check_sigma=True)
 
+
+def unchecked_best_subsets(
+    p: FloatArray,
+    x: FloatArray,
+    top: int,
+    sigma_toa: ArrayLike,
+    sigma_pos: ArrayLike,
+    table: SubsetTable,
+    return_all: bool = False,
+    check_sigma: bool = False,
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table."""
+    n_sets = len(table)
+    indicator = table.indicator
     u, coincident = _unit_vectors(p, x)
-    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1])
-    # Per-receiver features (..., 10, M): w, w u (3), w u u^T (6 unique).
-    wu = w[..., None] * u
-    feats = np.stack(
-        [w, wu[..., 0], wu[..., 1], wu[..., 2],
-         wu[..., 0] * u[..., 0], wu[..., 1] * u[..., 1], wu[..., 2] * u[..., 2],
-         wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
-        axis=-2,
-    )
-    vals = _subset_gdop(feats, indicator, scale)
-    if coincident.any():  # a set holding a receiver on the emitter is degenerate
+    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1], check_sigma)
+    if coincident.any():  # a receiver on the emitter: its sets are degenerate (dense path handles it)
+        return_all_dense = True
+    else:
+        return_all_dense = return_all
+    if not return_all_dense:
+        best, traces = _dense_best(u, w, table, top)
+        with np.errstate(invalid="ignore"):
+            values = np.sqrt(traces * scale[..., None])
+        return table.indices[best], values
+    vals = _all_subset_traces(u, w, indicator)
+    if coincident.any():
         vals[(coincident.astype(np.float64) @ indicator) > 0] = np.inf
     if top == 1:
         best = np.argmin(vals, axis=-1)[..., None]
@@ -384,25 +433,75 @@ def best_subsets(
             np.arange(n_sets), vals.shape).copy()
         order = np.argsort(np.take_along_axis(vals, part, -1), axis=-1, kind="stable")
         best = np.take_along_axis(part, order, -1)
-    values = np.take_along_axis(vals, best, -1)
+    with np.errstate(invalid="ignore"):
+        values = np.sqrt(np.take_along_axis(vals, best, -1) * scale[..., None])
     idx = table.indices[best]
     if return_all:
-        return idx, values, vals.copy()  # type: ignore[return-value]
+        return idx, values, np.sqrt(vals * scale[..., None])  # type: ignore[return-value]
     return idx, values
+
+
+def _features(u: FloatArray, w: FloatArray) -> FloatArray:
+    """Per-receiver features (..., 10, M): w, w u (3), w u u^T (xx, yy, zz, xy, xz, yz)."""
+    wu = w[..., None] * u
+    return np.stack(
+        [w, wu[..., 0], wu[..., 1], wu[..., 2],
+         wu[..., 0] * u[..., 0], wu[..., 1] * u[..., 1], wu[..., 2] * u[..., 2],
+         wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
+        axis=-2,
+    )
+
+
+def _all_subset_traces(u: FloatArray, w: FloatArray, indicator: FloatArray) -> FloatArray:
+    """trace(G^-1) of every subset (unit-variance, relative weights), (..., C); +inf degenerate."""
+    return _subset_gdop(_features(u, w), indicator, np.ones(u.shape[:-2])) ** 2
+
+
+def _dense_best(u: FloatArray, w: FloatArray, table: SubsetTable, top: int) -> tuple[NDArray[np.intp], FloatArray]:
+    """The ``top`` best subsets by trace(G^-1) (exhaustive): ((..., top) set indices best first,
+    (..., top) traces). Swarms go through in chunks whose working set stays in cache, with one
+    (chunk * 10, M) x (M, C) product per chunk for the per-set sums."""
+    batch = u.shape[:-2]
+    m = u.shape[-2]
+    n_sets = len(table)
+    uf = u.reshape((-1, m, 3))
+    wf = w.reshape((-1, m))
+    nb = uf.shape[0]
+    feats = _features(uf, wf)  # (nb, 10, M)
+    chunk = max(1, int(_CACHE_BYTES // (19 * 8 * n_sets)))
+    best = np.empty((nb, top), dtype=np.intp)
+    traces = np.empty((nb, top))
+    for lo in range(0, nb, chunk):
+        hi = min(nb, lo + chunk)
+        vals = _subset_gdop(feats[lo:hi], table.indicator, np.ones(hi - lo))  # sqrt of the trace
+        if top == 1:
+            pick = np.argmin(vals, axis=1)[:, None]
+        else:
+            part = np.argpartition(vals, top - 1, axis=1)[:, :top] if top < n_sets else np.broadcast_to(
+                np.arange(n_sets), vals.shape).copy()
+            order = np.argsort(np.take_along_axis(vals, part, 1), axis=1, kind="stable")
+            pick = np.take_along_axis(part, order, 1)
+        best[lo:hi] = pick
+        traces[lo:hi] = np.take_along_axis(vals, pick, 1) ** 2
+    return best.reshape(batch + (top,)), traces.reshape(batch + (top,))
 
 
 def _subset_gdop(feats: FloatArray, indicator: FloatArray, scale: FloatArray) -> FloatArray:
     """GDOP of every subset from per-receiver features (..., 10, M) and the indicator (M, C).
 
-    Works in one buffer with in-place operations: with ~20 temporaries of C floats each, the
-    plain expression form spends more time in page faults (glibc hands the freed memory back to
-    the OS on every call) than in arithmetic. Returns a (..., C) view into that buffer.
+    Works in one (19, swarms, C) buffer with in-place operations: with ~20 temporaries of C
+    floats each, the plain expression form spends more time in page faults (glibc hands the freed
+    memory back to the OS on every call) than in arithmetic. The per-set sums are one 2-D
+    (10 * swarms, M) x (M, C) product. Returns a (..., C) view into that buffer.
     """
     n_sets = indicator.shape[1]
-    buf = np.empty(feats.shape[:-2] + (19, n_sets))
-    s = buf[..., :10, :]
-    np.matmul(feats, indicator, out=s)
-    r = [buf[..., i, :] for i in range(19)]
+    lead = feats.shape[:-2]
+    m = feats.shape[-1]
+    nb = int(np.prod(lead)) if lead else 1
+    ft = np.ascontiguousarray(np.moveaxis(feats.reshape((nb, 10, m)), 1, 0))  # (10, nb, M)
+    buf = np.empty((19, nb, n_sets))
+    np.matmul(ft.reshape(10 * nb, m), indicator, out=buf[:10].reshape(10 * nb, n_sets))
+    r = [buf[i] for i in range(19)]
     sw, sx, sy, sz, gxx, gyy, gzz, gxy, gxz, gyz = r[:10]
     mx, my, mz, tmp, axx, ayy, azz, axy, axz = r[10:]
     np.divide(1.0, sw, out=sw)
@@ -433,7 +532,7 @@ def _subset_gdop(feats: FloatArray, indicator: FloatArray, scale: FloatArray) ->
     with np.errstate(divide="ignore", invalid="ignore"):
         vals /= det
     np.maximum(vals, 0.0, out=vals)
-    vals *= scale[..., None]
+    vals *= np.reshape(scale, (nb, 1))
     np.sqrt(vals, out=vals)
     vals[degenerate] = np.inf
-    return vals
+    return vals.reshape(lead + (n_sets,))

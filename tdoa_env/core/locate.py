@@ -31,6 +31,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import norm
+
 __all__ = ["locate"]
 
 FloatArray = NDArray[np.float64]
@@ -45,15 +47,17 @@ def _inverse3(a: FloatArray) -> tuple[FloatArray, FloatArray]:
     a00, a01, a02 = a[..., 0, 0], a[..., 0, 1], a[..., 0, 2]
     a10, a11, a12 = a[..., 1, 0], a[..., 1, 1], a[..., 1, 2]
     a20, a21, a22 = a[..., 2, 0], a[..., 2, 1], a[..., 2, 2]
-    c00 = a11 * a22 - a12 * a21
-    c01 = a12 * a20 - a10 * a22
-    c02 = a10 * a21 - a11 * a20
-    adj = np.stack([
-        np.stack([c00, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11], -1),
-        np.stack([c01, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12], -1),
-        np.stack([c02, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10], -1),
-    ], -2)
-    det = a00 * c00 + a01 * c01 + a02 * c02
+    adj = np.empty(a.shape)
+    adj[..., 0, 0] = a11 * a22 - a12 * a21
+    adj[..., 1, 0] = a12 * a20 - a10 * a22
+    adj[..., 2, 0] = a10 * a21 - a11 * a20
+    adj[..., 0, 1] = a02 * a21 - a01 * a22
+    adj[..., 1, 1] = a00 * a22 - a02 * a20
+    adj[..., 2, 1] = a01 * a20 - a00 * a21
+    adj[..., 0, 2] = a01 * a12 - a02 * a11
+    adj[..., 1, 2] = a02 * a10 - a00 * a12
+    adj[..., 2, 2] = a00 * a11 - a01 * a10
+    det = a00 * adj[..., 0, 0] + a01 * adj[..., 1, 0] + a02 * adj[..., 2, 0]
     return adj, det
 
 
@@ -92,7 +96,7 @@ def _pick(candidates: FloatArray, ok: NDArray[np.bool_], prior: FloatArray | Non
     if prior is None:
         score = np.abs(absolute[..., 2])
     else:
-        score = np.linalg.norm(absolute - prior[..., None, :], axis=-1)
+        score = norm(absolute - prior[..., None, :])
     score = np.where(usable & np.isfinite(score), score, np.inf)
     best = np.argmin(score, axis=-1)
     out = np.take_along_axis(absolute, best[..., None, None], -2)[..., 0, :]
@@ -100,10 +104,13 @@ def _pick(candidates: FloatArray, ok: NDArray[np.bool_], prior: FloatArray | Non
     return np.where(none[..., None], np.inf, out)
 
 
-def _closed_form4(s: FloatArray, dr: FloatArray, tol: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Both roots of the 4-receiver solution, (..., 2, 3) relative to S_0, and their admissibility."""
+def _closed_form4(
+    s: FloatArray, dr: FloatArray, tol: FloatArray, adj: FloatArray, det: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Both roots of the 4-receiver solution, (..., 2, 3) relative to S_0, and their admissibility.
+
+    ``adj``, ``det``: adjugate and determinant of the offsets ``s`` (..., 3, 3)."""
     d = 0.5 * (np.einsum("...ij,...ij->...i", s, s) - dr * dr)
-    adj, det = _inverse3(s)
     with np.errstate(divide="ignore", invalid="ignore"):
         n = np.einsum("...ij,...j->...i", adj, dr) / det[..., None]
         m = np.einsum("...ij,...j->...i", adj, d) / det[..., None]
@@ -189,7 +196,7 @@ def _chan_ho(s: FloatArray, dr: FloatArray, sigma: FloatArray) -> FloatArray:
     # cannot tell the two apart: their noise-free range differences lie within
     # _MIRROR_SIGMAS standard deviations (Mahalanobis under Q). Elsewhere it is dropped.
     def predicted(x: FloatArray) -> FloatArray:
-        return np.linalg.norm(x, axis=-1)[..., None] - np.linalg.norm(x[..., None, :] - s, axis=-1)
+        return norm(x)[..., None] - norm(x[..., None, :] - s)
 
     delta = predicted(x1) - predicted(x2)
     d2 = np.einsum("...i,...ij,...j->...", delta, np.linalg.inv(q), delta)
@@ -208,7 +215,7 @@ def _constrained_refine(
     Returns the point and its cost J."""
     x = x.copy()
     for _ in range(iterations + 1):
-        rng = np.linalg.norm(x, axis=-1, keepdims=True)
+        rng = norm(x)[..., None]
         res = theta - np.concatenate([x, rng], -1)
         if _ == iterations:
             break
@@ -268,24 +275,32 @@ def locate(
         if not (np.isfinite(sig).all() and (sig > 0).all()):
             raise ValueError("sigma must be finite and > 0")
 
+    return unchecked_locate(s_abs, dr, pr, sig)
+
+
+def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray) -> FloatArray:
+    """:func:`locate` on validated, broadcast inputs: sensors (..., n, 3), dr (..., n - 1),
+    prior (..., 3) or None, sigma (..., n)."""
+    n = s_abs.shape[-2]
+    batch = s_abs.shape[:-2]
     s0 = s_abs[..., 0, :]
     s = s_abs[..., 1:, :] - s0[..., None, :]
     scale = np.abs(s).max(axis=(-1, -2))
     tol = 1e-9 * (scale + np.abs(dr).max(-1)) + 1e-9
     if n == 4:  # |det| against the product of the row norms: the sine of the solid angle
-        _, det = _inverse3(s)
-        coplanar = np.abs(det) <= _COPLANAR_RTOL * np.prod(np.linalg.norm(s, axis=-1), axis=-1)
+        adj, det = _inverse3(s)
+        coplanar = np.abs(det) <= _COPLANAR_RTOL * np.prod(norm(s), axis=-1)
     else:
         sv = np.linalg.svd(s, compute_uv=False)
         coplanar = sv[..., 2] <= _COPLANAR_RTOL * sv[..., 0]
 
     if n == 4:
-        x_gen, ok_gen = _closed_form4(s, dr, tol)
-        cand, ok = x_gen, ok_gen
+        with np.errstate(all="ignore"):  # near-singular A overflows; the coplanar path replaces those
+            cand, ok = _closed_form4(s, dr, tol, adj, det)
     else:
         with np.errstate(all="ignore"):
             cand = _chan_ho(s, dr, sig) if (~coplanar).any() else np.full(batch + (2, 3), np.inf)
-            r0 = np.linalg.norm(cand, axis=-1)
+            r0 = norm(cand)
             ok = ((r0[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
     if coplanar.any():
         weights = None

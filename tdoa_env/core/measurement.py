@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import norm
+
 __all__ = ["simulate_tdoa", "tdoa_from_noise"]
 
 FloatArray = NDArray[np.float64]
@@ -42,7 +44,7 @@ def tdoa_from_noise(
     sp = np.asarray(sigma_pos, dtype=np.float64)
     if (st < 0).any() or (sp < 0).any() or not (np.isfinite(st).all() and np.isfinite(sp).all()):
         raise ValueError("sigma_toa and sigma_pos must be finite and >= 0")
-    r = np.linalg.norm(x[..., None, :] - s, axis=-1) + st * np.asarray(toa_noise)
+    r = norm(x[..., None, :] - s) + st * np.asarray(toa_noise)
     believed = s + sp[..., None] * np.asarray(pos_noise) if sp.ndim else s + float(sp) * np.asarray(pos_noise)
     return r[..., :1] - r[..., 1:], believed
 

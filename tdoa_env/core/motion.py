@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._util import norm
 from .config import ScenarioConfig
 
 __all__ = [
@@ -92,7 +93,7 @@ def uav_step(
 def pairwise_distances(position: ArrayLike) -> FloatArray:
     """(..., M, M) distances between UAVs, m (diagonal +inf so it never counts as a neighbour)."""
     p = np.asarray(position, dtype=np.float64)
-    d = np.linalg.norm(p[..., :, None, :] - p[..., None, :, :], axis=-1)
+    d = norm(p[..., :, None, :] - p[..., None, :, :])
     m = p.shape[-2]
     d[..., np.arange(m), np.arange(m)] = np.inf
     return d
@@ -129,11 +130,12 @@ def waypoint_position(waypoints: ArrayLike, speed: float, t: ArrayLike) -> Float
     t = np.asarray(t, dtype=np.float64)
     if len(w) == 1:
         return np.broadcast_to(w[0], t.shape + (3,)).copy()
-    seg = np.linalg.norm(np.diff(w, axis=0), axis=-1)
+    seg = np.sqrt(((w[1:] - w[:-1]) ** 2).sum(-1))
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     dist = np.clip(speed * t, 0.0, cum[-1])
-    out = np.stack([np.interp(dist, cum, w[:, k]) for k in range(3)], -1)
-    return out
+    k = np.clip(np.searchsorted(cum, dist, side="right") - 1, 0, len(w) - 2)
+    frac = np.where(seg[k] > 0, (dist - cum[k]) / np.where(seg[k] > 0, seg[k], 1.0), 0.0)
+    return w[k] + frac[..., None] * (w[k + 1] - w[k])
 
 
 def emitter_random_step(

@@ -29,9 +29,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ._util import gather_rows, norm
 from .config import ScenarioConfig
-from .geometry import SubsetTable, best_subsets, combinations_index, crlb, gdop, toa_sigma
-from .locate import locate
+from .geometry import (
+    SubsetTable,
+    combinations_index,
+    toa_sigma,
+    unchecked_best_subsets,
+    unchecked_crlb,
+    unchecked_gdop,
+)
+from .locate import unchecked_locate
 from .measurement import tdoa_from_noise
 from .motion import constraint_violations, emitter_random_step, sample_start, uav_step, waypoint_position
 from .tracker import kf_init, kf_predict, kf_update
@@ -49,6 +57,8 @@ __all__ = [
     "shared_reward",
     "predicted_emitter",
     "subset_table",
+    "SwarmView",
+    "view_of",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -108,6 +118,41 @@ class SwarmState:
         """(B, M, 3) UAV velocities, m/s."""
         s, h = self.uav_speed, self.uav_heading
         return np.stack([s * np.cos(h), s * np.sin(h), self.uav_climb], -1)
+
+
+@dataclass(frozen=True)
+class SwarmView:
+    """What the swarm knows of B episodes: a :class:`SwarmState` without the true emitter.
+
+    Planners and heuristics take this, so the truth cannot leak into a decision. Fields as in
+    :class:`SwarmState` (``step``, ``uav_*``, ``track_mean``, ``track_cov``, ``selected``,
+    ``fixed_set``, ``fix``).
+    """
+
+    step: NDArray[np.int64]
+    uav_pos: FloatArray
+    uav_speed: FloatArray
+    uav_heading: FloatArray
+    uav_climb: FloatArray
+    track_mean: FloatArray
+    track_cov: FloatArray
+    selected: NDArray[np.intp]
+    fixed_set: NDArray[np.intp]
+    fix: FloatArray
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.step.shape[0])
+
+    @property
+    def predicted(self) -> FloatArray:
+        """(B, 3) the tracker's emitter position estimate, m."""
+        return self.track_mean[:, :3]
+
+
+def view_of(state: SwarmState) -> SwarmView:
+    """The swarm's knowledge in ``state`` (copies, so a planner cannot change the episode)."""
+    return SwarmView(**{f.name: np.array(getattr(state, f.name)) for f in dataclasses.fields(SwarmView)})
 
 
 @dataclass(frozen=True)
@@ -199,14 +244,14 @@ def _measure(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The set measures and is solved: returns (fix (B, 3), fix covariance (B, 3, 3), true-sensor
     positions (B, k, 3))."""
-    sensors = np.take_along_axis(uav_pos, selected[..., None], axis=1)
+    sensors = gather_rows(uav_pos, selected)
     sig = sigma_toa_for(cfg, sensors, emitter)
     dr, believed = tdoa_from_noise(sensors, emitter, toa, pos_noise, sig, cfg.sigma_pos)
     sig_eff = np.sqrt(np.asarray(sig) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
-    fix = locate(believed, dr, prior=prior, sigma=sig_eff)
+    fix = unchecked_locate(believed, dr, prior, sig_eff)
     ok = np.isfinite(fix).all(-1)
     safe_fix = np.where(ok[:, None], fix, believed.mean(1) + np.array([0.0, 0.0, -1.0]))
-    cov = crlb(believed, safe_fix, sigma_toa_for(cfg, believed, safe_fix), cfg.sigma_pos)
+    cov = unchecked_crlb(believed, safe_fix, sigma_toa_for(cfg, believed, safe_fix), cfg.sigma_pos)
     cov = np.where(ok[:, None, None], cov, np.inf)
     return fix, cov, sensors
 
@@ -233,8 +278,7 @@ def _select(
 ) -> NDArray[np.intp]:
     if selection == "best":
         sig = sigma_toa_for(cfg, uav_pos, predicted)
-        idx, _ = best_subsets(uav_pos, predicted, k=cfg.n_select, sigma_toa=sig, sigma_pos=cfg.sigma_pos,
-                              subsets=table)
+        idx, _ = unchecked_best_subsets(uav_pos, predicted, 1, sig, cfg.sigma_pos, table)
         return idx[:, 0, :]
     if selection == "fixed":
         return fixed_set
@@ -248,15 +292,15 @@ def _select(
 
 
 def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, accepted: NDArray[np.bool_]) -> StepOutput:
-    sensors = np.take_along_axis(state.uav_pos, state.selected[..., None], axis=1)
+    sensors = gather_rows(state.uav_pos, state.selected)
     truth = state.emitter_pos
     # GDOP at the truth and at the prediction in one batched call: (2, B).
     both = np.stack([truth, predicted])
-    g_true, g_est = gdop(sensors, both, sigma_toa_for(cfg, sensors, both), cfg.sigma_pos)
+    g_true, g_est = unchecked_gdop(sensors, both, sigma_toa_for(cfg, sensors, both), cfg.sigma_pos)
     with np.errstate(invalid="ignore"):
-        fix_err = np.linalg.norm(state.fix - truth, axis=-1)
+        fix_err = norm(state.fix - truth)
     fix_err = np.where(np.isfinite(fix_err), fix_err, np.inf)
-    track_err = np.linalg.norm(state.track_mean[:, :3] - truth, axis=-1)
+    track_err = norm(state.track_mean[:, :3] - truth)
     return StepOutput(
         gdop=g_true,
         gdop_estimate=g_est,

@@ -53,10 +53,13 @@ def kf_init(fix: ArrayLike, fix_cov: ArrayLike, speed_std: float) -> tuple[Float
 
 def kf_predict(mean: ArrayLike, cov: ArrayLike, dt: float, accel_std: float) -> tuple[FloatArray, FloatArray]:
     """Predict (..., 6), (..., 6, 6) dt seconds ahead."""
-    f = cv_transition(dt)
-    m = np.asarray(mean, dtype=np.float64) @ f.T
-    p = f @ np.asarray(cov, dtype=np.float64) @ f.T + cv_process_noise(dt, accel_std)
-    return m, p
+    m = np.array(mean, dtype=np.float64)
+    m[..., :3] += dt * m[..., 3:]
+    # F P F^T for F = [[I, dt I], [0, I]], blockwise.
+    p = np.array(cov, dtype=np.float64)
+    p[..., :3, :] += dt * p[..., 3:, :]
+    p[..., :, :3] += dt * p[..., :, 3:]
+    return m, p + cv_process_noise(dt, accel_std)
 
 
 def kf_update(

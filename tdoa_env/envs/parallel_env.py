@@ -1,0 +1,178 @@
+"""PettingZoo front-end: every UAV is an agent (ParallelEnv; AEC through parallel_to_aec)."""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from ..core import ScenarioConfig, SwarmView, check_action, shared_reward, view_of
+from . import _translate as tr
+
+
+class TdoaSwarmParallelEnv(ParallelEnv):
+    """The TDOA swarm as a cooperative multi-agent environment: agents ``uav_0`` .. ``uav_{M-1}``.
+
+    The simulation, the localisation set, the starting state and the episode end are those of
+    :class:`~tdoa_env.envs.swarm_env.TdoaSwarmEnv`.
+
+    ## Action space (per agent)
+
+    ``Box(-1, 1, (3,), float32)``: (speed change, heading change, climb-rate change) as fractions
+    of the limits; ``(4,)`` with ``selection="action"``, the last entry the agent's bid to be in
+    the localisation set. Clipped to the box; wrong shape or NaN/inf raises ``ValueError``.
+
+    ## Observation space (per agent)
+
+    ``Box(-10, 10, (8 M + 11,), float32)``: the agent's own 8 UAV features first, then the other
+    UAVs' in index order, then the 11 global features (see the single env's table); the same
+    layout for every agent, so one policy can be shared. ``state()`` returns the centralised
+    observation of the single env (for centralised critics).
+
+    ## Rewards
+
+    Each agent gets the shared team reward ``-log10(GDOP / sigma_eff)`` minus its own
+    constraint penalties (separation, communication range, no-fly).
+
+    ## Episode end
+
+    All agents are truncated together when the mission ends (``n_steps`` steps); the agent list
+    is then empty until ``reset``.
+
+    ## Arguments
+
+    ``config``, ``selection``, ``privileged``, ``render_mode`` as for the single env; ``reset``
+    accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
+    the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
+    ``options={"options": 1}``.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "name": "tdoa_swarm_v0",
+                                "is_parallelizable": True, "render_fps": 4}
+
+    def __init__(
+        self,
+        config: ScenarioConfig | None = None,
+        selection: str = "best",
+        privileged: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        self.config = tr.check_config(config)
+        self.selection = tr.check_selection(selection)
+        self.privileged = bool(privileged)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        m = self.config.n_uavs
+        self.possible_agents = [f"uav_{i}" for i in range(m)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._width = tr.action_width(self.selection)
+        dim = tr.central_obs_dim(self.config, self.privileged)
+        self._obs_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, (self._width,), dtype=np.float32)
+        self.state_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
+        self._renderer: Any = None
+        self._history: list[dict[str, np.ndarray]] = []
+
+    @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_space
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None or self._batch.state is None:
+            self._batch.seed(0, seed)
+        out = self._batch.reset(np.array([0]), options, strict=False)
+        self.agents = list(self.possible_agents)
+        self._history = []
+        self._record()
+        obs = tr.agent_observations(self.config, self._batch.state, out, self.privileged)[0]
+        info = tr.info_at(self._batch.state, out, 0)
+        return ({a: obs[i] for i, a in enumerate(self.agents)}, {a: dict(info) for a in self.agents})
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        missing = set(self.agents) - set(actions)
+        extra = set(actions) - set(self.agents)
+        if missing or extra:
+            raise ValueError(f"actions must have one entry per live agent; missing {sorted(missing)}, "
+                             f"unknown {sorted(extra)}")
+        a = np.stack([check_action(actions[ag], (self._width,), name=f"actions[{ag!r}]")
+                      for ag in self.possible_agents])
+        motion, scores = tr.split_action(a[None], self.selection)
+        out = self._batch.step(np.array([0]), motion, scores)
+        state = self._batch.state
+        assert state is not None
+        self._record()
+        obs = tr.agent_observations(self.config, state, out, self.privileged)[0]
+        team = float(shared_reward(self.config, out.gdop)[0])
+        own = tr.penalties(self.config, out)[0]
+        done = bool(state.step[0] >= self.config.n_steps)
+        info = tr.info_at(state, out, 0)
+        agents = self.agents
+        observations = {ag: obs[self._index[ag]] for ag in agents}
+        rewards = {ag: team - float(own[self._index[ag]]) for ag in agents}
+        terminations = {ag: False for ag in agents}
+        truncations = {ag: done for ag in agents}
+        infos = {ag: dict(info) for ag in agents}
+        if done:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The centralised observation (as the single env's), for centralised critics."""
+        if self._batch.state is None:
+            raise RuntimeError("call reset() first")
+        return tr.central_observation(self.config, self._batch.state, self._batch.last, self.privileged)[0]
+
+    def swarm_view(self) -> SwarmView:
+        if self._batch.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self._batch.state)
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from .render import SwarmRenderer
+
+        if self._renderer is None:
+            self._renderer = SwarmRenderer(self.config, human=self.render_mode == "human")
+        frame = self._renderer.draw(self._history, self._batch.last)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def _record(self) -> None:
+        if self.render_mode is None:
+            return
+        s = self._batch.state
+        self._history.append(tr.snapshot(s))
+
+
+def parallel_env(**kwargs: Any) -> TdoaSwarmParallelEnv:
+    """The PettingZoo ParallelEnv (see :class:`TdoaSwarmParallelEnv` for the arguments)."""
+    return TdoaSwarmParallelEnv(**kwargs)
+
+
+def env(**kwargs: Any):
+    """The PettingZoo AEC env, derived from the ParallelEnv with ``parallel_to_aec``."""
+    return parallel_to_aec(TdoaSwarmParallelEnv(**kwargs))
+
+
+def raw_env(**kwargs: Any):
+    return env(**kwargs)

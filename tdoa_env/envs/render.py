@@ -1,0 +1,126 @@
+"""Matplotlib rendering of the swarm (imported only when rendering) and an episode-to-GIF helper.
+
+Left: top view (km) with every UAV's track, the localisation set highlighted (reference
+ringed), the true emitter path, the fixes and the tracker estimate. Right: altitude (km) of each
+UAV against its horizontal distance to the emitter estimate. The title gives the step, GDOP and
+the fix error.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core import ScenarioConfig, StepOutput
+
+
+class SwarmRenderer:
+    """Draws frames of one episode. ``human=True`` opens a window (interactive backend)."""
+
+    def __init__(
+        self, cfg: ScenarioConfig, human: bool = False, size: tuple[float, float] = (10.0, 4.5), dpi: int = 80
+    ) -> None:
+        from matplotlib.figure import Figure
+
+        self.cfg = cfg
+        self.human = human
+        self._plt: Any = None
+        if human:
+            import matplotlib.pyplot as plt
+
+            plt.ion()
+            self.fig = plt.figure(figsize=size, dpi=dpi)
+            self._plt = plt
+        else:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+            self.fig = Figure(figsize=size, dpi=dpi)
+            FigureCanvasAgg(self.fig)
+            self._plt = None
+        self.ax_top, self.ax_alt = self.fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.4, 1.0]})
+
+    def draw(self, history: Sequence[dict[str, Any]], last: StepOutput | None, index: int = 0) -> np.ndarray:
+        """Draw the episode so far and return the frame as an (H, W, 3) uint8 array."""
+        ax, az = self.ax_top, self.ax_alt
+        ax.clear()
+        az.clear()
+        if history:
+            cur = history[-1]
+            path = np.array([h["uav_pos"] for h in history]) / 1e3  # (T, M, 3)
+            for i in range(path.shape[1]):
+                ax.plot(path[:, i, 0], path[:, i, 1], color="0.75", lw=0.7)
+            em = np.array([h["emitter"] for h in history]) / 1e3
+            ax.plot(em[:, 0], em[:, 1], color="k", lw=1.0, label="emitter (truth)")
+            fixes = np.array([h["fix"] for h in history]) / 1e3
+            ok = np.isfinite(fixes).all(-1)
+            ax.scatter(fixes[ok, 0], fixes[ok, 1], s=6, color="tab:orange", label="fixes")
+            trk = np.array([h["track"] for h in history]) / 1e3
+            ax.plot(trk[:, 0], trk[:, 1], color="tab:green", lw=1.2, label="track")
+            p = cur["uav_pos"] / 1e3
+            sel = cur["selected"]
+            ax.scatter(p[:, 0], p[:, 1], s=14, color="tab:blue", label="UAVs")
+            ax.scatter(p[sel, 0], p[sel, 1], s=40, color="tab:red", label="localisation set")
+            ax.scatter(p[sel[:1], 0], p[sel[:1], 1], s=120, facecolors="none", edgecolors="tab:red")
+            ax.scatter(*cur["emitter"][:2] / 1e3, marker="*", s=150, color="k")
+            ax.set_xlabel("x (km)")
+            ax.set_ylabel("y (km)")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.legend(loc="upper left", fontsize=7)
+            horiz = np.hypot(*(cur["uav_pos"][:, :2] - cur["track"][:2]).T) / 1e3
+            az.scatter(horiz, p[:, 2], s=14, color="tab:blue")
+            az.scatter(horiz[sel], p[sel, 2], s=40, color="tab:red")
+            az.axhline(self.cfg.z_min / 1e3, color="0.6", ls=":")
+            az.axhline(self.cfg.z_max / 1e3, color="0.6", ls=":")
+            az.set_xlabel("distance to estimate (km)")
+            az.set_ylabel("altitude (km)")
+            g = float(last.gdop[index]) if last is not None else float("nan")
+            e = float(last.fix_error[index]) if last is not None else float("nan")
+            self.fig.suptitle(f"step {cur['step']}   GDOP {g / 1e3:.2f} km   fix error {e / 1e3:.2f} km")
+        self.fig.tight_layout()
+        self.fig.canvas.draw()
+        frame = np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()  # type: ignore[attr-defined]
+        if self.human and self._plt is not None:
+            self._plt.pause(0.001)
+        return frame
+
+    def close(self) -> None:
+        if self._plt is not None:
+            self._plt.close(self.fig)
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -> Path:
+    """Write (H, W, 3) uint8 frames to an animated GIF (Pillow, a matplotlib dependency)."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    path = Path(path)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path
+
+
+def record_episode_gif(
+    env: Any,
+    policy: Callable[[np.ndarray, dict[str, Any]], np.ndarray],
+    path: str | Path,
+    seed: int | None = None,
+    max_steps: int | None = None,
+    fps: float = 4.0,
+) -> Path:
+    """Run one episode of an ``rgb_array`` env with ``policy(obs, info) -> action`` and write a GIF."""
+    if getattr(env, "render_mode", None) != "rgb_array":
+        raise ValueError("record_episode_gif needs an env made with render_mode='rgb_array'")
+    obs, info = env.reset(seed=seed)
+    frames = [env.render()]
+    steps = 0
+    while max_steps is None or steps < max_steps:
+        obs, _, terminated, truncated, info = env.step(policy(obs, info))
+        frames.append(env.render())
+        steps += 1
+        if terminated or truncated:
+            break
+    return save_gif(frames, path, fps)

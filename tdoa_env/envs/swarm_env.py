@@ -1,0 +1,180 @@
+"""The centralised Gymnasium environment: one controller flies the whole swarm."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..core import ScenarioConfig, SwarmView, check_action, view_of
+from . import _translate as tr
+
+
+class TdoaSwarmEnv(gym.Env):
+    """A swarm of M UAVs with TDOA receivers localising a moving ground emitter.
+
+    Every step (``dt`` = 60 s in the paper) the UAVs change speed, heading and climb rate within
+    their limits, a localisation set of ``n_select`` UAVs measures range differences of the
+    emitter's signal, the fusion centre computes a fix (closed form or Chan-Ho, the tracker's
+    prediction choosing between ambiguous roots) and a constant-velocity Kalman tracker takes it
+    with its CRLB covariance. The accuracy of a fix is set by the geometry: GDOP.
+
+    ## Action space
+
+    ``Box(-1, 1, (M, 3), float32)``: per UAV (speed change, heading change, climb-rate change) as
+    fractions of ``dv_max``, ``dtheta_max`` and ``dvz_max``; every action in the box is feasible.
+    With ``selection="action"`` the shape is ``(M, 4)`` and column 3 is a score: the
+    ``n_select`` UAVs with the highest scores form the set (ties to the lower index). Values
+    outside [-1, 1] are clipped; a wrong shape or NaN/inf raises ``ValueError``. A flat array of
+    the right size is accepted.
+
+    ## Observation space
+
+    ``Box(-10, 10, (8 M + 11,), float32)``, all normalised, nothing the swarm cannot know:
+
+    | index | content |
+    |---|---|
+    | 8 i + 0, 1 | UAV i position minus the emitter estimate (x, y) / ``length_scale`` |
+    | 8 i + 2 | UAV i altitude mapped to [-1, 1] over [z_min, z_max] |
+    | 8 i + 3 | UAV i speed / v_max |
+    | 8 i + 4, 5 | cos, sin of UAV i heading |
+    | 8 i + 6 | UAV i climb rate / vz_max |
+    | 8 i + 7 | 1 if UAV i is in the current localisation set |
+    | 8 M + 0..2 | emitter estimate: (x - start-box centre, y - centre, z) / length_scale |
+    | 8 M + 3..5 | estimated emitter velocity / max(emitter_speed, v_max) |
+    | 8 M + 6..8 | log10(track position std per axis / sigma_eff) / 4 |
+    | 8 M + 9 | mission time fraction |
+    | 8 M + 10 | log10(GDOP of the set at the estimate / sigma_eff) / 4 |
+    | 8 M + 11..13 | only with ``privileged=True``: (true emitter - estimate) / (100 sigma_eff) |
+
+    ## Rewards
+
+    ``-log10(GDOP / sigma_eff)`` of the set at the true emitter (minus decades of unitless GDOP:
+    -1.85 at the paper's start, -0.18 at the free-placement optimum, -6 for a degenerate set),
+    minus for every UAV ``penalty_separation`` if another UAV is closer than ``min_separation``,
+    ``penalty_comm`` if its nearest neighbour is beyond ``comm_range`` and ``penalty_no_fly``
+    inside a no-fly cylinder. Its discounted sum is the scale-free (log) form of the paper's
+    objective sum_k gamma^k GDOP(t + k) (eq 32).
+
+    ## Starting state
+
+    UAVs uniform in ``start_area`` at ``start_altitude`` (pairs at least
+    ``min_start_separation`` apart), at rest with random headings; the emitter at its first
+    waypoint. An acquisition fix by all M UAVs starts the tracker; the first set is the best one
+    at that estimate.
+
+    ## Episode end
+
+    Never terminates. Truncates when the mission ends (``n_steps = duration / dt``: 100 for the
+    paper); ``gymnasium.make`` also adds a ``TimeLimit`` of ``max_episode_steps = 100``
+    (pass ``max_episode_steps=cfg.n_steps`` for a scenario of another length).
+
+    ## Info
+
+    ``gdop`` (m: sqrt trace CRLB of the set at the truth, the predicted RMS fix error),
+    ``gdop_estimate`` (m, at the estimate), ``selected`` (set indices, reference first), ``fix``
+    (m, +inf when no fix), ``fix_error_m``, ``track_error_m``, ``track`` (6,), ``fix_accepted``,
+    ``violations`` (counts: separation, comm, no_fly), ``step``, ``emitter_true`` (for scoring
+    only; never in the observation unless ``privileged``).
+
+    ## Arguments
+
+    - ``config``: a :class:`~tdoa_env.core.config.ScenarioConfig` (default: the paper scenario).
+    - ``selection``: ``"best"`` (exhaustive best set at the estimate every step, default),
+      ``"action"`` (scored by the action) or ``"fixed"`` (the first set, all mission).
+    - ``privileged``: append the estimate's true error to the observation (for studies only).
+    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
+
+    Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
+    key raises ``ValueError``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        config: ScenarioConfig | None = None,
+        selection: str = "best",
+        privileged: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        self.config = tr.check_config(config)
+        self.selection = tr.check_selection(selection)
+        self.privileged = bool(privileged)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        m = self.config.n_uavs
+        self._action_shape = (m, tr.action_width(self.selection))
+        self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
+        dim = tr.central_obs_dim(self.config, self.privileged)
+        self.observation_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
+        self._renderer: Any = None
+        self._history: list[dict[str, np.ndarray]] = []
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._batch.rngs[0] = self.np_random
+        out = self._batch.reset(np.array([0]), options)
+        self._history = []
+        self._record()
+        state = self._batch.state
+        assert state is not None
+        obs = tr.central_observation(self.config, state, out, self.privileged)[0]
+        if self.render_mode == "human":
+            self.render()
+        return obs, tr.info_at(state, out, 0)
+
+    def step(self, action):
+        if self._batch.state is None:
+            raise RuntimeError("call reset() before step()")
+        a = check_action(action, self._action_shape)
+        motion, scores = tr.split_action(a[None], self.selection)
+        out = self._batch.step(np.array([0]), motion, scores)
+        state = self._batch.state
+        self._record()
+        obs = tr.central_observation(self.config, state, out, self.privileged)[0]
+        reward = float(tr.team_reward(self.config, out)[0])
+        truncated = bool(state.step[0] >= self.config.n_steps)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, False, truncated, tr.info_at(state, out, 0)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        from .render import SwarmRenderer
+
+        if self._renderer is None:
+            self._renderer = SwarmRenderer(self.config, human=self.render_mode == "human")
+        frame = self._renderer.draw(self._history, self._batch.last)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ for planners
+    def swarm_view(self) -> SwarmView:
+        """What the swarm knows now (batch of 1): the input of planners and heuristics."""
+        if self._batch.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self._batch.state)
+
+    @property
+    def subset_table(self):
+        """The precomputed table of all localisation sets (shared with planners)."""
+        return self._batch.table
+
+    def _record(self) -> None:
+        if self.render_mode is None:
+            return
+        s = self._batch.state
+        assert s is not None
+        self._history.append(tr.snapshot(s))

@@ -1,0 +1,170 @@
+"""A native batched Gymnasium VectorEnv: N episodes in one numpy simulation."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..core import ScenarioConfig, SwarmView, check_action, view_of
+from . import _translate as tr
+
+
+class TdoaSwarmVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~tdoa_env.envs.swarm_env.TdoaSwarmEnv` simulated as one batch.
+
+    Spaces, rewards and infos are those of the single env, batched (infos as a dict of arrays
+    with ``_key`` masks, the Gymnasium vector convention). Autoreset is ``NEXT_STEP``: the step
+    after an episode ends resets that copy, ignores its action and returns reward 0.
+
+    Seeding: ``reset(seed=s)`` seeds copy i with ``s + i`` (a list seeds each copy), the same
+    generators ``SyncVectorEnv`` gives N single envs, so the trajectories are step for step those
+    of N single envs (``tests/test_envs.py`` checks it). Autoresets continue each copy's generator.
+
+    ## Arguments
+
+    - ``num_envs``: N >= 1.
+    - ``config``, ``selection``, ``privileged``: as for the single env.
+    - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
+      default ``config.n_steps``). Copies also truncate when the mission ends.
+    - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: ScenarioConfig | None = None,
+        selection: str = "best",
+        privileged: bool = False,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        self.config = tr.check_config(config)
+        self.selection = tr.check_selection(selection)
+        self.privileged = bool(privileged)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
+        if self.max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        m = self.config.n_uavs
+        self._action_shape = (m, tr.action_width(self.selection))
+        self.single_action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
+        dim = tr.central_obs_dim(self.config, self.privileged)
+        self.single_observation_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._batch = tr.EpisodeBatch(self.config, self.num_envs, self.selection)
+        self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._renderer: Any = None
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None or self._batch.state is None:
+                self._batch.seed(i, s)
+        everyone = np.arange(self.num_envs)
+        out = self._batch.reset(everyone, options)
+        self._elapsed[:] = 0
+        self._autoreset[:] = False
+        state = self._batch.state
+        return tr.central_observation(self.config, state, out, self.privileged), self._infos(everyone)
+
+    def step(self, actions):
+        if self._batch.state is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        expect = (self.num_envs,) + self._action_shape
+        if a.shape != expect:
+            if a.shape == (self.num_envs, int(np.prod(self._action_shape))):
+                a = a.reshape(expect)
+            else:
+                raise ValueError(f"actions must have shape {expect}, got {a.shape}")
+        rewards = np.zeros(self.num_envs)
+        stepping = np.flatnonzero(~self._autoreset)
+        resetting = np.flatnonzero(self._autoreset)
+        if len(stepping):
+            act = check_action(a[stepping], (len(stepping),) + self._action_shape, name="actions")
+            motion, scores = tr.split_action(act, self.selection)
+            out = self._batch.step(stepping, motion, scores)
+            rewards[stepping] = tr.team_reward(self.config, out)
+            self._elapsed[stepping] += 1
+        if len(resetting):
+            self._batch.reset(resetting)
+            self._elapsed[resetting] = 0
+        state = self._batch.state
+        last = self._batch.last
+        assert state is not None and last is not None
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = (self._elapsed >= self.max_episode_steps) | (state.step >= self.config.n_steps)
+        truncated[resetting] = False
+        self._autoreset = terminated | truncated
+        obs = tr.central_observation(self.config, state, last, self.privileged)
+        return obs, rewards, terminated, truncated, self._infos(np.arange(self.num_envs))
+
+    def _infos(self, indices: np.ndarray) -> dict[str, Any]:
+        state, out = self._batch.state, self._batch.last
+        assert state is not None and out is not None
+        v = out.violations
+        info: dict[str, Any] = {
+            "gdop": out.gdop.copy(),
+            "gdop_estimate": out.gdop_estimate.copy(),
+            "selected": out.selected.copy(),
+            "fix": state.fix.copy(),
+            "fix_error_m": out.fix_error.copy(),
+            "track_error_m": out.track_error.copy(),
+            "track": state.track_mean.copy(),
+            "fix_accepted": out.fix_accepted.copy(),
+            "violations": {k: v[k].sum(-1) for k in v},
+            "step": state.step.copy(),
+            "emitter_true": state.emitter_pos.copy(),
+        }
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[indices] = True
+        for key in list(info):
+            info["_" + key] = mask.copy()
+        info["violations"].update({"_" + k: mask.copy() for k in v})
+        return info
+
+    def swarm_view(self) -> SwarmView:
+        """What the swarm knows in every copy (batch of N)."""
+        if self._batch.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self._batch.state)
+
+    @property
+    def subset_table(self):
+        return self._batch.table
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import SwarmRenderer
+
+        if self._renderer is None:
+            self._renderer = SwarmRenderer(self.config, human=False)
+        s = self._batch.state
+        assert s is not None
+        return self._renderer.draw([tr.snapshot(s)], self._batch.last, index=0)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
