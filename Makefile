@@ -23,7 +23,7 @@ $(VENV)/.bench-installed: $(STAMP)
 	touch $@
 
 demo: $(STAMP)
-	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper
+	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper --workers 2
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

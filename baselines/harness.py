@@ -1,0 +1,348 @@
+"""One evaluation harness for every policy: the same seeded episodes, the same metrics.
+
+Every method runs episode r of a comparison with env seed ``seed + r`` (so every method flies
+from the same start, against the same noise draws as far as their decisions allow) and a policy
+generator seeded from ``(seed + r, 1)``. Runs go to worker processes; results are one JSON
+schema for the planner, the baselines and trained agents alike.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv, waypoint_position
+
+from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
+from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, reachable_lower_bound
+
+__all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "compare", "summarise", "write_outputs"]
+
+LOWER_BOUND = "lower-bound"
+
+
+def _screening() -> ScreeningPlanner:
+    return ScreeningPlanner("default")
+
+
+def _screening_paper() -> ScreeningPlanner:
+    return ScreeningPlanner("paper", name="screening-paper")
+
+
+def _fixed_optimised() -> ScreeningPlanner:
+    return ScreeningPlanner(config=replace(PRESETS["default"], reselect=False))
+
+
+def _classic() -> ScreeningPlanner:
+    return ScreeningPlanner(config=replace(PRESETS["default"], optimizer="pso"))
+
+
+METHODS: dict[str, Callable[[], Any] | None] = {
+    "screening": _screening,
+    "fixed": lambda: HoldPolicy("fixed"),
+    "fixed-optimised": _fixed_optimised,
+    "reselect": lambda: HoldPolicy("best"),
+    "classic-pso": _classic,
+    "greedy-gradient": GreedyGradientPlanner,
+    "random": RandomPolicy,
+    LOWER_BOUND: None,
+    "altitude-spread": AltitudeSpreadHeuristic,
+    "screening-paper": _screening_paper,
+}
+"""Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
+loads a trained stable-baselines3 model (``agents``)."""
+
+DEFAULT_METHODS = ("screening", "fixed", "fixed-optimised", "reselect", "classic-pso", "greedy-gradient", "random",
+                   LOWER_BOUND)
+
+
+def make_policy(method: str) -> Any:
+    """A fresh policy for a method name (see :data:`METHODS`)."""
+    if method.startswith("model:"):
+        from agents.policy import load_model_policy  # torch is an optional extra
+
+        return load_model_policy(method[len("model:"):])
+    if method not in METHODS or METHODS[method] is None:
+        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)} or model:PATH")
+    return METHODS[method]()  # type: ignore[misc]
+
+
+def check_methods(methods: Sequence[str]) -> None:
+    for m in methods:
+        if m.startswith("model:"):
+            path = Path(m[len("model:"):])
+            if not path.is_file():
+                raise ValueError(f"model file not found: {path}")
+        elif m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
+
+
+def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
+    """Fly one episode of ``method`` with env seed ``seed``.
+
+    Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
+    ``gdop`` (m), ``decision_s``; with ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
+    (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
+    """
+    policy = make_policy(method)
+    env = TdoaSwarmEnv(cfg, selection=policy.selection)
+    obs, info = env.reset(seed=seed)
+    policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
+    n = cfg.n_steps
+    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s")}
+    pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
+    for t in range(n):
+        t0 = time.perf_counter()
+        if hasattr(policy, "observe"):
+            policy.observe(obs)
+        action = policy.act(env.swarm_view())[0]
+        out["decision_s"][t] = time.perf_counter() - t0
+        obs, _, _, _, info = env.step(action)
+        err = info["fix_error_m"]
+        out["error"][t] = err if math.isfinite(err) else np.nan
+        out["track_error"][t] = info["track_error_m"]
+        out["gdop"][t] = info["gdop"]
+        if record:
+            pos.append(env.swarm_view().uav_pos[0])
+            emitter.append(info["emitter_true"])
+            selected.append(info["selected"])
+    if record:
+        out.update(uav_pos=np.array(pos), emitter=np.array(emitter), selected=np.array(selected))
+    return out
+
+
+def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
+    """The per-step reachable-set bound for the start of episode ``seed`` (GDOP only, m)."""
+    env = TdoaSwarmEnv(cfg)
+    env.reset(seed=seed)
+    start = env.swarm_view().uav_pos[0]
+    rng = np.random.default_rng([seed, 2])
+    n = cfg.n_steps
+    gd = np.empty(n)
+    for t in range(n):
+        if cfg.emitter_motion == "waypoints":
+            e = waypoint_position(cfg.emitter_waypoints, cfg.emitter_speed, (t + 1) * cfg.dt)
+        else:  # static (random emitters are bounded at their start: documented limitation)
+            e = np.asarray(cfg.emitter_waypoints[0], dtype=float)
+        gd[t] = reachable_lower_bound(cfg, start, e, t + 1, rng)
+    nan = np.full(n, np.nan)
+    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan}
+
+
+def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
+    method, cfg, seed, record = args
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover
+        pass
+    if method == LOWER_BOUND:
+        return method, seed, lower_bound_episode(cfg, seed)
+    return method, seed, run_episode(method, cfg, seed, record)
+
+
+def compare(
+    methods: Sequence[str],
+    cfg: ScenarioConfig,
+    runs: int,
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`)."""
+    if runs < 1:
+        raise ValueError(f"runs must be >= 1, got {runs}")
+    check_methods(methods)
+    tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
+    episodes: dict[str, dict[int, dict[str, Any]]] = {m: {} for m in methods}
+    bar = _progress(len(tasks), progress)
+    if workers <= 1:
+        for t in tasks:
+            m, s, ep = _task(t)
+            episodes[m][s] = ep
+            bar(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for m, s, ep in pool.map(_task, tasks, chunksize=1):
+                episodes[m][s] = ep
+                bar(1)
+    bar(0, close=True)
+    return summarise(episodes, cfg, seed, runs)
+
+
+def _progress(total: int, enabled: bool) -> Callable[..., None]:
+    if not enabled:
+        return lambda n, close=False: None
+    try:
+        from tqdm import tqdm
+
+        t = tqdm(total=total, desc="episodes", file=sys.stderr)
+
+        def update(n: int, close: bool = False) -> None:
+            t.update(n)
+            if close:
+                t.close()
+
+        return update
+    except ImportError:  # pragma: no cover
+        done = [0]
+
+        def update(n: int, close: bool = False) -> None:
+            done[0] += n
+            if n:
+                print(f"episodes {done[0]}/{total}", file=sys.stderr)
+
+        return update
+
+
+def _mean(x: np.ndarray) -> float | None:
+    x = np.asarray(x, dtype=float)
+    return float(np.nanmean(x)) if np.isfinite(x).any() else None
+
+
+def summarise(
+    episodes: dict[str, dict[int, dict[str, Any]]], cfg: ScenarioConfig, seed: int, runs: int
+) -> dict[str, Any]:
+    """The results schema: per method ``mean_error_m`` (mean fix error over all steps and runs,
+    steps without a fix excluded and counted in ``missing_fixes``), ``median_error_m``,
+    ``mean_track_error_m``, ``mean_gdop_m``, ``median_decision_s``, ``mean_decision_s``,
+    ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m`` (means over runs),
+    ``run_mean_error_m`` (one per run); the lower bound has GDOP only."""
+    out: dict[str, Any] = {"scenario": cfg.to_dict(), "seed": seed, "runs": runs, "steps": cfg.n_steps,
+                           "dt_s": cfg.dt, "methods": {}}
+    trajectories: dict[str, Any] = {}
+    for m, eps in episodes.items():
+        order = sorted(eps)
+        err = np.array([eps[s]["error"] for s in order])
+        trk = np.array([eps[s]["track_error"] for s in order])
+        gd = np.array([eps[s]["gdop"] for s in order])
+        dec = np.array([eps[s]["decision_s"] for s in order])
+        with np.errstate(all="ignore"):
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                entry = {
+                    "mean_error_m": _mean(err),
+                    "median_error_m": float(np.nanmedian(err)) if np.isfinite(err).any() else None,
+                    "mean_track_error_m": _mean(trk),
+                    "mean_gdop_m": _mean(gd),
+                    "median_decision_s": float(np.nanmedian(dec)) if np.isfinite(dec).any() else None,
+                    "mean_decision_s": _mean(dec),
+                    "missing_fixes": int(np.isnan(err).sum()) if m != LOWER_BOUND else None,
+                    "per_step_error_m": _listing(np.nanmean(err, 0)),
+                    "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
+                    "per_step_gdop_m": _listing(np.nanmean(gd, 0)),
+                    "run_mean_error_m": _listing(np.nanmean(err, 1)),
+                }
+        out["methods"][m] = entry
+        first = eps[order[0]]
+        if "uav_pos" in first:
+            trajectories[m] = {k: first[k] for k in ("uav_pos", "emitter", "selected")}
+    out["_trajectories"] = trajectories
+    return out
+
+
+def _listing(x: np.ndarray) -> list[float | None]:
+    return [float(v) if np.isfinite(v) else None for v in np.asarray(x, dtype=float)]
+
+
+# ---------------------------------------------------------------------------- outputs
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per method: errors in km, decision time, ratios to fixed selection and the bound."""
+    methods = results["methods"]
+    fixed = methods.get("fixed", {}).get("mean_error_m")
+    bound = methods.get(LOWER_BOUND, {}).get("mean_gdop_m")
+    rows = []
+    for name, e in methods.items():
+        def km(v: float | None) -> float | None:
+            return None if v is None else v / 1e3
+
+        rows.append({
+            "method": name,
+            "mean_error_km": km(e["mean_error_m"]),
+            "median_error_km": km(e["median_error_m"]),
+            "mean_track_error_km": km(e["mean_track_error_m"]),
+            "mean_gdop_km": km(e["mean_gdop_m"]),
+            "median_decision_s": e["median_decision_s"],
+            "error_vs_fixed": (e["mean_error_m"] / fixed) if (fixed and e["mean_error_m"] is not None) else None,
+            "gdop_vs_lower_bound": (e["mean_gdop_m"] / bound) if (bound and e["mean_gdop_m"] is not None) else None,
+        })
+    return rows
+
+
+def markdown_table(results: dict[str, Any]) -> str:
+    cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_gdop_km", "median_decision_s",
+            "error_vs_fixed", "gdop_vs_lower_bound"]
+    heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)", "mean GDOP (km)",
+             "median decision (s)", "error / fixed", "GDOP / lower bound"]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    for r in table_rows(results):
+        cells = []
+        for c in cols:
+            v = r[c]
+            if v is None:
+                cells.append("n/a")
+            elif isinstance(v, str):
+                cells.append(v)
+            elif c == "median_decision_s":
+                cells.append(f"{v:.2g}")
+            else:
+                cells.append(f"{v:.3f}" if c.endswith("km") else f"{v:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
+    """results.json, results.csv, results.md and the PNG plots in ``out`` (each written to a
+    temporary file and renamed, so nothing half-written stays behind)."""
+    out.mkdir(parents=True, exist_ok=True)
+    trajectories = results.get("_trajectories", {})
+    public = {k: v for k, v in results.items() if not k.startswith("_")}
+    written = []
+    path = out / "results.json"
+    _atomic_write(path, json.dumps(public, indent=1).encode())
+    written.append(path)
+    rows = table_rows(results)
+    cols = list(rows[0]) if rows else []
+    csv = ",".join(cols) + "\n" + "".join(
+        ",".join("" if r[c] is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c])) for c in cols) + "\n"
+        for r in rows)
+    path = out / "results.csv"
+    _atomic_write(path, csv.encode())
+    written.append(path)
+    path = out / "results.md"
+    _atomic_write(path, (markdown_table(results) + "\n").encode())
+    written.append(path)
+    from . import plots
+
+    cfg = ScenarioConfig.from_dict(results["scenario"])
+    for name, fig in plots.all_figures(results, trajectories, cfg).items():
+        path = out / name
+        _atomic_write(path, plots.png_bytes(fig))
+        written.append(path)
+    return written

@@ -1,0 +1,453 @@
+"""The paper's reference planner (Sections III-IV, Fig 4) and the planners it is compared with.
+
+Decision variables. For a localisation set of ``n_select`` UAVs the planner chooses one action
+per member (speed, heading and climb changes in [-1, 1], the env's action parametrisation, so
+every particle is feasible), held over a horizon of H steps. The objective is the paper's eq 32,
+
+    F = sum_{k=1..H} gamma^k GDOP(t + k) / sigma_eff,
+
+GDOP evaluated at the tracker's CV prediction of the emitter (never the truth), plus a penalty
+of 100 per pair of UAVs closer than ``min_separation`` at any step. Non-members keep their
+motion (zero action), as in the paper.
+
+Flow (Fig 4). Every ``t0`` steps a global search ranks all C(M, k) sets; the paper optimises
+every one with the improved PSO, which is infeasible (~3e11 evaluations), so the ranking uses
+two probe actions per set (hold; and climb to spread the members' altitudes while turning to
+the estimate) and the ``k_candidates`` best sets are optimised. Between global searches the
+similarity screening of eq 36 picks the sets to optimise: for every set, the summed distance
+between its members' current positions and each kept solution's planned positions (members
+matched by the best of the n_select! permutations); the ``k_candidates`` most similar sets are
+optimised, warm-started from the solution they resemble (results inherited step to step). The
+best is executed and the kept solutions are updated.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView, sigma_toa_for, uav_step
+from tdoa_env.core.geometry import unchecked_gdop
+
+from .pso import OptimizeResult, minimize_ipso, minimize_pso
+
+__all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "PRESETS", "reachable_lower_bound"]
+
+_SEPARATION_PENALTY = 100.0
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`ScreeningPlanner` (``PRESETS`` holds the named ones).
+
+    Attributes:
+        horizon: H, steps of the objective (eq 32). gamma: discount. t0: steps between global
+        searches (paper: 10). k_candidates: K, sets optimised per decision (paper: 6).
+        optimizer: "ipso" (improved PSO, warm-started) or "pso" (classic, cold).
+        z_per_candidate: Z, particles around each warm-start candidate (N = Z x candidates).
+        particles: N for classic PSO. max_iter: P. q, tol: eq 41 stop on the objective (unitless
+        GDOP). schedule_iter: fade length of eq 40's time weights (None: P).
+        reselect: whether the set may change between decisions (False: the first global search's
+        best set is kept all mission, its trajectory still optimised).
+    """
+
+    horizon: int = 3
+    gamma: float = 0.9
+    t0: int = 10
+    k_candidates: int = 6
+    optimizer: str = "ipso"
+    z_per_candidate: int = 6
+    particles: int = 24
+    max_iter: int = 40
+    q: int = 8
+    tol: float = 1e-3
+    schedule_iter: int | None = 32
+    reselect: bool = True
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in ("ipso", "pso"):
+            raise ValueError(f"optimizer must be 'ipso' or 'pso', got {self.optimizer!r}")
+        for name in ("horizon", "t0", "k_candidates", "z_per_candidate", "particles", "max_iter", "q"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+
+
+PRESETS: dict[str, PlannerConfig] = {
+    "default": PlannerConfig(),
+    # The paper's budget: K = 6 sets, 6000 particles (Z = 1000), P = 10000, q = 200, eq 40's
+    # weights over P. Hours per decision here: offered for measurement, not for the demo.
+    "paper": PlannerConfig(z_per_candidate=1000, particles=6000, max_iter=10_000, q=200, tol=1e-9,
+                           schedule_iter=None),
+}
+
+
+@dataclass
+class _Solution:
+    """A kept solution of the candidate set S: members, their held action, planned positions."""
+
+    members: np.ndarray  # (k,) UAV indices
+    action: np.ndarray  # (k, 3)
+    planned: np.ndarray  # (k, 3) positions after one step
+    value: float
+    result: OptimizeResult | None = field(default=None, repr=False)
+
+
+def _rollout_objective(
+    cfg: ScenarioConfig,
+    pos: np.ndarray,
+    speed: np.ndarray,
+    heading: np.ndarray,
+    climb: np.ndarray,
+    actions: np.ndarray,
+    emitter_path: np.ndarray,
+    gamma: float,
+    others: np.ndarray | None = None,
+) -> np.ndarray:
+    """eq 32 for a batch of (set, action) pairs.
+
+    Args:
+        pos (N, k, 3), speed/heading/climb (N, k): the members' states; actions (N, k, 3) held
+        over the horizon; emitter_path (H, 3) predicted emitter; others (H, M', 3) non-member
+        positions over the horizon for the separation penalty (or None).
+
+    Returns:
+        (N,) objective, unitless (GDOP / sigma_eff).
+    """
+    total = np.zeros(pos.shape[0])
+    p, s, h, c = pos, speed, heading, climb
+    for step, e in enumerate(emitter_path):
+        p, s, h, c = uav_step(cfg, p, s, h, c, actions)
+        g = unchecked_gdop(p, e, sigma_toa_for(cfg, p, e), cfg.sigma_pos) / cfg.sigma_eff
+        total += gamma ** (step + 1) * np.where(np.isfinite(g), g, 1e6)
+        if cfg.min_separation > 0:
+            d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
+            k = p.shape[1]
+            close = (d[:, np.triu_indices(k, 1)[0], np.triu_indices(k, 1)[1]] < cfg.min_separation).sum(-1)
+            if others is not None and others.shape[1]:
+                do = np.sqrt(((p[:, :, None, :] - others[step][None, None]) ** 2).sum(-1))
+                close = close + (do < cfg.min_separation).sum((-1, -2))
+            total += _SEPARATION_PENALTY * close
+    return total
+
+
+def _predicted_path(view: SwarmView, cfg: ScenarioConfig, horizon: int, b: int = 0) -> np.ndarray:
+    """(H, 3) the tracker's constant-velocity prediction 1..H steps ahead."""
+    m = view.track_mean[b]
+    k = np.arange(1, horizon + 1)[:, None] * cfg.dt
+    return m[None, :3] + k * m[None, 3:]
+
+
+def _hold_path(view: SwarmView, cfg: ScenarioConfig, horizon: int, members: np.ndarray, b: int = 0) -> np.ndarray:
+    """(H, M - k, 3) positions of the non-members over the horizon under zero action."""
+    others = np.setdiff1d(np.arange(view.uav_pos.shape[1]), members)
+    p, s, h, c = (view.uav_pos[b, others], view.uav_speed[b, others], view.uav_heading[b, others],
+                  view.uav_climb[b, others])
+    out = []
+    zero = np.zeros((len(others), 3))
+    for _ in range(horizon):
+        p, s, h, c = uav_step(cfg, p, s, h, c, zero)
+        out.append(p)
+    return np.array(out)
+
+
+def _spread_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0) -> np.ndarray:
+    """(S, k, 3) actions: members climb/descend to altitudes spread over [z_min, z_max] (ranked
+    by present altitude) and turn to the emitter estimate at full speed."""
+    alt = view.uav_pos[b, members, 2]  # (S, k)
+    rank = np.argsort(np.argsort(alt, axis=1), axis=1)
+    target = np.linspace(cfg.z_min, cfg.z_max, members.shape[1])[rank]
+    d = view.track_mean[b, None, None, :2] - view.uav_pos[b, members, :2]
+    heading = np.arctan2(d[..., 1], d[..., 0])
+    a0 = (cfg.v_max - view.uav_speed[b, members]) / cfg.dv_max
+    a1 = ((heading - view.uav_heading[b, members] + np.pi) % (2 * np.pi) - np.pi) / cfg.dtheta_max
+    want = np.clip((target - alt) / cfg.dt, -cfg.vz_max, cfg.vz_max)
+    a2 = (want - view.uav_climb[b, members]) / cfg.dvz_max
+    return np.clip(np.stack([a0, a1, a2], -1), -1.0, 1.0)
+
+
+def _gradient_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0) -> np.ndarray:
+    """(S, k, 3) actions: each member moves along minus the gradient of the set's GDOP at the
+    one-step emitter prediction with respect to its own position (full speed horizontally, full
+    climb rate vertically) - the greedy-gradient step, as a starting point for the search."""
+    target = view.track_mean[b, :3] + cfg.dt * view.track_mean[b, 3:]
+    pos = view.uav_pos[b, members]  # (S, k, 3)
+    grads = _gdop_gradient(cfg, pos, target)
+    return _steer_along(cfg, view, members, pos, grads, b)
+
+
+def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: float = 50.0) -> np.ndarray:
+    """Central-difference gradient (..., k, 3) of GDOP (m) of sets ``pos`` (..., k, 3) at ``target``."""
+    k = pos.shape[-2]
+    grads = np.zeros(pos.shape)
+    for i in range(k):
+        for a in range(3):
+            plus, minus = pos.copy(), pos.copy()
+            plus[..., i, a] += h
+            minus[..., i, a] -= h
+            gp = unchecked_gdop(plus, target, sigma_toa_for(cfg, plus, target), cfg.sigma_pos)
+            gm = unchecked_gdop(minus, target, sigma_toa_for(cfg, minus, target), cfg.sigma_pos)
+            with np.errstate(invalid="ignore"):
+                grads[..., i, a] = np.where(np.isfinite(gp) & np.isfinite(gm), (gp - gm) / (2 * h), 0.0)
+    return grads
+
+
+def _steer_along(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, pos: np.ndarray, grads: np.ndarray,
+                 b: int = 0) -> np.ndarray:
+    """Actions (..., k, 3) moving members at full speed along -grad (horizontal) and at full climb
+    rate along -grad_z; a member with a zero horizontal gradient slows to a stop."""
+    gh = -grads[..., :2]
+    moving = np.hypot(gh[..., 0], gh[..., 1]) > 0
+    heading = np.where(moving, np.arctan2(gh[..., 1], gh[..., 0]), view.uav_heading[b, members])
+    speed = np.where(moving, cfg.v_max, 0.0)
+    a0 = (speed - view.uav_speed[b, members]) / cfg.dv_max
+    a1 = ((heading - view.uav_heading[b, members] + np.pi) % (2 * np.pi) - np.pi) / cfg.dtheta_max
+    want = -np.sign(grads[..., 2]) * cfg.vz_max
+    a2 = (want - view.uav_climb[b, members]) / cfg.dvz_max
+    return np.clip(np.stack([a0, a1, a2], -1), -1.0, 1.0)
+
+
+class ScreeningPlanner:
+    """The paper's screening + improved-PSO planner as a policy.
+
+    Args:
+        preset: "default" (real time here) or "paper"; or pass ``config``.
+        config: a :class:`PlannerConfig` (overrides ``preset``).
+        name: label in results (default "screening", "classic-pso" or "fixed-optimised").
+
+    With ``config.reselect`` (default) the planner chooses the set (env ``selection="action"``);
+    without it the env's fixed set (the best at reset, the paper's "selected UAVs") is kept and
+    only its trajectory is optimised (``selection="fixed"``). It sees only
+    :class:`~tdoa_env.core.sim.SwarmView`; batches are planned episode by episode.
+    """
+
+    def __init__(self, preset: str = "default", config: PlannerConfig | None = None, name: str | None = None):
+        if config is None:
+            if preset not in PRESETS:
+                raise ValueError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
+            config = PRESETS[preset]
+        self.config = config
+        self.selection = "action" if config.reselect else "fixed"
+        self.name = name or ("fixed-optimised" if not config.reselect else
+                             "classic-pso" if config.optimizer == "pso" else "screening")
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.table = table
+        self.rng = rng
+        self._kept: list[list[_Solution]] = []
+        self._perms = np.array(list(itertools.permutations(range(cfg.n_select))))
+        self._identity = np.arange(cfg.n_select)
+        self.last_info: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ decisions
+    def act(self, view: SwarmView) -> np.ndarray:
+        b_n, m = view.uav_speed.shape
+        if len(self._kept) < b_n:
+            self._kept += [[] for _ in range(b_n - len(self._kept))]
+        width = 4 if self.config.reselect else 3
+        out = np.zeros((b_n, m, width))
+        if width == 4:
+            out[..., 3] = -1.0
+        for b in range(b_n):
+            sol = self._decide(view, b)
+            out[b, sol.members, :3] = sol.action
+            if width == 4:
+                out[b, sol.members, 3] = 1.0
+        return out
+
+    def _inherited(self, kept: list[_Solution], members: np.ndarray) -> tuple | None:
+        for sol in kept:
+            if np.array_equal(sol.members, members):
+                return (sol, self._identity)
+        return None
+
+    def _decide(self, view: SwarmView, b: int) -> _Solution:
+        c = self.config
+        kept = self._kept[b]
+        if not c.reselect:
+            members = np.array(view.fixed_set[b])
+            combos, warm = members[None], [self._inherited(kept, members)]
+        elif not kept or int(view.step[b]) % c.t0 == 0:
+            combos = self._global_rank(view, b)
+            warm = [self._inherited(kept, mem) for mem in combos]
+        else:
+            combos, warm = self._screen(view, b, kept)
+        solutions = [self._optimise(view, b, members, w) for members, w in zip(combos, warm, strict=True)]
+        solutions.sort(key=lambda s: s.value)
+        self._kept[b] = solutions[: c.k_candidates]
+        self.last_info = {"value": solutions[0].value, "candidates": len(solutions)}
+        return solutions[0]
+
+    def _global_rank(self, view: SwarmView, b: int) -> np.ndarray:
+        """The k_candidates best sets of all C(M, k) by the objective of two probe actions."""
+        cfg, c = self.cfg, self.config
+        idx = self.table.indices  # (C, k)
+        path = _predicted_path(view, cfg, c.horizon, b)
+        probes = [np.zeros(idx.shape + (3,)), _spread_probe(cfg, view, idx, b), _gradient_probe(cfg, view, idx, b)]
+        pos, sp, hd, cl = (view.uav_pos[b, idx], view.uav_speed[b, idx], view.uav_heading[b, idx],
+                           view.uav_climb[b, idx])
+        vals = np.min([_rollout_objective(cfg, pos, sp, hd, cl, a, path, c.gamma) for a in probes], axis=0)
+        n = min(c.k_candidates, len(idx))
+        top = np.argpartition(vals, n - 1)[:n]
+        return idx[top[np.argsort(vals[top])]]
+
+    def _screen(self, view: SwarmView, b: int, kept: list[_Solution]) -> tuple[np.ndarray, list[tuple]]:
+        """eq 36: the sets whose members sit closest to a kept solution's planned positions."""
+        c = self.config
+        idx = self.table.indices
+        cur = view.uav_pos[b, idx]  # (C, k, 3)
+        planned = np.stack([s.planned for s in kept])  # (J, k, 3)
+        d = np.sqrt(((cur[:, None, :, None, :] - planned[None, :, None, :, :]) ** 2).sum(-1))  # (C, J, k, k)
+        k = idx.shape[1]
+        # best matching of members: sum_i d[i, perm[i]] minimised over permutations
+        r = d[:, :, np.arange(k)[None, :], self._perms].sum(-1)  # (C, J, P)
+        best_perm = r.argmin(-1)
+        rij = np.take_along_axis(r, best_perm[..., None], -1)[..., 0]  # (C, J)
+        j_best = rij.argmin(1)
+        score = rij[np.arange(len(idx)), j_best]
+        n = min(c.k_candidates, len(idx))
+        top = np.argpartition(score, n - 1)[:n]
+        top = top[np.argsort(score[top])]
+        warm = [(kept[j_best[i]], self._perms[best_perm[i, j_best[i]]]) for i in top]
+        return idx[top], warm
+
+    def _optimise(self, view: SwarmView, b: int, members: np.ndarray, warm: tuple | None) -> _Solution:
+        cfg, c = self.cfg, self.config
+        k = len(members)
+        path = _predicted_path(view, cfg, c.horizon, b)
+        others = _hold_path(view, cfg, c.horizon, members, b)
+        pos, sp, hd, cl = (view.uav_pos[b, members], view.uav_speed[b, members], view.uav_heading[b, members],
+                           view.uav_climb[b, members])
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            n = x.shape[0]
+            return _rollout_objective(cfg, np.broadcast_to(pos, (n, k, 3)), np.broadcast_to(sp, (n, k)),
+                                      np.broadcast_to(hd, (n, k)), np.broadcast_to(cl, (n, k)),
+                                      x.reshape(n, k, 3), path, c.gamma, others)
+
+        probes = [np.zeros((k, 3)), _spread_probe(cfg, view, members[None], b)[0],
+                  _gradient_probe(cfg, view, members[None], b)[0]]
+        cands = [p.reshape(-1) for p in probes]
+        if warm is not None:
+            sol, perm = warm
+            # member i of this set matched member perm[i] of the kept solution
+            cands.insert(0, sol.action[perm].reshape(-1))
+            if sol.result is not None and np.array_equal(sol.members, members):
+                cands = [x for x in sol.result.best_candidates(2, min_distance=1e-3)] + cands
+        bounds = np.tile([-1.0, 1.0], (3 * k, 1))
+        if c.optimizer == "ipso":
+            res = minimize_ipso(fun, bounds, candidates=np.array(cands), z_per_candidate=c.z_per_candidate,
+                                max_iter=c.max_iter, q=c.q, tol=c.tol, schedule_iter=c.schedule_iter, rng=self.rng)
+        else:
+            res = minimize_pso(fun, bounds, n_particles=c.particles, max_iter=c.max_iter, rng=self.rng)
+        action = res.x.reshape(k, 3)
+        planned, *_ = uav_step(cfg, pos, sp, hd, cl, action)
+        return _Solution(members=np.array(members), action=action, planned=planned, value=res.fun, result=res)
+
+
+class GreedyGradientPlanner:
+    """Greedy baseline (not in the paper): the env picks the best set; each member steps along
+    minus the gradient of GDOP (at the tracker's one-step prediction) with respect to its own
+    position, as far as its limits allow (full speed along the horizontal part, full climb rate
+    along the vertical one). Non-members hold."""
+
+    name = "greedy-gradient"
+    selection = "best"
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+
+    def act(self, view: SwarmView) -> np.ndarray:
+        cfg = self.cfg
+        bn, m = view.uav_speed.shape
+        act = np.zeros((bn, m, 3))
+        for b in range(bn):
+            members = view.selected[b]
+            act[b, members] = _gradient_probe(cfg, view, members[None], b)[0]
+        return act
+
+
+def reachable_lower_bound(
+    cfg: ScenarioConfig,
+    start: np.ndarray,
+    emitter: np.ndarray,
+    step: int,
+    rng: np.random.Generator,
+    n_sets: int = 4,
+    iterations: int = 120,
+    particles: int = 32,
+) -> float:
+    """Best GDOP (m) found for any n_select UAVs placed anywhere inside the sets they can reach
+    ``step`` steps after starting at ``start`` (M, 3) at rest, seen from the true ``emitter``.
+
+    Reachable set of a UAV: a vertical cylinder around its start, of radius the distance it can
+    cover with speed increments of dv_max per step up to v_max, and altitudes it can reach with
+    climb-rate increments of dvz_max up to vz_max, within [z_min, z_max]. Candidate sets come from
+    :func:`~tdoa_env.core.geometry.best_subsets` over several placements inside the cylinders
+    (towards the emitter at the highest, the lowest and alternating altitudes, and at the start);
+    the ``n_sets`` best are each optimised by classic PSO over the members' positions (12
+    variables, seeded at those placements). The minimum is the bound: what the optimiser found.
+    A policy cannot beat the true optimum, which is <= this value.
+    """
+    from tdoa_env.core.geometry import unchecked_best_subsets
+
+    k = cfg.n_select
+    m = start.shape[0]
+    speeds = np.minimum(cfg.v_max, cfg.dv_max * np.arange(1, step + 1))
+    radius = float(speeds.sum() * cfg.dt)
+    climbs = np.minimum(cfg.vz_max, cfg.dvz_max * np.arange(1, step + 1))
+    dz = float(climbs.sum() * cfg.dt)
+    z_lo = np.maximum(cfg.z_min, start[:, 2] - dz)
+    z_hi = np.minimum(cfg.z_max, start[:, 2] + dz)
+    toward = np.arctan2(emitter[1] - start[:, 1], emitter[0] - start[:, 0])
+    near = start[:, :2] + radius * np.c_[np.cos(toward), np.sin(toward)]
+    alt_options = {"high": z_hi, "low": z_lo, "alt": np.where(np.arange(m) % 2 == 0, z_hi, z_lo),
+                   "alt2": np.where(np.arange(m) % 2 == 1, z_hi, z_lo)}
+    placements = [np.c_[near, z] for z in alt_options.values()] + [start.copy()]
+    table = _subset_table(cfg)
+    sig = sigma_toa_for(cfg, placements[0], emitter)
+    chosen: dict[tuple[int, ...], None] = {}
+    for place in placements:
+        idx, _ = unchecked_best_subsets(place, emitter, n_sets, sigma_toa_for(cfg, place, emitter), cfg.sigma_pos,
+                                        table)
+        for row in idx:
+            chosen.setdefault(tuple(int(i) for i in row), None)
+    del sig
+    best = math.inf
+    for cmb in list(chosen)[: 3 * n_sets]:
+        cmb = np.array(cmb)
+        s0 = start[cmb]
+        zl, zh = z_lo[cmb], z_hi[cmb]
+
+        def fun(x: np.ndarray, s0=s0, zl=zl, zh=zh) -> np.ndarray:
+            n = x.shape[0]
+            x = x.reshape(n, k, 3)  # (r in [0, 1], angle / pi in [-1, 1], altitude fraction in [0, 1])
+            r = np.sqrt(x[..., 0]) * radius
+            ang = np.pi * x[..., 1]
+            z = zl + x[..., 2] * (zh - zl)
+            pos = np.stack([s0[:, 0] + r * np.cos(ang), s0[:, 1] + r * np.sin(ang), z], -1)
+            g = unchecked_gdop(pos, emitter, sigma_toa_for(cfg, pos, emitter), cfg.sigma_pos)
+            return np.where(np.isfinite(g), g, 1e12)
+
+        bounds = np.tile([[0.0, 1.0], [-1.0, 1.0], [0.0, 1.0]], (k, 1))
+        ang0 = toward[cmb] / np.pi
+        seeds = []
+        for z in alt_options.values():
+            frac = np.where(zh > zl, (z[cmb] - zl) / np.where(zh > zl, zh - zl, 1.0), 0.0)
+            seeds.append(np.stack([np.ones(k), ang0, frac], -1).reshape(-1))
+        res = minimize_pso(fun, bounds, n_particles=particles, max_iter=iterations, rng=rng, x0=np.array(seeds))
+        best = min(best, res.fun)
+    return float(best)
+
+
+def _subset_table(cfg: ScenarioConfig) -> SubsetTable:
+    from tdoa_env.core import subset_table
+
+    return subset_table(cfg)

@@ -1,0 +1,131 @@
+"""The comparison's figures (matplotlib, Agg, imported lazily by the harness).
+
+- ``fig11_error_per_step.png``: mean fix error per step for every method (paper Fig 11), the
+  lower bound's GDOP dashed;
+- ``fig6_trajectories.png``: one run's 3-D trajectories with the chosen sets (paper Figs 6-10);
+- ``fig14_decision_time.png``: median decision time per method (paper Fig 14);
+- ``fig2_gdop_maps.png``: GDOP over the ground for the linear, Y, T and cross formations of
+  four UAVs with 40 km spacing at 5 km altitude (paper Fig 2).
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+
+from tdoa_env import ScenarioConfig, gdop
+
+
+def _figure(size: tuple[float, float]):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def png_bytes(fig: Any) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    return buf.getvalue()
+
+
+def error_per_step(results: dict[str, Any]) -> Any:
+    fig = _figure((8, 4.5))
+    ax = fig.add_subplot(1, 1, 1)
+    minutes = np.arange(1, results["steps"] + 1) * results["dt_s"] / 60
+    for name, e in results["methods"].items():
+        if name == "lower-bound":
+            y = np.array([np.nan if v is None else v for v in e["per_step_gdop_m"]], dtype=float)
+            ax.plot(minutes, y / 1e3, "k--", lw=1.2, label="lower bound (GDOP)")
+            continue
+        y = np.array([np.nan if v is None else v for v in e["per_step_error_m"]], dtype=float)
+        ax.plot(minutes, y / 1e3, lw=1.4 if name == "screening" else 1.0, label=name)
+    ax.set_yscale("log")
+    ax.set_xlabel("mission time (min)")
+    ax.set_ylabel("mean fix error (km)")
+    ax.set_title(f"Mean localisation error per step, {results['runs']} runs")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return fig
+
+
+def trajectories(traj: dict[str, Any], method: str) -> Any:
+    fig = _figure((7.5, 6))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    t = traj[method]
+    pos = t["uav_pos"] / 1e3
+    for i in range(pos.shape[1]):
+        ax.plot(pos[:, i, 0], pos[:, i, 1], pos[:, i, 2], color="0.7", lw=0.6)
+    sel = t["selected"]
+    steps = np.arange(1, len(sel) + 1)
+    chosen = pos[steps[:, None], sel]  # (T, k, 3)
+    ax.scatter(chosen[..., 0].ravel(), chosen[..., 1].ravel(), chosen[..., 2].ravel(), s=3, color="tab:red",
+               label="localisation set")
+    em = t["emitter"] / 1e3
+    ax.plot(em[:, 0], em[:, 1], em[:, 2], color="k", lw=2, label="emitter")
+    ax.set_xlabel("x (km)")
+    ax.set_ylabel("y (km)")
+    ax.set_zlabel("z (km)")
+    ax.set_title(f"{method}: trajectories and chosen sets (run 0)")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def decision_time(results: dict[str, Any]) -> Any:
+    fig = _figure((7, 4))
+    ax = fig.add_subplot(1, 1, 1)
+    names = [n for n, e in results["methods"].items() if e["median_decision_s"] is not None]
+    vals = [max(results["methods"][n]["median_decision_s"], 1e-7) for n in names]
+    ax.bar(names, vals, color="tab:blue")
+    ax.set_yscale("log")
+    ax.set_ylabel("median decision time per step (s)")
+    ax.tick_params(axis="x", rotation=30)
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    return fig
+
+
+def formations(spacing: float = 40e3, altitude: float = 5e3) -> dict[str, np.ndarray]:
+    """Four-UAV formations whose closest pair is ``spacing`` apart, at ``altitude``, (4, 3) m."""
+    s = spacing
+    a = s / np.sqrt(2)
+    ang = np.deg2rad([90, 210, 330])
+    flat = {
+        "linear": np.array([[-1.5 * s, 0], [-0.5 * s, 0], [0.5 * s, 0], [1.5 * s, 0]]),
+        "Y": np.vstack([[0, 0], s * np.c_[np.cos(ang), np.sin(ang)]]),
+        "T": np.array([[-s, 0], [0, 0], [s, 0], [0, -s]]),
+        "cross": np.array([[a, 0], [0, a], [-a, 0], [0, -a]]),
+    }
+    return {k: np.c_[v, np.full(4, altitude)] for k, v in flat.items()}
+
+
+def gdop_maps(cfg: ScenarioConfig, extent: float = 150e3, n: int = 121) -> Any:
+    fig = _figure((11, 9))
+    xs = np.linspace(-extent, extent, n)
+    gx, gy = np.meshgrid(xs, xs)
+    ground = np.stack([gx, gy, np.zeros_like(gx)], -1)
+    for i, (name, s) in enumerate(formations().items()):
+        ax = fig.add_subplot(2, 2, i + 1)
+        g = gdop(np.broadcast_to(s, ground.shape[:2] + (4, 3)), ground, cfg.sigma_toa, cfg.sigma_pos) / 1e3
+        im = ax.pcolormesh(xs / 1e3, xs / 1e3, np.log10(np.clip(g, 1e-3, 1e3)), shading="auto", cmap="viridis",
+                           vmin=-1, vmax=2)
+        ax.scatter(s[:, 0] / 1e3, s[:, 1] / 1e3, color="r", s=20)
+        ax.set_title(f"{name} formation")
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (km)")
+        ax.set_ylabel("y (km)")
+        fig.colorbar(im, ax=ax, label="log10 GDOP (km)")
+    fig.suptitle(f"GDOP on the ground, UAVs at 5 km, 40 km spacing, sigma_toa {cfg.sigma_toa:g} m")
+    return fig
+
+
+def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
+    figs = {"fig11_error_per_step.png": error_per_step(results), "fig14_decision_time.png": decision_time(results),
+            "fig2_gdop_maps.png": gdop_maps(cfg)}
+    if traj:
+        method = "screening" if "screening" in traj else next(iter(traj))
+        figs["fig6_trajectories.png"] = trajectories(traj, method)
+    return figs

@@ -1,0 +1,124 @@
+import json
+
+import numpy as np
+import pytest
+
+from baselines import harness
+from baselines.cli import main
+from baselines.planner import PRESETS, PlannerConfig, ScreeningPlanner, reachable_lower_bound
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv, waypoint_position
+
+SHORT = ScenarioConfig(duration=900.0)  # 15 steps: a global search at 0 and 10, screening between
+
+
+@pytest.mark.parametrize("method", [m for m in harness.METHODS if m not in ("lower-bound", "screening-paper")])
+def test_every_policy_runs_a_short_episode(method):
+    ep = harness.run_episode(method, ScenarioConfig(duration=300.0), seed=0, record=True)
+    assert ep["error"].shape == (5,) and np.isfinite(ep["gdop"]).all()
+    assert (ep["decision_s"] >= 0).all()
+    assert ep["uav_pos"].shape == (6, 20, 3) and ep["selected"].shape == (5, 4)
+
+
+def test_lower_bound_is_below_what_policies_reach():
+    cfg = ScenarioConfig(duration=600.0)
+    bound = harness.lower_bound_episode(cfg, seed=1)["gdop"]
+    for method in ("screening", "greedy-gradient", "random"):
+        ep = harness.run_episode(method, cfg, seed=1)
+        assert (bound <= ep["gdop"] * 1.02).all(), method
+    env = TdoaSwarmEnv(cfg)
+    env.reset(seed=1)
+    start = env.swarm_view().uav_pos[0]
+    e = waypoint_position(cfg.emitter_waypoints, cfg.emitter_speed, 600.0)
+    assert reachable_lower_bound(cfg, start, e, 10, np.random.default_rng(0)) < bound[0]
+
+
+def test_harness_gives_identical_numbers_for_identical_seeds():
+    a = harness.compare(["screening", "random", "fixed"], SHORT, runs=2, seed=3, progress=False)
+    b = harness.compare(["screening", "random", "fixed"], SHORT, runs=2, seed=3, progress=False)
+    for m in ("screening", "random", "fixed"):
+        for key in ("mean_error_m", "mean_gdop_m", "per_step_error_m", "run_mean_error_m"):
+            assert a["methods"][m][key] == b["methods"][m][key], (m, key)
+    c = harness.compare(["random"], SHORT, runs=2, seed=4, progress=False)
+    assert c["methods"]["random"]["mean_error_m"] != a["methods"]["random"]["mean_error_m"]
+
+
+def test_parallel_workers_match_serial():
+    a = harness.compare(["greedy-gradient", "reselect"], SHORT, runs=2, seed=0, workers=1, progress=False)
+    b = harness.compare(["greedy-gradient", "reselect"], SHORT, runs=2, seed=0, workers=2, progress=False)
+    for m in a["methods"]:
+        strip = {k: v for k, v in a["methods"][m].items() if "decision" not in k}
+        assert strip == {k: v for k, v in b["methods"][m].items() if "decision" not in k}
+
+
+def test_planner_beats_random_and_fixed_selection():
+    cfg = ScenarioConfig(duration=1800.0)
+    res = harness.compare(["screening", "random", "fixed"], cfg, runs=2, seed=0, workers=2, progress=False)
+    m = res["methods"]
+    assert m["screening"]["mean_gdop_m"] < 0.8 * m["random"]["mean_gdop_m"]
+    assert m["screening"]["mean_error_m"] < 0.5 * m["fixed"]["mean_error_m"]
+
+
+def test_planner_sees_no_truth_and_keeps_the_fixed_set():
+    pol = ScreeningPlanner(config=PlannerConfig(reselect=False))
+    assert pol.selection == "fixed" and pol.name == "fixed-optimised"
+    env = TdoaSwarmEnv(SHORT, selection="fixed")
+    env.reset(seed=0)
+    pol.reset(SHORT, env.subset_table, np.random.default_rng(0))
+    view = env.swarm_view()
+    assert not hasattr(view, "emitter_pos")
+    first = view.fixed_set[0].copy()
+    for _ in range(12):
+        act = pol.act(env.swarm_view())[0]
+        moving = np.flatnonzero(np.abs(act).sum(1) > 0)
+        assert set(moving) <= set(first)
+        env.step(act)
+    with pytest.raises(ValueError, match="preset"):
+        ScreeningPlanner("fastest")
+    with pytest.raises(ValueError, match="optimizer"):
+        PlannerConfig(optimizer="ga")
+    assert PRESETS["paper"].max_iter == 10_000 and PRESETS["paper"].particles == 6000
+
+
+def test_cli_compare_writes_every_output(tmp_path):
+    code = main(["compare", "--runs", "1", "--methods", "fixed,reselect,lower-bound", "--out", str(tmp_path),
+                 "--workers", "1", "--quiet", "--scenario", _short_toml(tmp_path)])
+    assert code == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    for key in ("mean_error_m", "mean_track_error_m", "mean_gdop_m", "median_decision_s", "per_step_error_m"):
+        assert key in data["methods"]["fixed"]
+    assert len(data["methods"]["fixed"]["per_step_error_m"]) == 5
+    for name in ("results.csv", "results.md", "fig11_error_per_step.png", "fig6_trajectories.png",
+                 "fig14_decision_time.png", "fig2_gdop_maps.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert not list(tmp_path.glob(".*tmp"))
+
+
+def _short_toml(tmp_path):
+    path = tmp_path / "short.toml"
+    ScenarioConfig(duration=300.0).to_toml(path)
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["compare", "--methods", "fixed,teleport"], "unknown method"),
+        (["compare", "--scenario", "nowhere.toml"], "scenario file not found"),
+        (["compare", "--runs", "0"], "runs"),
+        (["compare", "--methods", "model:/nonexistent.zip"], "model file not found"),
+    ],
+)
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "out"
+    assert main(args + ["--out", str(out), "--quiet"]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cli_malformed_toml(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("n_uavs = = 3\n")
+    out = tmp_path / "out"
+    assert main(["compare", "--scenario", str(bad), "--out", str(out), "--quiet"]) == 2
+    assert "malformed TOML" in capsys.readouterr().err
+    assert not out.exists()
