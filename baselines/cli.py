@@ -90,6 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/model")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=10_000, help="evaluation seeds start here (unseen in training)")
+    p.add_argument("--with", dest="with_methods", default=None,
+                   help="also run these methods (comma-separated) on the same episodes")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_evaluate)
     return parser

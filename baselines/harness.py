@@ -104,8 +104,8 @@ def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = Fals
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
-        if hasattr(policy, "observe"):
-            policy.observe(obs)
+        if hasattr(policy, "observe_env"):  # trained models: the observation they were trained on
+            policy.observe_env(env)
         action = policy.act(env.swarm_view())[0]
         out["decision_s"][t] = time.perf_counter() - t0
         obs, _, _, _, info = env.step(action)

@@ -271,6 +271,7 @@ class ScreeningPlanner:
     def _decide(self, view: SwarmView, b: int) -> _Solution:
         c = self.config
         kept = self._kept[b]
+        warm: list[tuple | None]
         if not c.reselect:
             members = np.array(view.fixed_set[b])
             combos, warm = members[None], [self._inherited(kept, members)]
@@ -278,7 +279,8 @@ class ScreeningPlanner:
             combos = self._global_rank(view, b)
             warm = [self._inherited(kept, mem) for mem in combos]
         else:
-            combos, warm = self._screen(view, b, kept)
+            combos, screened = self._screen(view, b, kept)
+            warm = list(screened)
         solutions = [self._optimise(view, b, members, w) for members, w in zip(combos, warm, strict=True)]
         solutions.sort(key=lambda s: s.value)
         self._kept[b] = solutions[: c.k_candidates]
@@ -421,8 +423,8 @@ def reachable_lower_bound(
             chosen.setdefault(tuple(int(i) for i in row), None)
     del sig
     best = math.inf
-    for cmb in list(chosen)[: 3 * n_sets]:
-        cmb = np.array(cmb)
+    for members in list(chosen)[: 3 * n_sets]:
+        cmb = np.array(members)
         s0 = start[cmb]
         zl, zh = z_lo[cmb], z_hi[cmb]
 

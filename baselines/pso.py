@@ -262,7 +262,7 @@ def minimize_pso(
     n = _check_positive_int("n_particles", n_particles)
     p_max = _check_positive_int("max_iter", max_iter)
     _check_coefficients(w=w, c1=c1, c2=c2)
-    q = _check_stop(q, tol)
+    q_stop = _check_stop(q, tol)
     gen = _rng(rng)
     if isinstance(x0, OptimizeResult):
         x0 = x0.best_candidates(min(n, len(x0.pbest)))
@@ -273,7 +273,7 @@ def minimize_pso(
         r2 = gen.random(x.shape)
         return w * v + c1 * r1 * (pbest - x) + c2 * r2 * (gbest - x)
 
-    return _loop(fun, x, low, high, gen, p_max, velocity, q, tol, callback, t0)
+    return _loop(fun, x, low, high, gen, p_max, velocity, q_stop, tol, callback, t0)
 
 
 def _check_stop(q: int | None, tol: float | None) -> int | None:
@@ -282,7 +282,7 @@ def _check_stop(q: int | None, tol: float | None) -> int | None:
     if q is None:
         return None
     q = _check_positive_int("q", q)
-    if not (np.isfinite(tol) and tol >= 0):  # type: ignore[arg-type]
+    if tol is None or not (np.isfinite(tol) and tol >= 0):
         raise ValueError(f"tol must be finite and >= 0, got {tol!r}")
     return q
 
@@ -338,7 +338,7 @@ def minimize_ipso(
     z = _check_positive_int("z_per_candidate", z_per_candidate)
     p_max = _check_positive_int("max_iter", max_iter)
     p_sched = p_max if schedule_iter is None else _check_positive_int("schedule_iter", schedule_iter)
-    q = _check_stop(q, tol)
+    q_stop = _check_stop(q, tol)
     gen = _rng(rng)
     if isinstance(candidates, OptimizeResult):
         cand = candidates.best_candidates(_check_positive_int("n_candidates", n_candidates))
@@ -362,7 +362,7 @@ def minimize_ipso(
             r_g = gen.random(x.shape)
             return w * v + frac * c_l * r_l * (pbest - x) + c_g * r_g * (gbest - x)
 
-        return _loop(fun, x, low, high, gen, p_max, cold_velocity, q, tol, callback, t0)
+        return _loop(fun, x, low, high, gen, p_max, cold_velocity, q_stop, tol, callback, t0)
     k = cand.shape[0]
     if c_k is None:
         c_k = 1.0 / k
@@ -384,4 +384,4 @@ def minimize_ipso(
         guide = np.einsum("k,knd->nd", ck, r_k * (cand[:, None, :] - x[None]))
         return w * v + frac * c_l * r_l * (pbest - x) + c_g * r_g * (gbest - x) + (1.0 - frac) * guide
 
-    return _loop(fun, x, low, high, gen, p_max, velocity, q, tol, callback, t0)
+    return _loop(fun, x, low, high, gen, p_max, velocity, q_stop, tol, callback, t0)

@@ -1,0 +1,83 @@
+"""A trained stable-baselines3 model as a policy of the evaluation harness."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
+from tdoa_env.envs import _translate as tr
+
+
+def metadata_path(model_path: Path) -> Path:
+    return model_path.with_name(model_path.stem + ".tdoa.json")
+
+
+class ModelPolicy:
+    """Acts with ``model.predict(obs, deterministic=True)``. Central models see the centralised
+    observation; parameter-sharing models are queried once per UAV with its own observation.
+    The env's set is the best one (``selection="best"``), as in training."""
+
+    selection = "best"
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"model file not found: {path}")
+        meta_file = metadata_path(path)
+        if not meta_file.is_file():
+            raise ValueError(f"{path} has no {meta_file.name} beside it: not a tdoa-swarm model")
+        try:
+            self.meta = json.loads(meta_file.read_text())
+            algo = self.meta["algo"]
+            self.kind = self.meta["env"]
+        except (ValueError, KeyError) as exc:
+            raise ValueError(f"unreadable model metadata {meta_file}: {exc}") from exc
+        from stable_baselines3 import PPO, SAC
+
+        cls: Any = {"ppo": PPO, "sac": SAC}.get(algo)
+        if cls is None:
+            raise ValueError(f"unknown algorithm {algo!r} in {meta_file}")
+        try:
+            self.model = cls.load(path, device="cpu")
+        except Exception as exc:  # SB3 raises many kinds on a broken zip
+            raise ValueError(f"cannot load model {path}: {exc}") from exc
+        self.name = self.meta.get("name", path.stem)
+        self._obs: np.ndarray | None = None
+
+    def check(self, cfg: ScenarioConfig) -> None:
+        """Raise ``ValueError`` when the scenario's observation differs from the model's."""
+        want = (tr.central_obs_dim(cfg, False),)
+        have = tuple(self.model.observation_space.shape)
+        if have != want:
+            raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
+                             f"(n_uavs = {cfg.n_uavs})")
+        act = tuple(self.model.action_space.shape)
+        expect = (cfg.n_uavs, 3) if self.kind == "central" else (3,)
+        if act != expect:
+            raise ValueError(f"incompatible model: its action space has shape {act}, expected {expect}")
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.check(cfg)
+        self.cfg = cfg
+
+    def observe_env(self, env: Any) -> None:
+        """Take the observation the model was trained on from the env (truth never included)."""
+        batch = env.unwrapped._batch
+        if self.kind == "central":
+            self._obs = tr.central_observation(self.cfg, batch.state, batch.last, False)[0]
+        else:
+            self._obs = tr.agent_observations(self.cfg, batch.state, batch.last, False)[0]
+
+    def act(self, view: SwarmView) -> np.ndarray:
+        if self._obs is None:
+            raise RuntimeError("observe_env() must come before act()")
+        action, _ = self.model.predict(self._obs, deterministic=True)
+        return np.asarray(action, dtype=np.float64).reshape(1, self.cfg.n_uavs, 3)
+
+
+def load_model_policy(path: str | Path) -> ModelPolicy:
+    return ModelPolicy(path)

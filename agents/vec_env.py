@@ -1,0 +1,221 @@
+"""stable-baselines3 VecEnvs over the batched simulation (no SuperSuit).
+
+- :class:`CentralVecEnv`: ``n_envs`` copies of the centralised env (obs ``8 M + 11``, action
+  ``(M, 3)``) in one batched simulation.
+- :class:`ParallelVecEnv`: parameter sharing over the PettingZoo env: each agent of each of
+  ``n_copies`` copies is one sub-env (``num_envs = n_copies * M``), obs per agent (own features
+  first), action ``(3,)``, reward the team term minus the agent's own penalties.
+
+Both follow SB3's conventions: ``reset()`` returns observations only; ``step`` returns
+``(obs, rewards, dones, infos)``; a copy whose mission ends is reset at once, every one of its
+sub-envs gets ``done = True``, ``infos[i]["terminal_observation"]`` and
+``infos[i]["TimeLimit.truncated"] = True`` (missions end by time, never by failure), and the
+returned observation is the reset one. ``seed(s)`` makes copy i start its next episode with seed
+``s + i`` (SuperSuit's wrapper loses both the seed and the truncation flag). ``get_state`` and
+``set_state`` capture everything (simulation state, generators, step counters) for exact
+checkpoint and resume.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from tdoa_env.core import ScenarioConfig, check_action, shared_reward
+from tdoa_env.envs import _translate as tr
+
+__all__ = ["CentralVecEnv", "ParallelVecEnv"]
+
+
+class _BatchVecEnv(VecEnv):
+    """Shared machinery: a batch of episode copies, SB3 autoreset and seeding."""
+
+    selection = "best"
+
+    def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, observation_space: spaces.Space,
+                 action_space: spaces.Space) -> None:
+        if not isinstance(n_copies, int) or n_copies < 1:
+            raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
+        self.config = tr.check_config(config)
+        self.n_copies = n_copies
+        self._batch = tr.EpisodeBatch(self.config, n_copies, self.selection)
+        self._pending_seeds: list[int | None] = [None] * n_copies
+        self._episode_return = np.zeros(n_copies)
+        self._episode_length = np.zeros(n_copies, dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self.render_mode = None
+        super().__init__(num_envs, observation_space, action_space)
+
+    # -- seeding and reset ----------------------------------------------------------------
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        if seed is None:
+            self._pending_seeds = [None] * self.n_copies
+        else:
+            self._pending_seeds = [int(seed) + i for i in range(self.n_copies)]
+        return [None if s is None else s for s in self._pending_seeds]
+
+    def _apply_seeds(self, copies: Iterable[int]) -> None:
+        for i in copies:
+            if self._pending_seeds[i] is not None or self._batch.state is None:
+                self._batch.seed(i, self._pending_seeds[i])
+                self._pending_seeds[i] = None
+
+    def reset(self) -> np.ndarray:
+        everyone = np.arange(self.n_copies)
+        self._apply_seeds(everyone)
+        self._batch.reset(everyone)
+        self._episode_return[:] = 0.0
+        self._episode_length[:] = 0
+        return self._observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        if self._batch.state is None:
+            raise RuntimeError("call reset() before step()")
+        assert self._actions is not None
+        motion = self._motion(self._actions)
+        everyone = np.arange(self.n_copies)
+        out = self._batch.step(everyone, motion, None)
+        rewards = self._rewards(out)
+        state = self._batch.state
+        done_copy = state.step >= self.config.n_steps
+        self._episode_return += self._copy_reward(rewards)
+        self._episode_length += 1
+        obs = self._observe()
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        info_common = [tr.info_at(state, out, b) for b in range(self.n_copies)]
+        for i in range(self.num_envs):
+            c = self._copy_of(i)
+            infos[i].update(gdop=info_common[c]["gdop"], fix_error_m=info_common[c]["fix_error_m"])
+        dones = np.repeat(done_copy, self.num_envs // self.n_copies)
+        if done_copy.any():
+            finished = np.flatnonzero(done_copy)
+            for i in np.flatnonzero(dones):
+                c = self._copy_of(i)
+                infos[i]["terminal_observation"] = obs[i].copy()
+                infos[i]["TimeLimit.truncated"] = True
+                infos[i]["episode"] = {"r": float(self._episode_return[c]), "l": int(self._episode_length[c])}
+            self._apply_seeds(finished)
+            self._batch.reset(finished)
+            self._episode_return[finished] = 0.0
+            self._episode_length[finished] = 0
+            obs = self._observe()
+        return obs, rewards.astype(np.float32), dones, infos
+
+    # -- checkpointing ---------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (picklable)."""
+        return copy.deepcopy({
+            "state": self._batch.state, "last": self._batch.last,
+            "rngs": [g.bit_generator.state for g in self._batch.rngs],
+            "pending": self._pending_seeds, "ret": self._episode_return, "len": self._episode_length,
+        })
+
+    def set_state(self, saved: dict[str, Any]) -> None:
+        saved = copy.deepcopy(saved)
+        self._batch.state, self._batch.last = saved["state"], saved["last"]
+        for g, s in zip(self._batch.rngs, saved["rngs"], strict=True):
+            g.bit_generator.state = s
+        self._pending_seeds = saved["pending"]
+        self._episode_return, self._episode_length = saved["ret"], saved["len"]
+
+    # -- the rest of SB3's VecEnv API ---------------------------------------------------------
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    # -- per front-end ---------------------------------------------------------------------
+    def _copy_of(self, i: int) -> int:
+        raise NotImplementedError
+
+    def _observe(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _motion(self, actions: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _rewards(self, out: Any) -> np.ndarray:
+        raise NotImplementedError
+
+    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class CentralVecEnv(_BatchVecEnv):
+    """``n_envs`` centralised envs (selection "best") as one SB3 VecEnv; see the module doc."""
+
+    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None) -> None:
+        cfg = tr.check_config(config)
+        obs = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (tr.central_obs_dim(cfg, False),), dtype=np.float32)
+        act = spaces.Box(-1.0, 1.0, (cfg.n_uavs, 3), dtype=np.float32)
+        super().__init__(n_envs, cfg, n_envs, obs, act)
+
+    def _copy_of(self, i: int) -> int:
+        return i
+
+    def _observe(self) -> np.ndarray:
+        return tr.central_observation(self.config, self._batch.state, self._batch.last, False)
+
+    def _motion(self, actions: np.ndarray) -> np.ndarray:
+        return check_action(actions, (self.n_copies, self.config.n_uavs, 3), name="actions")
+
+    def _rewards(self, out: Any) -> np.ndarray:
+        return tr.team_reward(self.config, out)
+
+    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
+        return rewards
+
+
+class ParallelVecEnv(_BatchVecEnv):
+    """Parameter sharing: every agent of ``n_copies`` PettingZoo-env copies is one sub-env
+    (index ``copy * M + agent``); see the module doc."""
+
+    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None) -> None:
+        cfg = tr.check_config(config)
+        obs = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (tr.central_obs_dim(cfg, False),), dtype=np.float32)
+        act = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+        self.n_agents = cfg.n_uavs
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, obs, act)
+
+    def _copy_of(self, i: int) -> int:
+        return i // self.n_agents
+
+    def _observe(self) -> np.ndarray:
+        obs = tr.agent_observations(self.config, self._batch.state, self._batch.last, False)
+        return obs.reshape(self.num_envs, -1)
+
+    def _motion(self, actions: np.ndarray) -> np.ndarray:
+        a = check_action(actions, (self.num_envs, 3), name="actions")
+        return a.reshape(self.n_copies, self.n_agents, 3)
+
+    def _rewards(self, out: Any) -> np.ndarray:
+        team = shared_reward(self.config, out.gdop)[:, None]
+        return (team - tr.penalties(self.config, out)).reshape(-1)
+
+    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
+        return rewards.reshape(self.n_copies, self.n_agents).mean(1)
