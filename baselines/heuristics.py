@@ -6,7 +6,7 @@ import numpy as np
 
 from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView
 
-from .policy import bearing_to, steer
+from .policy import bearing_to, spread_altitudes, steer
 
 
 class HoldPolicy:
@@ -58,11 +58,8 @@ class AltitudeSpreadHeuristic:
     def act(self, view: SwarmView) -> np.ndarray:
         cfg = self.cfg
         b, m = view.uav_speed.shape
-        k = view.selected.shape[1]
         alt = view.uav_pos[..., 2].copy()
-        set_alt = np.take_along_axis(alt, view.selected, 1)
-        rank = np.argsort(np.argsort(set_alt, axis=1), axis=1)
-        targets = np.linspace(cfg.z_min, cfg.z_max, k)[rank]
+        targets = spread_altitudes(cfg, np.take_along_axis(alt, view.selected, 1))
         np.put_along_axis(alt, view.selected, targets, axis=1)
         heading = bearing_to(view, view.predicted)
         return steer(cfg, view, heading, np.full((b, m), cfg.v_max), alt)

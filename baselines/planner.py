@@ -33,6 +33,7 @@ import numpy as np
 from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView, sigma_toa_for, uav_step
 from tdoa_env.core.geometry import unchecked_gdop
 
+from .policy import spread_altitudes
 from .pso import OptimizeResult, minimize_ipso, minimize_pso
 
 __all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "PRESETS", "reachable_lower_bound"]
@@ -161,8 +162,7 @@ def _spread_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: 
     """(S, k, 3) actions: members climb/descend to altitudes spread over [z_min, z_max] (ranked
     by present altitude) and turn to the emitter estimate at full speed."""
     alt = view.uav_pos[b, members, 2]  # (S, k)
-    rank = np.argsort(np.argsort(alt, axis=1), axis=1)
-    target = np.linspace(cfg.z_min, cfg.z_max, members.shape[1])[rank]
+    target = spread_altitudes(cfg, alt)
     d = view.track_mean[b, None, None, :2] - view.uav_pos[b, members, :2]
     heading = np.arctan2(d[..., 1], d[..., 0])
     a0 = (cfg.v_max - view.uav_speed[b, members]) / cfg.dv_max

@@ -54,3 +54,10 @@ def bearing_to(view: SwarmView, target: np.ndarray) -> np.ndarray:
     """(B, M) heading from every UAV to target (B, 3), rad."""
     d = target[:, None, :2] - view.uav_pos[..., :2]
     return np.arctan2(d[..., 1], d[..., 0])
+
+
+def spread_altitudes(cfg: ScenarioConfig, altitude: np.ndarray) -> np.ndarray:
+    """Target altitudes (..., k) spread evenly over [z_min, z_max] for sets whose members are at
+    ``altitude`` (..., k), ranked by present altitude so that nobody crosses."""
+    rank = np.argsort(np.argsort(altitude, axis=-1), axis=-1)
+    return np.linspace(cfg.z_min, cfg.z_max, altitude.shape[-1])[rank]

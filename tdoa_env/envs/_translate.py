@@ -15,6 +15,7 @@ from ..core import (
     ScenarioConfig,
     StepOutput,
     SwarmState,
+    SwarmView,
     draw_reset,
     draw_step,
     reset_state,
@@ -22,6 +23,7 @@ from ..core import (
     stack_draws,
     step_state,
     subset_table,
+    view_of,
 )
 
 OBS_BOUND = 10.0
@@ -47,6 +49,15 @@ def check_config(config: ScenarioConfig | None) -> ScenarioConfig:
     return config
 
 
+def check_common(
+    config: ScenarioConfig | None, selection: str, privileged: bool, render_mode: str | None, render_modes: list[str]
+) -> tuple[ScenarioConfig, str, bool, str | None]:
+    """The arguments every front-end takes, validated: (config, selection, privileged, render_mode)."""
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
+    return check_config(config), check_selection(selection), bool(privileged), render_mode
+
+
 def action_width(selection: str) -> int:
     """Per-UAV action size: 3 motion commands, plus a selection score for ``selection="action"``."""
     return 4 if selection == "action" else 3
@@ -68,6 +79,12 @@ class EpisodeBatch:
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
         self.state: SwarmState | None = None
         self.last: StepOutput | None = None
+
+    def view(self) -> SwarmView:
+        """What the swarm knows in every episode (the input of planners and heuristics)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self.state)
 
     def seed(self, index: int, seed: int | None) -> None:
         self.rngs[index], _ = seeding.np_random(seed)

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from ..core import ScenarioConfig, SwarmView, check_action, shared_reward, view_of
+from ..core import ScenarioConfig, SwarmView, check_action, shared_reward
 from . import _translate as tr
 
 
@@ -61,12 +61,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         privileged: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        self.config = tr.check_config(config)
-        self.selection = tr.check_selection(selection)
-        self.privileged = bool(privileged)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.render_mode = render_mode
+        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+            config, selection, privileged, render_mode, self.metadata["render_modes"])
         m = self.config.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(m)]
         self.agents: list[str] = []
@@ -138,9 +134,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         return tr.central_observation(self.config, self._batch.state, self._batch.last, self.privileged)[0]
 
     def swarm_view(self) -> SwarmView:
-        if self._batch.state is None:
-            raise RuntimeError("call reset() first")
-        return view_of(self._batch.state)
+        """What the swarm knows now (batch of 1)."""
+        return self._batch.view()
 
     def render(self):
         if self.render_mode is None:

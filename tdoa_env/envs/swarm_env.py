@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..core import ScenarioConfig, SwarmView, check_action, view_of
+from ..core import ScenarioConfig, SwarmView, check_action
 from . import _translate as tr
 
 
@@ -100,12 +100,8 @@ class TdoaSwarmEnv(gym.Env):
         privileged: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        self.config = tr.check_config(config)
-        self.selection = tr.check_selection(selection)
-        self.privileged = bool(privileged)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.render_mode = render_mode
+        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+            config, selection, privileged, render_mode, self.metadata["render_modes"])
         m = self.config.n_uavs
         self._action_shape = (m, tr.action_width(self.selection))
         self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
@@ -163,9 +159,7 @@ class TdoaSwarmEnv(gym.Env):
     # ------------------------------------------------------------------ for planners
     def swarm_view(self) -> SwarmView:
         """What the swarm knows now (batch of 1): the input of planners and heuristics."""
-        if self._batch.state is None:
-            raise RuntimeError("call reset() first")
-        return view_of(self._batch.state)
+        return self._batch.view()
 
     @property
     def subset_table(self):

@@ -9,7 +9,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..core import ScenarioConfig, SwarmView, check_action, view_of
+from ..core import ScenarioConfig, SwarmView, check_action
 from . import _translate as tr
 
 
@@ -46,12 +46,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        self.config = tr.check_config(config)
-        self.selection = tr.check_selection(selection)
-        self.privileged = bool(privileged)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.render_mode = render_mode
+        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+            config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
         if self.max_episode_steps < 1:
@@ -145,9 +141,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
 
     def swarm_view(self) -> SwarmView:
         """What the swarm knows in every copy (batch of N)."""
-        if self._batch.state is None:
-            raise RuntimeError("call reset() first")
-        return view_of(self._batch.state)
+        return self._batch.view()
 
     @property
     def subset_table(self):

@@ -1,0 +1,56 @@
+"""Decision time of the screening planner: the default preset measured, the paper preset
+extrapolated from timed iterations (its full budget takes far too long to run per step).
+
+Run: ``python benchmarks/bench_planner.py``. Both presets are timed in this process on the same
+episode state (the paper scenario after 12 steps of the default planner).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from baselines.planner import PRESETS, ScreeningPlanner
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv
+
+
+def main() -> None:
+    cfg = ScenarioConfig()
+    env = TdoaSwarmEnv(cfg, selection="action")
+    env.reset(seed=0)
+    planner = ScreeningPlanner("default")
+    planner.reset(cfg, env.subset_table, np.random.default_rng(0))
+    times = []
+    for _ in range(12):
+        t0 = time.perf_counter()
+        act = planner.act(env.swarm_view())[0]
+        times.append(time.perf_counter() - t0)
+        env.step(act)
+    view = env.swarm_view()
+    print(f"default preset: median decision {statistics.median(times):.3f} s over 12 steps "
+          f"(global searches at steps 0 and 10 included)")
+
+    paper = PRESETS["paper"]
+    timed: dict[int, float] = {}
+    for iters in (2, 4):
+        probe = ScreeningPlanner(config=replace(paper, max_iter=iters, q=iters + 1))
+        probe.reset(cfg, env.subset_table, np.random.default_rng(0))
+        probe._kept = [list(planner._kept[0])]  # the same inherited solutions: a screening step
+        t0 = time.perf_counter()
+        probe.act(view)
+        dt = time.perf_counter() - t0
+        timed[iters] = dt
+        print(f"paper preset capped at P = {iters}: {dt:.2f} s for one decision")
+        if iters == 4:
+            per_iter = (dt - timed[2]) / 2
+            full = dt + per_iter * (paper.max_iter - iters)
+            print(f"  -> about {per_iter:.3f} s per iteration over its {paper.k_candidates} sets; the full "
+                  f"P = {paper.max_iter} would take about {full / 60:.0f} min per decision (extrapolated, "
+                  f"not run); eq 41 stopping at the paper's 0.68 P would still be about {0.68 * full / 60:.0f} min")
+
+
+if __name__ == "__main__":
+    main()
