@@ -38,7 +38,9 @@ class TrainConfig:
         sub-env step). seed. out: parent folder of the run folder. scenario: "paper" or a TOML
         path. n_copies: simulated episode copies (central: sub-envs; parallel: each holds M).
         checkpoint_every: timesteps between checkpoints. learning_rate, gamma, n_steps (PPO
-        rollout length per sub-env), batch_size, net_arch, learning_starts (SAC).
+        rollout length per sub-env), batch_size, net_arch, learning_starts (SAC), log_std_init
+        (PPO's initial log std of its Gaussian actions; SB3's 0 means std 1, mostly clipped noise
+        over 60 action dimensions).
         progress_bar: SB3's (tqdm + rich).
     """
 
@@ -56,6 +58,7 @@ class TrainConfig:
     batch_size: int = 200
     net_arch: tuple[int, ...] = (256, 256)
     learning_starts: int = 1000
+    log_std_init: float = 0.0
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
@@ -96,6 +99,7 @@ def make_model(cfg: TrainConfig, venv: Any):
                   device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"),
                   policy_kwargs={"net_arch": list(cfg.net_arch)})
     if cfg.algo == "ppo":
+        kwargs["policy_kwargs"]["log_std_init"] = cfg.log_std_init
         return PPO(n_steps=cfg.n_steps, batch_size=cfg.batch_size, **kwargs)
     return SAC(batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, buffer_size=200_000,
                **kwargs)
@@ -253,7 +257,7 @@ def plot_training_curve(run: Path) -> Path | None:
 
 def main_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=args.timesteps, seed=args.seed, out=args.out,
-                      scenario=args.scenario)
+                      scenario=args.scenario, log_std_init=args.log_std_init)
     if args.scenario != "paper" and not Path(args.scenario).is_file():
         raise ValueError(f"scenario file not found: {args.scenario}")
     path = train(cfg, resume=args.resume)

@@ -44,6 +44,10 @@ def _fixed_optimised() -> ScreeningPlanner:
     return ScreeningPlanner(config=replace(PRESETS["default"], reselect=False))
 
 
+def _fixed_altitude() -> ScreeningPlanner:
+    return ScreeningPlanner(config=replace(PRESETS["default"], reselect=False, altitude_only=True))
+
+
 def _classic() -> ScreeningPlanner:
     return ScreeningPlanner(config=replace(PRESETS["default"], optimizer="pso"))
 
@@ -58,6 +62,7 @@ METHODS: dict[str, Callable[[], Any] | None] = {
     "random": RandomPolicy,
     LOWER_BOUND: None,
     "altitude-spread": AltitudeSpreadHeuristic,
+    "fixed-altitude": _fixed_altitude,
     "screening-paper": _screening_paper,
 }
 """Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
@@ -208,8 +213,16 @@ def _progress(total: int, enabled: bool) -> Callable[..., None]:
 
 
 def _mean(x: np.ndarray) -> float | None:
+    """Mean over the finite entries (None when there are none)."""
     x = np.asarray(x, dtype=float)
-    return float(np.nanmean(x)) if np.isfinite(x).any() else None
+    ok = np.isfinite(x)
+    return float(x[ok].mean()) if ok.any() else None
+
+
+def _median(x: np.ndarray) -> float | None:
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x)
+    return float(np.median(x[ok])) if ok.any() else None
 
 
 def summarise(
@@ -217,9 +230,11 @@ def summarise(
 ) -> dict[str, Any]:
     """The results schema: per method ``mean_error_m`` (mean fix error over all steps and runs,
     steps without a fix excluded and counted in ``missing_fixes``), ``median_error_m``,
-    ``mean_track_error_m``, ``mean_gdop_m``, ``median_decision_s``, ``mean_decision_s``,
-    ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m`` (means over runs),
-    ``run_mean_error_m`` (one per run); the lower bound has GDOP only."""
+    ``mean_track_error_m``, ``mean_gdop_m`` and ``median_gdop_m`` (over the steps whose set was not
+    degenerate; those are counted in ``degenerate_steps``), ``median_decision_s``,
+    ``mean_decision_s``, ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m``
+    (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run).
+    The lower bound has GDOP only. Every number is finite or null: the JSON is standard."""
     out: dict[str, Any] = {"scenario": cfg.to_dict(), "seed": seed, "runs": runs, "steps": cfg.n_steps,
                            "dt_s": cfg.dt, "methods": {}}
     trajectories: dict[str, Any] = {}
@@ -234,17 +249,20 @@ def summarise(
 
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
+                gd_finite = np.where(np.isfinite(gd), gd, np.nan)
                 entry = {
                     "mean_error_m": _mean(err),
-                    "median_error_m": float(np.nanmedian(err)) if np.isfinite(err).any() else None,
+                    "median_error_m": _median(err),
                     "mean_track_error_m": _mean(trk),
                     "mean_gdop_m": _mean(gd),
-                    "median_decision_s": float(np.nanmedian(dec)) if np.isfinite(dec).any() else None,
+                    "median_gdop_m": _median(gd),
+                    "degenerate_steps": int(np.isinf(gd).sum()),
+                    "median_decision_s": _median(dec),
                     "mean_decision_s": _mean(dec),
                     "missing_fixes": int(np.isnan(err).sum()) if m != LOWER_BOUND else None,
                     "per_step_error_m": _listing(np.nanmean(err, 0)),
                     "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
-                    "per_step_gdop_m": _listing(np.nanmean(gd, 0)),
+                    "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
                     "run_mean_error_m": _listing(np.nanmean(err, 1)),
                 }
         out["methods"][m] = entry
@@ -265,11 +283,23 @@ def _atomic_write(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes the file private; results are for everyone to read
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _json_safe(obj: Any) -> Any:
+    """Non-finite floats (a scenario's disabled gate, say) as the strings "inf", "-inf", "nan"."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
 
 
 def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
@@ -288,6 +318,7 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "median_error_km": km(e["median_error_m"]),
             "mean_track_error_km": km(e["mean_track_error_m"]),
             "mean_gdop_km": km(e["mean_gdop_m"]),
+            "median_gdop_km": km(e.get("median_gdop_m")),
             "median_decision_s": e["median_decision_s"],
             "error_vs_fixed": (e["mean_error_m"] / fixed) if (fixed and e["mean_error_m"] is not None) else None,
             "gdop_vs_lower_bound": (e["mean_gdop_m"] / bound) if (bound and e["mean_gdop_m"] is not None) else None,
@@ -296,10 +327,10 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def markdown_table(results: dict[str, Any]) -> str:
-    cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_gdop_km", "median_decision_s",
-            "error_vs_fixed", "gdop_vs_lower_bound"]
+    cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_gdop_km", "median_gdop_km",
+            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound"]
     heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)", "mean GDOP (km)",
-             "median decision (s)", "error / fixed", "GDOP / lower bound"]
+             "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []
@@ -322,10 +353,10 @@ def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
     temporary file and renamed, so nothing half-written stays behind)."""
     out.mkdir(parents=True, exist_ok=True)
     trajectories = results.get("_trajectories", {})
-    public = {k: v for k, v in results.items() if not k.startswith("_")}
+    public = _json_safe({k: v for k, v in results.items() if not k.startswith("_")})
     written = []
     path = out / "results.json"
-    _atomic_write(path, json.dumps(public, indent=1).encode())
+    _atomic_write(path, json.dumps(public, indent=1, allow_nan=False).encode())
     written.append(path)
     rows = table_rows(results)
     cols = list(rows[0]) if rows else []

@@ -52,8 +52,10 @@ class PlannerConfig:
         z_per_candidate: Z, particles around each warm-start candidate (N = Z x candidates).
         particles: N for classic PSO. max_iter: P. q, tol: eq 41 stop on the objective (unitless
         GDOP). schedule_iter: fade length of eq 40's time weights (None: P).
-        reselect: whether the set may change between decisions (False: the first global search's
-        best set is kept all mission, its trajectory still optimised).
+        reselect: whether the set may change between decisions (False: the env's fixed set, the
+        best at reset, is kept all mission, its trajectory still optimised).
+        altitude_only: optimise only the climb commands (speed and heading changes held at 0):
+        separates the gain of altitude changes from that of horizontal motion.
     """
 
     horizon: int = 3
@@ -68,6 +70,7 @@ class PlannerConfig:
     tol: float = 1e-3
     schedule_iter: int | None = 32
     reselect: bool = True
+    altitude_only: bool = False
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("ipso", "pso"):
@@ -234,7 +237,8 @@ class ScreeningPlanner:
             config = PRESETS[preset]
         self.config = config
         self.selection = "action" if config.reselect else "fixed"
-        self.name = name or ("fixed-optimised" if not config.reselect else
+        self.name = name or ("fixed-altitude" if not config.reselect and config.altitude_only else
+                             "fixed-optimised" if not config.reselect else
                              "classic-pso" if config.optimizer == "pso" else "screening")
 
     def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
@@ -344,6 +348,8 @@ class ScreeningPlanner:
             if sol.result is not None and np.array_equal(sol.members, members):
                 cands = [x for x in sol.result.best_candidates(2, min_distance=1e-3)] + cands
         bounds = np.tile([-1.0, 1.0], (3 * k, 1))
+        if c.altitude_only:
+            bounds[np.arange(3 * k) % 3 != 2] = 0.0  # speed and heading changes fixed at 0
         if c.optimizer == "ipso":
             res = minimize_ipso(fun, bounds, candidates=np.array(cands), z_per_candidate=c.z_per_candidate,
                                 max_iter=c.max_iter, q=c.q, tol=c.tol, schedule_iter=c.schedule_iter, rng=self.rng)

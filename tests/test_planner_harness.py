@@ -122,3 +122,18 @@ def test_cli_malformed_toml(tmp_path, capsys):
     assert main(["compare", "--scenario", str(bad), "--out", str(out), "--quiet"]) == 2
     assert "malformed TOML" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path):
+    cfg = ScenarioConfig(duration=180.0, tracker={"gate": float("inf")})
+    ep = {"error": np.array([1.0, np.nan, 3.0]), "track_error": np.array([1.0, 2.0, 3.0]),
+          "gdop": np.array([2.0, np.inf, 4.0]), "decision_s": np.array([0.1, 0.2, 0.3])}
+    res = harness.summarise({"x": {0: ep}}, cfg, seed=0, runs=1)
+    e = res["methods"]["x"]
+    assert e["mean_gdop_m"] == 3.0 and e["median_gdop_m"] == 3.0 and e["degenerate_steps"] == 1
+    assert e["mean_error_m"] == 2.0 and e["missing_fixes"] == 1
+    assert e["per_step_gdop_m"] == [2.0, None, 4.0]
+    harness.write_outputs(res, tmp_path)
+    text = (tmp_path / "results.json").read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    assert json.loads(text)["scenario"]["tracker"]["gate"] == "inf"
