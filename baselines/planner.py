@@ -420,14 +420,12 @@ def reachable_lower_bound(
                    "alt2": np.where(np.arange(m) % 2 == 1, z_hi, z_lo)}
     placements = [np.c_[near, z] for z in alt_options.values()] + [start.copy()]
     table = _subset_table(cfg)
-    sig = sigma_toa_for(cfg, placements[0], emitter)
     chosen: dict[tuple[int, ...], None] = {}
     for place in placements:
         idx, _ = unchecked_best_subsets(place, emitter, n_sets, sigma_toa_for(cfg, place, emitter), cfg.sigma_pos,
                                         table)
         for row in idx:
             chosen.setdefault(tuple(int(i) for i in row), None)
-    del sig
     best = math.inf
     for members in list(chosen)[: 3 * n_sets]:
         cmb = np.array(members)

@@ -62,11 +62,11 @@ class OptimizeResult:
 
     Attributes:
         x: (D,) best position. fun: its objective value. nit: iterations run. nfev: objective
-        evaluations (particles x (iterations + 1)). success: True when a stop rule other than the
-        iteration limit ended the run, or the limit was reached with a finite best. message: why it
-        stopped. history: (nit + 1,) best-so-far value after the initial evaluation and every
-        iteration. pbest: (N, D) particles' best positions; pbest_fun: (N,) their values (the
-        material for a warm start: :meth:`best_candidates`). wall_time: seconds.
+        evaluations (particles x (iterations + 1)). success: True when the best value is finite
+        (reaching max_iter is no failure; ``message`` says which rule stopped the run).
+        history: (nit + 1,) best-so-far value after the initial evaluation and every iteration.
+        pbest: (N, D) particles' best positions; pbest_fun: (N,) their values (the material for a
+        warm start: :meth:`best_candidates`). wall_time: seconds.
     """
 
     x: FloatArray
@@ -192,7 +192,6 @@ def _loop(
     g = int(np.argmin(pbest_f))
     history = [float(pbest_f[g])]
     message = f"reached max_iter = {max_iter}"
-    stopped_early = False
     it = 0
     for it in range(1, max_iter + 1):
         v = velocity(it, v, x, pbest, pbest[g], span)
@@ -206,15 +205,14 @@ def _loop(
         g = int(np.argmin(pbest_f))
         history.append(float(pbest_f[g]))
         if callback is not None and callback(_result(pbest, pbest_f, g, it, n, True, "callback", history, t0)):
-            message, stopped_early = "stopped by callback", True
+            message = "stopped by callback"
             break
         if q is not None and tol is not None and it >= q and abs(history[it] - history[it - q]) <= tol:
-            message, stopped_early = f"converged: |F(p) - F(p - {q})| <= {tol:g} at p = {it}", True
+            message = f"converged: |F(p) - F(p - {q})| <= {tol:g} at p = {it}"
             break
     # A run that hit the iteration limit with a finite best succeeded too (scipy's DE convention
     # of reporting the limit in the message); only a best of +inf is a failure.
     success = bool(np.isfinite(pbest_f[g]))
-    del stopped_early
     return _result(pbest, pbest_f, g, it, n, success, message, history, t0)
 
 

@@ -73,8 +73,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         self._act_space = spaces.Box(-1.0, 1.0, (self._width,), dtype=np.float32)
         self.state_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
         self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
-        self._renderer: Any = None
-        self._history: list[dict[str, np.ndarray]] = []
+        self._recorder = tr.Recorder(self.config, self.render_mode)
 
     @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
     def observation_space(self, agent: str) -> spaces.Box:
@@ -89,8 +88,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
             self._batch.seed(0, seed)
         out = self._batch.reset(np.array([0]), options, strict=False)
         self.agents = list(self.possible_agents)
-        self._history = []
-        self._record()
+        self._recorder.clear()
+        self._recorder.record(self._batch.state)
         obs = tr.agent_observations(self.config, self._batch.state, out, self.privileged)[0]
         info = tr.info_at(self._batch.state, out, 0)
         return ({a: obs[i] for i, a in enumerate(self.agents)}, {a: dict(info) for a in self.agents})
@@ -109,7 +108,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
         assert state is not None
-        self._record()
+        self._recorder.record(self._batch.state)
         obs = tr.agent_observations(self.config, state, out, self.privileged)[0]
         team = float(shared_reward(self.config, out.gdop)[0])
         own = tr.penalties(self.config, out)[0]
@@ -140,23 +139,11 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     def render(self):
         if self.render_mode is None:
             return None
-        from .render import SwarmRenderer
-
-        if self._renderer is None:
-            self._renderer = SwarmRenderer(self.config, human=self.render_mode == "human")
-        frame = self._renderer.draw(self._history, self._batch.last)
-        return frame if self.render_mode == "rgb_array" else None
+        return self._recorder.render(self._batch.last)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._recorder.close()
 
-    def _record(self) -> None:
-        if self.render_mode is None:
-            return
-        s = self._batch.state
-        self._history.append(tr.snapshot(s))
 
 
 def parallel_env(**kwargs: Any) -> TdoaSwarmParallelEnv:

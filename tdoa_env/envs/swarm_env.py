@@ -108,16 +108,15 @@ class TdoaSwarmEnv(gym.Env):
         dim = tr.central_obs_dim(self.config, self.privileged)
         self.observation_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
         self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
-        self._renderer: Any = None
-        self._history: list[dict[str, np.ndarray]] = []
+        self._recorder = tr.Recorder(self.config, self.render_mode)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._batch.rngs[0] = self.np_random
         out = self._batch.reset(np.array([0]), options)
-        self._history = []
-        self._record()
+        self._recorder.clear()
+        self._recorder.record(self._batch.state)
         state = self._batch.state
         assert state is not None
         obs = tr.central_observation(self.config, state, out, self.privileged)[0]
@@ -132,7 +131,7 @@ class TdoaSwarmEnv(gym.Env):
         motion, scores = tr.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
-        self._record()
+        self._recorder.record(self._batch.state)
         obs = tr.central_observation(self.config, state, out, self.privileged)[0]
         reward = float(tr.team_reward(self.config, out)[0])
         truncated = bool(state.step[0] >= self.config.n_steps)
@@ -144,17 +143,10 @@ class TdoaSwarmEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        from .render import SwarmRenderer
-
-        if self._renderer is None:
-            self._renderer = SwarmRenderer(self.config, human=self.render_mode == "human")
-        frame = self._renderer.draw(self._history, self._batch.last)
-        return frame if self.render_mode == "rgb_array" else None
+        return self._recorder.render(self._batch.last)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._recorder.close()
 
     # ------------------------------------------------------------------ for planners
     def swarm_view(self) -> SwarmView:
@@ -166,9 +158,3 @@ class TdoaSwarmEnv(gym.Env):
         """The precomputed table of all localisation sets (shared with planners)."""
         return self._batch.table
 
-    def _record(self) -> None:
-        if self.render_mode is None:
-            return
-        s = self._batch.state
-        assert s is not None
-        self._history.append(tr.snapshot(s))
