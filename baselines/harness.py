@@ -14,6 +14,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
@@ -244,27 +245,24 @@ def summarise(
         trk = np.array([eps[s]["track_error"] for s in order])
         gd = np.array([eps[s]["gdop"] for s in order])
         dec = np.array([eps[s]["decision_s"] for s in order])
-        with np.errstate(all="ignore"):
-            import warnings
-
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                gd_finite = np.where(np.isfinite(gd), gd, np.nan)
-                entry = {
-                    "mean_error_m": _mean(err),
-                    "median_error_m": _median(err),
-                    "mean_track_error_m": _mean(trk),
-                    "mean_gdop_m": _mean(gd),
-                    "median_gdop_m": _median(gd),
-                    "degenerate_steps": int(np.isinf(gd).sum()),
-                    "median_decision_s": _median(dec),
-                    "mean_decision_s": _mean(dec),
-                    "missing_fixes": int(np.isnan(err).sum()) if m != LOWER_BOUND else None,
-                    "per_step_error_m": _listing(np.nanmean(err, 0)),
-                    "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
-                    "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
-                    "run_mean_error_m": _listing(np.nanmean(err, 1)),
-                }
+        with warnings.catch_warnings():  # nanmean of an all-NaN step (the lower bound's errors)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            gd_finite = np.where(np.isfinite(gd), gd, np.nan)
+            entry = {
+                "mean_error_m": _mean(err),
+                "median_error_m": _median(err),
+                "mean_track_error_m": _mean(trk),
+                "mean_gdop_m": _mean(gd),
+                "median_gdop_m": _median(gd),
+                "degenerate_steps": int(np.isinf(gd).sum()),
+                "median_decision_s": _median(dec),
+                "mean_decision_s": _mean(dec),
+                "missing_fixes": int(np.isnan(err).sum()) if m != LOWER_BOUND else None,
+                "per_step_error_m": _listing(np.nanmean(err, 0)),
+                "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
+                "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
+                "run_mean_error_m": _listing(np.nanmean(err, 1)),
+            }
         out["methods"][m] = entry
         first = eps[order[0]]
         if "uav_pos" in first:

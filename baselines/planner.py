@@ -182,7 +182,7 @@ def _gradient_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b
     target = view.track_mean[b, :3] + cfg.dt * view.track_mean[b, 3:]
     pos = view.uav_pos[b, members]  # (S, k, 3)
     grads = _gdop_gradient(cfg, pos, target)
-    return _steer_along(cfg, view, members, pos, grads, b)
+    return _steer_along(cfg, view, members, grads, b)
 
 
 def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: float = 50.0) -> np.ndarray:
@@ -201,7 +201,7 @@ def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: 
     return grads
 
 
-def _steer_along(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, pos: np.ndarray, grads: np.ndarray,
+def _steer_along(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, grads: np.ndarray,
                  b: int = 0) -> np.ndarray:
     """Actions (..., k, 3) moving members at full speed along -grad (horizontal) and at full climb
     rate along -grad_z; a member with a zero horizontal gradient slows to a stop."""

@@ -62,7 +62,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
         self._batch = tr.EpisodeBatch(self.config, self.num_envs, self.selection)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._renderer: Any = None
+        self._recorder = tr.Recorder(self.config, self.render_mode)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if seed is None:
@@ -148,17 +148,10 @@ class TdoaSwarmVectorEnv(VectorEnv):
         return self._batch.table
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        from .render import SwarmRenderer
-
-        if self._renderer is None:
-            self._renderer = SwarmRenderer(self.config, human=False)
-        s = self._batch.state
-        assert s is not None
-        return self._renderer.draw([tr.snapshot(s)], self._batch.last, index=0)
+        """Copy 0 now (no history is kept for a vector env), as an (H, W, 3) frame."""
+        self._recorder.clear()
+        self._recorder.record(self._batch.state)
+        return self._recorder.render(self._batch.last)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._recorder.close()
