@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm
+from ._util import norm, real_array
 
 __all__ = ["locate"]
 
@@ -40,6 +40,12 @@ FloatArray = NDArray[np.float64]
 _COPLANAR_RTOL = 1e-8  # smallest / largest singular value of the offsets below this: coplanar
 _MIRROR_COST_RATIO = 4.0  # a mirror-image fix is kept when its WLS cost is within this factor
 _MIRROR_SIGMAS = 5.0  # ... or when its range differences are within this many sigmas
+# Receivers more than 1e3 times more precise than the least precise one of their set are
+# weighted as 1e3 times (weights capped at 1e6 times): beyond that the normal equations of the
+# weighted solve lose every digit (LAPACK calls them singular). The fix stays consistent; only
+# its efficiency in such extreme sets is bounded.
+_MIN_RELATIVE_SIGMA = 1e-3
+_ML_ITERATIONS = 8  # Levenberg-Marquardt steps on the TDOA residuals (n >= 5)
 
 
 def _inverse3(a: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -75,6 +81,21 @@ def _covariance_dr(sigma: FloatArray) -> FloatArray:
     idx = np.arange(v.shape[-1] - 1)
     q[..., idx, idx] += v[..., 1:]
     return q
+
+
+def _information_dr(sigma: FloatArray) -> FloatArray:
+    """Inverse of :func:`_covariance_dr` in closed form (Sherman-Morrison), (..., n-1, n-1).
+
+    Q = D + v_0 11^T with D = diag(v_1..v_{n-1}), so Q^-1 = D^-1 - d d^T / (1 / v_0 + sum d),
+    d = 1 / v_i. No matrix is inverted: receivers whose std differ by 1e9 (Q's condition number
+    1e18, singular to LAPACK) still give a correct, finite information. ``sigma`` should be
+    relative (largest 1) so that nothing underflows."""
+    d = 1.0 / (sigma[..., 1:] * sigma[..., 1:])
+    denom = 1.0 / (sigma[..., 0] * sigma[..., 0]) + d.sum(-1)
+    w = -(d[..., :, None] * d[..., None, :]) / denom[..., None, None]
+    idx = np.arange(d.shape[-1])
+    w[..., idx, idx] += d
+    return w
 
 
 def _solve_spd(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -155,19 +176,22 @@ def _coplanar(
     c = np.sqrt(np.maximum(r0 * r0 - ca * ca - cb * cb, 0.0))
     inplane = ca[..., None] * e1 + cb[..., None] * e2
     x = np.stack([inplane + c[..., None] * e3, inplane - c[..., None] * e3], -2)
-    ok = np.broadcast_to(((r0[..., None] - dr) >= -tol[..., None]).all(-1) & (r0 >= -tol), x.shape[:-1])
+    # (...) admissibility, one value for both signs of c: broadcast over the candidate axis.
+    ok = ((r0[..., None] - dr) >= -tol[..., None]).all(-1) & (r0 >= -tol)
+    ok = np.broadcast_to(ok[..., None], x.shape[:-1])
     return x, ok
 
 
-def _chan_ho(s: FloatArray, dr: FloatArray, sigma: FloatArray) -> FloatArray:
+def _chan_ho(s: FloatArray, dr: FloatArray, info: FloatArray, centre: FloatArray, normal_vec: FloatArray) -> FloatArray:
     """Chan-Ho two-step WLS relative to S_0: two candidates (..., 2, 3).
 
     Step 1 is the WLS of (x, r_0); step 2 imposes r_0 = |x| by Gauss-Newton, started once from
     the step-1 position and once from its mirror image across the receivers' best-fit plane:
     near-coplanar receivers (one altitude, plus own-position noise) see an emitter and its mirror
-    almost alike, and step 1 alone can land on either side. The caller picks with the prior.
+    almost alike, and step 1 alone can land on either side. ``info`` is the
+    :func:`_information_dr` of the relative sigmas (largest 1); ``centre`` (..., 3) and
+    ``normal_vec`` (..., 3) the receivers' best-fit plane. The caller refines both and chooses.
     """
-    q = _covariance_dr(sigma)
     d = 0.5 * (np.einsum("...ij,...ij->...i", s, s) - dr * dr)
     ga = np.concatenate([s, -dr[..., None]], -1)  # (..., n-1, 4): s_i^T x - dr_i r_0 = D_i
     ga_t = np.swapaxes(ga, -1, -2)
@@ -175,8 +199,8 @@ def _chan_ho(s: FloatArray, dr: FloatArray, sigma: FloatArray) -> FloatArray:
     theta = None
     cov = None
     for _ in range(2):  # first pass B = I, second with ranges from the first estimate
-        psi = b[..., :, None] * q * b[..., None, :]
-        psi_inv = np.linalg.inv(psi)
+        # Psi = B Q B, so Psi^-1 = B^-1 Q^-1 B^-1 (B diagonal): no inversion.
+        psi_inv = info / (b[..., :, None] * b[..., None, :])
         normal = ga_t @ psi_inv @ ga
         theta = _solve_spd(normal, np.einsum("...ij,...jk,...k->...i", ga_t, psi_inv, d))
         cov = np.linalg.pinv(normal)
@@ -184,26 +208,9 @@ def _chan_ho(s: FloatArray, dr: FloatArray, sigma: FloatArray) -> FloatArray:
         b = np.maximum(r0[..., None] - dr, 1e-6 * (np.abs(r0[..., None]) + 1.0))
     assert theta is not None and cov is not None
     w = np.linalg.pinv(cov)
-    # Best-fit plane of all receivers (S_0 = origin plus the offsets s).
-    pts = np.concatenate([np.zeros_like(s[..., :1, :]), s], -2)
-    centre = pts.mean(-2)
-    _, _, vt = np.linalg.svd(pts - centre[..., None, :], full_matrices=False)
-    normal_vec = vt[..., 2, :]
-    x1, cost1 = _constrained_refine(theta[..., :3], theta, w)
+    x1, _ = _constrained_refine(theta[..., :3], theta, w)
     off = np.einsum("...i,...i->...", x1 - centre, normal_vec)
-    x2, cost2 = _constrained_refine(x1 - 2.0 * off[..., None] * normal_vec, theta, w)
-    # The mirror is a genuine alternative where it fits about as well, or where the geometry
-    # cannot tell the two apart: their noise-free range differences lie within
-    # _MIRROR_SIGMAS standard deviations (Mahalanobis under Q). Elsewhere it is dropped.
-    def predicted(x: FloatArray) -> FloatArray:
-        return norm(x)[..., None] - norm(x[..., None, :] - s)
-
-    delta = predicted(x1) - predicted(x2)
-    d2 = np.einsum("...i,...ij,...j->...", delta, np.linalg.inv(q), delta)
-    off2 = np.einsum("...i,...i->...", x2 - centre, normal_vec)
-    other_side = (off * off2) < 0  # a start that slid back to x1's side is the same minimum
-    keep = other_side & ((cost2 <= _MIRROR_COST_RATIO * cost1 + 1e-9) | (d2 <= _MIRROR_SIGMAS**2))
-    x2 = np.where(keep[..., None], x2, np.inf)
+    x2, _ = _constrained_refine(x1 - 2.0 * off[..., None] * normal_vec, theta, w)
     return np.stack([x1, x2], -2)
 
 
@@ -224,6 +231,76 @@ def _constrained_refine(
         jt_w = np.swapaxes(jac, -1, -2) @ w
         x = x + _solve_spd(jt_w @ jac, np.einsum("...ij,...j->...i", jt_w, res))
     return x, np.einsum("...i,...ij,...j->...", res, w, res)
+
+
+def _tdoa_residuals(x: FloatArray, s: FloatArray, dr: FloatArray) -> FloatArray:
+    """dr_i - (|x| - |x - s_i|) for candidates x (..., c, 3) relative to S_0: (..., c, n-1)."""
+    return dr[..., None, :] - (norm(x)[..., None] - norm(x[..., None, :] - s[..., None, :, :]))
+
+
+def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
+               iterations: int = _ML_ITERATIONS) -> tuple[FloatArray, FloatArray]:
+    """Levenberg-Marquardt on the weighted TDOA residuals, the maximum-likelihood cost
+    C(x) = r(x)^T Q^-1 r(x), from each candidate x (..., c, 3) (origin at S_0).
+
+    A step is taken only where it lowers the cost, so every candidate ends at least as good as
+    it started; non-finite candidates stay as they are. ``info`` is Q^-1 up to a common scale.
+    Returns the candidates and their costs (..., c) (+inf for non-finite candidates)."""
+    w = info[..., None, :, :]  # (..., 1, n-1, n-1)
+    finite = np.isfinite(x).all(-1)
+    x = np.where(finite[..., None], x, 0.0)
+
+    def cost(p: FloatArray) -> FloatArray:
+        r = _tdoa_residuals(p, s, dr)
+        return np.einsum("...i,...ij,...j->...", r, w, r)
+
+    c = cost(x)
+    lam = np.full(c.shape, 1e-3)
+    eye = np.eye(3)
+    for _ in range(iterations):
+        r = _tdoa_residuals(x, s, dr)
+        d0 = norm(x)
+        di = norm(x[..., None, :] - s[..., None, :, :])
+        u0 = x / np.maximum(d0, 1e-12)[..., None]
+        ui = (x[..., None, :] - s[..., None, :, :]) / np.maximum(di, 1e-12)[..., None]
+        jac = u0[..., None, :] - ui  # d h_i / d x, (..., c, n-1, 3)
+        jt_w = np.swapaxes(jac, -1, -2) @ w
+        a = jt_w @ jac
+        g = np.einsum("...ij,...j->...i", jt_w, r)
+        diag = np.diagonal(a, axis1=-2, axis2=-1)
+        damped = a + (lam[..., None] * diag)[..., None] * eye + 1e-300 * eye
+        step = _solve3(damped, g)
+        trial = x + np.where(np.isfinite(step), step, 0.0)
+        ct = cost(trial)
+        better = np.isfinite(ct) & (ct < c)
+        x = np.where(better[..., None], trial, x)
+        c = np.where(better, ct, c)
+        lam = np.where(better, lam * 0.1, lam * 10.0)
+    return np.where(finite[..., None], x, np.inf), np.where(finite, c, np.inf)
+
+
+def _plausible(x: FloatArray, cost: FloatArray, s: FloatArray, info: FloatArray, var_scale: FloatArray,
+               centre: FloatArray, normal_vec: FloatArray) -> FloatArray:
+    """The best-fitting candidate (..., c, 3) and its genuine alternatives; the others become +inf.
+
+    The one ambiguity TDOA geometry leaves is the mirror image across the receivers' best-fit
+    plane (``centre``, ``normal_vec``): a candidate on the best one's side is the same fix, less
+    well converged, and is dropped. One on the other side is kept when its cost is within
+    ``_MIRROR_COST_RATIO`` of the best, or when its noise-free range differences lie within
+    ``_MIRROR_SIGMAS`` standard deviations of the best one's (the geometry cannot tell them
+    apart). ``info`` is Q^-1 * var_scale (relative sigmas); var_scale (...) restores m^2."""
+    best = np.argmin(np.where(np.isfinite(cost), cost, np.inf), axis=-1)
+    c_best = np.take_along_axis(cost, best[..., None], -1)
+    side = np.einsum("...ci,...i->...c", x - centre[..., None, :], normal_vec)
+    side_best = np.take_along_axis(side, best[..., None], -1)
+    pred = norm(x)[..., None] - norm(x[..., None, :] - s[..., None, :, :])
+    pred_best = np.take_along_axis(pred, best[..., None, None], -2)
+    delta = pred - pred_best
+    d2 = np.einsum("...i,...ij,...j->...", delta, info[..., None, :, :], delta) / var_scale[..., None]
+    mirror = (side * side_best) < 0
+    keep = mirror & ((cost <= _MIRROR_COST_RATIO * c_best + 1e-9) | (d2 <= _MIRROR_SIGMAS**2))
+    keep = keep | (np.arange(x.shape[-2]) == best[..., None])
+    return np.where(keep[..., None] & np.isfinite(x).all(-1, keepdims=True), x, np.inf)
 
 
 def locate(
@@ -251,8 +328,8 @@ def locate(
         never NaN. Where no root is admissible the one violating least is not preferred; the
         finite candidate nearest the prior (or ground) is returned.
     """
-    s_abs = np.asarray(sensors, dtype=np.float64)
-    dr = np.asarray(range_differences, dtype=np.float64)
+    s_abs = real_array("sensors", sensors)
+    dr = real_array("range_differences", range_differences)
     if s_abs.ndim < 2 or s_abs.shape[-1] != 3 or s_abs.shape[-2] < 4:
         raise ValueError(f"sensors must have shape (..., n, 3) with n >= 4, got {s_abs.shape}")
     n = s_abs.shape[-2]
@@ -265,17 +342,24 @@ def locate(
     dr = np.broadcast_to(dr, batch + (n - 1,))
     pr = None
     if prior is not None:
-        pr = np.broadcast_to(np.asarray(prior, dtype=np.float64), batch + (3,))
+        pr = _broadcast("prior", real_array("prior", prior), batch + (3,))
         if not np.isfinite(pr).all():
             raise ValueError("prior must be finite")
     if sigma is None:
         sig = np.ones(batch + (n,))
     else:
-        sig = np.broadcast_to(np.asarray(sigma, dtype=np.float64), batch + (n,))
+        sig = _broadcast("sigma", real_array("sigma", sigma), batch + (n,))
         if not (np.isfinite(sig).all() and (sig > 0).all()):
             raise ValueError("sigma must be finite and > 0")
 
     return unchecked_locate(s_abs, dr, pr, sig)
+
+
+def _broadcast(name: str, a: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    try:
+        return np.broadcast_to(a, shape)
+    except ValueError:
+        raise ValueError(f"{name} of shape {a.shape} must broadcast to {shape}") from None
 
 
 def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray) -> FloatArray:
@@ -297,20 +381,38 @@ def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, s
     if n == 4:
         with np.errstate(all="ignore"):  # near-singular A overflows; the coplanar path replaces those
             cand, ok = _closed_form4(s, dr, tol, adj, det)
+        info = None
     else:
+        # Weighted least squares is invariant to a common scale of the weights: work with
+        # relative sigmas (largest 1) so that neither tiny nor huge sigmas under- or overflow,
+        # floored at _MIN_RELATIVE_SIGMA so that the normal equations keep their digits.
+        sig_max = sig.max(-1)
+        info = _information_dr(np.maximum(sig / sig_max[..., None], _MIN_RELATIVE_SIGMA))
+        # Best-fit plane of all receivers (S_0 = origin plus the offsets s).
+        pts = np.concatenate([np.zeros_like(s[..., :1, :]), s], -2)
+        centre = pts.mean(-2)
+        normal_vec = np.linalg.svd(pts - centre[..., None, :], full_matrices=False)[2][..., 2, :]
         with np.errstate(all="ignore"):
-            cand = _chan_ho(s, dr, sig) if (~coplanar).any() else np.full(batch + (2, 3), np.inf)
-            r0 = norm(cand)
-            ok = ((r0[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
+            cand = _chan_ho(s, dr, info, centre, normal_vec) if (~coplanar).any() else np.full(batch + (2, 3), np.inf)
     if coplanar.any():
-        weights = None
-        if n > 4:
-            weights = np.linalg.inv(_covariance_dr(sig))
+        weights = None if n == 4 else info
         _, _, vt = np.linalg.svd(s, full_matrices=False)
         with np.errstate(all="ignore"):
             x_cp, ok_cp = _coplanar(s, dr, vt, weights, tol)
         cand = np.where(coplanar[..., None, None], x_cp, cand)
-        ok = np.where(coplanar[..., None], ok_cp, ok)
+        if n == 4:
+            ok = np.where(coplanar[..., None], ok_cp, ok)
+    if n > 4:
+        # Maximum-likelihood refinement of every candidate (and of the prior, a start that lies
+        # in the right basin when the closed forms land in a wrong one), then the genuine
+        # alternatives among them: the prior (or the ground) chooses below.
+        if pr is not None:
+            cand = np.concatenate([cand, (pr - s0)[..., None, :]], -2)
+        with np.errstate(all="ignore"):
+            cand, cost = _ml_refine(cand, s, dr, info)
+            cand = _plausible(cand, cost, s, info, sig_max * sig_max, centre, normal_vec)
+            r0 = norm(cand)
+            ok = ((r0[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
     with np.errstate(all="ignore"):
         out = _pick(cand, ok, pr, s0)
     return np.where(np.isfinite(out).all(-1, keepdims=True), out, np.inf)
