@@ -333,8 +333,9 @@ def reset_state(
         e_heading = np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b)
     everyone = np.broadcast_to(np.arange(m), (b, m))
     fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"])
-    ok = np.isfinite(fix).all(-1)
-    # A failed acquisition (degenerate swarm) starts the track at the start-box centre, uncertain.
+    # A failed acquisition (no fix, or a fix whose CRLB is infinite: a degenerate swarm, such as
+    # receivers in one plane with the emitter) starts the track at the start-box centre, uncertain.
+    ok = np.isfinite(fix).all(-1) & np.isfinite(cov).all((-1, -2))
     cx, cy = cfg.start_centre
     fallback = np.array([cx, cy, 0.0])
     big = (cfg.length_scale**2) * np.eye(3)

@@ -44,6 +44,10 @@ def kf_init(fix: ArrayLike, fix_cov: ArrayLike, speed_std: float) -> tuple[Float
     """
     z = np.asarray(fix, dtype=np.float64)
     r = np.asarray(fix_cov, dtype=np.float64)
+    if not (np.isfinite(z).all() and np.isfinite(r).all()):
+        raise ValueError("kf_init: fix and fix_cov must be finite (a fix with an infinite CRLB cannot start a track)")
+    if not (np.isfinite(speed_std) and speed_std > 0):
+        raise ValueError(f"kf_init: speed_std must be finite and > 0, got {speed_std!r}")
     mean = np.concatenate([z, np.zeros_like(z)], -1)
     cov = np.zeros(z.shape[:-1] + (6, 6))
     cov[..., :3, :3] = r
