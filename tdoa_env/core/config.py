@@ -25,16 +25,61 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _as_float(name: str, x: Any) -> float:
+    """``x`` as a float, or ``ValueError`` naming the field (non-numbers, and integers too large
+    for a float: a 401-digit TOML integer)."""
+    if not _is_number(x):
+        raise ValueError(f"{name} must be a number, got {x!r}")
+    try:
+        return float(x)
+    except OverflowError:
+        raise ValueError(f"{name} is too large to be a float: {str(x)[:20]}... ({len(str(x))} digits)") from None
+
+
+def _check_range(name: str, v: Any, lo: float, hi: float, lo_open: bool = False) -> None:
+    """``ValueError`` naming the field unless ``v`` is a number in [lo, hi] ((lo, hi] with ``lo_open``)."""
+    f = _as_float(name, v)
+    ok = (lo < f if lo_open else lo <= f) and f <= hi
+    if not ok:  # also false for NaN
+        interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise ValueError(f"{name} must be in {interval}, got {v!r}")
+
+
+# Ranges that keep the simulation's arithmetic finite (squares of lengths, products of rates and
+# times, powers of range ratios all stay far from float overflow and underflow). They are wide:
+# any physical scenario lies inside. Lengths in m, speeds in m/s, times in s.
+MAX_LENGTH = 1e8  # 100,000 km: coordinates, ranges, radii
+MAX_SPEED = 1e5  # m/s (also per-step changes of speed and climb rate)
+MAX_SIGMA = 1e6  # m: timing (as range) and own-position std
+MIN_SIGMA_EFF = 1e-3  # m: hypot(sigma_toa, sigma_pos); below it the CRLB and the tracker underflow
+MAX_EXPONENT = 4.0  # noise_range_exponent
+MAX_STEPS = 1_000_000  # duration / dt
+MAX_PENALTY = 1e6
+MAX_UAVS = 10_000
+# The exhaustive localisation-set ranking (every reset, selection "best", the planners) holds
+# all C(n_uavs, n_select) sets: (n_uavs + n_select) * 8 bytes each. Larger swarms are refused.
+MAX_SUBSET_TABLE_BYTES = 1 << 29  # 512 MiB
+
+
+def subset_table_bytes(n_uavs: int, n_select: int) -> int:
+    """Bytes of the exhaustive set tables for C(n_uavs, n_select) sets (indices and indicator)."""
+    return math.comb(n_uavs, n_select) * (n_uavs + n_select) * 8
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Constant-velocity Kalman tracker settings.
 
     Attributes:
-        accel_std: std of the white (piecewise-constant) acceleration of the emitter, m/s^2.
-        init_speed_std: std of each velocity component at track start, m/s.
+        accel_std: std of the white (piecewise-constant) acceleration of the emitter, m/s^2
+            (in [0, 1e5]).
+        init_speed_std: std of each velocity component at track start, m/s (in (0, 1e5]).
         gate: chi-square gate on the normalised innovation squared (3 dof); a fix above it is
-            rejected as an outlier (0.999 quantile: 16.27). ``inf`` disables gating.
-        max_misses: consecutive rejected fixes after which the track restarts from the fix.
+            rejected as an outlier (0.999 quantile: 16.27). ``inf`` disables gating (> 0).
+        max_misses: consecutive rejected fixes after which the track restarts from the fix
+            (an int in [1, 1e6]).
+
+    Out-of-range values raise ``ValueError`` naming the field.
     """
 
     accel_std: float = 0.02
@@ -43,16 +88,13 @@ class TrackerConfig:
     max_misses: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("accel_std", "init_speed_std", "gate"):
-            v = getattr(self, name)
-            if not _is_number(v) or math.isnan(v) or v < 0:
-                raise ValueError(f"tracker.{name} must be a non-negative number, got {v!r}")
-        if self.init_speed_std <= 0:
-            raise ValueError("tracker.init_speed_std must be > 0")
-        if self.gate <= 0:
-            raise ValueError("tracker.gate must be > 0")
-        if not isinstance(self.max_misses, int) or isinstance(self.max_misses, bool) or self.max_misses < 1:
-            raise ValueError(f"tracker.max_misses must be an int >= 1, got {self.max_misses!r}")
+        _check_range("tracker.accel_std", self.accel_std, 0.0, MAX_SPEED)
+        _check_range("tracker.init_speed_std", self.init_speed_std, 0.0, MAX_SPEED, lo_open=True)
+        # gate may be inf (no gating); NaN and values <= 0 are refused.
+        _check_range("tracker.gate", self.gate, 0.0, math.inf, lo_open=True)
+        if not isinstance(self.max_misses, int) or isinstance(self.max_misses, bool) or not (
+                1 <= self.max_misses <= MAX_STEPS):
+            raise ValueError(f"tracker.max_misses must be an int in [1, {MAX_STEPS}], got {self.max_misses!r}")
 
 
 _EMITTER_MOTIONS = ("waypoints", "static", "random")
@@ -101,6 +143,16 @@ class ScenarioConfig:
         penalty_separation, penalty_comm, penalty_no_fly: reward penalty per violation (1.0).
 
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
+
+    Ranges (wide enough for any physical scenario, narrow enough that the arithmetic stays
+    finite; anything outside raises ``ValueError`` naming the field): coordinates, altitudes,
+    radii and ranges within +-1e8 m; speeds and per-step changes of speed and climb rate in
+    (0, 1e5] m/s (``v_min`` from 0); ``dt`` in (0, 1e6] s with at most 1e6 steps;
+    ``dtheta_max`` in (0, 2 pi]; ``sigma_toa`` and ``sigma_pos`` in [0, 1e6] m with
+    ``sigma_eff`` >= 1e-3 m; ``noise_range_exponent`` in [0, 4]; penalties in [0, 1e6];
+    ``n_uavs`` <= 10,000, and the exhaustive set tables of C(n_uavs, n_select) sets
+    ((n_uavs + n_select) * 8 bytes each) within 512 MiB: 20 UAVs need 0.4 MB, 60 need 250 MB,
+    70 or more (with n_select = 4) are refused until large swarms are supported.
     """
 
     n_uavs: int = 20
@@ -160,22 +212,47 @@ class ScenarioConfig:
         if self.n_uavs < self.n_select:
             raise ValueError(f"n_uavs ({self.n_uavs}) must be >= n_select ({self.n_select})")
 
+        if self.n_uavs > MAX_UAVS:
+            raise ValueError(f"n_uavs must be <= {MAX_UAVS}, got {self.n_uavs}")
+        table = subset_table_bytes(self.n_uavs, self.n_select)
+        if table > MAX_SUBSET_TABLE_BYTES:
+            raise ValueError(
+                f"n_uavs={self.n_uavs}, n_select={self.n_select}: the exhaustive localisation-set ranking needs all "
+                f"C({self.n_uavs}, {self.n_select}) = {math.comb(self.n_uavs, self.n_select):,} sets "
+                f"({table / 2**30:.1f} GiB of tables), more than the {MAX_SUBSET_TABLE_BYTES / 2**30:.1f} GiB "
+                "supported; lower n_uavs or n_select")
+
         floats = [f.name for f in fields(self) if f.type in ("float", float)]
         for name in floats:
-            v = getattr(self, name)
-            if not _is_number(v) or not math.isfinite(v):
-                raise ValueError(f"{name} must be a finite number, got {v!r}")
-        positive = ("dt", "duration", "v_max", "dtheta_max", "vz_max", "dvz_max", "dv_max",
-                    "emitter_speed", "noise_reference_range", "comm_range")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        non_negative = ("v_min", "sigma_toa", "sigma_pos", "min_separation", "min_start_separation",
-                        "emitter_turn_std", "noise_range_exponent", "penalty_separation",
-                        "penalty_comm", "penalty_no_fly", "z_min")
-        for name in non_negative:
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+            v = _as_float(name, getattr(self, name))
+            if not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {getattr(self, name)!r}")
+        # Each field's range (see the class docstring): (lo, hi, lo excluded).
+        ranges = {
+            "start_altitude": (0.0, MAX_LENGTH, False), "min_start_separation": (0.0, MAX_LENGTH, False),
+            "dt": (0.0, 1e6, True), "duration": (0.0, 1e12, True),
+            "v_max": (0.0, MAX_SPEED, True), "v_min": (0.0, MAX_SPEED, False), "dv_max": (0.0, MAX_SPEED, True),
+            "dtheta_max": (0.0, 2 * math.pi, True), "vz_max": (0.0, MAX_SPEED, True),
+            "dvz_max": (0.0, MAX_SPEED, True), "z_min": (0.0, MAX_LENGTH, False), "z_max": (0.0, MAX_LENGTH, True),
+            "emitter_speed": (0.0, MAX_SPEED, True), "emitter_turn_std": (0.0, 2 * math.pi, False),
+            "sigma_toa": (0.0, MAX_SIGMA, False), "sigma_pos": (0.0, MAX_SIGMA, False),
+            "noise_reference_range": (0.0, MAX_LENGTH, True), "noise_range_exponent": (0.0, MAX_EXPONENT, False),
+            "min_separation": (0.0, MAX_LENGTH, False), "comm_range": (0.0, MAX_LENGTH, True),
+            "penalty_separation": (0.0, MAX_PENALTY, False), "penalty_comm": (0.0, MAX_PENALTY, False),
+            "penalty_no_fly": (0.0, MAX_PENALTY, False),
+        }
+        assert set(ranges) == set(floats), set(floats) ^ set(ranges)
+        for name, (lo, hi, lo_open) in ranges.items():
+            _check_range(name, getattr(self, name), lo, hi, lo_open)
+        if self.duration / self.dt > MAX_STEPS:
+            raise ValueError(f"duration / dt must be <= {MAX_STEPS} steps, got {self.duration / self.dt:g}")
+        for name in ("start_area",):
+            for v in getattr(self, name):
+                _check_range(name, v, -MAX_LENGTH, MAX_LENGTH)
+        for name in ("emitter_waypoints", "no_fly_zones"):
+            for i, point in enumerate(getattr(self, name)):
+                for v in point:
+                    _check_range(f"{name}[{i}]", v, -MAX_LENGTH, MAX_LENGTH)
         if self.v_min > self.v_max:
             raise ValueError(f"v_min ({self.v_min}) must be <= v_max ({self.v_max})")
         if self.z_min >= self.z_max:
@@ -193,8 +270,10 @@ class ScenarioConfig:
             raise ValueError(f"emitter_motion must be one of {_EMITTER_MOTIONS}, got {self.emitter_motion!r}")
         if self.noise_model not in _NOISE_MODELS:
             raise ValueError(f"noise_model must be one of {_NOISE_MODELS}, got {self.noise_model!r}")
-        if self.sigma_toa == 0 and self.sigma_pos == 0:
-            raise ValueError("sigma_toa and sigma_pos are both 0: the CRLB is 0 and the tracker undefined")
+        if self.sigma_eff < MIN_SIGMA_EFF:
+            raise ValueError(f"sigma_toa and sigma_pos give sigma_eff = hypot(sigma_toa, sigma_pos) = "
+                             f"{self.sigma_eff:g} m, below {MIN_SIGMA_EFF:g} m: the CRLB and the tracker's "
+                             "covariances underflow")
         for _zx, _zy, zr in self.no_fly_zones:
             if zr <= 0:
                 raise ValueError(f"no_fly_zones radius must be > 0, got {zr}")
@@ -207,9 +286,10 @@ class ScenarioConfig:
     def _tuple_of_numbers(name: str, value: Any, length: int) -> tuple[float, ...]:
         if not isinstance(value, (tuple, list)) or len(value) != length:
             raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}")
-        if not all(_is_number(v) and math.isfinite(v) for v in value):
+        out = tuple(_as_float(name, v) for v in value)
+        if not all(math.isfinite(v) for v in out):
             raise ValueError(f"{name} must hold finite numbers, got {value!r}")
-        return tuple(float(v) for v in value)
+        return out
 
     @classmethod
     def _points(cls, name: str, value: Any, length: int) -> tuple[tuple[float, ...], ...]:
@@ -275,9 +355,7 @@ class ScenarioConfig:
             if typ in ("int", int) and (not isinstance(value, int) or isinstance(value, bool)):
                 raise ValueError(f"{key} must be an int, got {value!r}")
             if typ in ("float", float):
-                if not _is_number(value):
-                    raise ValueError(f"{key} must be a number, got {value!r}")
-                value = float(value)
+                value = _as_float(key, value)
             if typ in ("str", str) and not isinstance(value, str):
                 raise ValueError(f"{key} must be a string, got {value!r}")
             if key == "tracker":
@@ -297,6 +375,8 @@ class ScenarioConfig:
                 data = tomllib.load(fh)
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"malformed TOML in {path}: {exc}") from exc
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path} is not a UTF-8 TOML file: {exc}") from exc
         if set(data) == {"scenario"} and isinstance(data["scenario"], dict):
             data = data["scenario"]
         return cls.from_dict(data)
@@ -326,9 +406,7 @@ def _tracker_from_dict(value: Any) -> TrackerConfig:
             raise ValueError(f"unknown tracker key {key!r}")
         if key == "max_misses" and (not isinstance(v, int) or isinstance(v, bool)):
             raise ValueError(f"tracker.max_misses must be an int, got {v!r}")
-        if key != "max_misses" and not _is_number(v):
-            raise ValueError(f"tracker.{key} must be a number, got {v!r}")
-    return TrackerConfig(**{k: (float(v) if k != "max_misses" else v) for k, v in value.items()})
+    return TrackerConfig(**{k: (_as_float(f"tracker.{k}", v) if k != "max_misses" else v) for k, v in value.items()})
 
 
 def _toml_value(v: Any) -> str:
