@@ -15,6 +15,7 @@ Rank-deficient geometry gives GDOP = +inf, never NaN.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from itertools import combinations
@@ -22,7 +23,7 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm
+from ._util import norm, real_array
 
 __all__ = [
     "range_differences",
@@ -46,7 +47,7 @@ _CACHE_BYTES = 1 << 20  # working set of best_subsets per chunk of swarms
 
 
 def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatArray:
-    arr = np.asarray(x, dtype=np.float64)
+    arr = real_array(name, x)
     if arr.ndim < 1 or arr.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got {arr.shape}")
     if min_points is not None and (arr.ndim < 2 or arr.shape[-2] < min_points):
@@ -56,11 +57,16 @@ def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatA
     return arr
 
 
+# Largest std accepted, m: its square and the CRLB built on it stay far from float overflow.
+MAX_SIGMA = 1e100
+
+
 def _sigma(name: str, x: ArrayLike) -> FloatArray:
-    arr = np.asarray(x, dtype=np.float64)
-    if not np.isfinite(arr).all() or (arr < 0).any():
-        raise ValueError(f"{name} must be finite and >= 0")
+    arr = real_array(name, x)
+    if not np.isfinite(arr).all() or (arr < 0).any() or (arr > MAX_SIGMA).any():
+        raise ValueError(f"{name} must be finite, >= 0 and <= {MAX_SIGMA:g} m")
     return arr
+
 
 
 def range_differences(sensors: ArrayLike, emitter: ArrayLike) -> FloatArray:
@@ -124,7 +130,14 @@ def _weights(
     """Relative weights (max 1 per set) and the per-set variance scale, both broadcast to shape."""
     st = _sigma("sigma_toa", sigma_toa) if check else np.asarray(sigma_toa, dtype=np.float64)
     sp = _sigma("sigma_pos", sigma_pos) if check else np.asarray(sigma_pos, dtype=np.float64)
-    var = np.broadcast_to(st * st + sp * sp, shape) if (st.ndim or sp.ndim) else None
+    if st.ndim or sp.ndim:
+        try:
+            var = np.broadcast_to(st * st + sp * sp, shape)
+        except ValueError:
+            raise ValueError(f"per-sensor sigma_toa {st.shape} and sigma_pos {sp.shape} must broadcast to the sensors' "
+                             f"{shape} (one value per receiver)") from None
+    else:
+        var = None
     if var is None:
         v = float(st * st + sp * sp)
         return np.ones(shape), np.full(shape[:-1], v)
@@ -339,16 +352,22 @@ class SubsetTable:
 def combinations_index(m: int, k: int) -> SubsetTable:
     """All k-subsets of range(m), lexicographic, as a :class:`SubsetTable` (C(m, k) rows).
 
-    Compute once and pass as ``subsets=`` to :func:`best_subsets` in loops; ``.indices`` is the
-    (C, k) array.
+    Tables are read-only and cached per (m, k) (the 8 most recent), so repeated calls, and
+    :func:`best_subsets` without ``subsets=``, cost a dictionary look-up after the first;
+    ``.indices`` is the (C, k) array.
     """
     if not (isinstance(m, (int, np.integer)) and isinstance(k, (int, np.integer))) or k < 1 or m < k:
         raise ValueError(f"need integers 1 <= k <= m, got m={m!r}, k={k!r}")
-    n = math.comb(int(m), int(k))
-    flat = np.fromiter(
-        (i for c in combinations(range(int(m)), int(k)) for i in c), dtype=np.intp, count=n * int(k)
-    )
-    return SubsetTable.from_indices(flat.reshape(n, int(k)), int(m))
+    return _combinations_cached(int(m), int(k))
+
+
+@functools.lru_cache(maxsize=8)
+def _combinations_cached(m: int, k: int) -> SubsetTable:
+    # A memo of a pure function whose result is immutable (read-only arrays): no state that
+    # changes any answer, only the time of the second call.
+    n = math.comb(m, k)
+    flat = np.fromiter((i for c in combinations(range(m), k) for i in c), dtype=np.intp, count=n * k)
+    return SubsetTable.from_indices(flat.reshape(n, k), m)
 
 
 def best_subsets(

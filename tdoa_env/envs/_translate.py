@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from ..core import (
     ScenarioConfig,
     StepOutput,
+    SubsetTable,
     SwarmState,
     SwarmView,
     draw_reset,
@@ -25,6 +26,7 @@ from ..core import (
     subset_table,
     view_of,
 )
+from ..core._util import real_array
 
 OBS_BOUND = 10.0
 UAV_FEATURES = 8
@@ -75,10 +77,14 @@ class EpisodeBatch:
         self.cfg = cfg
         self.batch = batch
         self.selection = check_selection(selection)
-        self.table = subset_table(cfg)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
         self.state: SwarmState | None = None
         self.last: StepOutput | None = None
+
+    @property
+    def table(self) -> SubsetTable:
+        """All C(n_uavs, n_select) sets, built on first use and cached per (M, k)."""
+        return subset_table(self.cfg)
 
     def view(self) -> SwarmView:
         """What the swarm knows in every episode (the input of planners and heuristics)."""
@@ -101,7 +107,7 @@ class EpisodeBatch:
                     raise ValueError(msg)
                 warnings.warn(msg + " (ignored)", UserWarning, stacklevel=4)
             if "uav_positions" in options:
-                pos = np.asarray(options["uav_positions"], dtype=np.float64)
+                pos = real_array("options['uav_positions']", options["uav_positions"])
                 m = self.cfg.n_uavs
                 if pos.shape != (m, 3) or not np.isfinite(pos).all():
                     raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
