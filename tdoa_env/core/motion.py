@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm
+from ._util import norm, real_array
 from .config import ScenarioConfig
 
 __all__ = [
@@ -39,9 +39,9 @@ FloatArray = NDArray[np.float64]
 
 
 def check_action(action: ArrayLike, shape: tuple[int, ...], name: str = "action") -> FloatArray:
-    """Validate and clip an action: wrong shape or NaN/inf raise ``ValueError``; values outside
-    [-1, 1] are clipped. Returns a float64 copy of shape ``shape``."""
-    a = np.asarray(action, dtype=np.float64)
+    """Validate and clip an action: a wrong shape, NaN/inf, or a non-real dtype (complex, object,
+    strings) raise ``ValueError``; values outside [-1, 1] are clipped. Returns a float64 copy of shape ``shape``."""
+    a = real_array(name, action)
     if a.shape != tuple(shape):
         if a.size == int(np.prod(shape)) and a.ndim == 1:
             a = a.reshape(shape)

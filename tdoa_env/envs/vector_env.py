@@ -10,6 +10,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..core import ScenarioConfig, SwarmView, check_action
+from ..core._util import real_array
 from . import _translate as tr
 
 
@@ -86,7 +87,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
     def step(self, actions):
         if self._batch.state is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_array("actions", actions)
         expect = (self.num_envs,) + self._action_shape
         if a.shape != expect:
             if a.shape == (self.num_envs, int(np.prod(self._action_shape))):
