@@ -85,3 +85,58 @@ def test_bad_toml_values_are_rejected(tmp_path, text, match):
 def test_bad_constructor_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ScenarioConfig(**kwargs)
+
+
+# ---------------------------------------------------------------- regressions (hostile sweep)
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"noise_range_exponent": 1e6}, "noise_range_exponent"),
+        ({"sigma_toa": 1e200}, "sigma_toa"),
+        ({"sigma_toa": 1e308, "sigma_pos": 1e308}, "sigma_toa"),
+        ({"sigma_toa": 1e-300, "sigma_pos": 0.0}, "sigma_eff"),
+        ({"tracker": {"accel_std": math.inf}}, "tracker.accel_std"),
+        ({"tracker": {"init_speed_std": math.inf}}, "tracker.init_speed_std"),
+        ({"tracker": {"gate": math.nan}}, "tracker.gate"),
+        ({"dt": 10**400}, "dt"),
+        ({"start_area": (0.0, 1e300, 0.0, 1.0)}, "start_area"),
+        ({"emitter_waypoints": ((1e300, 0.0, 0.0),)}, "emitter_waypoints"),
+        ({"v_max": 1e300}, "v_max"),
+        ({"duration": 1e9, "dt": 1e-3}, "steps"),
+        ({"n_uavs": 200}, "C\\(200, 4\\) = 64,684,950 sets"),
+        ({"n_uavs": 70}, "n_uavs=70"),
+    ],
+)
+def test_values_that_would_fail_later_are_refused_up_front(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ScenarioConfig(**kwargs)
+
+
+def test_largest_supported_swarm_is_accepted():
+    assert ScenarioConfig(n_uavs=69).n_uavs == 69  # 481 MiB of tables: under the 512 MiB limit
+
+
+def test_tracker_gate_may_be_inf():
+    assert TrackerConfig(gate=math.inf).gate == math.inf
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("n_uavs = 1" + "0" * 400, "n_uavs"),
+        ("dt = 1" + "0" * 400, "too large"),
+        ("[tracker]\naccel_std = inf", "tracker.accel_std"),
+    ],
+)
+def test_huge_toml_values(tmp_path, text, match):
+    path = tmp_path / "huge.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ValueError, match=match):
+        ScenarioConfig.from_toml(path)
+
+
+def test_binary_toml_names_the_file(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"\xff\xfe\x00\x81garbage")
+    with pytest.raises(ValueError, match="binary.toml"):
+        ScenarioConfig.from_toml(path)

@@ -317,3 +317,60 @@ def test_render_rgb_array_and_gif(tmp_path):
     vec = TdoaSwarmVectorEnv(2, SHORT, render_mode="rgb_array")
     vec.reset(seed=0)
     assert vec.render().ndim == 3
+
+
+# ---------------------------------------------------------------- regressions (hostile sweep)
+def test_vector_env_with_exactly_coplanar_receivers():
+    # Break 1: sigma_pos = 0 leaves the 20 receivers exactly coplanar; the batched coplanar
+    # branch of locate raised for 3+ copies.
+    vec = gym.make_vec(tdoa_env.ENV_ID, num_envs=3, config=ScenarioConfig(sigma_pos=0.0, duration=300.0))
+    obs, info = vec.reset(seed=0)
+    singles = [TdoaSwarmEnv(ScenarioConfig(sigma_pos=0.0, duration=300.0)).reset(seed=i)[1]["track"]
+               for i in range(3)]
+    np.testing.assert_allclose(info["track"], np.stack(singles), rtol=1e-9)
+    assert np.isfinite(obs).all()
+
+
+@pytest.mark.parametrize("noise_model", ["constant", "range"])
+def test_degenerate_acquisition_fix_starts_no_nan_track(noise_model):
+    # Break 2: UAVs and emitter in one plane (z = 0): the acquisition fix's CRLB is infinite; it
+    # used to start a NaN track (and, with range noise, a ValueError the step after).
+    cfg = ScenarioConfig(z_min=0.0, start_altitude=0.0, sigma_pos=0.0, noise_model=noise_model, duration=300.0)
+    env = TdoaSwarmEnv(cfg)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        obs, info = env.reset(seed=0)
+        for _ in range(5):
+            obs, reward, _, _, info = env.step(np.zeros((cfg.n_uavs, 3)))
+            assert np.isfinite(info["track"]).all() and np.isfinite(info["track_error_m"])
+            assert np.isfinite(obs).all() and np.isfinite(reward)
+
+
+def test_tiny_and_huge_sigmas_are_refused_or_run():
+    with pytest.raises(ValueError, match="sigma_eff"):
+        ScenarioConfig(sigma_toa=1e-300, sigma_pos=0.0)
+    env = TdoaSwarmEnv(ScenarioConfig(sigma_toa=1e-3, sigma_pos=0.0, duration=300.0))  # the floor itself
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros((20, 3)))
+    assert np.isfinite(reward) and np.isfinite(info["fix_error_m"])
+
+
+def test_non_real_and_ragged_inputs_name_the_argument():
+    env = TdoaSwarmEnv(SHORT)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action.*real"):
+        env.step(np.zeros((20, 3), dtype=complex))
+    with pytest.raises(ValueError, match="uav_positions"):
+        env.reset(options={"uav_positions": [[1.0, 2.0, 3.0], [1.0, 2.0]]})
+    vec = TdoaSwarmVectorEnv(2, SHORT)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="actions.*real"):
+        vec.step(np.zeros((2, 20, 3), dtype=complex))
+
+
+def test_subset_table_is_built_lazily_and_cached():
+    from tdoa_env import combinations_index
+
+    assert combinations_index(20, 4) is combinations_index(20, 4)
+    env = TdoaSwarmEnv(SMALL, selection="fixed")
+    assert env.subset_table is combinations_index(8, 4)

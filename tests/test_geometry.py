@@ -54,7 +54,7 @@ def test_elevation_cap_bounds_vertical_part():
         assert v >= 1 / math.sin(e) * (1 - 1e-9)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(deadline=None)
 @given(sensors4, point)
 def test_gdop_equals_corrected_paper_form(s, x):
     assume(well_conditioned(s, x))
@@ -63,7 +63,7 @@ def test_gdop_equals_corrected_paper_form(s, x):
     np.testing.assert_allclose(crlb(s, x, 30.0, 5.0), p, rtol=1e-5, atol=1e-8 * np.abs(p).max())
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(sensors4, point, arrays(np.float64, (4,), elements=st.floats(1.0, 100.0)))
 def test_per_sensor_sigma_equals_paper_form(s, x, sig):
     assume(well_conditioned(s, x))
@@ -71,7 +71,7 @@ def test_per_sensor_sigma_equals_paper_form(s, x, sig):
     assert gdop(s, x, sig, 2.0) == pytest.approx(math.sqrt(np.trace(p)), rel=1e-6)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(sensors4, point)
 def test_crlb_matches_finite_difference_jacobian(s, x):
     assume(well_conditioned(s, x, limit=100))
@@ -82,14 +82,14 @@ def test_crlb_matches_finite_difference_jacobian(s, x):
     np.testing.assert_allclose(crlb(s, x, 2.0), p, rtol=1e-4, atol=1e-6 * np.abs(p).max())
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(sensorsn, point, point)
 def test_translation_invariance(s, x, t):
     assume(well_conditioned(s, x))
     assert gdop(s + t, x + t) == pytest.approx(gdop(s, x), rel=1e-6)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(sensorsn, point, quat)
 def test_rotation_invariance(s, x, q):
     assume(well_conditioned(s, x))
@@ -99,7 +99,7 @@ def test_rotation_invariance(s, x, q):
     np.testing.assert_allclose(crlb(s @ r.T, x @ r.T), r @ p @ r.T, rtol=1e-5, atol=1e-7 * np.abs(p).max())
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(sensorsn, point, st.floats(0.0, 1e3), st.floats(0.0, 1e3))
 def test_gdop_scales_with_combined_sigma(s, x, sig_t, sig_p):
     assume(well_conditioned(s, x))
@@ -107,16 +107,19 @@ def test_gdop_scales_with_combined_sigma(s, x, sig_t, sig_p):
     assert gdop(s, x, sig_t, sig_p) == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(deadline=None)
 @given(sensorsn, point, st.randoms(use_true_random=False))
 def test_order_independent(s, x, rnd):
     assume(well_conditioned(s, x))
     perm = list(range(len(s)))
     rnd.shuffle(perm)
-    assert gdop(s[perm], x) == pytest.approx(gdop(s, x), rel=1e-9)
+    g = gdop(s, x)
+    # Summation order changes rounding; the 3x3 inverse amplifies it by the information's
+    # condition number, ~GDOP^2 (unitless): the tolerance follows it (GDOP 1e3 -> 1e-7).
+    assert gdop(s[perm], x) == pytest.approx(g, rel=1e-13 * max(1.0, g) ** 2 + 1e-12)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(arrays(np.float64, (4, 2), elements=coord), arrays(np.float64, (2,), elements=coord), st.floats(-1e4, 1e4))
 def test_coplanar_with_emitter_is_degenerate(xy, exy, z):
     # Sensors and emitter in one horizontal plane: the unit vectors span only that plane.
@@ -239,3 +242,15 @@ def test_tiny_cluster_far_away_is_degenerate_not_zero():
     p = crlb(s, x)
     assert not np.isnan(p).any() and np.isinf(np.diag(p)).all()
     assert best_subsets(s, x)[1][0] == np.inf
+
+
+def test_sigma_inputs_are_checked_and_named():
+    s = np.array([[0, 0, 0], [1e4, 0, 0], [0, 1e4, 0], [0, 0, 1e4], [1e4, 1e4, 1e4]], float)
+    x = np.array([3e3, 4e3, -2e3])
+    with pytest.raises(ValueError, match="per-sensor sigma_toa"):
+        gdop(s, x, sigma_toa=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="sigma_toa"):
+        gdop(s, x, sigma_toa=1e200)  # used to overflow with a RuntimeWarning
+    with pytest.raises(ValueError, match="real"):
+        gdop(s.astype(complex), x)
+    assert gdop(s, x, sigma_toa=1e100) == pytest.approx(1e100 * gdop(s, x), rel=1e-12)

@@ -82,7 +82,7 @@ def test_degenerate_sets_give_inf_not_nan():
     assert np.isinf(locate(line6, np.ones(5))).all()
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)
 @given(arrays(np.float64, (4, 3), elements=st.floats(-1e4, 1e4)),
        arrays(np.float64, (3,), elements=st.floats(-1e4, 1e4)),
        arrays(np.float64, (3,), elements=st.floats(-1e5, 1e5)))
@@ -91,8 +91,11 @@ def test_translation_equivariance(s, x, t):
     dr = range_differences(s, x)
     a = locate(s, dr, prior=x)
     b = locate(s + t, dr, prior=x + t)
-    # near-double roots of the quadratic lose digits: compare at 1e-5 of the coordinate scale
-    np.testing.assert_allclose(b - t, a, atol=1e-5 * (1 + max(np.abs(t).max(), np.abs(s).max())))
+    # Translation rounds the coordinates (relative 1e-16 of the scale); the fix amplifies such
+    # errors by the geometry's dilution (GDOP, unitless) and near-double roots of the quadratic
+    # lose half the digits: compare at 1e-5 of the coordinate scale times GDOP.
+    scale = 1 + max(np.abs(t).max(), np.abs(s).max())
+    np.testing.assert_allclose(b - t, a, atol=1e-5 * scale * max(1.0, gdop(s, x)))
 
 
 def test_never_nan_on_noisy_garbage():
@@ -136,3 +139,88 @@ def test_noise_statistics():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+# ---------------------------------------------------------------- regressions (hostile sweep)
+def _ml_cost(est, sensors, dr, sigma):
+    """The maximum-likelihood TDOA cost r^T Q^-1 r of fixes (..., 3)."""
+    r = np.linalg.norm(est[..., None, :] - sensors, axis=-1)
+    res = dr - (r[..., :1] - r[..., 1:])
+    v = np.broadcast_to(np.asarray(sigma, float) ** 2, sensors.shape[:-1])
+    q = v[..., :1, None] + np.zeros(res.shape + res.shape[-1:])
+    idx = np.arange(res.shape[-1])
+    q[..., idx, idx] += v[..., 1:]
+    return np.einsum("...i,...i->...", res, np.linalg.solve(q, res[..., None])[..., 0])
+
+
+def _branch_cases(rng):
+    """One consistent and one inconsistent row for every branch of locate: n = 4 general and
+    coplanar, n = 6 general (Chan-Ho) and coplanar."""
+    cases = {}
+    for n in (4, 6):
+        gen = rng.uniform(-1e4, 1e4, (n, 3))
+        cop = np.c_[rng.uniform(0, 2e4, n), rng.uniform(0, 2e4, n), np.full(n, 5e3)]
+        for name, s in (("general", gen), ("coplanar", cop)):
+            x = np.array([3e4, 1e4, 0.0])
+            good = range_differences(s, x)
+            bad = good + rng.normal(0, 2e4, n - 1)  # inconsistent: no exact solution
+            cases[(n, name)] = (s, x, good, bad)
+    return cases
+
+
+@pytest.mark.parametrize("rows", [2, 3, 5])
+def test_every_branch_mixed_batch_gives_each_row_what_it_gives_alone(rows):
+    # Hostile sweep, break 1: the coplanar branch broadcast its (B,) admissibility against (B, 2)
+    # (an error for 3+ rows, the mirror root for 2 rows).
+    rng = np.random.default_rng(rows)
+    for (_n, _name), (s, x, good, bad) in _branch_cases(rng).items():
+        drs = np.stack([good if i % 2 == 0 else bad for i in range(rows)])
+        sb = np.broadcast_to(s, (rows,) + s.shape)
+        for prior in (None, x):
+            batch = locate(sb, drs, prior=prior)
+            for i in range(rows):
+                alone = locate(s, drs[i], prior=prior)
+                np.testing.assert_allclose(batch[i], alone, rtol=1e-9, atol=1e-6)
+            if prior is not None:
+                assert np.linalg.norm(batch[0] - x) < 1e-3
+
+
+def test_very_unequal_sigmas_solve_without_linalg_error():
+    # Break 3: Chan-Ho inverted a covariance of condition 1e18 (LinAlgError: Singular matrix).
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1e4, 1e4, (5, 3))
+    x = np.array([3e4, 2e4, 0.0])
+    dr = range_differences(s, x)
+    for sigma in ([1, 1e-9, 1e-9, 1, 1], [1e-9, 1, 1, 1, 1], [1e-300] * 5, [1e-300, 1, 1, 1, 1], [1e90] * 5):
+        est = locate(s, dr, prior=x + 100.0, sigma=sigma)
+        assert np.linalg.norm(est - x) < 1e-6 * np.linalg.norm(x), sigma
+
+
+def test_no_chan_ho_outliers():
+    # Break 4: ~1 in 500 noisy five-receiver fixes landed far from the maximum-likelihood fix
+    # (26.7 km off, residuals up to 5.9 km, while the truth's are 5 m). The fix now never fits
+    # the measurements worse than the truth does (the ML fix fits at least as well).
+    rng = np.random.default_rng(1)
+    n_cases = 20_000
+    s = np.stack([rng.uniform(0, 2e4, (n_cases, 5)), rng.uniform(0, 1e5, (n_cases, 5)),
+                  rng.uniform(5e2, 1e4, (n_cases, 5))], -1)
+    x = np.c_[rng.uniform(5e4, 1e5, n_cases), rng.uniform(0, 1e5, n_cases), np.zeros(n_cases)]
+    dr, believed = simulate_tdoa(s, x, rng, sigma_toa=10.0)
+    est = locate(believed, dr, prior=x, sigma=np.full(5, 10.0))
+    c_fix = _ml_cost(est, believed, dr, 10.0)
+    c_truth = _ml_cost(x, believed, dr, 10.0)
+    # Local refinement ends within rounding of a minimum: at most 0.1 (chi-square units) above
+    # the truth's cost, never the thousands of the outliers.
+    assert (c_fix <= c_truth + 0.1).all(), np.max(c_fix - c_truth)
+
+
+def test_bad_shapes_and_dtypes_name_the_argument():
+    s = np.eye(5, 3)
+    with pytest.raises(ValueError, match="sigma"):
+        locate(s, np.zeros(4), sigma=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="sensors"):
+        locate([[0, 0, 0], [1, 0, 0], [0, 1], [0, 0, 1]], np.zeros(3))
+    with pytest.raises(ValueError, match="real"):
+        locate(s.astype(complex), np.zeros(4))
+    with pytest.raises(ValueError, match="prior"):
+        locate(s, np.zeros(4), prior=[0.0, 1.0])

@@ -65,7 +65,7 @@ def test_batched_tracker_matches_single():
 CFG = ScenarioConfig()
 
 
-@settings(max_examples=100, deadline=None)
+@settings(deadline=None)
 @given(arrays(np.float64, (20, 3), elements=st.floats(-1, 1)), st.integers(0, 2**31))
 def test_every_action_is_feasible(action, seed):
     rng = np.random.default_rng(seed)
@@ -132,3 +132,12 @@ def test_sample_start_respects_area_and_separation():
     d = np.hypot(*(pos[:, None, :2] - pos[None, :, :2]).transpose(2, 0, 1))
     assert d[np.triu_indices(20, 1)].min() >= CFG.min_start_separation
     np.testing.assert_array_equal(sample_start(CFG, np.random.default_rng(0))[0], pos)
+
+
+def test_a_fix_with_infinite_covariance_cannot_start_a_track():
+    from tdoa_env import kf_init
+
+    with pytest.raises(ValueError, match="finite"):
+        kf_init(np.zeros(3), np.diag([np.inf, 1.0, 1.0]), 20.0)
+    with pytest.raises(ValueError, match="speed_std"):
+        kf_init(np.zeros(3), np.eye(3), np.inf)
