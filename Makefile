@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 RUNS ?= 10
 
-.PHONY: install demo test test-slow bench lint clean
+.PHONY: install demo test test-slow test-fuzz bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,11 +25,17 @@ $(VENV)/.bench-installed: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper --workers 2
 
+# Hypothesis profiles (tests/conftest.py): "ci" is derandomized, so every clean clone draws the
+# same examples; "fuzz" is a longer randomized search with new examples every run.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q -m slow
+
+test-fuzz: $(STAMP)
+	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest -q -m "not slow" tests/test_geometry.py tests/test_locate.py \
+		tests/test_tracker_motion.py tests/test_fuzz.py
 
 bench: $(VENV)/.bench-installed
 	$(BIN)/python benchmarks/bench_core.py

@@ -50,7 +50,7 @@ def _check_range(name: str, v: Any, lo: float, hi: float, lo_open: bool = False)
 # any physical scenario lies inside. Lengths in m, speeds in m/s, times in s.
 MAX_LENGTH = 1e8  # 100,000 km: coordinates, ranges, radii
 MAX_SPEED = 1e5  # m/s (also per-step changes of speed and climb rate)
-MAX_SIGMA = 1e6  # m: timing (as range) and own-position std
+MAX_SCENARIO_SIGMA = 1e6  # m: timing (as range) and own-position std
 MIN_SIGMA_EFF = 1e-3  # m: hypot(sigma_toa, sigma_pos); below it the CRLB and the tracker underflow
 MAX_EXPONENT = 4.0  # noise_range_exponent
 MAX_STEPS = 1_000_000  # duration / dt
@@ -134,7 +134,8 @@ class ScenarioConfig:
         sigma_pos: std of each UAV's own position per axis, m (10).
         noise_model: "constant" or "range": sigma_toa scales as
             (range / noise_reference_range) ** noise_range_exponent (weaker signal farther away).
-        noise_reference_range: m (50 km). noise_range_exponent: (1.0).
+        noise_reference_range: m (50 km). noise_range_exponent: (1.0). The range-dependent std
+            is capped at 1e6 m (the ceiling of ``sigma_toa``).
 
     Swarm constraints (*ours*; reported in info and penalised, never enforced silently):
         min_separation: pairs closer than this (3-D) are a collision violation, m (200).
@@ -235,7 +236,7 @@ class ScenarioConfig:
             "dtheta_max": (0.0, 2 * math.pi, True), "vz_max": (0.0, MAX_SPEED, True),
             "dvz_max": (0.0, MAX_SPEED, True), "z_min": (0.0, MAX_LENGTH, False), "z_max": (0.0, MAX_LENGTH, True),
             "emitter_speed": (0.0, MAX_SPEED, True), "emitter_turn_std": (0.0, 2 * math.pi, False),
-            "sigma_toa": (0.0, MAX_SIGMA, False), "sigma_pos": (0.0, MAX_SIGMA, False),
+            "sigma_toa": (0.0, MAX_SCENARIO_SIGMA, False), "sigma_pos": (0.0, MAX_SCENARIO_SIGMA, False),
             "noise_reference_range": (0.0, MAX_LENGTH, True), "noise_range_exponent": (0.0, MAX_EXPONENT, False),
             "min_separation": (0.0, MAX_LENGTH, False), "comm_range": (0.0, MAX_LENGTH, True),
             "penalty_separation": (0.0, MAX_PENALTY, False), "penalty_comm": (0.0, MAX_PENALTY, False),

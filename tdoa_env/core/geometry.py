@@ -91,8 +91,9 @@ def toa_sigma(
     sigma_toa: float,
     reference_range: float,
     exponent: float = 1.0,
+    max_sigma: float = MAX_SIGMA,
 ) -> FloatArray:
-    """Range-dependent timing noise: sigma_toa * (r_i / reference_range) ** exponent.
+    """Range-dependent timing noise: min(sigma_toa * (r_i / reference_range) ** exponent, max_sigma).
 
     Models the weaker signal (lower SNR, larger timing jitter) of a farther receiver. The result
     can be passed as ``sigma_toa`` to :func:`gdop`, :func:`crlb`, :func:`best_subsets` and
@@ -103,6 +104,8 @@ def toa_sigma(
         sigma_toa: timing std at ``reference_range``, expressed in metres.
         reference_range: range at which the std equals ``sigma_toa``, m (> 0).
         exponent: power of the range law (1: std proportional to range).
+        max_sigma: ceiling of the std, m (default 1e100, the largest the GDOP functions accept):
+            a receiver absurdly far away is useless, not an overflow.
 
     Returns:
         (..., n) per-receiver timing std, m.
@@ -112,7 +115,9 @@ def toa_sigma(
     s = _as_points("sensors", sensors, min_points=1)
     x = _as_points("emitter", emitter)
     r = norm(x[..., None, :] - s)
-    return float(sigma_toa) * (np.maximum(r, 1e-9) / reference_range) ** exponent
+    with np.errstate(over="ignore"):  # an absurd range ratio saturates at the cap below
+        sig = float(sigma_toa) * (np.maximum(r, 1e-9) / reference_range) ** exponent
+    return np.minimum(sig, max_sigma)
 
 
 def _unit_vectors(s: FloatArray, x: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._util import gather_rows, norm
-from .config import ScenarioConfig
+from .config import MAX_SCENARIO_SIGMA, ScenarioConfig
 from .geometry import (
     SubsetTable,
     combinations_index,
@@ -185,10 +185,12 @@ def subset_table(cfg: ScenarioConfig) -> SubsetTable:
 
 def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray | float:
     """Timing std for receivers (..., n, 3) seeing an emitter (..., 3): the scalar ``sigma_toa``
-    for the constant model, (..., n) per receiver for ``noise_model = "range"``."""
+    for the constant model, (..., n) per receiver for ``noise_model = "range"`` (capped at the
+    ceiling of ``sigma_toa``, 1e6 m: a receiver that far beyond the reference range is useless)."""
     if cfg.noise_model == "constant":
         return cfg.sigma_toa
-    return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent)
+    return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent,
+                     max_sigma=MAX_SCENARIO_SIGMA)
 
 
 def shared_reward(cfg: ScenarioConfig, gdop_m: FloatArray) -> FloatArray:
