@@ -6,20 +6,30 @@ import argparse
 from pathlib import Path
 
 from baselines import harness
-from baselines.cli import UsageError, load_scenario
+from baselines.checks import check_out_dir, load_scenario, parse_names
+from tdoa_env import ScenarioConfig
 
 from .policy import ModelPolicy
 
 
-def main_evaluate(args: argparse.Namespace) -> int:
-    cfg = load_scenario(args.scenario)
-    if args.runs < 1:
-        raise UsageError(f"--runs must be >= 1, got {args.runs}")
-    policy = ModelPolicy(args.model)  # ValueError: missing, not ours, unreadable
-    policy.check(cfg)  # ValueError: other observation space
+def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfig, list[str]]:
+    """Every check of ``evaluate`` (nothing runs, nothing is written): the policy, the scenario
+    (``--scenario``, else the model's own, else the paper's) and the methods to run."""
+    explicit = load_scenario(args.scenario) if args.scenario is not None else None
+    with_methods = parse_names(args.with_methods, "--with")
     key = f"model:{Path(args.model)}"
-    methods = [key] + [m.strip() for m in (args.with_methods or "").split(",") if m.strip()]
-    harness.check_methods(methods)
+    methods = list(dict.fromkeys([key, *with_methods]))
+    harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--")
+    check_out_dir(args.out)
+    policy = ModelPolicy(args.model)  # ValueError: missing, not ours, unreadable
+    cfg = explicit if explicit is not None else policy.scenario if policy.scenario is not None else ScenarioConfig()
+    policy.check(cfg)  # ValueError: other observation space
+    return policy, cfg, methods
+
+
+def main_evaluate(args: argparse.Namespace) -> int:
+    policy, cfg, methods = check_evaluate(args)
+    key = methods[0]
     results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers, progress=not args.quiet)
     results["methods"] = {(policy.name if k == key else k): v for k, v in results["methods"].items()}
     traj = results.get("_trajectories", {})

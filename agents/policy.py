@@ -32,21 +32,37 @@ class ModelPolicy:
             raise ValueError(f"{path} has no {meta_file.name} beside it: not a tdoa-swarm model")
         try:
             self.meta = json.loads(meta_file.read_text())
-            algo = self.meta["algo"]
-            self.kind = self.meta["env"]
-        except (ValueError, KeyError) as exc:
+        except (ValueError, UnicodeDecodeError, RecursionError) as exc:
             raise ValueError(f"unreadable model metadata {meta_file}: {exc}") from exc
+        if not isinstance(self.meta, dict):
+            raise ValueError(f"unreadable model metadata {meta_file}: expected a JSON object, got "
+                             f"{type(self.meta).__name__}")
+        algo, self.kind = self.meta.get("algo"), self.meta.get("env")
         from stable_baselines3 import PPO, SAC
 
-        cls: Any = {"ppo": PPO, "sac": SAC}.get(algo)
+        cls: Any = {"ppo": PPO, "sac": SAC}.get(algo) if isinstance(algo, str) else None
         if cls is None:
-            raise ValueError(f"unknown algorithm {algo!r} in {meta_file}")
+            raise ValueError(f"unknown algorithm {algo!r} in {meta_file} (expected 'ppo' or 'sac')")
+        if self.kind not in ("central", "parallel"):
+            raise ValueError(f"unknown env {self.kind!r} in {meta_file} (expected 'central' or 'parallel')")
+        self.scenario = self._scenario(meta_file)
         try:
             self.model = cls.load(path, device="cpu")
         except Exception as exc:  # SB3 raises many kinds on a broken zip
             raise ValueError(f"cannot load model {path}: {exc}") from exc
-        self.name = self.meta.get("name", path.stem)
+        name = self.meta.get("name")
+        self.name = name if isinstance(name, str) and name else path.stem
         self._obs: np.ndarray | None = None
+
+    def _scenario(self, meta_file: Path) -> ScenarioConfig | None:
+        """The scenario the model was trained on (None for metadata without one)."""
+        data = self.meta.get("scenario")
+        if data is None:
+            return None
+        try:
+            return ScenarioConfig.from_dict(data)
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise ValueError(f"unreadable scenario in model metadata {meta_file}: {exc}") from exc
 
     def check(self, cfg: ScenarioConfig) -> None:
         """Raise ``ValueError`` when the scenario's observation differs from the model's."""

@@ -6,7 +6,13 @@ observation, torch/numpy/python RNG states, SAC's replay buffer), ``progress.csv
 episode return), ``training_curve.png``, and the final ``model.zip`` with ``model.tdoa.json``
 (what ``evaluate`` needs to rebuild the observation). Checkpoints are taken at the start of a
 rollout, where nothing is half-collected, so ``--resume`` continues exactly as an uninterrupted
-run would (``tests/test_agents.py`` checks it).
+run would (``tests/test_agents.py`` checks it); a resumed run first drops the rows of
+``progress.csv`` past its checkpoint (a killed run's). Every file is written under a temporary
+name and renamed into place, so a kill never leaves one half-written.
+
+Every argument, the scenario and the run folder are checked (:func:`prepare`) before anything
+is created: a new run refuses a folder that already holds a run (``resume`` continues it,
+``overwrite`` moves it aside once training starts and deletes it when the new run ends).
 """
 
 from __future__ import annotations
@@ -14,14 +20,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import pickle
 import random
+import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.checks import check_int, check_out_dir, check_real, load_scenario
+from baselines.fileio import atomic_path, atomic_write, move_aside
 from tdoa_env import ScenarioConfig
 
 ALGOS = ("ppo", "sac")
@@ -34,8 +45,12 @@ class TrainConfig:
 
     Attributes:
         algo: "ppo" or "sac". env: "central" (one controller, action (M, 3)) or "parallel"
-        (parameter sharing: every UAV an agent, action (3,)). timesteps: SB3 timesteps (one per
-        sub-env step). seed. out: parent folder of the run folder. scenario: "paper" or a TOML
+        (parameter sharing: every UAV an agent, action (3,)). timesteps: the training budget in
+        SB3 timesteps, one per sub-env step: for "central" env steps summed over the copies, for
+        "parallel" agent steps (env steps x M x copies). SB3 trains on whole rollouts (PPO:
+        ``n_steps`` x sub-envs timesteps; SAC: one step of every sub-env), so the budget is
+        rounded up to whole rollouts (:meth:`budget`) and a run ends within one rollout of it.
+        seed (>= 0). out: parent folder of the run folder. scenario: "paper" or a TOML
         path. n_copies: simulated episode copies (central: sub-envs; parallel: each holds M).
         checkpoint_every: timesteps between checkpoints. learning_rate, gamma, n_steps (PPO
         rollout length per sub-env), batch_size, net_arch, learning_starts (SAC), log_std_init
@@ -67,9 +82,22 @@ class TrainConfig:
         if self.env not in ENVS:
             raise ValueError(f"env must be one of {ENVS}, got {self.env!r}")
         for name in ("timesteps", "n_copies", "checkpoint_every", "n_steps", "batch_size"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+            check_int(name, getattr(self, name), 1)
+        check_int("seed", self.seed, 0)
+        check_int("learning_starts", self.learning_starts, 0)
+        check_real("learning_rate", self.learning_rate, 0.0, math.inf, low_open=True)
+        check_real("gamma", self.gamma, 0.0, 1.0, low_open=True)
+        check_real("log_std_init", self.log_std_init, -20.0, 20.0)
+        if not isinstance(self.net_arch, (tuple, list)):
+            raise ValueError(f"net_arch must be a sequence of layer widths, got {self.net_arch!r}")
+        for width in self.net_arch:
+            check_int("net_arch width", width, 1)
+        object.__setattr__(self, "net_arch", tuple(self.net_arch))  # lists from config.json
+        for name in ("out", "scenario"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ValueError(f"{name} must be a non-empty string, got {getattr(self, name)!r}")
+        if not isinstance(self.progress_bar, bool):
+            raise ValueError(f"progress_bar must be a bool, got {self.progress_bar!r}")
 
     @property
     def run_name(self) -> str:
@@ -80,13 +108,30 @@ class TrainConfig:
         return Path(self.out) / self.run_name
 
     def scenario_config(self) -> ScenarioConfig:
-        return ScenarioConfig() if self.scenario == "paper" else ScenarioConfig.from_toml(self.scenario)
+        return load_scenario(self.scenario)
+
+    def n_envs(self, n_uavs: int) -> int:
+        """SB3 sub-envs: one per copy (central) or per agent of every copy (parallel)."""
+        return self.n_copies * (n_uavs if self.env == "parallel" else 1)
+
+    def rollout(self, n_uavs: int) -> int:
+        """Timesteps SB3 collects between two updates (PPO: a rollout; SAC: one vec step)."""
+        return self.n_envs(n_uavs) * (self.n_steps if self.algo == "ppo" else 1)
+
+    def budget(self, n_uavs: int) -> int:
+        """``timesteps`` rounded up to whole rollouts: the num_timesteps a run ends at."""
+        r = self.rollout(n_uavs)
+        return -(-self.timesteps // r) * r
 
 
-def make_vec_env(cfg: TrainConfig):
+RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every")
+"""Fields a resumed run may change; every other one must match the run's config.json."""
+
+
+def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None):
     from .vec_env import CentralVecEnv, ParallelVecEnv
 
-    scen = cfg.scenario_config()
+    scen = cfg.scenario_config() if scen is None else scen
     venv = CentralVecEnv(cfg.n_copies, scen) if cfg.env == "central" else ParallelVecEnv(cfg.n_copies, scen)
     venv.seed(cfg.seed)
     return venv
@@ -118,7 +163,8 @@ def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) ->
 
     directory.mkdir(parents=True, exist_ok=True)
     stem = directory / f"step_{model.num_timesteps}"
-    model.save(stem.with_suffix(".zip"))
+    with atomic_path(stem.with_suffix(".zip")) as tmp:
+        model.save(tmp)
     extras = {
         "env": venv.get_state(),
         "last_obs": model._last_obs,
@@ -129,11 +175,11 @@ def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) ->
         "python_rng": random.getstate(),
         "ep_info_buffer": list(model.ep_info_buffer or []),
     }
-    with open(stem.with_suffix(".state.pkl"), "wb") as fh:
-        pickle.dump(extras, fh)
+    atomic_write(stem.with_suffix(".state.pkl"), pickle.dumps(extras))
     if cfg.algo == "sac":
-        model.save_replay_buffer(stem.with_suffix(".buffer.pkl"))
-    (directory / "latest.txt").write_text(stem.name)
+        with atomic_path(stem.with_suffix(".buffer.pkl")) as tmp:
+            model.save_replay_buffer(tmp)
+    atomic_write(directory / "latest.txt", stem.name.encode())  # last: it names only complete checkpoints
     return stem
 
 
@@ -141,13 +187,13 @@ def load_checkpoint(cfg: TrainConfig, directory: Path, venv: Any):
     """The model of the latest checkpoint with every saved state restored."""
     import torch
 
-    latest = directory / "latest.txt"
-    if not latest.is_file():
-        raise ValueError(f"no checkpoint to resume in {directory}")
-    stem = directory / latest.read_text().strip()
-    model = _load_model(cfg, stem.with_suffix(".zip"), venv)
-    with open(stem.with_suffix(".state.pkl"), "rb") as fh:
-        extras = pickle.load(fh)
+    stem = latest_checkpoint(cfg, directory)
+    try:
+        model = _load_model(cfg, stem.with_suffix(".zip"), venv)
+        with open(stem.with_suffix(".state.pkl"), "rb") as fh:
+            extras = pickle.load(fh)
+    except Exception as exc:  # SB3 and pickle raise many kinds on a broken file
+        raise ValueError(f"cannot load checkpoint {stem}: {exc}") from exc
     venv.set_state(extras["env"])
     model._last_obs = extras["last_obs"]
     model._last_episode_starts = extras["last_episode_starts"]
@@ -162,6 +208,20 @@ def load_checkpoint(cfg: TrainConfig, directory: Path, venv: Any):
     model.ep_info_buffer = deque(extras["ep_info_buffer"], maxlen=model._stats_window_size)
     model.ep_success_buffer = deque(maxlen=model._stats_window_size)
     return model
+
+
+def latest_checkpoint(cfg: TrainConfig, directory: Path) -> Path:
+    """The stem of the checkpoint ``latest.txt`` names, its files checked to exist."""
+    latest = directory / "latest.txt"
+    if not latest.is_file():
+        raise ValueError(f"no checkpoint to resume in {directory} (the run stopped before its first one: "
+                         "start it again with --overwrite)")
+    stem = directory / latest.read_text().strip()
+    need = [".zip", ".state.pkl"] + ([".buffer.pkl"] if cfg.algo == "sac" else [])
+    missing = [stem.with_suffix(s).name for s in need if not stem.with_suffix(s).is_file()]
+    if not stem.name.startswith("step_") or missing:
+        raise ValueError(f"broken checkpoint {stem} in {directory}: missing {', '.join(missing) or 'its name'}")
+    return stem
 
 
 def _callbacks(cfg: TrainConfig, venv: Any):
@@ -198,34 +258,140 @@ def _callbacks(cfg: TrainConfig, venv: Any):
     return ExactCheckpoint()
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> Path:
-    """Train (or resume) and return the path of the final model."""
+@dataclass
+class _Plan:
+    scenario: ScenarioConfig
+    replace_existing: bool
+
+
+def _read_config(run: Path) -> dict[str, Any]:
+    try:
+        saved = json.loads((run / "config.json").read_text())
+        if not isinstance(saved, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot resume {run}: unreadable config.json ({exc})") from exc
+    return saved
+
+
+def _no_run(cfg: TrainConfig) -> ValueError:
+    """The error for --resume without a run, naming the runs of the same seed that do exist."""
+    out = Path(cfg.out)
+    found = sorted(p.name for p in out.glob(f"*-seed{cfg.seed}") if (p / "config.json").is_file()) \
+        if out.is_dir() else []
+    others = f" (runs with seed {cfg.seed} in {out}: {', '.join(found)})" if found else ""
+    return ValueError(f"no run to resume in {cfg.run_dir}: start it without --resume{others}")
+
+
+def resume_config(cfg: TrainConfig, explicit: dict[str, Any] | None = None) -> TrainConfig:
+    """The config to resume ``cfg``'s run with: the run's own (config.json), with ``cfg``'s
+    :data:`RESUMABLE` fields and the ``explicit`` ones (given on the command line) over it."""
+    run = cfg.run_dir
+    if not (run / "config.json").is_file():
+        raise _no_run(cfg)
+    saved = _read_config(run)
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    merged = {k: v for k, v in saved.items() if k in fields}
+    merged.update({k: getattr(cfg, k) for k in RESUMABLE})
+    merged.update(explicit or {})
+    try:
+        return TrainConfig(**merged)
+    except TypeError as exc:
+        raise ValueError(f"cannot resume {run}: unreadable config.json ({exc})") from exc
+
+
+def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> _Plan:
+    """Every check of a training run, before anything is created: the run folder's place, the
+    scenario, and the folder's state (a new run refuses one that holds a run unless
+    ``overwrite``; ``resume`` needs its config to match and a complete checkpoint)."""
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other")
+    run = cfg.run_dir
+    check_out_dir(run, "run folder")
+    scen = cfg.scenario_config()
+    holds_run = run.is_dir() and any(run.iterdir())
+    if resume:
+        if not holds_run or not (run / "config.json").is_file():
+            raise _no_run(cfg)
+        saved = _read_config(run)
+        now = dataclasses.asdict(cfg)
+        diff = [f"{k}={saved[k]!r} (not {now[k]!r})" for k in now
+                if k in saved and k not in RESUMABLE and k != "scenario" and _jsonable(saved[k]) != _jsonable(now[k])]
+        if "scenario_config" in saved:
+            if _jsonable(saved["scenario_config"]) != _jsonable(scen.to_dict()):
+                diff.append(f"scenario {saved.get('scenario')!r} with other values than {cfg.scenario!r}")
+        elif saved.get("scenario") != cfg.scenario:
+            diff.append(f"scenario={saved.get('scenario')!r} (not {cfg.scenario!r})")
+        if diff:
+            raise ValueError(f"cannot resume {run}: it was trained with {'; '.join(diff)}")
+        latest_checkpoint(cfg, run / "checkpoints")
+    elif holds_run and not overwrite:
+        raise ValueError(f"run folder {run} already holds a run: pass --resume to continue it or --overwrite to "
+                         "replace it")
+    return _Plan(scen, holds_run and not resume)
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+def _truncate_progress(path: Path, timesteps: int) -> None:
+    """Keep the rows of ``progress.csv`` up to ``timesteps`` (a killed run logged past its last
+    checkpoint; the resumed run logs those steps again). Partial lines go too."""
+    header = "timesteps,episode_return\n"
+    rows = path.read_text().splitlines()[1:] if path.is_file() else []
+    keep = []
+    for line in rows:
+        try:
+            t, _ = (float(v) for v in line.split(","))
+        except ValueError:
+            continue
+        if t <= timesteps:
+            keep.append(line + "\n")
+    atomic_write(path, (header + "".join(keep)).encode())
+
+
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Path:
+    """Train (or resume) and return the path of the final model. Everything is checked first
+    (:func:`prepare`); the run folder is created when training starts."""
     import torch
 
+    plan = prepare(cfg, resume, overwrite)
     torch.set_num_threads(1)
     run = cfg.run_dir
-    run.mkdir(parents=True, exist_ok=True)
-    venv = make_vec_env(cfg)
+    venv = make_vec_env(cfg, plan.scenario)
+    budget = cfg.budget(venv.config.n_uavs)
+    replaced = None
     if resume:
-        saved = json.loads((run / "config.json").read_text())
-        if saved["algo"] != cfg.algo or saved["env"] != cfg.env:
-            raise ValueError(f"run folder {run} holds a {saved['algo']}/{saved['env']} run")
         model = load_checkpoint(cfg, run / "checkpoints", venv)
+        _truncate_progress(run / "progress.csv", model.num_timesteps)
     else:
-        (run / "progress.csv").write_text("timesteps,episode_return\n")
-        (run / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=1))
         model = make_model(cfg, venv)
-    remaining = cfg.timesteps - model.num_timesteps
+        if plan.replace_existing:  # --overwrite: only now, and kept until the new run ends
+            replaced = move_aside(run, "replaced")
+            print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
+        run.mkdir(parents=True, exist_ok=True)
+        config = dataclasses.asdict(cfg) | {"scenario_config": plan.scenario.to_dict()}
+        atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
+        atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+    remaining = budget - model.num_timesteps
     if remaining > 0:
+        if budget != cfg.timesteps:
+            print(f"training to {budget} timesteps: {cfg.timesteps} rounded up to whole rollouts of "
+                  f"{cfg.rollout(venv.config.n_uavs)} ({cfg.algo}/{cfg.env}, {venv.num_envs} sub-envs)",
+                  file=sys.stderr)
         model.learn(total_timesteps=remaining, callback=_callbacks(cfg, venv), reset_num_timesteps=not resume,
                     tb_log_name="train", progress_bar=cfg.progress_bar)
     path = run / "model.zip"
-    model.save(path)
+    with atomic_path(path) as tmp:
+        model.save(tmp)
     meta = {"algo": cfg.algo, "env": cfg.env, "name": cfg.run_name, "scenario": venv.config.to_dict(),
             "timesteps": int(model.num_timesteps), "seed": cfg.seed,
             "observation_shape": list(venv.observation_space.shape), "action_shape": list(venv.action_space.shape)}
-    (run / "model.tdoa.json").write_text(json.dumps(meta, indent=1))
+    atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
     plot_training_curve(run)
+    if replaced is not None:
+        shutil.rmtree(replaced, ignore_errors=True)
     return path
 
 
@@ -251,15 +417,16 @@ def plot_training_curve(run: Path) -> Path | None:
     ax.set_title(run.name)
     ax.legend()
     path = run / "training_curve.png"
-    fig.savefig(path, bbox_inches="tight")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
     return path
 
 
 def main_train(args: argparse.Namespace) -> int:
-    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=args.timesteps, seed=args.seed, out=args.out,
-                      scenario=args.scenario, log_std_init=args.log_std_init)
-    if args.scenario != "paper" and not Path(args.scenario).is_file():
-        raise ValueError(f"scenario file not found: {args.scenario}")
-    path = train(cfg, resume=args.resume)
+    explicit = {k: v for k, v in (("scenario", args.scenario), ("log_std_init", args.log_std_init)) if v is not None}
+    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=args.timesteps, seed=args.seed, out=args.out, **explicit)
+    if args.resume:
+        cfg = resume_config(cfg, explicit)
+    path = train(cfg, resume=args.resume, overwrite=args.overwrite)
     print(f"model: {path}\ntraining curve: {cfg.run_dir / 'training_curve.png'}\ntensorboard: {cfg.run_dir / 'tb'}")
     return 0

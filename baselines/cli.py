@@ -1,11 +1,13 @@
 """``tdoa-swarm``: compare policies on the paper scenario, train and evaluate agents.
 
     tdoa-swarm compare [--scenario paper|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
-    tdoa-swarm train --algo ppo|sac --env central|parallel --timesteps N --seed S --out DIR [--resume]
+    tdoa-swarm train --algo ppo|sac --env central|parallel --timesteps N --seed S --out DIR [--resume|--overwrite]
     tdoa-swarm evaluate --model PATH [--scenario ...] [--runs N] [--out DIR]
 
-Bad input (an unknown method or scenario file, malformed TOML, runs < 1, a missing or
-incompatible model) prints a message and exits with code 2, before anything is written.
+Bad input (an unknown method or scenario file, malformed TOML, runs < 1, a negative seed,
+workers < 1, an output folder that is a file, a missing or incompatible model, a run folder
+that already holds a run) prints a one-line message and exits with code 2, before any work
+starts and before anything is written.
 """
 
 from __future__ import annotations
@@ -15,31 +17,26 @@ import os
 import sys
 from pathlib import Path
 
-from tdoa_env import ScenarioConfig
+from .checks import UsageError, check_out_dir, load_scenario, parse_names
+
+__all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
 
-class UsageError(ValueError):
-    """A bad command line: message and exit code 2."""
+class _Parser(argparse.ArgumentParser):
+    """argparse with our error format: one line, exit code 2 (through :func:`main`)."""
 
-
-def load_scenario(spec: str) -> ScenarioConfig:
-    if spec == "paper":
-        return ScenarioConfig()
-    path = Path(spec)
-    if not path.is_file():
-        raise UsageError(f"scenario file not found: {spec} (use 'paper' or a TOML file)")
-    return ScenarioConfig.from_toml(path)
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{message} (see '{self.prog} --help')")
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from . import harness
 
+    # every check first: nothing runs and nothing is written on bad input
     cfg = load_scenario(args.scenario)
-    if args.runs < 1:
-        raise UsageError(f"--runs must be >= 1, got {args.runs}")
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else list(
-        harness.DEFAULT_METHODS)
-    harness.check_methods(methods)
+    methods = parse_names(args.methods, "--methods", harness.DEFAULT_METHODS)
+    harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--")
+    check_out_dir(args.out)
     results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers,
                               progress=not args.quiet)
     written = harness.write_outputs(results, Path(args.out))
@@ -61,7 +58,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots")
     p.add_argument("--scenario", default="paper", help="'paper' (default) or a TOML file")
@@ -76,17 +73,28 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a stable-baselines3 agent (needs the rl extra)")
     p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
     p.add_argument("--env", choices=["central", "parallel"], default="central")
-    p.add_argument("--timesteps", type=int, default=200_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
-    p.add_argument("--log-std-init", type=float, default=0.0, help="PPO's initial log std of its actions")
+    p.add_argument("--timesteps", type=int, default=200_000,
+                   help="training budget in SB3 timesteps: one per sub-env step, i.e. env steps summed over the "
+                        "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
+                        "parallel; rounded up to whole rollouts (PPO: n_steps x sub-envs; SAC: sub-envs), as "
+                        "announced at the start (default: 200000)")
+    p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
+    p.add_argument("--out", default="runs", help="parent folder of the run folder ALGO-ENV-seedSEED")
+    p.add_argument("--scenario", default=None,
+                   help="'paper' or a TOML file (default: paper; on --resume the run's own)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
+    mode.add_argument("--overwrite", action="store_true",
+                      help="replace an existing run folder (it is moved away once training starts, deleted when "
+                           "the new run ends)")
+    p.add_argument("--log-std-init", type=float, default=None,
+                   help="PPO's initial log std of its actions (default 0; on --resume the run's own)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained model through the compare harness")
     p.add_argument("--model", required=True)
-    p.add_argument("--scenario", default="paper")
+    p.add_argument("--scenario", default=None,
+                   help="'paper' or a TOML file (default: the scenario the model was trained on)")
     p.add_argument("--runs", type=int, default=50)
     p.add_argument("--out", default="results/model")
     p.add_argument("--workers", type=int, default=1)
@@ -99,12 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return int(args.func(args))
-    except (UsageError, ValueError, OSError) as exc:
-        print(f"tdoa-swarm: error: {exc}", file=sys.stderr)
+    except (ValueError, OSError) as exc:  # UsageError is a ValueError
+        print("tdoa-swarm: error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("tdoa-swarm: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

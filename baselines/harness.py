@@ -8,15 +8,20 @@ schema for the planner, the baselines and trained agents alike.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import json
 import math
+import multiprocessing
 import os
+import signal
 import sys
-import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import suppress
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,10 +30,13 @@ import numpy as np
 
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv, waypoint_position
 
+from .checks import check_int
+from .fileio import replaced_folder
 from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, reachable_lower_bound
 
-__all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "compare", "summarise", "write_outputs"]
+__all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args", "compare", "summarise",
+           "write_outputs", "worker_pool"]
 
 LOWER_BOUND = "lower-bound"
 
@@ -85,6 +93,8 @@ def make_policy(method: str) -> Any:
 
 
 def check_methods(methods: Sequence[str]) -> None:
+    if not methods:
+        raise ValueError("methods must name at least one method")
     for m in methods:
         if m.startswith("model:"):
             path = Path(m[len("model:"):])
@@ -92,6 +102,14 @@ def check_methods(methods: Sequence[str]) -> None:
                 raise ValueError(f"model file not found: {path}")
         elif m not in METHODS:
             raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
+
+
+def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: int, prefix: str = "") -> None:
+    """Everything :func:`compare` needs of its arguments (``prefix="--"`` names the CLI flags)."""
+    check_int(f"{prefix}runs", runs, 1)
+    check_int(f"{prefix}seed", seed, 0)  # env seeds are seed .. seed + runs - 1: Gymnasium wants them >= 0
+    check_int(f"{prefix}workers", workers, 1)
+    check_methods(methods)
 
 
 def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
@@ -168,9 +186,7 @@ def compare(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`)."""
-    if runs < 1:
-        raise ValueError(f"runs must be >= 1, got {runs}")
-    check_methods(methods)
+    check_compare_args(methods, runs, seed, workers)
     tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
     episodes: dict[str, dict[int, dict[str, Any]]] = {m: {} for m in methods}
     bar = _progress(len(tasks), progress)
@@ -180,12 +196,63 @@ def compare(
             episodes[m][s] = ep
             bar(1)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for m, s, ep in pool.map(_task, tasks, chunksize=1):
-                episodes[m][s] = ep
-                bar(1)
+        with worker_pool(workers) as pool:
+            try:
+                for m, s, ep in pool.map(_task, tasks, chunksize=1):
+                    episodes[m][s] = ep
+                    bar(1)
+            except BaseException:  # Ctrl-C, a failed task: do not wait for the queued episodes
+                _stop(pool)
+                raise
     bar(0, close=True)
     return summarise(episodes, cfg, seed, runs)
+
+
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A process pool whose workers die with this process, even when it is SIGKILLed (see
+    :func:`_die_with_parent`)."""
+    ctx = multiprocessing.get_context()
+    # fork and spawn make the workers our children; forkserver's are the server's, which exits with us
+    parent = os.getpid() if ctx.get_start_method() in ("fork", "spawn") else None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent, initargs=(parent,))
+
+
+def _die_with_parent(parent: int | None, interval: float = 0.5) -> None:
+    """Worker initializer: ask Linux to SIGKILL this process when its parent dies
+    (``prctl(PR_SET_PDEATHSIG)``), falling back to a watchdog thread that polls ``os.getppid()``;
+    exit at once when the parent is already gone (reparented before the request took hold)."""
+    if parent is None:
+        parent = os.getppid()
+    try:
+        if not sys.platform.startswith("linux"):
+            raise OSError("prctl is Linux only")
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:  # 1 = PR_SET_PDEATHSIG
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    except (OSError, AttributeError):
+        _start_watchdog(parent, interval)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _start_watchdog(parent: int, interval: float) -> threading.Thread:
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os._exit(1)
+
+    thread = threading.Thread(target=watch, name="die-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued tasks and end the workers now (not after their running episodes)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with suppress(Exception):
+            proc.terminate()
 
 
 def _progress(total: int, enabled: bool) -> Callable[..., None]:
@@ -276,17 +343,9 @@ def _listing(x: np.ndarray) -> list[float | None]:
 
 
 # ---------------------------------------------------------------------------- outputs
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes the file private; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+OUTPUT_NAMES = ("results.json", "results.csv", "results.md", "fig11_error_per_step.png", "fig14_decision_time.png",
+                "fig2_gdop_maps.png", "fig6_trajectories.png")
+"""Every file :func:`write_outputs` may write: anything else in an output folder is the user's."""
 
 
 def _json_safe(obj: Any) -> Any:
@@ -347,31 +406,30 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 
 def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
-    """results.json, results.csv, results.md and the PNG plots in ``out`` (each written to a
-    temporary file and renamed, so nothing half-written stays behind)."""
-    out.mkdir(parents=True, exist_ok=True)
+    """results.json, results.csv, results.md and the PNG plots in ``out``, all written into a
+    temporary sibling folder that then replaces ``out`` in one step (:func:`fileio.replaced_folder`):
+    whatever happens, ``out`` holds the old outputs or the new ones, never a mix. Files in ``out``
+    that are not outputs (see :data:`OUTPUT_NAMES`) are kept."""
+    from . import plots
+
     trajectories = results.get("_trajectories", {})
     public = _json_safe({k: v for k, v in results.items() if not k.startswith("_")})
-    written = []
-    path = out / "results.json"
-    _atomic_write(path, json.dumps(public, indent=1, allow_nan=False).encode())
-    written.append(path)
     rows = table_rows(results)
     cols = list(rows[0]) if rows else []
     csv = ",".join(cols) + "\n" + "".join(
         ",".join("" if r[c] is None else (f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c])) for c in cols) + "\n"
         for r in rows)
-    path = out / "results.csv"
-    _atomic_write(path, csv.encode())
-    written.append(path)
-    path = out / "results.md"
-    _atomic_write(path, (markdown_table(results) + "\n").encode())
-    written.append(path)
-    from . import plots
-
+    files: dict[str, Callable[[], bytes]] = {
+        "results.json": lambda: json.dumps(public, indent=1, allow_nan=False).encode(),
+        "results.csv": csv.encode,
+        "results.md": lambda: (markdown_table(results) + "\n").encode(),
+    }
     cfg = ScenarioConfig.from_dict(results["scenario"])
     for name, fig in plots.all_figures(results, trajectories, cfg).items():
-        path = out / name
-        _atomic_write(path, plots.png_bytes(fig))
-        written.append(path)
-    return written
+        files[name] = functools.partial(plots.png_bytes, fig)
+    assert set(files) <= set(OUTPUT_NAMES), set(files) - set(OUTPUT_NAMES)
+    with replaced_folder(out, OUTPUT_NAMES) as tmp:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data())
+            os.chmod(tmp / name, 0o644)
+    return [Path(out) / name for name in files]

@@ -131,12 +131,13 @@ def test_evaluate_rejects_bad_model_files(tmp_path, capsys):
         z.writestr("x", "y")
     assert main(["evaluate", "--model", str(bare), "--runs", "1", "--out", str(tmp_path / "o3")]) == 2
     assert "not a tdoa-swarm model" in capsys.readouterr().err
-    # a model trained on 8 UAVs does not fit the paper's 20
+    # a model trained on 8 UAVs does not fit the paper's 20 (without --scenario it gets its own)
     small = tmp_path / "small.toml"
     ScenarioConfig(n_uavs=8, duration=300.0).to_toml(small)
     path = train(TrainConfig(algo="ppo", env="central", timesteps=200, out=str(tmp_path / "m"), n_copies=2,
                              n_steps=50, batch_size=50, scenario=str(small), progress_bar=False, net_arch=(16,)))
-    assert main(["evaluate", "--model", str(path), "--runs", "1", "--out", str(tmp_path / "o4")]) == 2
+    assert main(["evaluate", "--model", str(path), "--scenario", "paper", "--runs", "1", "--out",
+                 str(tmp_path / "o4")]) == 2
     assert "incompatible model" in capsys.readouterr().err
     for o in ("o1", "o2", "o3", "o4"):
         assert not (tmp_path / o).exists()
