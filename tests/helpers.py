@@ -15,7 +15,7 @@ def rotation(q):
 
 
 def paper_form_p(sensors, emitter, sigma_toa, sigma_pos):
-    """DESIGN section 3, corrected eq 25-30 for 4 sensors: P = C^-1 R C^-T with C rows (c_0 - c_i)^T,
+    """docs/maths.md section 3, corrected eq 25-30 for 4 sensors: P = C^-1 R C^-T with C rows (c_0 - c_i)^T,
     c_i = (X - S_i)/r_i, R = diag(s_1..s_3)^2 + s_0^2 11^T, kbar_i = sigma_pos^2."""
     s = np.asarray(sensors, float)
     x = np.asarray(emitter, float)

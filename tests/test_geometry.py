@@ -202,7 +202,7 @@ def test_best_subsets_matches_brute_force():
 
 
 def test_paper_start_best_set_magnitude():
-    # DESIGN section 3: at t = 0 the best of the 4845 sets of 20 UAVs at 5 km has GDOP/sigma ~ 69.
+    # docs/maths.md section 3: at t = 0 the best of the 4845 sets of 20 UAVs at 5 km has GDOP/sigma ~ 69.
     rng = np.random.default_rng(0)
     vals = []
     for _ in range(10):

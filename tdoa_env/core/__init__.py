@@ -5,6 +5,7 @@ draws randomness only from a ``np.random.Generator`` passed in.
 """
 
 from .config import ScenarioConfig, TrackerConfig
+from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
     SubsetTable,
     best_subsets,
@@ -15,10 +16,14 @@ from .geometry import (
     gdop_components,
     range_differences,
     toa_sigma,
+    unchecked_best_subsets,
+    unchecked_crlb,
+    unchecked_gdop,
 )
-from .locate import locate
+from .locate import locate, unchecked_locate
 from .measurement import simulate_tdoa, tdoa_from_noise
 from .motion import (
+    action_towards,
     check_action,
     constraint_violations,
     emitter_random_step,
@@ -27,6 +32,7 @@ from .motion import (
     uav_step,
     uav_velocity,
     waypoint_position,
+    wrap_angle,
 )
 from .sim import (
     SELECTIONS,
@@ -35,23 +41,23 @@ from .sim import (
     SwarmView,
     draw_reset,
     draw_step,
-    predicted_emitter,
     reset_state,
-    shared_reward,
     sigma_toa_for,
     stack_draws,
     step_state,
     subset_table,
     view_of,
 )
-from .tracker import cv_process_noise, cv_transition, kf_init, kf_predict, kf_update
+from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
 __all__ = [
     "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
-    "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma", "locate",
-    "simulate_tdoa", "tdoa_from_noise", "check_action", "constraint_violations", "emitter_random_step",
+    "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",
+    "unchecked_best_subsets", "unchecked_crlb", "unchecked_gdop", "locate", "unchecked_locate",
+    "simulate_tdoa", "tdoa_from_noise", "EMITTER_MODELS", "EmitterModel", "emitter_start", "emitter_step",
+    "action_towards", "wrap_angle", "check_action", "constraint_violations", "emitter_random_step",
     "pairwise_distances", "sample_start", "uav_step", "uav_velocity", "waypoint_position", "SELECTIONS",
-    "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step", "predicted_emitter",
-    "reset_state", "shared_reward", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
-    "cv_process_noise", "cv_transition", "kf_init", "kf_predict", "kf_update",
+    "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step",
+    "reset_state", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
+    "cv_process_noise", "kf_init", "kf_predict", "kf_update",
 ]

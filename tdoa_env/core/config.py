@@ -1,7 +1,7 @@
 """Scenario configuration: one frozen dataclass, SI units, the paper scenario by default.
 
 ``ScenarioConfig()`` with no arguments is the scenario of Section V.A of the source paper
-(DESIGN.md section 5). Every constant of the simulation lives here, once; derived values are
+(docs/maths.md section 5). Every constant of the simulation lives here, once; derived values are
 properties. Values the paper does not give are ours and are documented field by field.
 
 All lengths are metres, times seconds, speeds m/s, angles radians.
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ScenarioConfig", "TrackerConfig"]
+__all__ = ["ScenarioConfig", "TrackerConfig", "SCENARIO_PRESETS"]
 
 _KMH = 1000.0 / 3600.0
 
@@ -97,7 +97,6 @@ class TrackerConfig:
             raise ValueError(f"tracker.max_misses must be an int in [1, {MAX_STEPS}], got {self.max_misses!r}")
 
 
-_EMITTER_MOTIONS = ("waypoints", "static", "random")
 _NOISE_MODELS = ("constant", "range")
 
 
@@ -115,7 +114,7 @@ class ScenarioConfig:
             this far apart horizontally, m (1 km).
         dt: decision step, s (60). duration: mission length, s (6000 = 100 min).
 
-    UAV motion (DESIGN section 4; only ``v_max`` is the paper's, the rest are ours):
+    UAV motion (docs/maths.md section 4; only ``v_max`` is the paper's, the rest are ours):
         v_max: max horizontal speed, m/s (30 km/h). v_min: min horizontal speed, m/s (0:
             rotorcraft that may hover). dv_max: max change of horizontal speed per step, m/s (4).
         dtheta_max: max heading change per step, rad (pi/2). vz_max: max climb/descent rate,
@@ -125,8 +124,9 @@ class ScenarioConfig:
     Emitter:
         emitter_waypoints: polyline of (x, y, z) points, m ((80, 20, 0) -> (100, 100, 0) km).
         emitter_speed: speed along it, m/s (50 km/h); it stops at the last waypoint.
-        emitter_motion: "waypoints" (paper), "static" (stays at the first waypoint) or "random"
-            (*ours*: constant speed from the first waypoint, heading a random walk).
+        emitter_motion: a name of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`: "waypoints"
+            (paper), "static" (stays at the first waypoint) or "random" (*ours*: constant speed
+            from the first waypoint, heading a random walk).
         emitter_turn_std: heading random-walk std per step for "random", rad (0.2).
 
     Noise (the paper states none; ours, chosen so that the best static set errs ~3.4 km):
@@ -267,8 +267,10 @@ class ScenarioConfig:
             raise ValueError(f"start_area must be (x_min, x_max, y_min, y_max) with min < max, got {self.start_area}")
         if len(self.emitter_waypoints) < 1:
             raise ValueError("emitter_waypoints must hold at least 1 waypoint")
-        if self.emitter_motion not in _EMITTER_MOTIONS:
-            raise ValueError(f"emitter_motion must be one of {_EMITTER_MOTIONS}, got {self.emitter_motion!r}")
+        from .emitter import EMITTER_MODELS  # the registry imports motion, which imports this module
+
+        if self.emitter_motion not in EMITTER_MODELS:
+            raise ValueError(f"emitter_motion must be one of {tuple(EMITTER_MODELS)}, got {self.emitter_motion!r}")
         if self.noise_model not in _NOISE_MODELS:
             raise ValueError(f"noise_model must be one of {_NOISE_MODELS}, got {self.noise_model!r}")
         if self.sigma_eff < MIN_SIGMA_EFF:
@@ -365,6 +367,24 @@ class ScenarioConfig:
         return cls(**kwargs)
 
     @classmethod
+    def from_spec(cls, spec: str | Path | ScenarioConfig) -> ScenarioConfig:
+        """The scenario a user names: a preset name (``"paper"``: the paper scenario, the
+        default everywhere), a path to a TOML file (see :meth:`from_toml`), or a config (returned
+        as is). The one parser of "paper or a file" behind every front-end and command.
+
+        Raises ``ValueError`` for an unknown name, a missing file and any bad value."""
+        if isinstance(spec, ScenarioConfig):
+            return spec
+        if not isinstance(spec, (str, Path)):
+            raise ValueError(f"scenario must be a preset name, a TOML path or a ScenarioConfig, got {spec!r}")
+        if isinstance(spec, str) and spec in SCENARIO_PRESETS:
+            return SCENARIO_PRESETS[spec]()
+        path = Path(spec)
+        if not path.is_file():
+            raise ValueError(f"scenario file not found: {spec} (nor is it a preset: {', '.join(SCENARIO_PRESETS)})")
+        return cls.from_toml(path)
+
+    @classmethod
     def from_toml(cls, path: str | Path) -> ScenarioConfig:
         """Read a scenario from TOML: top-level keys are the field names, ``[tracker]`` a table.
 
@@ -394,6 +414,10 @@ class ScenarioConfig:
         lines += ["", "[tracker]"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in tracker.items()]
         return "\n".join(lines) + "\n"
+
+
+SCENARIO_PRESETS: dict[str, Any] = {"paper": ScenarioConfig}
+"""Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``)."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

@@ -8,7 +8,7 @@ sigma_i^2 = sigma_toa_i^2 + sigma_pos^2), the Fisher information of the TDOA mea
     G = sum_i w_i u_i u_i^T - (sum_i w_i u_i)(sum_i w_i u_i)^T / sum_i w_i,   w_i = 1 / sigma_i^2,
 
 the CRLB is G^-1 (m^2) and GDOP = sqrt(trace G^-1) (m). This is the corrected paper form
-P = C^-1 R C^-T for four receivers (DESIGN.md section 3) written without a reference receiver, so
+P = C^-1 R C^-T for four receivers (docs/maths.md section 3) written without a reference receiver, so
 it is independent of which receiver is the reference and of the order of the set.
 Rank-deficient geometry gives GDOP = +inf, never NaN.
 """
@@ -35,6 +35,9 @@ __all__ = [
     "SubsetTable",
     "combinations_index",
     "best_subsets",
+    "unchecked_gdop",
+    "unchecked_crlb",
+    "unchecked_best_subsets",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -132,7 +135,8 @@ def _unit_vectors(s: FloatArray, x: FloatArray) -> tuple[FloatArray, NDArray[np.
 def _weights(
     sigma_toa: ArrayLike, sigma_pos: ArrayLike, shape: tuple[int, ...], check: bool = True
 ) -> tuple[FloatArray, FloatArray]:
-    """Relative weights (max 1 per set) and the per-set variance scale, both broadcast to shape."""
+    """Relative weights (the least precise receiver of each set weighs 1, the others more) and the
+    per-set variance scale, both broadcast to shape."""
     st = _sigma("sigma_toa", sigma_toa) if check else np.asarray(sigma_toa, dtype=np.float64)
     sp = _sigma("sigma_pos", sigma_pos) if check else np.asarray(sigma_pos, dtype=np.float64)
     if st.ndim or sp.ndim:
@@ -189,9 +193,9 @@ def _inverse_parts(g: tuple[FloatArray, ...]) -> tuple[tuple[FloatArray, ...], F
 
 def _degenerate(det: FloatArray, trace: FloatArray) -> NDArray[np.bool_]:
     """Rank-deficient information: det <= (rtol * t + atol) * t^2 with t = trace / 3, or a NaN or
-    infinite det. With relative weights (at most 1) the information of a useful geometry is O(1),
-    so the absolute part (smallest eigenvalue ~ 1e-14, unitless GDOP ~ 1e7) marks what roundoff
-    alone can produce. ``trace`` may be overwritten."""
+    infinite det. With relative weights (the least precise receiver at 1) a useful geometry has
+    information of at least O(1), so the absolute part (smallest eigenvalue ~ 1e-14, unitless
+    GDOP ~ 1e7) marks what roundoff alone can produce. ``trace`` may be overwritten."""
     trace *= 1.0 / 3.0
     cube = trace * _DEGENERATE_RTOL
     cube += _DEGENERATE_ATOL
@@ -383,7 +387,6 @@ def best_subsets(
     sigma_toa: ArrayLike = 1.0,
     sigma_pos: ArrayLike = 0.0,
     subsets: SubsetTable | ArrayLike | None = None,
-    return_all: bool = False,
 ) -> tuple[NDArray[np.intp], FloatArray]:
     """Rank every k-subset of M receivers by GDOP and return the best ``top``.
 
@@ -395,9 +398,8 @@ def best_subsets(
         emitter: (..., 3) emitter position (in practice the tracker's prediction), m.
         k: set size (>= 4). top: how many of the best sets to return (1 <= top <= C(M, k)).
         sigma_toa, sigma_pos: as in :func:`gdop`; per-receiver arrays have shape (..., M).
-        subsets: optional precomputed ``combinations_index(M, k)`` (the fast path in loops), or
-            any (C, k) index array (then only those sets are ranked).
-        return_all: also return the GDOP of every subset, (..., C), as a third value.
+        subsets: optional ``combinations_index(M, k)`` (the default, cached per (M, k)), or any
+            (C, k) index array (then only those sets are ranked).
 
     Returns:
         ``(indices, values)``: indices (..., top, k) into the M receivers, best first, each set in
@@ -420,7 +422,7 @@ def best_subsets(
     n_sets = len(table)
     if not isinstance(top, (int, np.integer)) or not 1 <= top <= n_sets:
         raise ValueError(f"top must be an int in [1, {n_sets}], got {top!r}")
-    return unchecked_best_subsets(p, x, top, sigma_toa, sigma_pos, table, return_all, check_sigma=True)
+    return unchecked_best_subsets(p, x, top, sigma_toa, sigma_pos, table, check_sigma=True)
 
 
 def unchecked_best_subsets(
@@ -430,7 +432,6 @@ def unchecked_best_subsets(
     sigma_toa: ArrayLike,
     sigma_pos: ArrayLike,
     table: SubsetTable,
-    return_all: bool = False,
     check_sigma: bool = False,
 ) -> tuple[NDArray[np.intp], FloatArray]:
     """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table."""
@@ -438,31 +439,29 @@ def unchecked_best_subsets(
     indicator = table.indicator
     u, coincident = _unit_vectors(p, x)
     w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1], check_sigma)
-    if coincident.any():  # a receiver on the emitter: its sets are degenerate (dense path handles it)
-        return_all_dense = True
-    else:
-        return_all_dense = return_all
-    if not return_all_dense:
+    if not coincident.any():
         best, traces = _dense_best(u, w, table, top)
         with np.errstate(invalid="ignore"):
             values = np.sqrt(traces * scale[..., None])
         return table.indices[best], values
-    vals = _all_subset_traces(u, w, indicator)
-    if coincident.any():
-        vals[(coincident.astype(np.float64) @ indicator) > 0] = np.inf
-    if top == 1:
-        best = np.argmin(vals, axis=-1)[..., None]
-    else:
-        part = np.argpartition(vals, top - 1, axis=-1)[..., :top] if top < n_sets else np.broadcast_to(
-            np.arange(n_sets), vals.shape).copy()
-        order = np.argsort(np.take_along_axis(vals, part, -1), axis=-1, kind="stable")
-        best = np.take_along_axis(part, order, -1)
+    # A receiver on the emitter: its sets are degenerate. The unchunked path marks them.
+    vals = _subset_gdop(_features(u, w), indicator) ** 2
+    vals[(coincident.astype(np.float64) @ indicator) > 0] = np.inf
+    best = _top(vals, top, n_sets)
     with np.errstate(invalid="ignore"):
         values = np.sqrt(np.take_along_axis(vals, best, -1) * scale[..., None])
-    idx = table.indices[best]
-    if return_all:
-        return idx, values, np.sqrt(vals * scale[..., None])  # type: ignore[return-value]
-    return idx, values
+    return table.indices[best], values
+
+
+def _top(vals: FloatArray, top: int, n_sets: int) -> NDArray[np.intp]:
+    """Indices (..., top) of the smallest ``vals`` (..., C), smallest first (stable: ties to the
+    lower index)."""
+    if top == 1:
+        return np.argmin(vals, axis=-1)[..., None]
+    part = np.argpartition(vals, top - 1, axis=-1)[..., :top] if top < n_sets else np.broadcast_to(
+        np.arange(n_sets), vals.shape).copy()
+    order = np.argsort(np.take_along_axis(vals, part, -1), axis=-1, kind="stable")
+    return np.take_along_axis(part, order, -1)
 
 
 def _features(u: FloatArray, w: FloatArray) -> FloatArray:
@@ -474,11 +473,6 @@ def _features(u: FloatArray, w: FloatArray) -> FloatArray:
          wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
         axis=-2,
     )
-
-
-def _all_subset_traces(u: FloatArray, w: FloatArray, indicator: FloatArray) -> FloatArray:
-    """trace(G^-1) of every subset (unit-variance, relative weights), (..., C); +inf degenerate."""
-    return _subset_gdop(_features(u, w), indicator, np.ones(u.shape[:-2])) ** 2
 
 
 def _dense_best(u: FloatArray, w: FloatArray, table: SubsetTable, top: int) -> tuple[NDArray[np.intp], FloatArray]:
@@ -497,21 +491,16 @@ def _dense_best(u: FloatArray, w: FloatArray, table: SubsetTable, top: int) -> t
     traces = np.empty((nb, top))
     for lo in range(0, nb, chunk):
         hi = min(nb, lo + chunk)
-        vals = _subset_gdop(feats[lo:hi], table.indicator, np.ones(hi - lo))  # sqrt of the trace
-        if top == 1:
-            pick = np.argmin(vals, axis=1)[:, None]
-        else:
-            part = np.argpartition(vals, top - 1, axis=1)[:, :top] if top < n_sets else np.broadcast_to(
-                np.arange(n_sets), vals.shape).copy()
-            order = np.argsort(np.take_along_axis(vals, part, 1), axis=1, kind="stable")
-            pick = np.take_along_axis(part, order, 1)
+        vals = _subset_gdop(feats[lo:hi], table.indicator)  # sqrt of the trace
+        pick = _top(vals, top, n_sets)
         best[lo:hi] = pick
         traces[lo:hi] = np.take_along_axis(vals, pick, 1) ** 2
     return best.reshape(batch + (top,)), traces.reshape(batch + (top,))
 
 
-def _subset_gdop(feats: FloatArray, indicator: FloatArray, scale: FloatArray) -> FloatArray:
-    """GDOP of every subset from per-receiver features (..., 10, M) and the indicator (M, C).
+def _subset_gdop(feats: FloatArray, indicator: FloatArray) -> FloatArray:
+    """Unit-variance GDOP, sqrt(trace G^-1), of every subset from per-receiver features
+    (..., 10, M) (relative weights) and the indicator (M, C).
 
     Works in one (19, swarms, C) buffer with in-place operations: with ~20 temporaries of C
     floats each, the plain expression form spends more time in page faults (glibc hands the freed
@@ -556,7 +545,6 @@ def _subset_gdop(feats: FloatArray, indicator: FloatArray, scale: FloatArray) ->
     with np.errstate(divide="ignore", invalid="ignore"):
         vals /= det
     np.maximum(vals, 0.0, out=vals)
-    vals *= np.reshape(scale, (nb, 1))
     np.sqrt(vals, out=vals)
     vals[degenerate] = np.inf
     return vals.reshape(lead + (n_sets,))

@@ -1,6 +1,6 @@
 """TDOA position fixes: the closed form for 4 receivers and Chan-Ho weighted least squares for more.
 
-Notation (DESIGN.md section 2): receivers S_0..S_{n-1}, S_0 the reference, range differences
+Notation (docs/maths.md section 2): receivers S_0..S_{n-1}, S_0 the reference, range differences
 dr_i = r_0 - r_i. Every solver first moves the origin to S_0 (translation invariance, and better
 conditioning with coordinates of 1e5 m), so with s_i = S_i - S_0 and x = X - S_0:
 
@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._util import norm, real_array
 
-__all__ = ["locate"]
+__all__ = ["locate", "unchecked_locate"]
 
 FloatArray = NDArray[np.float64]
 

@@ -1,4 +1,4 @@
-"""Noisy TDOA measurements (DESIGN.md section 2).
+"""Noisy TDOA measurements (docs/maths.md section 2).
 
 Each receiver's time of arrival carries independent Gaussian noise of std sigma_toa_i (in metres,
 c * sigma_t), so dr = r_0 - r_i has covariance diag(sigma_1..)^2 + sigma_0^2 11^T (for equal

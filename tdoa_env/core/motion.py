@@ -1,4 +1,4 @@
-"""UAV and emitter motion, and the swarm constraints (DESIGN.md section 4).
+"""UAV and emitter motion, and the swarm constraints (docs/maths.md section 4).
 
 UAV state, batched over leading axes: position (..., M, 3) m, horizontal speed (..., M) m/s,
 heading (..., M) rad (from +x towards +y), climb rate (..., M) m/s.
@@ -25,6 +25,8 @@ from ._util import norm, real_array
 from .config import ScenarioConfig
 
 __all__ = [
+    "wrap_angle",
+    "action_towards",
     "check_action",
     "uav_step",
     "uav_velocity",
@@ -50,6 +52,31 @@ def check_action(action: ArrayLike, shape: tuple[int, ...], name: str = "action"
     if not np.isfinite(a).all():
         raise ValueError(f"{name} holds NaN or inf")
     return np.clip(a, -1.0, 1.0)
+
+
+def wrap_angle(angle: ArrayLike) -> FloatArray:
+    """Angles (...) wrapped to [-pi, pi), rad. The one angle wrap of the project."""
+    return (np.asarray(angle, dtype=np.float64) + np.pi) % (2 * np.pi) - np.pi
+
+
+def action_towards(
+    cfg: ScenarioConfig,
+    speed: ArrayLike,
+    heading: ArrayLike,
+    climb: ArrayLike,
+    want_speed: ArrayLike,
+    want_heading: ArrayLike,
+    want_climb: ArrayLike,
+) -> FloatArray:
+    """The inverse of the motion step: the action (..., 3) in [-1, 1] that brings UAVs from their
+    present speed, heading and climb rate (...) (m/s, rad, m/s) as close as one step allows to
+    the wanted ones (speed clipped to [v_min, v_max], climb rate to +-vz_max; the heading change
+    is the shorter way round). :func:`uav_step` applied to it reaches the wanted values exactly
+    wherever they lie within one step's limits."""
+    a0 = (np.clip(want_speed, cfg.v_min, cfg.v_max) - np.asarray(speed)) / cfg.dv_max
+    a1 = wrap_angle(np.asarray(want_heading) - np.asarray(heading)) / cfg.dtheta_max
+    a2 = (np.clip(want_climb, -cfg.vz_max, cfg.vz_max) - np.asarray(climb)) / cfg.dvz_max
+    return np.clip(np.stack(np.broadcast_arrays(a0, a1, a2), -1), -1.0, 1.0)
 
 
 def uav_velocity(speed: ArrayLike, heading: ArrayLike, climb: ArrayLike) -> FloatArray:
@@ -79,8 +106,7 @@ def uav_step(
     a = np.asarray(action, dtype=np.float64)
     p = np.asarray(position, dtype=np.float64)
     s = np.clip(np.asarray(speed) + a[..., 0] * cfg.dv_max, cfg.v_min, cfg.v_max)
-    h = np.asarray(heading) + a[..., 1] * cfg.dtheta_max
-    h = (h + np.pi) % (2 * np.pi) - np.pi
+    h = wrap_angle(np.asarray(heading) + a[..., 1] * cfg.dtheta_max)
     c = np.clip(np.asarray(climb) + a[..., 2] * cfg.dvz_max, -cfg.vz_max, cfg.vz_max)
     new_p = p + cfg.dt * uav_velocity(s, h, c)
     z = new_p[..., 2]
@@ -149,8 +175,7 @@ def emitter_random_step(
     Returns:
         new position (..., 3) (z unchanged) and heading (...).
     """
-    h = np.asarray(heading) + turn_std * np.asarray(turn_noise)
-    h = (h + np.pi) % (2 * np.pi) - np.pi
+    h = wrap_angle(np.asarray(heading) + turn_std * np.asarray(turn_noise))
     p = np.array(position, dtype=np.float64, copy=True)
     p[..., 0] += speed * dt * np.cos(h)
     p[..., 1] += speed * dt * np.sin(h)

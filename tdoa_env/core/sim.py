@@ -7,7 +7,7 @@ batch of B episodes reproduces B single episodes draw for draw.
 
 One step (``cfg.dt`` seconds):
  1. the UAVs apply their actions (:func:`~tdoa_env.core.motion.uav_step`);
- 2. the emitter moves (waypoints, static or random);
+ 2. the emitter moves (a model of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`);
  3. the tracker predicts to the new time;
  4. the localisation set is chosen: ``"best"`` (exhaustive best GDOP at the tracker's predicted
     emitter position), ``"scores"`` (the n_select UAVs with the highest scores) or ``"fixed"``
@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from ._util import gather_rows, norm
 from .config import MAX_SCENARIO_SIGMA, ScenarioConfig
+from .emitter import emitter_start, emitter_step
 from .geometry import (
     SubsetTable,
     combinations_index,
@@ -41,7 +42,7 @@ from .geometry import (
 )
 from .locate import unchecked_locate
 from .measurement import tdoa_from_noise
-from .motion import constraint_violations, emitter_random_step, sample_start, uav_step, waypoint_position
+from .motion import constraint_violations, sample_start, uav_step
 from .tracker import kf_init, kf_predict, kf_update
 
 __all__ = [
@@ -54,8 +55,6 @@ __all__ = [
     "reset_state",
     "step_state",
     "sigma_toa_for",
-    "shared_reward",
-    "predicted_emitter",
     "subset_table",
     "SwarmView",
     "view_of",
@@ -63,10 +62,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 SELECTIONS = ("best", "scores", "fixed")
-
-# Rewards are minus decades of unitless GDOP; a degenerate set (GDOP = inf) scores this.
-_REWARD_FLOOR = -6.0
-
 
 @dataclass(frozen=True)
 class SwarmState:
@@ -78,6 +73,8 @@ class SwarmState:
         track_mean: (B, 6) tracker state (m, m/s). track_cov: (B, 6, 6). track_misses: (B,) int
         consecutive rejected fixes. selected: (B, k) int current localisation set (reference
         first). fixed_set: (B, k) the set chosen at reset. fix: (B, 3) last fix, m (+inf: none).
+        gdop_estimate: (B,) GDOP of ``selected`` at the prediction it was chosen for, m (what
+        the swarm can compute of its own accuracy).
     """
 
     step: NDArray[np.int64]
@@ -93,6 +90,7 @@ class SwarmState:
     selected: NDArray[np.intp]
     fixed_set: NDArray[np.intp]
     fix: FloatArray
+    gdop_estimate: FloatArray
 
     def replace(self, **changes: object) -> SwarmState:
         return dataclasses.replace(self, **changes)
@@ -113,12 +111,6 @@ class SwarmState:
     def batch_size(self) -> int:
         return int(self.step.shape[0])
 
-    @property
-    def velocity(self) -> FloatArray:
-        """(B, M, 3) UAV velocities, m/s."""
-        s, h = self.uav_speed, self.uav_heading
-        return np.stack([s * np.cos(h), s * np.sin(h), self.uav_climb], -1)
-
 
 @dataclass(frozen=True)
 class SwarmView:
@@ -126,7 +118,7 @@ class SwarmView:
 
     Planners and heuristics take this, so the truth cannot leak into a decision. Fields as in
     :class:`SwarmState` (``step``, ``uav_*``, ``track_mean``, ``track_cov``, ``selected``,
-    ``fixed_set``, ``fix``).
+    ``fixed_set``, ``fix``, ``gdop_estimate``).
     """
 
     step: NDArray[np.int64]
@@ -139,6 +131,7 @@ class SwarmView:
     selected: NDArray[np.intp]
     fixed_set: NDArray[np.intp]
     fix: FloatArray
+    gdop_estimate: FloatArray
 
     @property
     def batch_size(self) -> int:
@@ -193,18 +186,6 @@ def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray)
                      max_sigma=MAX_SCENARIO_SIGMA)
 
 
-def shared_reward(cfg: ScenarioConfig, gdop_m: FloatArray) -> FloatArray:
-    """Team reward of a step: -log10(GDOP / sigma_eff), minus decades of unitless GDOP.
-
-    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85; a
-    degenerate set scores -6. Maximising its discounted sum minimises the discounted sum of
-    log-GDOP, the scale-free form of the paper's objective (eq 32).
-    """
-    with np.errstate(divide="ignore"):
-        r = -np.log10(np.asarray(gdop_m) / cfg.sigma_eff)
-    return np.maximum(np.where(np.isfinite(r), r, _REWARD_FLOOR), _REWARD_FLOOR)
-
-
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
     """All random draws of one episode's reset, from its generator (fixed order)."""
     pos, heading = sample_start(cfg, rng)
@@ -230,11 +211,6 @@ def stack_draws(draws: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
     return {key: np.stack([np.asarray(d[key]) for d in draws]) for key in draws[0]}
 
 
-def predicted_emitter(state: SwarmState) -> FloatArray:
-    """(B, 3) the tracker's emitter position estimate, m."""
-    return state.track_mean[:, :3]
-
-
 def _measure(
     cfg: ScenarioConfig,
     uav_pos: FloatArray,
@@ -247,26 +223,19 @@ def _measure(
     """The set measures and is solved: returns (fix (B, 3), fix covariance (B, 3, 3), true-sensor
     positions (B, k, 3))."""
     sensors = gather_rows(uav_pos, selected)
-    sig = sigma_toa_for(cfg, sensors, emitter)
-    dr, believed = tdoa_from_noise(sensors, emitter, toa, pos_noise, sig, cfg.sigma_pos)
-    sig_eff = np.sqrt(np.asarray(sig) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
+    dr, believed = tdoa_from_noise(sensors, emitter, toa, pos_noise, sigma_toa_for(cfg, sensors, emitter),
+                                   cfg.sigma_pos)
+    # The fusion centre weights the receivers with what it can know: the noise model at the
+    # prior (the tracker's prediction) seen from the believed positions; equal weights for the
+    # acquisition fix, which has no prior. (The true emitter sets only the measurement noise.)
+    sig_est = sigma_toa_for(cfg, believed, prior) if prior is not None else cfg.sigma_toa
+    sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
     fix = unchecked_locate(believed, dr, prior, sig_eff)
     ok = np.isfinite(fix).all(-1)
     safe_fix = np.where(ok[:, None], fix, believed.mean(1) + np.array([0.0, 0.0, -1.0]))
     cov = unchecked_crlb(believed, safe_fix, sigma_toa_for(cfg, believed, safe_fix), cfg.sigma_pos)
     cov = np.where(ok[:, None, None], cov, np.inf)
     return fix, cov, sensors
-
-
-def _emitter_at(cfg: ScenarioConfig, step: NDArray[np.int64], pos: FloatArray, heading: FloatArray,
-                turn: FloatArray | None) -> tuple[FloatArray, FloatArray]:
-    if cfg.emitter_motion == "waypoints":
-        return waypoint_position(cfg.emitter_waypoints, cfg.emitter_speed, step * cfg.dt), heading
-    if cfg.emitter_motion == "static":
-        return np.broadcast_to(np.asarray(cfg.emitter_waypoints[0]), pos.shape).copy(), heading
-    if turn is None:
-        return pos, heading
-    return emitter_random_step(pos, heading, turn, cfg.emitter_speed, cfg.dt, cfg.emitter_turn_std)
 
 
 def _select(
@@ -326,13 +295,7 @@ def reset_state(
     table = subset_table(cfg) if table is None else table
     uav_pos = np.asarray(draws["uav_pos"], dtype=np.float64)
     b, m = uav_pos.shape[:2]
-    emitter = np.broadcast_to(np.asarray(cfg.emitter_waypoints[0], dtype=np.float64), (b, 3)).copy()
-    wps = cfg.emitter_waypoints
-    if cfg.emitter_motion == "random" and len(wps) > 1:
-        d = np.asarray(wps[1]) - np.asarray(wps[0])
-        e_heading = np.full(b, np.arctan2(d[1], d[0]))
-    else:
-        e_heading = np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b)
+    emitter, e_heading = emitter_start(cfg, np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b))
     everyone = np.broadcast_to(np.arange(m), (b, m))
     fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"])
     # A failed acquisition (no fix, or a fix whose CRLB is infinite: a degenerate swarm, such as
@@ -358,10 +321,12 @@ def reset_state(
         selected=np.zeros((b, cfg.n_select), dtype=np.intp),
         fixed_set=np.zeros((b, cfg.n_select), dtype=np.intp),
         fix=np.where(ok[:, None], fix, np.inf),
+        gdop_estimate=np.zeros(b),
     )
     first = _select(cfg, "best", uav_pos, mean[:, :3], state.fixed_set, None, table)
     state = state.replace(selected=first, fixed_set=first.copy())
-    return state, _outputs(cfg, state, mean[:, :3], ok)
+    out = _outputs(cfg, state, mean[:, :3], ok)
+    return state.replace(gdop_estimate=out.gdop_estimate), out
 
 
 def step_state(
@@ -389,7 +354,7 @@ def step_state(
     pos, speed, heading, climb = uav_step(cfg, state.uav_pos, state.uav_speed, state.uav_heading,
                                           state.uav_climb, action)
     step = state.step + 1
-    e_pos, e_heading = _emitter_at(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
+    e_pos, e_heading = emitter_step(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
     t = cfg.tracker
     mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, t.accel_std)
     predicted = mean[:, :3]
@@ -420,5 +385,7 @@ def step_state(
         selected=selected,
         fixed_set=state.fixed_set,
         fix=fix,
+        gdop_estimate=state.gdop_estimate,
     )
-    return new_state, _outputs(cfg, new_state, predicted, accepted)
+    out = _outputs(cfg, new_state, predicted, accepted)
+    return new_state.replace(gdop_estimate=out.gdop_estimate), out

@@ -11,16 +11,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["cv_transition", "cv_process_noise", "kf_init", "kf_predict", "kf_update"]
+__all__ = ["cv_process_noise", "kf_init", "kf_predict", "kf_update"]
 
 FloatArray = NDArray[np.float64]
-
-
-def cv_transition(dt: float) -> FloatArray:
-    """(6, 6) constant-velocity transition over dt seconds."""
-    f = np.eye(6)
-    f[:3, 3:] = dt * np.eye(3)
-    return f
 
 
 def cv_process_noise(dt: float, accel_std: float) -> FloatArray:
