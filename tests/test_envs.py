@@ -273,7 +273,7 @@ def test_parallel_rewards_share_the_team_term_and_own_penalties():
     par.reset(seed=0)
     _, rew, _, _, info = par.step({a: np.zeros(3) for a in par.agents})
     team = -np.log10(info["uav_0"]["gdop"] / cfg.sigma_eff)
-    assert info["uav_0"]["violations"]["separation"] > 0
+    assert info["uav_0"]["violations_separation"] > 0
     for r in rew.values():
         assert r <= team + 1e-9
     single = TdoaSwarmEnv(cfg)
@@ -374,3 +374,23 @@ def test_subset_table_is_built_lazily_and_cached():
     assert combinations_index(20, 4) is combinations_index(20, 4)
     env = TdoaSwarmEnv(SMALL, selection="fixed")
     assert env.subset_table is combinations_index(8, 4)
+
+
+def test_infos_are_flat_numeric_and_documented():
+    from tdoa_env.envs.interface import INFO_KEYS
+
+    env = TdoaSwarmEnv(SMALL)
+    _, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros((8, 3)))
+    assert set(info) == set(INFO_KEYS)
+    for key, value in info.items():
+        assert np.asarray(value).dtype.kind in "biuf", key
+    assert info["selected_mask"].shape == (8,) and info["selected_mask"].sum() == 4
+    np.testing.assert_array_equal(np.flatnonzero(info["selected_mask"]), np.sort(info["selected"]))
+    vec = TdoaSwarmVectorEnv(3, SMALL)
+    _, vinfo = vec.reset(seed=0)
+    assert set(k for k in vinfo if not k.startswith("_")) == set(INFO_KEYS)
+    assert vinfo["selected_mask"].shape == (3, 8) and vinfo["_selected_mask"].all()
+    par = tdoa_env.parallel_env(config=SMALL)
+    _, pinfo = par.reset(seed=0)
+    assert set(pinfo["uav_0"]) == set(INFO_KEYS)

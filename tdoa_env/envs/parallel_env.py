@@ -10,8 +10,9 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from ..core import ScenarioConfig, SwarmView, check_action, shared_reward
-from . import _translate as tr
+from ..core import ScenarioConfig, SwarmView, check_action
+from . import interface as api
+from .render import Recorder
 
 
 class TdoaSwarmParallelEnv(ParallelEnv):
@@ -38,6 +39,11 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     Each agent gets the shared team reward ``-log10(GDOP / sigma_eff)`` minus its own
     constraint penalties (separation, communication range, no-fly).
 
+    ## Info (per agent)
+
+    The single env's info entries (flat and numeric, fixed shapes; see its table and
+    ``tdoa_env.envs.interface.INFO_KEYS``), the same dict for every agent.
+
     ## Episode end
 
     All agents are truncated together when the mission ends (``n_steps`` steps); the agent list
@@ -61,19 +67,19 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         privileged: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         m = self.config.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(m)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._width = tr.action_width(self.selection)
-        dim = tr.central_obs_dim(self.config, self.privileged)
-        self._obs_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        self._width = api.action_width(self.selection)
+        dim = api.observation_dim(self.config, self.privileged)
+        self._obs_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (self._width,), dtype=np.float32)
-        self.state_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
-        self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
-        self._recorder = tr.Recorder(self.config, self.render_mode)
+        self.state_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
+        self._batch = api.EpisodeBatch(self.config, 1, self.selection)
+        self._recorder = Recorder(self.config, self.render_mode)
 
     @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
     def observation_space(self, agent: str) -> spaces.Box:
@@ -90,8 +96,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._recorder.clear()
         self._recorder.record(self._batch.state)
-        obs = tr.agent_observations(self.config, self._batch.state, out, self.privileged)[0]
-        info = tr.info_at(self._batch.state, out, 0)
+        obs = self._observe("agent")
+        info = api.info_row(api.infos(self._batch.state, out), 0)
         return ({a: obs[i] for i, a in enumerate(self.agents)}, {a: dict(info) for a in self.agents})
 
     def step(self, actions: dict[str, Any]):
@@ -104,19 +110,18 @@ class TdoaSwarmParallelEnv(ParallelEnv):
                              f"unknown {sorted(extra)}")
         a = np.stack([check_action(actions[ag], (self._width,), name=f"actions[{ag!r}]")
                       for ag in self.possible_agents])
-        motion, scores = tr.split_action(a[None], self.selection)
+        motion, scores = api.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
         assert state is not None
-        self._recorder.record(self._batch.state)
-        obs = tr.agent_observations(self.config, state, out, self.privileged)[0]
-        team = float(shared_reward(self.config, out.gdop)[0])
-        own = tr.penalties(self.config, out)[0]
+        self._recorder.record(state)
+        obs = self._observe("agent")
+        per_agent = api.rewards(self.config, out).agents[0]
         done = bool(state.step[0] >= self.config.n_steps)
-        info = tr.info_at(state, out, 0)
+        info = api.info_row(api.infos(state, out), 0)
         agents = self.agents
         observations = {ag: obs[self._index[ag]] for ag in agents}
-        rewards = {ag: team - float(own[self._index[ag]]) for ag in agents}
+        rewards = {ag: float(per_agent[self._index[ag]]) for ag in agents}
         terminations = {ag: False for ag in agents}
         truncations = {ag: done for ag in agents}
         infos = {ag: dict(info) for ag in agents}
@@ -130,7 +135,11 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         """The centralised observation (as the single env's), for centralised critics."""
         if self._batch.state is None:
             raise RuntimeError("call reset() first")
-        return tr.central_observation(self.config, self._batch.state, self._batch.last, self.privileged)[0]
+        return self._observe("central")
+
+    def _observe(self, layout: str) -> np.ndarray:
+        truth = self._batch.state.emitter_pos if self.privileged else None
+        return api.observe(self.config, self._batch.view(), layout, truth)[0]
 
     def swarm_view(self) -> SwarmView:
         """What the swarm knows now (batch of 1)."""

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import ScenarioConfig, StepOutput
+from ..core import ScenarioConfig, StepOutput, SwarmState
 
 
 class SwarmRenderer:
@@ -124,3 +124,41 @@ def record_episode_gif(
         if terminated or truncated:
             break
     return save_gif(frames, path, fps)
+
+
+def snapshot(state: SwarmState, b: int = 0) -> dict[str, Any]:
+    """Copies of what the renderer draws of episode b at this step."""
+    return {"uav_pos": state.uav_pos[b].copy(), "emitter": state.emitter_pos[b].copy(), "fix": state.fix[b].copy(),
+            "track": state.track_mean[b, :3].copy(), "selected": state.selected[b].copy(), "step": int(state.step[b])}
+
+
+class Recorder:
+    """An episode's history for rendering and the lazily built matplotlib renderer (shared by the
+    single and PettingZoo envs; nothing is kept without a render mode)."""
+
+    def __init__(self, cfg: ScenarioConfig, render_mode: str | None) -> None:
+        self.cfg = cfg
+        self.render_mode = render_mode
+        self.history: list[dict[str, Any]] = []
+        self._renderer: Any = None
+
+    def clear(self) -> None:
+        self.history = []
+
+    def record(self, state: SwarmState | None) -> None:
+        if self.render_mode is not None and state is not None:
+            self.history.append(snapshot(state))
+
+    def render(self, last: StepOutput | None) -> np.ndarray | None:
+        """The frame for ``rgb_array``; draws the window and returns None for ``human``."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            self._renderer = SwarmRenderer(self.cfg, human=self.render_mode == "human")
+        frame = self._renderer.draw(self.history, last)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

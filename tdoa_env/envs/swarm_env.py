@@ -9,7 +9,8 @@ import numpy as np
 from gymnasium import spaces
 
 from ..core import ScenarioConfig, SwarmView, check_action
-from . import _translate as tr
+from . import interface as api
+from .render import Recorder
 
 
 class TdoaSwarmEnv(gym.Env):
@@ -73,11 +74,22 @@ class TdoaSwarmEnv(gym.Env):
 
     ## Info
 
-    ``gdop`` (m: sqrt trace CRLB of the set at the truth, the predicted RMS fix error),
-    ``gdop_estimate`` (m, at the estimate), ``selected`` (set indices, reference first), ``fix``
-    (m, +inf when no fix), ``fix_error_m``, ``track_error_m``, ``track`` (6,), ``fix_accepted``,
-    ``violations`` (counts: separation, comm, no_fly), ``step``, ``emitter_true`` (for scoring
-    only; never in the observation unless ``privileged``).
+    Flat and numeric, fixed shapes (``tdoa_env.envs.interface.INFO_KEYS``), so that libraries
+    that stack infos into tensors can:
+
+    | key | shape, unit | content |
+    |---|---|---|
+    | ``gdop`` | float, m | sqrt trace CRLB of the set at the truth: the predicted RMS fix error (+inf: degenerate) |
+    | ``gdop_estimate`` | float, m | the same at the tracker's estimate (what the swarm can compute) |
+    | ``selected`` | (k,) int | the localisation set, reference first |
+    | ``selected_mask`` | (M,) int8 | 1 for the set's members |
+    | ``fix`` | (3,) m | the fix (+inf when none) |
+    | ``fix_error_m``, ``track_error_m`` | float, m | distance of the fix / the track to the truth |
+    | ``track`` | (6,) m, m/s | the tracker's state |
+    | ``fix_accepted`` | bool | the tracker took the fix |
+    | ``violations_separation``, ``violations_comm``, ``violations_no_fly`` | int | UAVs violating each constraint |
+    | ``step`` | int | steps taken |
+    | ``emitter_true`` | (3,) m | the truth, for scoring only (observed only with ``privileged``) |
 
     ## Arguments
 
@@ -100,15 +112,15 @@ class TdoaSwarmEnv(gym.Env):
         privileged: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         m = self.config.n_uavs
-        self._action_shape = (m, tr.action_width(self.selection))
+        self._action_shape = (m, api.action_width(self.selection))
         self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        dim = tr.central_obs_dim(self.config, self.privileged)
-        self.observation_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
-        self._batch = tr.EpisodeBatch(self.config, 1, self.selection)
-        self._recorder = tr.Recorder(self.config, self.render_mode)
+        dim = api.observation_dim(self.config, self.privileged)
+        self.observation_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
+        self._batch = api.EpisodeBatch(self.config, 1, self.selection)
+        self._recorder = Recorder(self.config, self.render_mode)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -117,27 +129,28 @@ class TdoaSwarmEnv(gym.Env):
         out = self._batch.reset(np.array([0]), options)
         self._recorder.clear()
         self._recorder.record(self._batch.state)
-        state = self._batch.state
-        assert state is not None
-        obs = tr.central_observation(self.config, state, out, self.privileged)[0]
         if self.render_mode == "human":
             self.render()
-        return obs, tr.info_at(state, out, 0)
+        return self._observe(), api.info_row(api.infos(self._batch.state, out), 0)
 
     def step(self, action):
         if self._batch.state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(action, self._action_shape)
-        motion, scores = tr.split_action(a[None], self.selection)
+        motion, scores = api.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
-        self._recorder.record(self._batch.state)
-        obs = tr.central_observation(self.config, state, out, self.privileged)[0]
-        reward = float(tr.team_reward(self.config, out)[0])
+        self._recorder.record(state)
+        reward = float(api.rewards(self.config, out).team[0])
         truncated = bool(state.step[0] >= self.config.n_steps)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, False, truncated, tr.info_at(state, out, 0)
+        return self._observe(), reward, False, truncated, api.info_row(api.infos(state, out), 0)
+
+    def _observe(self) -> np.ndarray:
+        state = self._batch.state
+        truth = state.emitter_pos if self.privileged else None
+        return api.observe(self.config, self._batch.view(), "central", truth)[0]
 
     def render(self):
         if self.render_mode is None:

@@ -11,15 +11,27 @@ from gymnasium.vector.utils import batch_space
 
 from ..core import ScenarioConfig, SwarmView, check_action
 from ..core._util import real_array
-from . import _translate as tr
+from . import interface as api
+from .render import Recorder
 
 
 class TdoaSwarmVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~tdoa_env.envs.swarm_env.TdoaSwarmEnv` simulated as one batch.
 
-    Spaces, rewards and infos are those of the single env, batched (infos as a dict of arrays
-    with ``_key`` masks, the Gymnasium vector convention). Autoreset is ``NEXT_STEP``: the step
-    after an episode ends resets that copy, ignores its action and returns reward 0.
+    ## Spaces
+
+    | | space |
+    |---|---|
+    | action | ``Box(-1, 1, (N, M, 3 or 4), float32)``: the single env's per copy (a flat ``(N, M * 3)`` is accepted) |
+    | observation | ``Box(-10, 10, (N, 8 M + 11 [+ 3]), float32)``: the single env's table per copy |
+
+    ## Rewards, episode end, info
+
+    The single env's reward per copy, ``(N,)``. Copies never terminate; each truncates at
+    ``max_episode_steps`` or at the mission's end. Autoreset is ``NEXT_STEP``: the step after a
+    copy ends resets it, ignores its action and returns reward 0. Infos are the single env's
+    entries batched (arrays with leading axis N) with a ``_key`` mask each (the Gymnasium
+    vector convention).
 
     Seeding: ``reset(seed=s)`` seeds copy i with ``s + i`` (a list seeds each copy), the same
     generators ``SyncVectorEnv`` gives N single envs, so the trajectories are step for step those
@@ -47,23 +59,23 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        self.config, self.selection, self.privileged, self.render_mode = tr.check_common(
+        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         m = self.config.n_uavs
-        self._action_shape = (m, tr.action_width(self.selection))
+        self._action_shape = (m, api.action_width(self.selection))
         self.single_action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        dim = tr.central_obs_dim(self.config, self.privileged)
-        self.single_observation_space = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (dim,), dtype=np.float32)
+        dim = api.observation_dim(self.config, self.privileged)
+        self.single_observation_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._batch = tr.EpisodeBatch(self.config, self.num_envs, self.selection)
+        self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._recorder = tr.Recorder(self.config, self.render_mode)
+        self._recorder = Recorder(self.config, self.render_mode)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if seed is None:
@@ -78,11 +90,10 @@ class TdoaSwarmVectorEnv(VectorEnv):
             if s is not None or self._batch.state is None:
                 self._batch.seed(i, s)
         everyone = np.arange(self.num_envs)
-        out = self._batch.reset(everyone, options)
+        self._batch.reset(everyone, options)
         self._elapsed[:] = 0
         self._autoreset[:] = False
-        state = self._batch.state
-        return tr.central_observation(self.config, state, out, self.privileged), self._infos(everyone)
+        return self._observe(), self._infos(everyone)
 
     def step(self, actions):
         if self._batch.state is None:
@@ -99,9 +110,9 @@ class TdoaSwarmVectorEnv(VectorEnv):
         resetting = np.flatnonzero(self._autoreset)
         if len(stepping):
             act = check_action(a[stepping], (len(stepping),) + self._action_shape, name="actions")
-            motion, scores = tr.split_action(act, self.selection)
+            motion, scores = api.split_action(act, self.selection)
             out = self._batch.step(stepping, motion, scores)
-            rewards[stepping] = tr.team_reward(self.config, out)
+            rewards[stepping] = api.rewards(self.config, out).team
             self._elapsed[stepping] += 1
         if len(resetting):
             self._batch.reset(resetting)
@@ -113,31 +124,19 @@ class TdoaSwarmVectorEnv(VectorEnv):
         truncated = (self._elapsed >= self.max_episode_steps) | (state.step >= self.config.n_steps)
         truncated[resetting] = False
         self._autoreset = terminated | truncated
-        obs = tr.central_observation(self.config, state, last, self.privileged)
-        return obs, rewards, terminated, truncated, self._infos(np.arange(self.num_envs))
+        return self._observe(), rewards, terminated, truncated, self._infos(np.arange(self.num_envs))
+
+    def _observe(self) -> np.ndarray:
+        truth = self._batch.state.emitter_pos if self.privileged else None
+        return api.observe(self.config, self._batch.view(), "central", truth)
 
     def _infos(self, indices: np.ndarray) -> dict[str, Any]:
-        state, out = self._batch.state, self._batch.last
-        assert state is not None and out is not None
-        v = out.violations
-        info: dict[str, Any] = {
-            "gdop": out.gdop.copy(),
-            "gdop_estimate": out.gdop_estimate.copy(),
-            "selected": out.selected.copy(),
-            "fix": state.fix.copy(),
-            "fix_error_m": out.fix_error.copy(),
-            "track_error_m": out.track_error.copy(),
-            "track": state.track_mean.copy(),
-            "fix_accepted": out.fix_accepted.copy(),
-            "violations": {k: v[k].sum(-1) for k in v},
-            "step": state.step.copy(),
-            "emitter_true": state.emitter_pos.copy(),
-        }
+        """The single env's infos batched, each with its ``_key`` mask (Gymnasium's convention)."""
+        info: dict[str, Any] = api.infos(self._batch.state, self._batch.last)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[indices] = True
         for key in list(info):
             info["_" + key] = mask.copy()
-        info["violations"].update({"_" + k: mask.copy() for k in v})
         return info
 
     def swarm_view(self) -> SwarmView:

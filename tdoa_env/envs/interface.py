@@ -1,0 +1,364 @@
+"""The one interface between the simulation and everything that acts on it.
+
+Every front-end (the Gymnasium env, the native vector env, the PettingZoo envs, the SB3 VecEnvs
+of ``agents``) and every policy that needs an observation calls these functions; none composes
+its own observation, reward or info. Shapes: B episodes, M UAVs, k = ``n_select``.
+
+- :class:`EpisodeBatch`: B episodes of one scenario, each with its own generator.
+- :func:`observe`: the observation of a :class:`~tdoa_env.core.sim.SwarmView` in either layout,
+  ``"central"`` (B, D) or ``"agent"`` (B, M, D), D = :func:`observation_dim`.
+- :func:`rewards`: the team reward (B,) and each agent's reward (B, M), from one formula.
+- :func:`infos`: the info entries, flat and numeric, batched; :func:`info_row` one episode's.
+
+Where to add things: a reward term goes into :func:`rewards` (with its weight in
+``ScenarioConfig``); an observation feature into :func:`uav_features` or
+:func:`global_features` (and the tables of the env docstrings; a change bumps the env id's
+version); an info entry into :func:`infos` and :data:`INFO_KEYS`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+from ..core import (
+    ScenarioConfig,
+    StepOutput,
+    SubsetTable,
+    SwarmState,
+    SwarmView,
+    draw_reset,
+    draw_step,
+    reset_state,
+    stack_draws,
+    step_state,
+    subset_table,
+    view_of,
+)
+from ..core._util import real_array
+
+__all__ = [
+    "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "SELECTION_MODES",
+    "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
+    "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
+    "global_features", "gdop_reward", "penalties", "rewards", "infos", "info_row",
+]
+
+OBS_BOUND = 10.0
+UAV_FEATURES = 8
+GLOBAL_FEATURES = 11
+PRIVILEGED_FEATURES = 3
+LAYOUTS = ("central", "agent")
+SELECTION_MODES = ("best", "action", "fixed")
+_CORE_SELECTION = {"best": "best", "action": "scores", "fixed": "fixed"}
+RESET_OPTIONS = ("uav_positions",)
+REWARD_FLOOR = -6.0
+"""Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
+
+INFO_KEYS: dict[str, str] = {
+    "gdop": "(,) m: sqrt(trace CRLB) of the set at the true emitter, the predicted RMS fix error "
+            "(+inf for a degenerate set)",
+    "gdop_estimate": "(,) m: the same at the tracker's prediction, what the swarm can compute (+inf: degenerate)",
+    "selected": "(k,) int: the localisation set, reference first",
+    "selected_mask": "(M,) int8: 1 for the members of the set",
+    "fix": "(3,) m: the fix (+inf where none)",
+    "fix_error_m": "(,) m: |fix - truth| (+inf where no fix)",
+    "track_error_m": "(,) m: |track - truth|",
+    "track": "(6,) m, m/s: the tracker's state",
+    "fix_accepted": "(,) bool: the tracker took the fix",
+    "violations_separation": "(,) int: UAVs closer than min_separation to another",
+    "violations_comm": "(,) int: UAVs whose nearest neighbour is beyond comm_range",
+    "violations_no_fly": "(,) int: UAVs inside a no-fly zone",
+    "step": "(,) int: steps taken",
+    "emitter_true": "(3,) m: the true emitter, for scoring only (never observed unless privileged)",
+}
+"""Every info entry: shape per episode (batched envs add a leading axis), unit, meaning."""
+
+
+# ---------------------------------------------------------------------------- arguments
+def check_selection(selection: str) -> str:
+    """``selection`` if it is one of :data:`SELECTION_MODES`, else ``ValueError``."""
+    if selection not in SELECTION_MODES:
+        raise ValueError(f"selection must be one of {SELECTION_MODES}, got {selection!r}")
+    return selection
+
+
+def check_config(config: ScenarioConfig | None) -> ScenarioConfig:
+    """The paper scenario for None, the config itself, or ``ValueError``."""
+    if config is None:
+        return ScenarioConfig()
+    if not isinstance(config, ScenarioConfig):
+        raise ValueError(f"config must be a ScenarioConfig, got {type(config).__name__}")
+    return config
+
+
+def check_common(
+    config: ScenarioConfig | None, selection: str, privileged: bool, render_mode: str | None, render_modes: list[str]
+) -> tuple[ScenarioConfig, str, bool, str | None]:
+    """The arguments every front-end takes, validated: (config, selection, privileged, render_mode)."""
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
+    return check_config(config), check_selection(selection), bool(privileged), render_mode
+
+
+def action_width(selection: str) -> int:
+    """Per-UAV action size: 3 motion commands, plus a selection score for ``selection="action"``."""
+    return 4 if selection == "action" else 3
+
+
+def split_action(action: np.ndarray, selection: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """(..., M, 3 or 4) validated action -> motion (..., M, 3) and scores (..., M) or None."""
+    if selection == "action":
+        return action[..., :3], action[..., 3]
+    return action, None
+
+
+# ---------------------------------------------------------------------------- episodes
+class EpisodeBatch:
+    """B episodes of one scenario, each with its own ``np.random.Generator``.
+
+    ``reset(indices, options)`` and ``step(indices, motion, scores)`` draw each episode's
+    randomness from its own generator in a fixed order and run the batched core once, so B
+    episodes here equal B single-episode batches draw for draw. ``state`` and ``last`` hold the
+    current :class:`~tdoa_env.core.sim.SwarmState` and :class:`~tdoa_env.core.sim.StepOutput`.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, batch: int, selection: str) -> None:
+        self.cfg = cfg
+        self.batch = batch
+        self.selection = check_selection(selection)
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
+        self.state: SwarmState | None = None
+        self.last: StepOutput | None = None
+
+    @property
+    def table(self) -> SubsetTable:
+        """All C(n_uavs, n_select) sets, built on first use and cached per (M, k)."""
+        return subset_table(self.cfg)
+
+    def view(self) -> SwarmView:
+        """What the swarm knows in every episode (the input of policies)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self.state)
+
+    def seed(self, index: int, seed: int | None) -> None:
+        """Reseed episode ``index`` (``None``: fresh entropy)."""
+        self.rngs[index], _ = seeding.np_random(seed)
+
+    def _reset_draws(
+        self, indices: NDArray[np.intp], options: dict[str, Any] | None, strict: bool
+    ) -> dict[str, np.ndarray]:
+        draws = stack_draws([draw_reset(self.cfg, self.rngs[i]) for i in indices])
+        if options:
+            unknown = set(options) - set(RESET_OPTIONS)
+            if unknown:
+                msg = f"unknown reset option(s) {sorted(unknown)}; known: {list(RESET_OPTIONS)}"
+                if strict:
+                    raise ValueError(msg)
+                warnings.warn(msg + " (ignored)", UserWarning, stacklevel=4)
+            if "uav_positions" in options:
+                pos = real_array("options['uav_positions']", options["uav_positions"])
+                m = self.cfg.n_uavs
+                if pos.shape != (m, 3) or not np.isfinite(pos).all():
+                    raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
+                if (pos[:, 2] < self.cfg.z_min).any() or (pos[:, 2] > self.cfg.z_max).any():
+                    raise ValueError("options['uav_positions'] altitudes must lie in [z_min, z_max]")
+                draws["uav_pos"] = np.broadcast_to(pos, draws["uav_pos"].shape).copy()
+        return draws
+
+    def reset(
+        self, indices: NDArray[np.intp], options: dict[str, Any] | None = None, strict: bool = True
+    ) -> StepOutput:
+        """Reset the episodes at ``indices`` (all on the first call). Unknown option keys raise
+        ``ValueError``, or only warn with ``strict=False`` (the PettingZoo front-ends: its API
+        tests reset with arbitrary options)."""
+        draws = self._reset_draws(indices, options, strict)
+        new, out = reset_state(self.cfg, draws, self.table)
+        if self.state is None or len(indices) == self.batch:
+            self.state = new
+            self.last = out
+        else:
+            self.state = _scatter(self.state, new, indices)
+            self.last = _scatter(self.last, out, indices)
+        return out
+
+    def step(self, indices: NDArray[np.intp], motion: np.ndarray, scores: np.ndarray | None) -> StepOutput:
+        """Step the episodes at ``indices`` with motion (len, M, 3) and scores (len, M) or None."""
+        assert self.state is not None
+        draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
+        whole = len(indices) == self.batch
+        sub = self.state if whole else self.state.take(indices)
+        table = self.table if self.selection == "best" else None
+        new, out = step_state(self.cfg, sub, motion, draws, _CORE_SELECTION[self.selection], scores, table)
+        if whole:
+            self.state, self.last = new, out
+        else:
+            self.state = _scatter(self.state, new, indices)
+            self.last = _scatter(self.last, out, indices)
+        return out
+
+
+def _scatter(whole: Any, part: Any, indices: NDArray[np.intp]) -> Any:
+    """A copy of the dataclass ``whole`` (SwarmState or StepOutput) with rows ``indices`` of each
+    array field (and of each array in a dict field) replaced by ``part``'s."""
+    assert whole is not None
+    fields: dict[str, Any] = {}
+    for name in whole.__dataclass_fields__:
+        a, b = getattr(whole, name), getattr(part, name)
+        if isinstance(a, dict):
+            fields[name] = {key: _put(a[key], b[key], indices) for key in a}
+        else:
+            fields[name] = _put(a, b, indices)
+    return type(whole)(**fields)
+
+
+def _put(a: np.ndarray, b: np.ndarray, indices: NDArray[np.intp]) -> np.ndarray:
+    out = np.array(a)
+    out[indices] = b
+    return out
+
+
+# ---------------------------------------------------------------------------- observations
+def observation_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
+    """D = 8 M + 11 (+ 3 with ``privileged``): the same for the central and the agent layout."""
+    return cfg.n_uavs * UAV_FEATURES + GLOBAL_FEATURES + (PRIVILEGED_FEATURES if privileged else 0)
+
+
+def uav_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M, 8): position relative to the emitter estimate / length_scale (x, y), altitude mapped
+    to [-1, 1] over [z_min, z_max], speed / v_max, cos and sin of heading, climb / vz_max, and
+    1 for members of the current localisation set."""
+    est = view.track_mean[:, None, :3]
+    rel = (view.uav_pos[..., :2] - est[..., :2]) / cfg.length_scale
+    z = (2.0 * (view.uav_pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
+    sel = np.zeros(view.uav_speed.shape)
+    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
+    return np.concatenate(
+        [rel, z[..., None], (view.uav_speed / cfg.v_max)[..., None], np.cos(view.uav_heading)[..., None],
+         np.sin(view.uav_heading)[..., None], (view.uav_climb / cfg.vz_max)[..., None], sel[..., None]],
+        axis=-1,
+    )
+
+
+def global_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, 11): emitter estimate relative to the start-box centre / length_scale (x, y) and z /
+    length_scale; estimated velocity / max(emitter_speed, v_max); log10 of the track's position
+    std per axis over sigma_eff, / 4; mission time fraction; log10(GDOP at the estimate /
+    sigma_eff) / 4."""
+    cx, cy = cfg.start_centre
+    est = view.track_mean
+    pos = np.stack([(est[:, 0] - cx), (est[:, 1] - cy), est[:, 2]], -1) / cfg.length_scale
+    vel = est[:, 3:] / max(cfg.emitter_speed, cfg.v_max)
+    std = np.sqrt(np.maximum(np.diagonal(view.track_cov, axis1=-2, axis2=-1)[:, :3], 1e-12))
+    with np.errstate(divide="ignore"):
+        logstd = np.log10(std / cfg.sigma_eff) / 4.0
+        lg = np.log10(np.asarray(view.gdop_estimate) / cfg.sigma_eff) / 4.0
+    t = (view.step / cfg.n_steps)[:, None]
+    return np.concatenate([pos, vel, logstd, t, lg[:, None]], -1)
+
+
+def _finish(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.nan_to_num(x, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND), -OBS_BOUND, OBS_BOUND).astype(
+        np.float32)
+
+
+def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth: np.ndarray | None = None
+            ) -> np.ndarray:
+    """The observation of B episodes, float32 in [-10, 10].
+
+    Args:
+        cfg: the scenario. view: what the swarm knows (B episodes).
+        layout: ``"central"``: (B, D), every UAV's 8 features in index order, then the 11 global
+            ones; ``"agent"``: (B, M, D), for agent i its own features first, then the other UAVs
+            in index order, then the global features (one layout for every agent: parameter
+            sharing).
+        truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
+            (truth - estimate) / (100 sigma_eff).
+    """
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    b = view.batch_size
+    u = uav_features(cfg, view)  # (B, M, F)
+    g = global_features(cfg, view)
+    extra = [] if truth is None else [(np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)]
+    if layout == "central":
+        return _finish(np.concatenate([u.reshape(b, -1), g] + extra, -1))
+    m = cfg.n_uavs
+    order = np.array([[i] + [j for j in range(m) if j != i] for i in range(m)])  # (M, M)
+    parts = [u[:, order, :].reshape(b, m, -1)] + [np.broadcast_to(x[:, None, :], (b, m, x.shape[-1]))
+                                                  for x in [g] + extra]
+    return _finish(np.concatenate(parts, -1))
+
+
+# ---------------------------------------------------------------------------- rewards
+@dataclass(frozen=True)
+class Rewards:
+    """team: (B,) the centralised reward; agents: (B, M) each agent's (PettingZoo, SB3 sharing)."""
+
+    team: np.ndarray
+    agents: np.ndarray
+
+
+def gdop_reward(cfg: ScenarioConfig, gdop_m: np.ndarray) -> np.ndarray:
+    """The shared accuracy term: -log10(GDOP / sigma_eff), minus decades of unitless GDOP.
+
+    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85; a
+    degenerate set scores :data:`REWARD_FLOOR`. Maximising its discounted sum minimises the
+    discounted sum of log-GDOP, the scale-free form of the paper's objective (eq 32)."""
+    with np.errstate(divide="ignore"):
+        r = -np.log10(np.asarray(gdop_m) / cfg.sigma_eff)
+    return np.maximum(np.where(np.isfinite(r), r, REWARD_FLOOR), REWARD_FLOOR)
+
+
+def penalties(cfg: ScenarioConfig, out: StepOutput) -> np.ndarray:
+    """(B, M) each UAV's constraint penalty: the configured weight per violated constraint."""
+    v = out.violations
+    return (cfg.penalty_separation * v["separation"] + cfg.penalty_comm * v["comm"]
+            + cfg.penalty_no_fly * v["no_fly"])
+
+
+def rewards(cfg: ScenarioConfig, out: StepOutput) -> Rewards:
+    """The rewards of a step: ``team`` = accuracy term minus every UAV's penalties (the central
+    env's reward), ``agents`` = accuracy term minus the agent's own penalties."""
+    shared = gdop_reward(cfg, out.gdop)
+    pen = penalties(cfg, out)
+    return Rewards(team=shared - pen.sum(-1), agents=shared[:, None] - pen)
+
+
+# ---------------------------------------------------------------------------- infos
+def infos(state: SwarmState, out: StepOutput) -> dict[str, np.ndarray]:
+    """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies)."""
+    v = out.violations
+    mask = np.zeros(state.uav_speed.shape, dtype=np.int8)
+    np.put_along_axis(mask, out.selected, 1, axis=-1)
+    return {
+        "gdop": np.array(out.gdop),
+        "gdop_estimate": np.array(out.gdop_estimate),
+        "selected": np.array(out.selected),
+        "selected_mask": mask,
+        "fix": np.array(state.fix),
+        "fix_error_m": np.array(out.fix_error),
+        "track_error_m": np.array(out.track_error),
+        "track": np.array(state.track_mean),
+        "fix_accepted": np.array(out.fix_accepted),
+        "violations_separation": v["separation"].sum(-1),
+        "violations_comm": v["comm"].sum(-1),
+        "violations_no_fly": v["no_fly"].sum(-1),
+        "step": np.array(state.step),
+        "emitter_true": np.array(state.emitter_pos),
+    }
+
+
+def info_row(batched: dict[str, np.ndarray], b: int) -> dict[str, Any]:
+    """Episode b of :func:`infos`: scalars as Python numbers, the rest as arrays."""
+    row: dict[str, Any] = {}
+    for key, value in batched.items():
+        x = value[b]
+        row[key] = x.item() if np.ndim(x) == 0 else np.array(x)
+    return row
