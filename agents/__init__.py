@@ -1,7 +1,20 @@
 """stable-baselines3 agents: SB3 VecEnvs over the batched simulation, training with exact
-checkpoints, and trained models as policies of the evaluation harness (needs the ``rl`` extra)."""
+checkpoints, trained models as policies of the evaluation harness, and the ``tdoa-swarm`` command
+line (the top layer). Training and models need the ``rl`` extra; its names are imported on first
+use, so that ``tdoa-swarm compare`` runs on the core install."""
 
-from .train import TrainConfig, train
-from .vec_env import CentralVecEnv, ParallelVecEnv
+from __future__ import annotations
 
-__all__ = ["TrainConfig", "train", "CentralVecEnv", "ParallelVecEnv"]
+import importlib
+from typing import Any
+
+__all__ = ["TrainConfig", "train", "CentralVecEnv", "ParallelVecEnv", "ModelPolicy"]
+
+_WHERE = {"TrainConfig": "train", "train": "train", "CentralVecEnv": "vec_env", "ParallelVecEnv": "vec_env",
+          "ModelPolicy": "policy"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

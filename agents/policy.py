@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
-from tdoa_env.envs import _translate as tr
+from tdoa_env.envs.interface import observation_dim, observe
 
 
 def metadata_path(model_path: Path) -> Path:
@@ -17,9 +17,12 @@ def metadata_path(model_path: Path) -> Path:
 
 
 class ModelPolicy:
-    """Acts with ``model.predict(obs, deterministic=True)``. Central models see the centralised
-    observation; parameter-sharing models are queried once per UAV with its own observation.
-    The env's set is the best one (``selection="best"``), as in training."""
+    """A trained model as a :class:`~baselines.policy.Policy` like any other: ``act(view)`` builds
+    the observation the model was trained on from what the swarm knows
+    (:func:`tdoa_env.envs.interface.observe`) and acts with ``model.predict(obs,
+    deterministic=True)``. Central models see the central layout; parameter-sharing models are
+    queried for every UAV at once with its own agent-layout observation. The env's set is the
+    best one (``selection="best"``), as in training."""
 
     selection = "best"
 
@@ -52,7 +55,6 @@ class ModelPolicy:
             raise ValueError(f"cannot load model {path}: {exc}") from exc
         name = self.meta.get("name")
         self.name = name if isinstance(name, str) and name else path.stem
-        self._obs: np.ndarray | None = None
 
     def _scenario(self, meta_file: Path) -> ScenarioConfig | None:
         """The scenario the model was trained on (None for metadata without one)."""
@@ -66,7 +68,7 @@ class ModelPolicy:
 
     def check(self, cfg: ScenarioConfig) -> None:
         """Raise ``ValueError`` when the scenario's observation differs from the model's."""
-        want = (tr.central_obs_dim(cfg, False),)
+        want = (observation_dim(cfg),)
         have = tuple(self.model.observation_space.shape)
         if have != want:
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
@@ -80,20 +82,17 @@ class ModelPolicy:
         self.check(cfg)
         self.cfg = cfg
 
-    def observe_env(self, env: Any) -> None:
-        """Take the observation the model was trained on from the env (truth never included)."""
-        batch = env.unwrapped._batch
-        if self.kind == "central":
-            self._obs = tr.central_observation(self.cfg, batch.state, batch.last, False)[0]
-        else:
-            self._obs = tr.agent_observations(self.cfg, batch.state, batch.last, False)[0]
-
     def act(self, view: SwarmView) -> np.ndarray:
-        if self._obs is None:
-            raise RuntimeError("observe_env() must come before act()")
-        action, _ = self.model.predict(self._obs, deterministic=True)
-        return np.asarray(action, dtype=np.float64).reshape(1, self.cfg.n_uavs, 3)
+        """(B, M, 3) actions for B episodes."""
+        b, m = view.batch_size, self.cfg.n_uavs
+        if self.kind == "central":
+            obs = observe(self.cfg, view, "central")  # (B, D)
+        else:
+            obs = observe(self.cfg, view, "agent").reshape(b * m, -1)  # (B M, D): one row per UAV
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float64).reshape(b, m, 3)
 
 
 def load_model_policy(path: str | Path) -> ModelPolicy:
+    """The ``model`` policy loader of the harness (entry point ``tdoa_swarm.policies``)."""
     return ModelPolicy(path)

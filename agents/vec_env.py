@@ -26,8 +26,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from tdoa_env.core import ScenarioConfig, check_action, shared_reward
-from tdoa_env.envs import _translate as tr
+from tdoa_env.core import ScenarioConfig, check_action
+from tdoa_env.envs import interface as api
 
 __all__ = ["CentralVecEnv", "ParallelVecEnv"]
 
@@ -41,9 +41,9 @@ class _BatchVecEnv(VecEnv):
                  action_space: spaces.Space) -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
-        self.config = tr.check_config(config)
+        self.config = api.check_config(config)
         self.n_copies = n_copies
-        self._batch = tr.EpisodeBatch(self.config, n_copies, self.selection)
+        self._batch = api.EpisodeBatch(self.config, n_copies, self.selection)
         self._pending_seeds: list[int | None] = [None] * n_copies
         self._episode_return = np.zeros(n_copies)
         self._episode_length = np.zeros(n_copies, dtype=np.int64)
@@ -90,10 +90,10 @@ class _BatchVecEnv(VecEnv):
         self._episode_length += 1
         obs = self._observe()
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        info_common = [tr.info_at(state, out, b) for b in range(self.n_copies)]
+        batched = api.infos(state, out)
         for i in range(self.num_envs):
             c = self._copy_of(i)
-            infos[i].update(gdop=info_common[c]["gdop"], fix_error_m=info_common[c]["fix_error_m"])
+            infos[i].update(gdop=float(batched["gdop"][c]), fix_error_m=float(batched["fix_error_m"][c]))
         dones = np.repeat(done_copy, self.num_envs // self.n_copies)
         if done_copy.any():
             finished = np.flatnonzero(done_copy)
@@ -170,8 +170,8 @@ class CentralVecEnv(_BatchVecEnv):
     """``n_envs`` centralised envs (selection "best") as one SB3 VecEnv; see the module doc."""
 
     def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None) -> None:
-        cfg = tr.check_config(config)
-        obs = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (tr.central_obs_dim(cfg, False),), dtype=np.float32)
+        cfg = api.check_config(config)
+        obs = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (api.observation_dim(cfg),), dtype=np.float32)
         act = spaces.Box(-1.0, 1.0, (cfg.n_uavs, 3), dtype=np.float32)
         super().__init__(n_envs, cfg, n_envs, obs, act)
 
@@ -179,13 +179,13 @@ class CentralVecEnv(_BatchVecEnv):
         return i
 
     def _observe(self) -> np.ndarray:
-        return tr.central_observation(self.config, self._batch.state, self._batch.last, False)
+        return api.observe(self.config, self._batch.view(), "central")
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         return check_action(actions, (self.n_copies, self.config.n_uavs, 3), name="actions")
 
     def _rewards(self, out: Any) -> np.ndarray:
-        return tr.team_reward(self.config, out)
+        return api.rewards(self.config, out).team
 
     def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
         return rewards
@@ -196,8 +196,8 @@ class ParallelVecEnv(_BatchVecEnv):
     (index ``copy * M + agent``); see the module doc."""
 
     def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None) -> None:
-        cfg = tr.check_config(config)
-        obs = spaces.Box(-tr.OBS_BOUND, tr.OBS_BOUND, (tr.central_obs_dim(cfg, False),), dtype=np.float32)
+        cfg = api.check_config(config)
+        obs = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (api.observation_dim(cfg),), dtype=np.float32)
         act = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self.n_agents = cfg.n_uavs
         super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, obs, act)
@@ -206,16 +206,14 @@ class ParallelVecEnv(_BatchVecEnv):
         return i // self.n_agents
 
     def _observe(self) -> np.ndarray:
-        obs = tr.agent_observations(self.config, self._batch.state, self._batch.last, False)
-        return obs.reshape(self.num_envs, -1)
+        return api.observe(self.config, self._batch.view(), "agent").reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         a = check_action(actions, (self.num_envs, 3), name="actions")
         return a.reshape(self.n_copies, self.n_agents, 3)
 
     def _rewards(self, out: Any) -> np.ndarray:
-        team = shared_reward(self.config, out.gdop)[:, None]
-        return (team - tr.penalties(self.config, out)).reshape(-1)
+        return api.rewards(self.config, out).agents.reshape(-1)
 
     def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
         return rewards.reshape(self.n_copies, self.n_agents).mean(1)

@@ -53,16 +53,12 @@ def parse_names(spec: str | None, name: str, default: Sequence[str] = ()) -> lis
 
 
 def load_scenario(spec: str) -> ScenarioConfig:
-    """``"paper"`` or a TOML file; ``ValueError`` for a missing, unreadable or invalid file."""
-    if spec == "paper":
-        return ScenarioConfig()
-    path = Path(spec)
-    if not path.is_file():
-        raise UsageError(f"scenario file not found: {spec} (use 'paper' or a TOML file)")
+    """:meth:`ScenarioConfig.from_spec` (a preset name such as ``"paper"``, or a TOML file) for
+    command-line input: every failure is a :class:`UsageError` naming the scenario."""
     try:
-        return ScenarioConfig.from_toml(path)
-    except (OverflowError, TypeError, RecursionError) as exc:  # a 400-digit number, say
-        raise UsageError(f"invalid scenario file {spec}: {exc}") from exc
+        return ScenarioConfig.from_spec(spec)
+    except (ValueError, OverflowError, TypeError, RecursionError) as exc:  # a 400-digit number, say
+        raise UsageError(str(exc) if str(spec) in str(exc) else f"scenario {spec}: {exc}") from exc
 
 
 def check_out_dir(path: str | Path, name: str = "--out") -> Path:

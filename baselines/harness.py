@@ -28,12 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from tdoa_env import ScenarioConfig, TdoaSwarmEnv, waypoint_position
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv
 
 from .checks import check_int
 from .fileio import replaced_folder
 from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, reachable_lower_bound
+from .policy import Policy
 
 __all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args", "compare", "summarise",
            "write_outputs", "worker_pool"]
@@ -75,18 +76,32 @@ METHODS: dict[str, Callable[[], Any] | None] = {
     "screening-paper": _screening_paper,
 }
 """Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
-loads a trained stable-baselines3 model (``agents``)."""
+loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entry point."""
 
 DEFAULT_METHODS = ("screening", "fixed", "fixed-optimised", "reselect", "classic-pso", "greedy-gradient", "random",
                    LOWER_BOUND)
 
 
-def make_policy(method: str) -> Any:
-    """A fresh policy for a method name (see :data:`METHODS`)."""
-    if method.startswith("model:"):
-        from agents.policy import load_model_policy  # torch is an optional extra
+def _loaders() -> dict[str, Any]:
+    """Policy loaders for names ``PREFIX:ARGUMENT``, from the ``tdoa_swarm.policies`` entry points
+    (this package's own: ``model`` -> ``agents.policy:load_model_policy``). A plugin mechanism, so
+    that the harness runs policies of layers above it without importing them."""
+    from importlib.metadata import entry_points
 
-        return load_model_policy(method[len("model:"):])
+    return {ep.name: ep for ep in entry_points(group="tdoa_swarm.policies")}
+
+
+def make_policy(method: str | Policy) -> Policy:
+    """A fresh policy for a method name (see :data:`METHODS`; ``PREFIX:ARGUMENT`` goes to the
+    loader registered for PREFIX, e.g. ``model:PATH``), or ``method`` itself if it is a
+    :class:`~baselines.policy.Policy`."""
+    if not isinstance(method, str):
+        if not isinstance(method, Policy):
+            raise ValueError(f"method must be a name or a Policy (name, selection, reset, act), got {method!r}")
+        return method
+    prefix, sep, argument = method.partition(":")
+    if sep and prefix in _loaders():
+        return _loaders()[prefix].load()(argument)
     if method not in METHODS or METHODS[method] is None:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)} or model:PATH")
     return METHODS[method]()  # type: ignore[misc]
@@ -96,10 +111,13 @@ def check_methods(methods: Sequence[str]) -> None:
     if not methods:
         raise ValueError("methods must name at least one method")
     for m in methods:
-        if m.startswith("model:"):
-            path = Path(m[len("model:"):])
+        prefix, sep, argument = m.partition(":")
+        if sep and prefix == "model":
+            path = Path(argument)
             if not path.is_file():
                 raise ValueError(f"model file not found: {path}")
+        elif sep and prefix in _loaders():
+            continue
         elif m not in METHODS:
             raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
 
@@ -112,8 +130,10 @@ def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: in
     check_methods(methods)
 
 
-def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
-    """Fly one episode of ``method`` with env seed ``seed``.
+def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
+    """Fly one episode of ``method`` (a name or a :class:`~baselines.policy.Policy`) with env
+    seed ``seed``: every method through this one loop, ``policy.act(view)`` on what the swarm
+    knows.
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
     ``gdop`` (m), ``decision_s``; with ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
@@ -128,8 +148,6 @@ def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = Fals
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
-        if hasattr(policy, "observe_env"):  # trained models: the observation they were trained on
-            policy.observe_env(env)
         action = policy.act(env.swarm_view())[0]
         out["decision_s"][t] = time.perf_counter() - t0
         obs, _, _, _, info = env.step(action)
@@ -147,20 +165,18 @@ def run_episode(method: str, cfg: ScenarioConfig, seed: int, record: bool = Fals
 
 
 def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
-    """The per-step reachable-set bound for the start of episode ``seed`` (GDOP only, m)."""
+    """The per-step reachable-set bound for the start of episode ``seed`` (GDOP only, m).
+
+    The emitter's path is the simulation's own (its motion does not depend on the UAVs):
+    episode ``seed`` flown with zero actions, its ``emitter_true`` read step by step."""
     env = TdoaSwarmEnv(cfg)
     env.reset(seed=seed)
     start = env.swarm_view().uav_pos[0]
+    hold = np.zeros(env.action_space.shape)
+    emitter = [env.step(hold)[4]["emitter_true"] for _ in range(cfg.n_steps)]
     rng = np.random.default_rng([seed, 2])
-    n = cfg.n_steps
-    gd = np.empty(n)
-    for t in range(n):
-        if cfg.emitter_motion == "waypoints":
-            e = waypoint_position(cfg.emitter_waypoints, cfg.emitter_speed, (t + 1) * cfg.dt)
-        else:  # static (random emitters are bounded at their start: documented limitation)
-            e = np.asarray(cfg.emitter_waypoints[0], dtype=float)
-        gd[t] = reachable_lower_bound(cfg, start, e, t + 1, rng)
-    nan = np.full(n, np.nan)
+    gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
+    nan = np.full(cfg.n_steps, np.nan)
     return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan}
 
 

@@ -12,9 +12,9 @@ motion (zero action), as in the paper.
 
 Flow (Fig 4). Every ``t0`` steps a global search ranks all C(M, k) sets; the paper optimises
 every one with the improved PSO, which is infeasible (~3e11 evaluations), so the ranking uses
-two probe actions per set (hold; and climb to spread the members' altitudes while turning to
-the estimate) and the ``k_candidates`` best sets are optimised. Between global searches the
-similarity screening of eq 36 picks the sets to optimise: for every set, the summed distance
+three probe actions per set (hold; climb to spread the members' altitudes while turning to the
+estimate; the greedy GDOP-gradient step) and the ``k_candidates`` best sets are optimised.
+Between global searches the similarity screening of eq 36 picks the sets to optimise: for every set, the summed distance
 between its members' current positions and each kept solution's planned positions (members
 matched by the best of the n_select! permutations); the ``k_candidates`` most similar sets are
 optimised, warm-started from the solution they resemble (results inherited step to step). The
@@ -26,12 +26,20 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView, sigma_toa_for, uav_step
-from tdoa_env.core.geometry import unchecked_gdop
+from tdoa_env.core import (
+    ScenarioConfig,
+    SubsetTable,
+    SwarmView,
+    action_towards,
+    sigma_toa_for,
+    subset_table,
+    uav_step,
+    unchecked_best_subsets,
+    unchecked_gdop,
+)
 
 from .policy import spread_altitudes
 from .pso import OptimizeResult, minimize_ipso, minimize_pso
@@ -168,11 +176,8 @@ def _spread_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: 
     target = spread_altitudes(cfg, alt)
     d = view.track_mean[b, None, None, :2] - view.uav_pos[b, members, :2]
     heading = np.arctan2(d[..., 1], d[..., 0])
-    a0 = (cfg.v_max - view.uav_speed[b, members]) / cfg.dv_max
-    a1 = ((heading - view.uav_heading[b, members] + np.pi) % (2 * np.pi) - np.pi) / cfg.dtheta_max
-    want = np.clip((target - alt) / cfg.dt, -cfg.vz_max, cfg.vz_max)
-    a2 = (want - view.uav_climb[b, members]) / cfg.dvz_max
-    return np.clip(np.stack([a0, a1, a2], -1), -1.0, 1.0)
+    return action_towards(cfg, view.uav_speed[b, members], view.uav_heading[b, members], view.uav_climb[b, members],
+                          cfg.v_max, heading, (target - alt) / cfg.dt)
 
 
 def _gradient_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0) -> np.ndarray:
@@ -209,11 +214,8 @@ def _steer_along(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, grad
     moving = np.hypot(gh[..., 0], gh[..., 1]) > 0
     heading = np.where(moving, np.arctan2(gh[..., 1], gh[..., 0]), view.uav_heading[b, members])
     speed = np.where(moving, cfg.v_max, 0.0)
-    a0 = (speed - view.uav_speed[b, members]) / cfg.dv_max
-    a1 = ((heading - view.uav_heading[b, members] + np.pi) % (2 * np.pi) - np.pi) / cfg.dtheta_max
-    want = -np.sign(grads[..., 2]) * cfg.vz_max
-    a2 = (want - view.uav_climb[b, members]) / cfg.dvz_max
-    return np.clip(np.stack([a0, a1, a2], -1), -1.0, 1.0)
+    return action_towards(cfg, view.uav_speed[b, members], view.uav_heading[b, members], view.uav_climb[b, members],
+                          speed, heading, -np.sign(grads[..., 2]) * cfg.vz_max)
 
 
 class ScreeningPlanner:
@@ -248,7 +250,6 @@ class ScreeningPlanner:
         self._kept: list[list[_Solution]] = []
         self._perms = np.array(list(itertools.permutations(range(cfg.n_select))))
         self._identity = np.arange(cfg.n_select)
-        self.last_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ decisions
     def act(self, view: SwarmView) -> np.ndarray:
@@ -288,7 +289,6 @@ class ScreeningPlanner:
         solutions = [self._optimise(view, b, members, w) for members, w in zip(combos, warm, strict=True)]
         solutions.sort(key=lambda s: s.value)
         self._kept[b] = solutions[: c.k_candidates]
-        self.last_info = {"value": solutions[0].value, "candidates": len(solutions)}
         return solutions[0]
 
     def _global_rank(self, view: SwarmView, b: int) -> np.ndarray:
@@ -404,8 +404,6 @@ def reachable_lower_bound(
     variables, seeded at those placements). The minimum is the bound: what the optimiser found.
     A policy cannot beat the true optimum, which is <= this value.
     """
-    from tdoa_env.core.geometry import unchecked_best_subsets
-
     k = cfg.n_select
     m = start.shape[0]
     speeds = np.minimum(cfg.v_max, cfg.dv_max * np.arange(1, step + 1))
@@ -419,7 +417,7 @@ def reachable_lower_bound(
     alt_options = {"high": z_hi, "low": z_lo, "alt": np.where(np.arange(m) % 2 == 0, z_hi, z_lo),
                    "alt2": np.where(np.arange(m) % 2 == 1, z_hi, z_lo)}
     placements = [np.c_[near, z] for z in alt_options.values()] + [start.copy()]
-    table = _subset_table(cfg)
+    table = subset_table(cfg)
     chosen: dict[tuple[int, ...], None] = {}
     for place in placements:
         idx, _ = unchecked_best_subsets(place, emitter, n_sets, sigma_toa_for(cfg, place, emitter), cfg.sigma_pos,
@@ -451,9 +449,3 @@ def reachable_lower_bound(
         res = minimize_pso(fun, bounds, n_particles=particles, max_iter=iterations, rng=rng, x0=np.array(seeds))
         best = min(best, res.fun)
     return float(best)
-
-
-def _subset_table(cfg: ScenarioConfig) -> SubsetTable:
-    from tdoa_env.core import subset_table
-
-    return subset_table(cfg)

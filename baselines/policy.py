@@ -12,7 +12,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView
+from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView, action_towards, wrap_angle
+
+__all__ = ["Policy", "steer", "bearing_to", "spread_altitudes", "wrap_angle"]
 
 
 @runtime_checkable
@@ -29,11 +31,6 @@ class Policy(Protocol):
         """Actions for every episode of the batch."""
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
 def steer(
     cfg: ScenarioConfig,
     view: SwarmView,
@@ -42,12 +39,11 @@ def steer(
     altitude: np.ndarray,
 ) -> np.ndarray:
     """Actions (B, M, 3) that move each UAV towards a wanted heading (rad), speed (m/s) and
-    altitude (m), each (B, M), as far as one step's limits allow."""
-    a0 = (np.clip(speed, cfg.v_min, cfg.v_max) - view.uav_speed) / cfg.dv_max
-    a1 = wrap_angle(heading - view.uav_heading) / cfg.dtheta_max
-    want_climb = np.clip((altitude - view.uav_pos[..., 2]) / cfg.dt, -cfg.vz_max, cfg.vz_max)
-    a2 = (want_climb - view.uav_climb) / cfg.dvz_max
-    return np.clip(np.stack([a0, a1, a2], -1), -1.0, 1.0)
+    altitude (m), each (B, M), as far as one step's limits allow
+    (:func:`tdoa_env.core.motion.action_towards` with the climb rate that reaches the altitude
+    in one step)."""
+    return action_towards(cfg, view.uav_speed, view.uav_heading, view.uav_climb, speed, heading,
+                          (altitude - view.uav_pos[..., 2]) / cfg.dt)
 
 
 def bearing_to(view: SwarmView, target: np.ndarray) -> np.ndarray:

@@ -98,9 +98,6 @@ class OptimizeResult:
                     break
         return np.array(chosen) if chosen else self.x[None].copy()
 
-    def __getitem__(self, key: str) -> Any:  # scipy-like access: result["x"]
-        return getattr(self, key)
-
 
 def _check_bounds(bounds: ArrayLike) -> tuple[FloatArray, FloatArray]:
     b = np.asarray(bounds, dtype=np.float64)
@@ -210,8 +207,10 @@ def _loop(
         if q is not None and tol is not None and it >= q and abs(history[it] - history[it - q]) <= tol:
             message = f"converged: |F(p) - F(p - {q})| <= {tol:g} at p = {it}"
             break
-    # A run that hit the iteration limit with a finite best succeeded too (scipy's DE convention
-    # of reporting the limit in the message); only a best of +inf is a failure.
+    # Unlike scipy's differential_evolution, which reports success=False when it stops at
+    # maxiter, a run that hit the iteration limit with a finite best counts as a success here:
+    # the planner acts on the best found either way, and ``message`` says whether it converged.
+    # Only a best of +inf is a failure.
     success = bool(np.isfinite(pbest_f[g]))
     return _result(pbest, pbest_f, g, it, n, success, message, history, t0)
 

@@ -1,4 +1,5 @@
-"""best_subsets (M = 20, all 4845 sets) against a straightforward batched np.linalg.inv GDOP.
+"""best_subsets (M = 20, all 4845 sets) against a straightforward batched np.linalg.inv GDOP, and
+without a table (the cached one) against with one.
 
 Run: ``python benchmarks/bench_core.py``. Both are timed in this process on the same inputs, and
 their results are checked to agree before any time is printed.
@@ -46,7 +47,7 @@ def main() -> None:
     t_fast = median_time(lambda: best_subsets(pos, emitter, sigma_toa=cfg.sigma_toa, sigma_pos=cfg.sigma_pos,
                                               subsets=table), repeats=500)
     t_table = median_time(lambda: best_subsets(pos, emitter, sigma_toa=cfg.sigma_toa, sigma_pos=cfg.sigma_pos),
-                          repeats=100)
+                          repeats=500)
     t_naive = median_time(lambda: naive_best(pos, emitter, table.indices, sigma), repeats=200)
     batch = 64
     pb = np.broadcast_to(pos, (batch, m, 3)).copy()
@@ -57,7 +58,8 @@ def main() -> None:
     print(f"best_subsets, M = {m}, k = {cfg.n_select}: {len(table)} sets (median of repeated calls)")
     print(f"  naive np.linalg.inv           {t_naive * 1e3:8.3f} ms")
     print(f"  best_subsets (table passed)   {t_fast * 1e3:8.3f} ms   {t_naive / t_fast:6.1f}x faster")
-    print(f"  best_subsets (table built)    {t_table * 1e3:8.3f} ms   {t_naive / t_table:6.1f}x faster")
+    print(f"  best_subsets (no table: cache) {t_table * 1e3:7.3f} ms   {t_naive / t_table:6.1f}x faster;"
+          f" {t_table / t_fast:.2f}x the time with the table passed")
     print(f"  best_subsets, batch of {batch}     {t_batch * 1e3:8.3f} ms   {t_batch / batch * 1e3:.3f} ms per swarm")
 
 

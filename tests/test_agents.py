@@ -9,9 +9,9 @@ import torch  # noqa: E402
 from stable_baselines3.common.vec_env import VecCheckNan, VecNormalize  # noqa: E402
 
 import tdoa_env  # noqa: E402
+from agents.cli import main  # noqa: E402
 from agents.train import TrainConfig, train  # noqa: E402
 from agents.vec_env import CentralVecEnv, ParallelVecEnv  # noqa: E402
-from baselines.cli import main  # noqa: E402
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv  # noqa: E402
 
 torch.set_num_threads(1)

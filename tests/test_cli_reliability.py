@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agents.cli import main
 from baselines import fileio, harness, plots
-from baselines.cli import main
 from tdoa_env import ScenarioConfig
 
 SMALL = ScenarioConfig(n_uavs=8, duration=300.0)  # 5-step missions, 70 sets: fast to train on
@@ -184,7 +184,7 @@ def _children(pid: int) -> list[int]:
 def _compare_with_workers(tmp_path) -> tuple[subprocess.Popen, list[int]]:
     """A compare with 2 workers in a child process, once both workers are inside episodes."""
     code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-            "from baselines.cli import main; "
+            "from agents.cli import main; "
             f"sys.exit(main(['compare', '--runs', '4', '--methods', 'screening', '--workers', '2', '--quiet', "
             f"'--out', {str(tmp_path / 'out')!r}]))")
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=Path(__file__).parents[1], stderr=subprocess.PIPE,

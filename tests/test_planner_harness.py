@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from agents.cli import main
 from baselines import harness
-from baselines.cli import main
 from baselines.planner import PRESETS, PlannerConfig, ScreeningPlanner, reachable_lower_bound
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv, waypoint_position
 

@@ -1,5 +1,8 @@
 """``tdoa-swarm``: compare policies on the paper scenario, train and evaluate agents.
 
+The command line sits in the top layer (it reaches ``baselines`` and ``agents``); ``compare``
+needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (imported when run).
+
     tdoa-swarm compare [--scenario paper|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
     tdoa-swarm train --algo ppo|sac --env central|parallel --timesteps N --seed S --out DIR [--resume|--overwrite]
     tdoa-swarm evaluate --model PATH [--scenario ...] [--runs N] [--out DIR]
@@ -17,7 +20,8 @@ import os
 import sys
 from pathlib import Path
 
-from .checks import UsageError, check_out_dir, load_scenario, parse_names
+from baselines import harness
+from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -30,8 +34,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from . import harness
-
     # every check first: nothing runs and nothing is written on bad input
     cfg = load_scenario(args.scenario)
     methods = parse_names(args.methods, "--methods", harness.DEFAULT_METHODS)
@@ -46,13 +48,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.train import main_train
+    from .train import main_train  # needs the rl extra (torch, stable-baselines3)
 
     return main_train(args)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from agents.evaluate import main_evaluate
+    from .evaluate import main_evaluate  # needs the rl extra
 
     return main_evaluate(args)
 
@@ -63,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots")
     p.add_argument("--scenario", default="paper", help="'paper' (default) or a TOML file")
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (the paper: 50)")
-    p.add_argument("--methods", default=None, help="comma-separated; default: every method of the paper comparison")
+    p.add_argument("--methods", default=None,
+                   help="comma-separated names among " + ", ".join(harness.METHODS) + ", or model:PATH "
+                        "(default: " + ",".join(harness.DEFAULT_METHODS) + ")")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="worker processes")
     p.add_argument("--seed", type=int, default=0, help="episode r uses env seed SEED + r")

@@ -1,0 +1,29 @@
+"""The paper comparison does not move under refactoring: the per-step errors of
+``tdoa-swarm compare --runs 2 --seed 0 --methods fixed,greedy-gradient,screening,fixed-optimised,reselect``
+(each episode as ``harness.run_episode`` flies it for compare) equal the recorded ones.
+
+``tests/data/golden_compare.json`` was recorded before the architecture change (after the
+reliability fixes, whose refined Chan-Ho fix changed the acquisition at reset). A change that
+is meant to move these numbers (new maths) re-records them, in its own commit, saying why.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines import harness
+from tdoa_env import ScenarioConfig
+
+GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_compare.json").read_text())
+
+
+@pytest.mark.parametrize("method", sorted(GOLDEN["methods"]))
+def test_paper_comparison_per_step_errors_unchanged(method):
+    for seed, expected in GOLDEN["methods"][method].items():
+        episode = harness.run_episode(method, ScenarioConfig(), int(seed))
+        for key in ("error", "track_error", "gdop"):
+            want = np.array([np.nan if v is None else v for v in expected[key]])
+            np.testing.assert_allclose(episode[key], want, rtol=1e-6, atol=0, equal_nan=True,
+                                       err_msg=f"{method}, seed {seed}, {key}")
