@@ -179,7 +179,7 @@ class CentralVecEnv(_BatchVecEnv):
         return i
 
     def _observe(self) -> np.ndarray:
-        return api.observe(self.config, self._batch.view(), "central")
+        return self._batch.observe("central")
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         return check_action(actions, (self.n_copies, self.config.n_uavs, 3), name="actions")
@@ -206,7 +206,7 @@ class ParallelVecEnv(_BatchVecEnv):
         return i // self.n_agents
 
     def _observe(self) -> np.ndarray:
-        return api.observe(self.config, self._batch.view(), "agent").reshape(self.num_envs, -1)
+        return self._batch.observe("agent").reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         a = check_action(actions, (self.num_envs, 3), name="actions")

@@ -78,6 +78,11 @@ METHODS: dict[str, Callable[[], Any] | None] = {
 """Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
 loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entry point."""
 
+# Relative cost of one episode on the paper scenario (measured: classic-pso 23 s, lower-bound
+# 21 s, screening 13 s, fixed-optimised 1.7 s, the rest under 0.3 s): the order tasks start in.
+_COST_HINT = {"screening-paper": 1000, "classic-pso": 23, LOWER_BOUND: 21, "screening": 13, "fixed-optimised": 2,
+              "fixed-altitude": 2}
+
 DEFAULT_METHODS = ("screening", "fixed", "fixed-optimised", "reselect", "classic-pso", "greedy-gradient", "random",
                    LOWER_BOUND)
 
@@ -172,7 +177,7 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     env = TdoaSwarmEnv(cfg)
     env.reset(seed=seed)
     start = env.swarm_view().uav_pos[0]
-    hold = np.zeros(env.action_space.shape)
+    hold = np.zeros((cfg.n_uavs, 3))
     emitter = [env.step(hold)[4]["emitter_true"] for _ in range(cfg.n_steps)]
     rng = np.random.default_rng([seed, 2])
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
@@ -204,6 +209,9 @@ def compare(
     """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`)."""
     check_compare_args(methods, runs, seed, workers)
     tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
+    # Longest first (the order does not change any result): the pool's last tasks are then
+    # short, and the workers finish together.
+    tasks.sort(key=lambda t: -_COST_HINT.get(t[0], 1))
     episodes: dict[str, dict[int, dict[str, Any]]] = {m: {} for m in methods}
     bar = _progress(len(tasks), progress)
     if workers <= 1:

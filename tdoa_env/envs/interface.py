@@ -147,6 +147,12 @@ class EpisodeBatch:
             raise RuntimeError("call reset() first")
         return view_of(self.state)
 
+    def observe(self, layout: str = "central", privileged: bool = False) -> np.ndarray:
+        """:func:`observe` of every episode (with the truth only when ``privileged``)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return observe(self.cfg, view_of(self.state), layout, self.state.emitter_pos if privileged else None)
+
     def seed(self, index: int, seed: int | None) -> None:
         """Reseed episode ``index`` (``None``: fresh entropy)."""
         self.rngs[index], _ = seeding.np_random(seed)

@@ -138,8 +138,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         return self._observe("central")
 
     def _observe(self, layout: str) -> np.ndarray:
-        truth = self._batch.state.emitter_pos if self.privileged else None
-        return api.observe(self.config, self._batch.view(), layout, truth)[0]
+        return self._batch.observe(layout, self.privileged)[0]
 
     def swarm_view(self) -> SwarmView:
         """What the swarm knows now (batch of 1)."""

@@ -148,9 +148,7 @@ class TdoaSwarmEnv(gym.Env):
         return self._observe(), reward, False, truncated, api.info_row(api.infos(state, out), 0)
 
     def _observe(self) -> np.ndarray:
-        state = self._batch.state
-        truth = state.emitter_pos if self.privileged else None
-        return api.observe(self.config, self._batch.view(), "central", truth)[0]
+        return self._batch.observe("central", self.privileged)[0]
 
     def render(self):
         if self.render_mode is None:

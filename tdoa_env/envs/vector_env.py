@@ -127,8 +127,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
         return self._observe(), rewards, terminated, truncated, self._infos(np.arange(self.num_envs))
 
     def _observe(self) -> np.ndarray:
-        truth = self._batch.state.emitter_pos if self.privileged else None
-        return api.observe(self.config, self._batch.view(), "central", truth)
+        return self._batch.observe("central", self.privileged)
 
     def _infos(self, indices: np.ndarray) -> dict[str, Any]:
         """The single env's infos batched, each with its ``_key`` mask (Gymnasium's convention)."""
