@@ -229,3 +229,26 @@ def test_bad_shapes_and_dtypes_name_the_argument():
         locate(s.astype(complex), np.zeros(4))
     with pytest.raises(ValueError, match="prior"):
         locate(s, np.zeros(4), prior=[0.0, 1.0])
+
+
+def test_nearly_coplanar_four_receivers_noise_free():
+    # Found in review: receivers at one altitude with 1e-4 m of jitter on 20 km baselines (the
+    # sine of the solid angle ~1e-8, just above the coplanar branch) gave fixes up to 1.4 km off
+    # on exact data: the closed form's quadratic carries |A^-1|^2. Newton on the TDOA equations
+    # now refines such sets.
+    rng = np.random.default_rng(3)
+    x = np.array([3e4, 1e4, 0.0])
+    worst = 0.0
+    for _ in range(100):
+        s = np.c_[rng.uniform(0, 2e4, 4), rng.uniform(0, 2e4, 4), 5e3 + rng.normal(0, 1e-4, 4)]
+        dr = range_differences(s, x)
+        mirror = x.copy()
+        mirror[2] = 2 * s[:, 2].mean() - x[2]
+        est = locate(s, dr, prior=x + rng.normal(0, 100, 3))
+        worst = max(worst, min(np.linalg.norm(est - x), np.linalg.norm(est - mirror)))
+    assert worst < 1.0, worst
+
+
+def test_absurd_coordinates_are_refused():
+    with pytest.raises(ValueError, match="within"):
+        locate(np.eye(5, 3) * 1e150, np.zeros(4))

@@ -38,6 +38,8 @@ __all__ = ["locate", "unchecked_locate"]
 FloatArray = NDArray[np.float64]
 
 _COPLANAR_RTOL = 1e-8  # smallest / largest singular value of the offsets below this: coplanar
+_NEAR_COPLANAR = 1e-5  # n = 4: below this (sine of the solid angle) the closed-form roots are refined
+_MAX_COORDINATE = 1e12  # m: beyond it the SVDs of the geometry do not converge
 _MIRROR_COST_RATIO = 4.0  # a mirror-image fix is kept when its WLS cost is within this factor
 _MIRROR_SIGMAS = 5.0  # ... or when its range differences are within this many sigmas
 # Receivers more than 1e3 times more precise than the least precise one of their set are
@@ -46,6 +48,7 @@ _MIRROR_SIGMAS = 5.0  # ... or when its range differences are within this many s
 # its efficiency in such extreme sets is bounded.
 _MIN_RELATIVE_SIGMA = 1e-3
 _ML_ITERATIONS = 8  # Levenberg-Marquardt steps on the TDOA residuals (n >= 5)
+_NEAR_ITERATIONS = 20  # n = 4, nearly coplanar: slow along the set's normal
 
 
 def _inverse3(a: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -337,6 +340,8 @@ def locate(
         raise ValueError(f"range_differences must have shape (..., {n - 1}), got {dr.shape}")
     if not (np.isfinite(s_abs).all() and np.isfinite(dr).all()):
         raise ValueError("sensors and range_differences must be finite")
+    if np.abs(s_abs).max() > _MAX_COORDINATE or np.abs(dr).max(initial=0.0) > _MAX_COORDINATE:
+        raise ValueError(f"sensors and range_differences must lie within +-{_MAX_COORDINATE:g} m")
     batch = np.broadcast_shapes(s_abs.shape[:-2], dr.shape[:-1])
     s_abs = np.broadcast_to(s_abs, batch + (n, 3))
     dr = np.broadcast_to(dr, batch + (n - 1,))
@@ -402,6 +407,28 @@ def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, s
         cand = np.where(coplanar[..., None, None], x_cp, cand)
         if n == 4:
             ok = np.where(coplanar[..., None], ok_cp, ok)
+    if n == 4:
+        # Nearly coplanar sets (the sine of the solid angle below _NEAR_COPLANAR): the closed
+        # form's quadratic carries |A^-1|^2 and the coplanar branch ignores the set's thickness,
+        # so both keep few digits (km off at 1e-8 on exact data). Newton on the three TDOA
+        # equations, from the closed form's roots and from the coplanar branch's two sides,
+        # restores them; starts that stay stuck (on the plane, where the normal direction is
+        # stationary) fit far worse than the roots and are dropped.
+        near = np.abs(det) <= _NEAR_COPLANAR * np.prod(norm(s), axis=-1)
+        if near.any():
+            _, _, vt = np.linalg.svd(s, full_matrices=False)
+            with np.errstate(all="ignore"):
+                x_cp, _ = _coplanar(s, dr, vt, None, tol)
+                starts = np.concatenate([cand, x_cp], -2)  # (..., 4, 3)
+                refined, cost = _ml_refine(starts, s, dr, _information_dr(np.ones(batch + (4,))), _NEAR_ITERATIONS)
+                # an exact root fits to rounding (cost ~ (1e-12 scale)^2); 1 mm^2 is far above that
+                fits = cost <= 4.0 * np.min(cost, axis=-1, keepdims=True) + 1e-6
+                r0 = norm(refined)
+                admissible = (r0[..., None] - dr[..., None, :] >= -tol[..., None, None]).all(-1)
+                ok_ref = fits & (r0 >= -tol[..., None]) & admissible
+            pad = np.full(cand.shape, np.inf)
+            cand = np.where(near[..., None, None], refined, np.concatenate([cand, pad], -2))
+            ok = np.where(near[..., None], ok_ref, np.concatenate([ok, np.zeros(ok.shape, dtype=bool)], -1))
     if n > 4:
         # Maximum-likelihood refinement of every candidate (and of the prior, a start that lies
         # in the right basin when the closed forms land in a wrong one), then the genuine
