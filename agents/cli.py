@@ -37,7 +37,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     # every check first: nothing runs and nothing is written on bad input
     cfg = load_scenario(args.scenario)
     methods = parse_names(args.methods, "--methods", harness.DEFAULT_METHODS)
-    harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--")
+    harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--", cfg=cfg)
     check_out_dir(args.out)
     results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers,
                               progress=not args.quiet)

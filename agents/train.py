@@ -18,13 +18,16 @@ is created: a new run refuses a folder that already holds a run (``resume`` cont
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
+import os
 import pickle
 import random
 import shutil
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -357,6 +360,42 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Pa
     import torch
 
     plan = prepare(cfg, resume, overwrite)
+    with _exclusive(cfg.run_dir):
+        return _train(cfg, plan, resume, torch)
+
+
+@contextlib.contextmanager
+def _exclusive(run: Path) -> Iterator[None]:
+    """Hold ``.RUN.lock`` beside the run folder (created with O_EXCL, holding our pid) for the
+    whole run: two trainings into one folder would otherwise both pass the checks and mix
+    their files. A lock whose process is gone is taken over."""
+    lock = run.parent / f".{run.name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            break
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text().strip() or 0)
+                os.kill(pid, 0)
+            except (ValueError, ProcessLookupError, FileNotFoundError):
+                lock.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            except PermissionError:
+                pass
+            raise ValueError(f"run folder {run} is in use by another training (pid {pid}, lock {lock})") from None
+    else:
+        raise ValueError(f"cannot lock run folder {run} ({lock})")
+    try:
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
     torch.set_num_threads(1)
     run = cfg.run_dir
     venv = make_vec_env(cfg, plan.scenario)

@@ -112,27 +112,37 @@ def make_policy(method: str | Policy) -> Policy:
     return METHODS[method]()  # type: ignore[misc]
 
 
-def check_methods(methods: Sequence[str]) -> None:
+def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> None:
+    """``ValueError`` for an unknown method, a ``PREFIX:ARGUMENT`` with no loader registered,
+    and (with ``cfg``) a loaded policy that refuses the scenario (its ``check(cfg)``, such as a
+    trained model whose observation space does not fit): all before any episode runs."""
     if not methods:
         raise ValueError("methods must name at least one method")
+    loaders = _loaders()
     for m in methods:
         prefix, sep, argument = m.partition(":")
-        if sep and prefix == "model":
-            path = Path(argument)
-            if not path.is_file():
-                raise ValueError(f"model file not found: {path}")
-        elif sep and prefix in _loaders():
-            continue
+        if sep and m not in METHODS:
+            if prefix not in loaders:
+                raise ValueError(f"no policy loader for {prefix + ':'!r} (entry point group tdoa_swarm.policies; "
+                                 "reinstall the package, e.g. pip install -e '.[rl]')")
+            if prefix == "model" and not Path(argument).is_file():
+                raise ValueError(f"model file not found: {argument}")
+            if cfg is not None:
+                policy = loaders[prefix].load()(argument)
+                if callable(getattr(policy, "check", None)):
+                    policy.check(cfg)
         elif m not in METHODS:
             raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
 
 
-def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: int, prefix: str = "") -> None:
-    """Everything :func:`compare` needs of its arguments (``prefix="--"`` names the CLI flags)."""
+def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: int, prefix: str = "",
+                       cfg: ScenarioConfig | None = None) -> None:
+    """Everything :func:`compare` needs of its arguments (``prefix="--"`` names the CLI flags);
+    with ``cfg``, loaded policies are checked against the scenario too."""
     check_int(f"{prefix}runs", runs, 1)
     check_int(f"{prefix}seed", seed, 0)  # env seeds are seed .. seed + runs - 1: Gymnasium wants them >= 0
     check_int(f"{prefix}workers", workers, 1)
-    check_methods(methods)
+    check_methods(methods, cfg)
 
 
 def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
@@ -207,7 +217,7 @@ def compare(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`)."""
-    check_compare_args(methods, runs, seed, workers)
+    check_compare_args(methods, runs, seed, workers, cfg=cfg)
     tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
     # Longest first (the order does not change any result): the pool's last tasks are then
     # short, and the workers finish together.

@@ -452,3 +452,38 @@ def test_evaluate_defaults_to_the_models_own_scenario(tmp_path, capsys, small_to
     _usage_error(capsys, ["evaluate", "--model", str(path), "--runs", "1", "--scenario", "paper", "--out",
                           str(tmp_path / "eval2")], "incompatible model")
     assert not (tmp_path / "eval2").exists()
+
+
+# ---------------------------------------------------------------- found in review
+def test_compare_checks_a_model_before_any_episode(tmp_path, capsys):
+    fake = tmp_path / "fake.zip"
+    fake.write_bytes(b"not a model")
+    out = tmp_path / "o"
+    t0 = time.perf_counter()
+    assert main(["compare", "--methods", f"random,fixed-optimised,model:{fake}", "--runs", "3", "--workers", "1",
+                 "--out", str(out), "--quiet"]) == 2
+    assert "not a tdoa-swarm model" in capsys.readouterr().err
+    assert time.perf_counter() - t0 < 5.0  # no episode ran (fixed-optimised alone takes ~2 s a run)
+    assert not out.exists()
+
+
+def test_a_policy_prefix_without_a_loader_is_refused():
+    with pytest.raises(ValueError, match="no policy loader for 'nosuch:'"):
+        harness.check_methods(["nosuch:thing"])
+
+
+def test_two_trainings_cannot_share_a_run_folder(tmp_path):
+    from agents.train import _exclusive
+
+    run = tmp_path / "runs" / "ppo-central-seed0"
+    with _exclusive(run):
+        with pytest.raises(ValueError, match="in use by another training"):
+            with _exclusive(run):
+                pass
+    # a lock left by a process that is gone is taken over
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (run.parent / f".{run.name}.lock").write_text(str(dead.pid))
+    with _exclusive(run):
+        pass
+    assert not (run.parent / f".{run.name}.lock").exists()

@@ -3,8 +3,10 @@
 (each episode as ``harness.run_episode`` flies it for compare) equal the recorded ones.
 
 ``tests/data/golden_compare.json`` was recorded before the architecture change (after the
-reliability fixes, whose refined Chan-Ho fix changed the acquisition at reset). A change that
-is meant to move these numbers (new maths) re-records them, in its own commit, saying why.
+reliability fixes, whose refined Chan-Ho fix changed the acquisition at reset), and re-recorded
+once since, for the Newton refinement of nearly coplanar 4-receiver fixes (a change of maths;
+its commit says what moved). A change that is meant to move these numbers re-records them, in
+its own commit, saying why; a refactoring never does.
 """
 
 import json
