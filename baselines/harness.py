@@ -105,8 +105,9 @@ def make_policy(method: str | Policy) -> Policy:
             raise ValueError(f"method must be a name or a Policy (name, selection, reset, act), got {method!r}")
         return method
     prefix, sep, argument = method.partition(":")
-    if sep and prefix in _loaders():
-        return _loaders()[prefix].load()(argument)
+    loaders = _loaders() if sep else {}
+    if prefix in loaders:
+        return loaders[prefix].load()(argument)
     if method not in METHODS or METHODS[method] is None:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)} or model:PATH")
     return METHODS[method]()  # type: ignore[misc]

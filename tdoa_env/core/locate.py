@@ -236,9 +236,15 @@ def _constrained_refine(
     return x, np.einsum("...i,...ij,...j->...", res, w, res)
 
 
-def _tdoa_residuals(x: FloatArray, s: FloatArray, dr: FloatArray) -> FloatArray:
-    """dr_i - (|x| - |x - s_i|) for candidates x (..., c, 3) relative to S_0: (..., c, n-1)."""
-    return dr[..., None, :] - (norm(x)[..., None] - norm(x[..., None, :] - s[..., None, :, :]))
+def _predicted_dr(x: FloatArray, s: FloatArray) -> FloatArray:
+    """Noise-free range differences |x| - |x - s_i| of candidates x (..., c, 3) relative to S_0:
+    (..., c, n-1)."""
+    return norm(x)[..., None] - norm(x[..., None, :] - s[..., None, :, :])
+
+
+def _admissible(x: FloatArray, dr: FloatArray, tol: FloatArray) -> NDArray[np.bool_]:
+    """(..., c): every range r_i = |x| - dr_i of candidates x (..., c, 3) non-negative (to ``tol``)."""
+    return ((norm(x)[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
 
 
 def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
@@ -254,18 +260,19 @@ def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
     x = np.where(finite[..., None], x, 0.0)
 
     def cost(p: FloatArray) -> FloatArray:
-        r = _tdoa_residuals(p, s, dr)
+        r = dr[..., None, :] - _predicted_dr(p, s)
         return np.einsum("...i,...ij,...j->...", r, w, r)
 
     c = cost(x)
     lam = np.full(c.shape, 1e-3)
     eye = np.eye(3)
     for _ in range(iterations):
-        r = _tdoa_residuals(x, s, dr)
+        offsets = x[..., None, :] - s[..., None, :, :]
         d0 = norm(x)
-        di = norm(x[..., None, :] - s[..., None, :, :])
+        di = norm(offsets)
+        r = dr[..., None, :] - (d0[..., None] - di)
         u0 = x / np.maximum(d0, 1e-12)[..., None]
-        ui = (x[..., None, :] - s[..., None, :, :]) / np.maximum(di, 1e-12)[..., None]
+        ui = offsets / np.maximum(di, 1e-12)[..., None]
         jac = u0[..., None, :] - ui  # d h_i / d x, (..., c, n-1, 3)
         jt_w = np.swapaxes(jac, -1, -2) @ w
         a = jt_w @ jac
@@ -296,7 +303,7 @@ def _plausible(x: FloatArray, cost: FloatArray, s: FloatArray, info: FloatArray,
     c_best = np.take_along_axis(cost, best[..., None], -1)
     side = np.einsum("...ci,...i->...c", x - centre[..., None, :], normal_vec)
     side_best = np.take_along_axis(side, best[..., None], -1)
-    pred = norm(x)[..., None] - norm(x[..., None, :] - s[..., None, :, :])
+    pred = _predicted_dr(x, s)
     pred_best = np.take_along_axis(pred, best[..., None, None], -2)
     delta = pred - pred_best
     d2 = np.einsum("...i,...ij,...j->...", delta, info[..., None, :, :], delta) / var_scale[..., None]
@@ -399,14 +406,11 @@ def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, s
         normal_vec = np.linalg.svd(pts - centre[..., None, :], full_matrices=False)[2][..., 2, :]
         with np.errstate(all="ignore"):
             cand = _chan_ho(s, dr, info, centre, normal_vec) if (~coplanar).any() else np.full(batch + (2, 3), np.inf)
-    if coplanar.any():
-        weights = None if n == 4 else info
+    if n > 4 and coplanar.any():
         _, _, vt = np.linalg.svd(s, full_matrices=False)
         with np.errstate(all="ignore"):
-            x_cp, ok_cp = _coplanar(s, dr, vt, weights, tol)
+            x_cp, _ = _coplanar(s, dr, vt, info, tol)
         cand = np.where(coplanar[..., None, None], x_cp, cand)
-        if n == 4:
-            ok = np.where(coplanar[..., None], ok_cp, ok)
     if n == 4:
         # Nearly coplanar sets (the sine of the solid angle below _NEAR_COPLANAR): the closed
         # form's quadratic carries |A^-1|^2 and the coplanar branch ignores the set's thickness,
@@ -414,18 +418,20 @@ def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, s
         # equations, from the closed form's roots and from the coplanar branch's two sides,
         # restores them; starts that stay stuck (on the plane, where the normal direction is
         # stationary) fit far worse than the roots and are dropped.
+        # The coplanar sets are among them: the in-plane solve replaces their closed form.
         near = np.abs(det) <= _NEAR_COPLANAR * np.prod(norm(s), axis=-1)
         if near.any():
             _, _, vt = np.linalg.svd(s, full_matrices=False)
             with np.errstate(all="ignore"):
-                x_cp, _ = _coplanar(s, dr, vt, None, tol)
+                x_cp, ok_cp = _coplanar(s, dr, vt, None, tol)
+            cand = np.where(coplanar[..., None, None], x_cp, cand)
+            ok = np.where(coplanar[..., None], ok_cp, ok)
+            with np.errstate(all="ignore"):
                 starts = np.concatenate([cand, x_cp], -2)  # (..., 4, 3)
                 refined, cost = _ml_refine(starts, s, dr, _information_dr(np.ones(batch + (4,))), _NEAR_ITERATIONS)
                 # an exact root fits to rounding (cost ~ (1e-12 scale)^2); 1 mm^2 is far above that
                 fits = cost <= 4.0 * np.min(cost, axis=-1, keepdims=True) + 1e-6
-                r0 = norm(refined)
-                admissible = (r0[..., None] - dr[..., None, :] >= -tol[..., None, None]).all(-1)
-                ok_ref = fits & (r0 >= -tol[..., None]) & admissible
+                ok_ref = fits & _admissible(refined, dr, tol)  # r_0 = |x| >= 0 by construction
             pad = np.full(cand.shape, np.inf)
             cand = np.where(near[..., None, None], refined, np.concatenate([cand, pad], -2))
             ok = np.where(near[..., None], ok_ref, np.concatenate([ok, np.zeros(ok.shape, dtype=bool)], -1))
@@ -438,8 +444,7 @@ def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, s
         with np.errstate(all="ignore"):
             cand, cost = _ml_refine(cand, s, dr, info)
             cand = _plausible(cand, cost, s, info, sig_max * sig_max, centre, normal_vec)
-            r0 = norm(cand)
-            ok = ((r0[..., None] - dr[..., None, :]) >= -tol[..., None, None]).all(-1)
+            ok = _admissible(cand, dr, tol)
     with np.errstate(all="ignore"):
         out = _pick(cand, ok, pr, s0)
     return np.where(np.isfinite(out).all(-1, keepdims=True), out, np.inf)
