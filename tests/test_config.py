@@ -103,8 +103,8 @@ def test_bad_constructor_values(kwargs, match):
         ({"emitter_waypoints": ((1e300, 0.0, 0.0),)}, "emitter_waypoints"),
         ({"v_max": 1e300}, "v_max"),
         ({"duration": 1e9, "dt": 1e-3}, "steps"),
-        ({"n_uavs": 200}, "C\\(200, 4\\) = 64,684,950 sets"),
-        ({"n_uavs": 70}, "n_uavs=70"),
+        ({"n_uavs": 600}, "C\\(600, 4\\) = 5,346,164,850 sets"),
+        ({"n_uavs": 40, "n_select": 20}, "n_uavs=40, n_select=20"),
     ],
 )
 def test_values_that_would_fail_later_are_refused_up_front(kwargs, match):

@@ -56,14 +56,10 @@ MAX_EXPONENT = 4.0  # noise_range_exponent
 MAX_STEPS = 1_000_000  # duration / dt
 MAX_PENALTY = 1e6
 MAX_UAVS = 10_000
-# The exhaustive localisation-set ranking (every reset, selection "best", the planners) holds
-# all C(n_uavs, n_select) sets: (n_uavs + n_select) * 8 bytes each. Larger swarms are refused.
-MAX_SUBSET_TABLE_BYTES = 1 << 29  # 512 MiB
-
-
-def subset_table_bytes(n_uavs: int, n_select: int) -> int:
-    """Bytes of the exhaustive set tables for C(n_uavs, n_select) sets (indices and indicator)."""
-    return math.comb(n_uavs, n_select) * (n_uavs + n_select) * 8
+# The exhaustive localisation-set ranking (every reset, selection "best", the planners) visits all
+# C(n_uavs, n_select) sets on the fly, ~10 ns each on one core and no memory per set; beyond this
+# count one ranking takes longer than a minute, so larger swarms are refused (M <= 570 for k = 4).
+MAX_RANKED_SETS = 1 << 32
 
 
 @dataclass(frozen=True)
@@ -151,9 +147,8 @@ class ScenarioConfig:
     (0, 1e5] m/s (``v_min`` from 0); ``dt`` in (0, 1e6] s with at most 1e6 steps;
     ``dtheta_max`` in (0, 2 pi]; ``sigma_toa`` and ``sigma_pos`` in [0, 1e6] m with
     ``sigma_eff`` >= 1e-3 m; ``noise_range_exponent`` in [0, 4]; penalties in [0, 1e6];
-    ``n_uavs`` <= 10,000, and the exhaustive set tables of C(n_uavs, n_select) sets
-    ((n_uavs + n_select) * 8 bytes each) within 512 MiB: 20 UAVs need 0.4 MB, 60 need 250 MB,
-    70 or more (with n_select = 4) are refused until large swarms are supported.
+    ``n_uavs`` <= 10,000 with C(n_uavs, n_select) <= 2**32 sets (the exhaustive ranking at every
+    reset visits them all, ~10 ns each, in no memory per set: M <= 570 for n_select = 4).
     """
 
     n_uavs: int = 20
@@ -215,13 +210,12 @@ class ScenarioConfig:
 
         if self.n_uavs > MAX_UAVS:
             raise ValueError(f"n_uavs must be <= {MAX_UAVS}, got {self.n_uavs}")
-        table = subset_table_bytes(self.n_uavs, self.n_select)
-        if table > MAX_SUBSET_TABLE_BYTES:
+        n_sets = math.comb(self.n_uavs, self.n_select)
+        if n_sets > MAX_RANKED_SETS:
             raise ValueError(
-                f"n_uavs={self.n_uavs}, n_select={self.n_select}: the exhaustive localisation-set ranking needs all "
-                f"C({self.n_uavs}, {self.n_select}) = {math.comb(self.n_uavs, self.n_select):,} sets "
-                f"({table / 2**30:.1f} GiB of tables), more than the {MAX_SUBSET_TABLE_BYTES / 2**30:.1f} GiB "
-                "supported; lower n_uavs or n_select")
+                f"n_uavs={self.n_uavs}, n_select={self.n_select}: the exhaustive localisation-set ranking visits all "
+                f"C({self.n_uavs}, {self.n_select}) = {n_sets:,} sets at every reset, more than the "
+                f"{MAX_RANKED_SETS:,} supported (about a minute per ranking); lower n_uavs or n_select")
 
         floats = [f.name for f in fields(self) if f.type in ("float", float)]
         for name in floats:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
@@ -46,7 +45,6 @@ FloatArray = NDArray[np.float64]
 # number above ~1e12, where the 3x3 inverse has no correct digits left anyway.
 _DEGENERATE_RTOL = 1e-12
 _DEGENERATE_ATOL = 1e-14
-_CACHE_BYTES = 1 << 20  # working set of best_subsets per chunk of swarms
 
 
 def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatArray:
@@ -318,28 +316,66 @@ def gdop_components(
     return np.sqrt(p[..., 0, 0] + p[..., 1, 1]), np.sqrt(p[..., 2, 2])
 
 
-@dataclass(frozen=True, eq=False)
 class SubsetTable:
-    """All k-subsets of M receivers, precomputed for :func:`best_subsets`.
+    """The k-subsets of M receivers that :func:`best_subsets` ranks.
+
+    Two kinds: all C(M, k) subsets (:func:`combinations_index`), which the ranking enumerates on
+    the fly without storing them, so a table of any size costs nothing until ``indices`` or
+    ``indicator`` is read; or an explicit list (:meth:`from_indices`).
 
     Attributes:
-        indices: (C, k) receiver indices of each subset, lexicographic order, read-only.
-        indicator: (M, C) 0/1 matrix, ``indicator[i, c] = 1`` when receiver i is in subset c.
+        m, k: receivers and set size. complete: all C(M, k) subsets (lexicographic order).
+        indices: (C, k) receiver indices of each subset, read-only; for a complete table built on
+            first access (C * k * 8 bytes: 155 MB at M = 100, k = 4).
+        indicator: (M, C) 0/1 matrix, ``indicator[i, c] = 1`` when receiver i is in subset c,
+            built on first access (C * M * 8 bytes).
     """
 
-    indices: NDArray[np.intp]
-    indicator: FloatArray
+    __slots__ = ("_m", "_k", "_rows", "_complete", "_indicator")
+
+    def __init__(self, m: int, k: int, rows: NDArray[np.intp] | None = None):
+        self._m, self._k, self._rows, self._complete = int(m), int(k), rows, rows is None
+        self._indicator: FloatArray | None = None
 
     @property
     def m(self) -> int:
-        return int(self.indicator.shape[0])
+        return self._m
 
     @property
     def k(self) -> int:
-        return int(self.indices.shape[1])
+        return self._k
+
+    @property
+    def complete(self) -> bool:
+        return self._complete
 
     def __len__(self) -> int:
-        return int(self.indices.shape[0])
+        return math.comb(self._m, self._k) if self._complete else int(self._rows.shape[0])
+
+    @property
+    def indices(self) -> NDArray[np.intp]:
+        if self._rows is None:
+            n = len(self)
+            flat = np.fromiter((i for c in combinations(range(self._m), self._k) for i in c), dtype=np.intp,
+                               count=n * self._k)
+            rows = flat.reshape(n, self._k)
+            rows.setflags(write=False)
+            self._rows = rows
+        return self._rows
+
+    @property
+    def indicator(self) -> FloatArray:
+        if self._indicator is None:
+            idx = self.indices
+            ind = np.zeros((self._m, idx.shape[0]))
+            ind[idx, np.arange(idx.shape[0])[:, None]] = 1.0
+            ind.setflags(write=False)
+            self._indicator = ind
+        return self._indicator
+
+    def __repr__(self) -> str:
+        kind = "all" if self.complete else "listed"
+        return f"SubsetTable({kind} {len(self):,} {self._k}-subsets of {self._m})"
 
     @classmethod
     def from_indices(cls, indices: ArrayLike, m: int) -> SubsetTable:
@@ -351,19 +387,15 @@ class SubsetTable:
             raise ValueError(f"subsets index outside [0, {m})")
         if (np.diff(np.sort(idx, axis=1), axis=1) == 0).any():
             raise ValueError("subsets rows must not repeat a receiver")
-        ind = np.zeros((m, idx.shape[0]))
-        ind[idx, np.arange(idx.shape[0])[:, None]] = 1.0
         idx.setflags(write=False)
-        ind.setflags(write=False)
-        return cls(idx, ind)
+        return cls(m, idx.shape[1], idx)
 
 
 def combinations_index(m: int, k: int) -> SubsetTable:
     """All k-subsets of range(m), lexicographic, as a :class:`SubsetTable` (C(m, k) rows).
 
-    Tables are read-only and cached per (m, k) (the 8 most recent), so repeated calls, and
-    :func:`best_subsets` without ``subsets=``, cost a dictionary look-up after the first;
-    ``.indices`` is the (C, k) array.
+    Nothing is stored until ``.indices`` (the (C, k) array) or ``.indicator`` is read, and then
+    once: tables are cached per (m, k) (the 8 most recent). :func:`best_subsets` never reads them.
     """
     if not (isinstance(m, (int, np.integer)) and isinstance(k, (int, np.integer))) or k < 1 or m < k:
         raise ValueError(f"need integers 1 <= k <= m, got m={m!r}, k={k!r}")
@@ -374,9 +406,7 @@ def combinations_index(m: int, k: int) -> SubsetTable:
 def _combinations_cached(m: int, k: int) -> SubsetTable:
     # A memo of a pure function whose result is immutable (read-only arrays): no state that
     # changes any answer, only the time of the second call.
-    n = math.comb(m, k)
-    flat = np.fromiter((i for c in combinations(range(m), k) for i in c), dtype=np.intp, count=n * k)
-    return SubsetTable.from_indices(flat.reshape(n, k), m)
+    return SubsetTable(m, k)
 
 
 def best_subsets(
@@ -388,23 +418,27 @@ def best_subsets(
     sigma_pos: ArrayLike = 0.0,
     subsets: SubsetTable | ArrayLike | None = None,
 ) -> tuple[NDArray[np.intp], FloatArray]:
-    """Rank every k-subset of M receivers by GDOP and return the best ``top``.
+    """Rank every k-subset of M receivers by GDOP and return the best ``top``: exact, for any M.
 
-    The per-receiver terms (w_i, w_i u_i, w_i u_i u_i^T) are summed over each subset with one
-    matrix product against the subset indicator matrix; the 3x3 trace-of-inverse is closed form.
+    A compiled kernel enumerates the C(M, k) subsets on the fly (no table in memory: the working
+    set is O(top * k) per swarm), sums the per-receiver terms (w_i, w_i u_i, w_i u_i u_i^T) level
+    by level and evaluates trace(G^-1) in closed form, keeping the ``top`` best in a bounded heap.
+    Cost ~10 ns per set on one core: 0.05 ms for M = 20 (4,845 sets), ~40 ms for M = 100
+    (3.9 M sets), ~0.5 s for M = 200 (64.7 M); see ``benchmarks/bench_scale.py``.
 
     Args:
         positions: (..., M, 3) receiver positions, m.
         emitter: (..., 3) emitter position (in practice the tracker's prediction), m.
         k: set size (>= 4). top: how many of the best sets to return (1 <= top <= C(M, k)).
         sigma_toa, sigma_pos: as in :func:`gdop`; per-receiver arrays have shape (..., M).
-        subsets: optional ``combinations_index(M, k)`` (the default, cached per (M, k)), or any
-            (C, k) index array (then only those sets are ranked).
+        subsets: optional ``combinations_index(M, k)`` (the default: every set), or any (C, k)
+            index array or :class:`SubsetTable` (then only those sets are ranked).
 
     Returns:
         ``(indices, values)``: indices (..., top, k) into the M receivers, best first, each set in
-        ascending receiver order (the first is the TDOA reference); values (..., top) GDOP.
-        With top = 1, ties go to the lexicographically first set.
+        ascending receiver order (the first is the TDOA reference); values (..., top) GDOP
+        (+inf for degenerate sets). Equal values rank in table order (lexicographic for the
+        full ranking), so with top = 1 ties go to the lexicographically first set.
     """
     p = _as_points("positions", positions, min_points=k)
     x = _as_points("emitter", emitter)
@@ -431,37 +465,34 @@ def unchecked_best_subsets(
     top: int,
     sigma_toa: ArrayLike,
     sigma_pos: ArrayLike,
-    table: SubsetTable,
+    table: SubsetTable | NDArray[np.intp],
     check_sigma: bool = False,
 ) -> tuple[NDArray[np.intp], FloatArray]:
-    """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table."""
-    n_sets = len(table)
-    indicator = table.indicator
+    """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table.
+
+    ``table`` may also be a per-swarm index array (..., C, k) (each swarm ranks its own list of
+    sets; rows must hold distinct receivers); the result's indices are then receiver indices too.
+    """
+    from . import _rank  # the compiled kernels (numba), loaded on first use
+
     u, coincident = _unit_vectors(p, x)
     w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1], check_sigma)
-    if not coincident.any():
-        best, traces = _dense_best(u, w, table, top)
-        with np.errstate(invalid="ignore"):
-            values = np.sqrt(traces * scale[..., None])
-        return table.indices[best], values
-    # A receiver on the emitter: its sets are degenerate. The unchunked path marks them.
-    vals = _subset_gdop(_features(u, w), indicator) ** 2
-    vals[(coincident.astype(np.float64) @ indicator) > 0] = np.inf
-    best = _top(vals, top, n_sets)
+    batch, m = u.shape[:-2], u.shape[-2]
+    feats = np.ascontiguousarray(np.moveaxis(_features(u, w), -2, -1).reshape((-1, m, 10)))
+    bad = np.ascontiguousarray(coincident.reshape((-1, m)))
+    if isinstance(table, SubsetTable) and table.complete:
+        sets, traces = _rank.rank_all(feats, bad, table.k, int(top))
+    else:
+        rows = table.indices if isinstance(table, SubsetTable) else np.asarray(table)
+        k = rows.shape[-1]
+        rows = np.ascontiguousarray(np.broadcast_to(rows, batch + rows.shape[-2:]).reshape((-1,) + rows.shape[-2:]),
+                                    dtype=np.int64)
+        picked, traces = _rank.rank_rows(feats, bad, rows, int(top))
+        sets = np.sort(np.take_along_axis(rows, picked[..., None], 1), axis=-1)
+        sets = sets.reshape((-1, int(top), k))
     with np.errstate(invalid="ignore"):
-        values = np.sqrt(np.take_along_axis(vals, best, -1) * scale[..., None])
-    return table.indices[best], values
-
-
-def _top(vals: FloatArray, top: int, n_sets: int) -> NDArray[np.intp]:
-    """Indices (..., top) of the smallest ``vals`` (..., C), smallest first (stable: ties to the
-    lower index)."""
-    if top == 1:
-        return np.argmin(vals, axis=-1)[..., None]
-    part = np.argpartition(vals, top - 1, axis=-1)[..., :top] if top < n_sets else np.broadcast_to(
-        np.arange(n_sets), vals.shape).copy()
-    order = np.argsort(np.take_along_axis(vals, part, -1), axis=-1, kind="stable")
-    return np.take_along_axis(part, order, -1)
+        values = np.sqrt(traces * scale.reshape((-1, 1)))
+    return sets.reshape(batch + sets.shape[-2:]).astype(np.intp, copy=False), values.reshape(batch + (int(top),))
 
 
 def _features(u: FloatArray, w: FloatArray) -> FloatArray:
@@ -473,78 +504,3 @@ def _features(u: FloatArray, w: FloatArray) -> FloatArray:
          wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
         axis=-2,
     )
-
-
-def _dense_best(u: FloatArray, w: FloatArray, table: SubsetTable, top: int) -> tuple[NDArray[np.intp], FloatArray]:
-    """The ``top`` best subsets by trace(G^-1) (exhaustive): ((..., top) set indices best first,
-    (..., top) traces). Swarms go through in chunks whose working set stays in cache, with one
-    (chunk * 10, M) x (M, C) product per chunk for the per-set sums."""
-    batch = u.shape[:-2]
-    m = u.shape[-2]
-    n_sets = len(table)
-    uf = u.reshape((-1, m, 3))
-    wf = w.reshape((-1, m))
-    nb = uf.shape[0]
-    feats = _features(uf, wf)  # (nb, 10, M)
-    chunk = max(1, int(_CACHE_BYTES // (19 * 8 * n_sets)))
-    best = np.empty((nb, top), dtype=np.intp)
-    traces = np.empty((nb, top))
-    for lo in range(0, nb, chunk):
-        hi = min(nb, lo + chunk)
-        vals = _subset_gdop(feats[lo:hi], table.indicator)  # sqrt of the trace
-        pick = _top(vals, top, n_sets)
-        best[lo:hi] = pick
-        traces[lo:hi] = np.take_along_axis(vals, pick, 1) ** 2
-    return best.reshape(batch + (top,)), traces.reshape(batch + (top,))
-
-
-def _subset_gdop(feats: FloatArray, indicator: FloatArray) -> FloatArray:
-    """Unit-variance GDOP, sqrt(trace G^-1), of every subset from per-receiver features
-    (..., 10, M) (relative weights) and the indicator (M, C).
-
-    Works in one (19, swarms, C) buffer with in-place operations: with ~20 temporaries of C
-    floats each, the plain expression form spends more time in page faults (glibc hands the freed
-    memory back to the OS on every call) than in arithmetic. The per-set sums are one 2-D
-    (10 * swarms, M) x (M, C) product. Returns a (..., C) view into that buffer.
-    """
-    n_sets = indicator.shape[1]
-    lead = feats.shape[:-2]
-    m = feats.shape[-1]
-    nb = int(np.prod(lead)) if lead else 1
-    ft = np.ascontiguousarray(np.moveaxis(feats.reshape((nb, 10, m)), 1, 0))  # (10, nb, M)
-    buf = np.empty((19, nb, n_sets))
-    np.matmul(ft.reshape(10 * nb, m), indicator, out=buf[:10].reshape(10 * nb, n_sets))
-    r = [buf[i] for i in range(19)]
-    sw, sx, sy, sz, gxx, gyy, gzz, gxy, gxz, gyz = r[:10]
-    mx, my, mz, tmp, axx, ayy, azz, axy, axz = r[10:]
-    np.divide(1.0, sw, out=sw)
-    np.multiply(sx, sw, out=mx)
-    np.multiply(sy, sw, out=my)
-    np.multiply(sz, sw, out=mz)
-    for g, a, m in ((gxx, sx, mx), (gyy, sy, my), (gzz, sz, mz), (gxy, sx, my), (gxz, sx, mz), (gyz, sy, mz)):
-        np.multiply(a, m, out=tmp)
-        g -= tmp  # centred information: sum w u u^T - (sum w u)(sum w u)^T / sum w
-    for out, a, b, c, d in ((axx, gyy, gzz, gyz, gyz), (ayy, gxx, gzz, gxz, gxz), (azz, gxx, gyy, gxy, gxy),
-                            (axy, gxz, gyz, gxy, gzz), (axz, gxy, gyz, gxz, gyy)):
-        np.multiply(a, b, out=out)
-        np.multiply(c, d, out=tmp)
-        out -= tmp
-    det = mx
-    np.multiply(gxx, axx, out=det)
-    np.multiply(gxy, axy, out=tmp)
-    det += tmp
-    np.multiply(gxz, axz, out=tmp)
-    det += tmp
-    trace = my
-    np.add(gxx, gyy, out=trace)
-    trace += gzz
-    degenerate = _degenerate(det, trace)
-    vals = tmp
-    np.add(axx, ayy, out=vals)
-    vals += azz
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vals /= det
-    np.maximum(vals, 0.0, out=vals)
-    np.sqrt(vals, out=vals)
-    vals[degenerate] = np.inf
-    return vals.reshape(lead + (n_sets,))

@@ -1,0 +1,200 @@
+"""Compiled (numba) kernels of the exhaustive localisation-set ranking used by
+:func:`tdoa_env.core.geometry.best_subsets`.
+
+Every k-subset of M receivers is visited in lexicographic order, enumerated on the fly (no
+C(M, k) table is ever held): the per-receiver terms (w, w u, w u u^T) are summed level by level
+(the sums of the first j members are kept, so one more member costs 10 additions), the 3x3
+trace of the inverse information is closed form, and the ``top`` best sets are kept in a bounded
+max-heap keyed by (value, enumeration order). Memory is O(B * top * k), whatever C(M, k) is.
+
+Ties: two sets with the same value rank by enumeration order (lexicographic for the full
+ranking, row order for an explicit list), as ``numpy.argsort(kind="stable")`` would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Must equal geometry._DEGENERATE_RTOL / _ATOL (checked by tests/test_geometry.py).
+_RTOL = 1e-12
+_ATOL = 1e-14
+
+
+@njit(cache=True, inline="always")
+def _set_parts(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: float, szz: float, sxy: float,
+               sxz: float, syz: float) -> tuple[float, float]:
+    """trace(G^-1) (unitless, relative weights) of one set as (numerator, det) from its summed
+    features (w, w ux, w uy, w uz, w ux ux, w uy uy, w uz uz, w ux uy, w ux uz, w uy uz); (inf, 1)
+    when the information is rank deficient (the test of geometry._degenerate). The division is
+    left to the caller, which skips it for the sets that cannot enter the heap."""
+    iw = 1.0 / sw
+    mx = sx * iw
+    my = sy * iw
+    mz = sz * iw
+    gxx = sxx - sx * mx
+    gyy = syy - sy * my
+    gzz = szz - sz * mz
+    gxy = sxy - sx * my
+    gxz = sxz - sx * mz
+    gyz = syz - sy * mz
+    axx = gyy * gzz - gyz * gyz
+    ayy = gxx * gzz - gxz * gxz
+    azz = gxx * gyy - gxy * gxy
+    axy = gxz * gyz - gxy * gzz
+    axz = gxy * gyz - gxz * gyy
+    det = gxx * axx + gxy * axy + gxz * axz
+    t = (gxx + gyy + gzz) * (1.0 / 3.0)
+    threshold = (t * _RTOL + _ATOL) * t * t
+    if not (det > threshold) or det == np.inf:
+        return np.inf, 1.0
+    num = axx + ayy + azz
+    return (num if num > 0.0 else 0.0), det
+
+
+@njit(cache=True, inline="always")
+def _heap_push(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, members: np.ndarray, v: float, order: int) -> None:
+    """Offer (v, order) with its members to the max-heap (hv, ho, hs) of fixed size (root = worst).
+    Empty slots hold (inf, int64 max), so any set (even an infinite one) fills them first."""
+    if v > hv[0] or (v == hv[0] and order > ho[0]):
+        return
+    n = hv.shape[0]
+    k = members.shape[0]
+    i = 0
+    while True:  # sift the new entry down from the root
+        left = 2 * i + 1
+        if left >= n:
+            break
+        c = left
+        right = left + 1
+        if right < n and (hv[right] > hv[left] or (hv[right] == hv[left] and ho[right] > ho[left])):
+            c = right
+        if hv[c] > v or (hv[c] == v and ho[c] > order):
+            hv[i] = hv[c]
+            ho[i] = ho[c]
+            for j in range(k):
+                hs[i, j] = hs[c, j]
+            i = c
+        else:
+            break
+    hv[i] = v
+    ho[i] = order
+    for j in range(k):
+        hs[i, j] = members[j]
+
+
+@njit(cache=True)
+def _sorted_heap(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, out_sets: np.ndarray, out_vals: np.ndarray) -> None:
+    """Write the heap's entries best first (value, then enumeration order)."""
+    n = hv.shape[0]
+    keys = np.argsort(ho)  # stable secondary order ...
+    vals = hv[keys]
+    order = keys[np.argsort(vals, kind="mergesort")]  # ... then by value (stable)
+    for r in range(n):
+        out_vals[r] = hv[order[r]]
+        for j in range(hs.shape[1]):
+            out_sets[r, j] = hs[order[r], j]
+
+
+@njit(cache=True)
+def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``top`` best of all k-subsets, per swarm.
+
+    Args:
+        feats: (B, M, 10) float64 per-receiver features (w, w u, w u u^T) with relative weights.
+        bad: (B, M) bool, a receiver on the emitter: every set holding it is degenerate.
+        k: set size. top: how many to keep (<= C(M, k)).
+
+    Returns:
+        ((B, top, k) int64 receiver indices, ascending within a set; (B, top) trace(G^-1)),
+        best first.
+    """
+    nb, m, _ = feats.shape
+    out_sets = np.empty((nb, top, k), dtype=np.int64)
+    out_vals = np.empty((nb, top))
+    idx = np.empty(k, dtype=np.int64)
+    acc = np.zeros((k + 1, 10))
+    nbad = np.zeros(k + 1, dtype=np.int64)
+    hv = np.empty(top)
+    ho = np.empty(top, dtype=np.int64)
+    hs = np.empty((top, k), dtype=np.int64)
+    for b in range(nb):
+        f = feats[b]
+        hv[:] = np.inf
+        ho[:] = np.iinfo(np.int64).max
+        order = 0
+        level = 0
+        idx[0] = 0
+        while True:
+            # levels 0 .. k-2 walk the combinations' prefixes; the last level is the tight loop
+            if idx[level] > m - k + level:  # this level is exhausted: back up one
+                level -= 1
+                if level < 0:
+                    break
+                idx[level] += 1
+                continue
+            i = idx[level]
+            for c in range(10):
+                acc[level + 1, c] = acc[level, c] + f[i, c]
+            nbad[level + 1] = nbad[level] + (1 if bad[b, i] else 0)
+            if level < k - 2:
+                idx[level + 1] = i + 1
+                level += 1
+                continue
+            a = acc[k - 1]
+            a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
+            prefix_bad = nbad[k - 1] > 0
+            worst = hv[0]
+            for j in range(i + 1, m):
+                if prefix_bad or bad[b, j]:
+                    v = np.inf
+                else:
+                    fj = f[j]
+                    num, det = _set_parts(a0 + fj[0], a1 + fj[1], a2 + fj[2], a3 + fj[3], a4 + fj[4], a5 + fj[5],
+                                          a6 + fj[6], a7 + fj[7], a8 + fj[8], a9 + fj[9])
+                    # num / det > worst (with a margin for the rounding of this product): no division
+                    if num > worst * det * (1.0 + 1e-9):
+                        order += 1
+                        continue
+                    v = num / det
+                if v < worst or (v == worst and ho[0] > order):
+                    idx[k - 1] = j
+                    _heap_push(hv, ho, hs, idx, v, order)
+                    worst = hv[0]
+                order += 1
+            idx[level] += 1
+        _sorted_heap(hv, ho, hs, out_sets[b], out_vals[b])
+    return out_sets, out_vals
+
+
+@njit(cache=True)
+def rank_rows(feats: np.ndarray, bad: np.ndarray, rows: np.ndarray, top: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rank_all` over explicit sets, each swarm its own list ``rows`` (B, C, k) int64 (ties
+    by row order); returns ((B, top) row numbers, (B, top) trace(G^-1)), best first."""
+    nb = feats.shape[0]
+    n_rows, k = rows.shape[1], rows.shape[2]
+    out_rows = np.empty((nb, top, 1), dtype=np.int64)
+    out_vals = np.empty((nb, top))
+    acc = np.empty(10)
+    hv = np.empty(top)
+    ho = np.empty(top, dtype=np.int64)
+    hs = np.empty((top, 1), dtype=np.int64)
+    label = np.empty(1, dtype=np.int64)
+    for b in range(nb):
+        f = feats[b]
+        hv[:] = np.inf
+        ho[:] = np.iinfo(np.int64).max
+        for r in range(n_rows):
+            acc[:] = 0.0
+            anybad = False
+            for j in range(k):
+                i = rows[b, r, j]
+                anybad = anybad or bad[b, i]
+                for c in range(10):
+                    acc[c] += f[i, c]
+            num, det = _set_parts(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9])
+            v = np.inf if anybad else num / det
+            label[0] = r
+            _heap_push(hv, ho, hs, label, v, r)
+        _sorted_heap(hv, ho, hs, out_rows[b], out_vals[b])
+    return out_rows[..., 0], out_vals

@@ -1,0 +1,159 @@
+"""Exactness of the compiled localisation-set ranking (best_subsets) against a plain exhaustive
+ranking with gdop() over every set, at M = 20-40, for random, near-degenerate and tied geometries."""
+
+from itertools import combinations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tdoa_env import best_subsets, combinations_index, gdop, toa_sigma
+from tdoa_env.core import geometry
+
+
+def plain_ranking(pos, x, k=4, sigma_toa=1.0, sigma_pos=0.0):
+    """Every k-set's GDOP by gdop() (the two-pass centred form), lexicographic order."""
+    sets = np.array(list(combinations(range(pos.shape[0]), k)))
+    sig = sigma_toa[sets] if np.ndim(sigma_toa) else sigma_toa
+    return sets, gdop(pos[sets], x, sig, sigma_pos)
+
+
+def close_to(a, b, cond):
+    """|a - b| <= 1e-9 * max(1, cond^2) * |b|: the one-pass sums of the ranking lose digits as the
+    square of the set's condition (unitless GDOP), the two-pass reference does not."""
+    assert (np.abs(a - b) <= 1e-9 * np.maximum(1.0, cond**2) * np.abs(b)).all(), (a, b)
+
+
+def geometry_of(kind, rng, m):
+    x = np.array([rng.uniform(-3e4, 3e4), rng.uniform(-3e4, 3e4), 0.0])
+    pos = np.c_[rng.uniform(-6e4, 6e4, m), rng.uniform(-6e4, 6e4, m), rng.uniform(500.0, 1e4, m)]
+    if kind == "one-altitude":  # nearly coplanar receivers: huge vertical GDOP, ill-conditioned
+        pos[:, 2] = 5000.0 + rng.uniform(-1e-3, 1e-3, m)
+    elif kind == "clustered":  # most receivers in a 50 m cluster far away: many degenerate sets
+        pos[: m - 3] = pos[0] + rng.uniform(-25.0, 25.0, (m - 3, 3))
+    elif kind == "duplicates":  # receivers sharing positions: exact ties between sets
+        pos[m // 2:] = pos[: m - m // 2]
+    return pos, x
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(20, 40),
+       kind=st.sampled_from(["uniform", "one-altitude", "clustered", "duplicates"]),
+       top=st.sampled_from([1, 3, 10]))
+def test_best_subsets_is_the_exhaustive_optimum(seed, m, kind, top):
+    rng = np.random.default_rng(seed)
+    pos, x = geometry_of(kind, rng, m)
+    sets, ref = plain_ranking(pos, x)
+    idx, val = best_subsets(pos, x, top=top)
+    assert idx.shape == (top, 4) and val.shape == (top,)
+    assert (np.diff(idx, axis=1) > 0).all()  # ascending receivers
+    assert (val[1:] >= val[:-1]).all()  # best first
+    # each returned set's value is its own GDOP (to the conditioning of that set) ...
+    own = gdop(pos[idx], x)
+    finite = np.isfinite(own)
+    cond = np.where(finite, own, 1.0)  # unitless GDOP ~ the condition number of the information
+    close_to(val[finite], own[finite], cond[finite])
+    # ... and no set beats the top ones: the i-th best of the plain ranking has the i-th value
+    best_ref = np.sort(ref)[:top]
+    both = np.isfinite(best_ref) & np.isfinite(val)
+    close_to(val[both], best_ref[both], best_ref[both])
+    if kind == "uniform":  # well separated values: the very same sets, in the same order
+        order = np.argsort(ref, kind="stable")[:top]
+        np.testing.assert_array_equal(idx, sets[order])
+
+
+def test_ties_rank_lexicographically_and_top_orders_all_sets():
+    rng = np.random.default_rng(5)
+    pos, x = geometry_of("uniform", rng, 20)
+    pos[19] = pos[18]  # {a, b, c, 18} and {a, b, c, 19} have bitwise equal sums: exact ties
+    n = len(combinations_index(20, 4))
+    idx, val = best_subsets(pos, x, top=n)
+    assert len({tuple(r) for r in idx}) == n  # every set exactly once
+    assert (val[1:] >= val[:-1]).all()
+    rank = {tuple(r): i for i, r in enumerate(idx)}
+    pairs = [(rank[(a, b, c, 18)], rank[(a, b, c, 19)]) for a, b, c in combinations(range(18), 3)]
+    assert all(val[i] == val[j] for i, j in pairs)
+    assert all(i < j for i, j in pairs)  # the lexicographically first of the tied sets first
+    assert np.isinf(val[[rank[s] for s in rank if 18 in s and 19 in s]]).all()  # coincident pair: rank 2
+    one, v1 = best_subsets(pos, x)
+    assert 19 not in one[0] and v1[0] == val[0]
+    np.testing.assert_array_equal(one[0], idx[0])
+
+
+def test_receiver_on_the_emitter_makes_its_sets_degenerate():
+    rng = np.random.default_rng(1)
+    pos, x = geometry_of("uniform", rng, 12)
+    pos[3] = x
+    idx, val = best_subsets(pos, x, top=len(combinations_index(12, 4)))
+    has3 = (idx == 3).any(1)
+    assert np.isinf(val[has3]).all() and np.isfinite(val[~has3]).all()
+    assert has3[-165:].all()  # C(11, 3) sets hold receiver 3: they come last
+
+
+def test_mixed_batch_rows_equal_each_alone_with_per_receiver_sigma():
+    rng = np.random.default_rng(3)
+    kinds = ["uniform", "clustered", "duplicates", "one-altitude", "uniform"]
+    geoms = [geometry_of(kind, rng, 22) for kind in kinds]
+    pos = np.stack([g[0] for g in geoms])
+    x = np.stack([g[1] for g in geoms])
+    sig = toa_sigma(pos, x, 30.0, 4e4)
+    pos[1, 5] = x[1]  # one swarm with a receiver on the emitter
+    idx, val = best_subsets(pos, x, top=4, sigma_toa=sig, sigma_pos=5.0)
+    assert idx.shape == (5, 4, 4)
+    for b in range(5):
+        i1, v1 = best_subsets(pos[b], x[b], top=4, sigma_toa=sig[b], sigma_pos=5.0)
+        np.testing.assert_array_equal(idx[b], i1)
+        np.testing.assert_array_equal(val[b], v1)
+    sets, ref = plain_ranking(pos[0], x[0], sigma_toa=sig[0], sigma_pos=5.0)
+    np.testing.assert_array_equal(idx[0], sets[np.argsort(ref, kind="stable")[:4]])
+    # leading batch axes of any rank
+    i2, v2 = best_subsets(pos.reshape(5, 1, 22, 3), x.reshape(5, 1, 3), top=4, sigma_toa=sig.reshape(5, 1, 22),
+                          sigma_pos=5.0)
+    np.testing.assert_array_equal(i2[:, 0], idx)
+
+
+def test_listed_sets_rank_in_row_order_and_per_swarm_lists():
+    rng = np.random.default_rng(4)
+    pos, x = geometry_of("uniform", rng, 15)
+    rows = np.array([[4, 1, 9, 2], [0, 1, 2, 3], [5, 6, 7, 8], [0, 1, 2, 3]])  # unsorted, repeated
+    idx, val = best_subsets(pos, x, top=4, subsets=rows)
+    np.testing.assert_allclose(val, np.sort(gdop(pos[rows], x)), rtol=1e-12)
+    assert [tuple(r) for r in idx].count((0, 1, 2, 3)) == 2
+    assert (np.diff(idx, axis=1) > 0).all()
+    # the per-swarm list form of unchecked_best_subsets: each swarm its own sets
+    lists = np.stack([rows, rows[::-1]])
+    pb = np.stack([pos, pos])
+    xb = np.stack([x, x])
+    li, lv = geometry.unchecked_best_subsets(pb, xb, 2, 1.0, 0.0, lists)
+    np.testing.assert_array_equal(lv[0], lv[1])
+    np.testing.assert_array_equal(li[0], idx[:2])
+
+
+def test_complete_tables_hold_nothing_until_read():
+    table = combinations_index(200, 4)
+    assert len(table) == 64_684_950 and table.complete
+    assert table._rows is None  # nothing materialised: best_subsets never needs it
+    small = combinations_index(7, 4)
+    assert small.indices.shape == (35, 4) and small.indicator.shape == (7, 35)
+    assert not small.indices.flags.writeable
+
+
+def test_kernel_degeneracy_thresholds_match_the_numpy_ones():
+    from tdoa_env.core import _rank
+
+    assert _rank._RTOL == geometry._DEGENERATE_RTOL and _rank._ATOL == geometry._DEGENERATE_ATOL
+
+
+@pytest.mark.parametrize("m", [60, 100])
+def test_large_swarms_rank_without_tables(m):
+    rng = np.random.default_rng(m)
+    pos, x = geometry_of("uniform", rng, m)
+    idx, val = best_subsets(pos, x, top=3)
+    assert idx.shape == (3, 4) and np.isfinite(val).all()
+    np.testing.assert_allclose(val, gdop(pos[idx], x), rtol=1e-9)
+    # a swap of any one member for any other receiver never improves the best set
+    best = idx[0]
+    others = np.setdiff1d(np.arange(m), best)
+    swaps = np.array([np.sort(np.r_[np.delete(best, i), o]) for i in range(4) for o in others])
+    assert gdop(pos[swaps], x).min() >= val[0] * (1 - 1e-12)
