@@ -14,7 +14,7 @@ SMALL = ScenarioConfig(n_uavs=8, duration=1200.0)  # 70 sets, 20 steps
 
 
 def test_gymnasium_check_env_without_warnings():
-    for selection in ("best", "action", "fixed"):
+    for selection in ("best", "screened", "action", "fixed"):
         env = gym.make(tdoa_env.ENV_ID, selection=selection)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -39,6 +39,7 @@ def test_sb3_check_env():
 def test_pettingzoo_parallel_api():
     parallel_api_test(tdoa_env.parallel_env(config=SMALL), num_cycles=30)
     parallel_api_test(tdoa_env.parallel_env(config=SMALL, selection="action"), num_cycles=10)
+    parallel_api_test(tdoa_env.parallel_env(config=SMALL, selection="screened"), num_cycles=10)
 
 
 def test_pettingzoo_aec_api_and_render():

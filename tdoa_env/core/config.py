@@ -139,6 +139,12 @@ class ScenarioConfig:
         no_fly_zones: (x, y, radius) vertical cylinders, m (none).
         penalty_separation, penalty_comm, penalty_no_fly: reward penalty per violation (1.0).
 
+    Screened selection (*ours*; only for the env's ``selection="screened"``, the large-swarm
+    alternative to the exhaustive ``"best"``, as the paper's screening does for its planner):
+        screen_pool: sets kept from each full ranking (32; an int in [1, 1e6]).
+        screen_period: steps between full rankings (10; an int in [1, 1e6]); between them only
+            the pool and the current set's single-member swaps are ranked.
+
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
 
     Ranges (wide enough for any physical scenario, narrow enough that the arithmetic stays
@@ -184,6 +190,8 @@ class ScenarioConfig:
     penalty_separation: float = 1.0
     penalty_comm: float = 1.0
     penalty_no_fly: float = 1.0
+    screen_pool: int = 32
+    screen_period: int = 10
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     # ------------------------------------------------------------------ validation
@@ -199,10 +207,13 @@ class ScenarioConfig:
         if not isinstance(self.tracker, TrackerConfig):
             raise ValueError(f"tracker must be a TrackerConfig, got {type(self.tracker).__name__}")
 
-        for name in ("n_uavs", "n_select"):
+        for name in ("n_uavs", "n_select", "screen_pool", "screen_period"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ValueError(f"{name} must be an int, got {v!r}")
+        for name in ("screen_pool", "screen_period"):
+            if not 1 <= getattr(self, name) <= 1_000_000:
+                raise ValueError(f"{name} must be in [1, 1000000], got {getattr(self, name)!r}")
         if self.n_select < 4:
             raise ValueError(f"n_select must be >= 4 (3-D TDOA needs 4 receivers), got {self.n_select}")
         if self.n_uavs < self.n_select:

@@ -10,8 +10,12 @@ One step (``cfg.dt`` seconds):
  2. the emitter moves (a model of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`);
  3. the tracker predicts to the new time;
  4. the localisation set is chosen: ``"best"`` (exhaustive best GDOP at the tracker's predicted
-    emitter position), ``"scores"`` (the n_select UAVs with the highest scores) or ``"fixed"``
-    (the set chosen at reset);
+    emitter position, exact at any swarm size: ~10 ns per set, 0.5 s per step at M = 200),
+    ``"screened"`` (for large swarms: every ``screen_period`` steps a full ranking keeps its
+    ``screen_pool`` best sets; in between only those and the single-member swaps of the
+    current set are ranked, ``screen_pool + k (M - k)`` sets, so the step costs O(M) instead
+    of O(M^k); its gap to "best" is measured in ``benchmarks/bench_scale.py``), ``"scores"``
+    (the n_select UAVs with the highest scores) or ``"fixed"`` (the set chosen at reset);
  5. the set measures TDOA from the true emitter, the fusion centre solves the fix from the
     receivers' believed positions with the prediction as prior, and the tracker is updated
     with the fix's CRLB (evaluated at the fix, as the swarm cannot know the truth);
@@ -24,6 +28,7 @@ fallback) that starts the track, so the first decision already has an estimate t
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +52,7 @@ from .tracker import kf_init, kf_predict, kf_update
 
 __all__ = [
     "SELECTIONS",
+    "pool_size",
     "SwarmState",
     "StepOutput",
     "draw_reset",
@@ -61,7 +67,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-SELECTIONS = ("best", "scores", "fixed")
+SELECTIONS = ("best", "screened", "scores", "fixed")
 
 @dataclass(frozen=True)
 class SwarmState:
@@ -74,7 +80,8 @@ class SwarmState:
         consecutive rejected fixes. selected: (B, k) int current localisation set (reference
         first). fixed_set: (B, k) the set chosen at reset. fix: (B, 3) last fix, m (+inf: none).
         gdop_estimate: (B,) GDOP of ``selected`` at the prediction it was chosen for, m (what
-        the swarm can compute of its own accuracy).
+        the swarm can compute of its own accuracy). pool: (B, P, k) int the sets kept by the last
+        full ranking for ``selection="screened"``, best first (P = min(screen_pool, C(M, k))).
     """
 
     step: NDArray[np.int64]
@@ -91,6 +98,7 @@ class SwarmState:
     fixed_set: NDArray[np.intp]
     fix: FloatArray
     gdop_estimate: FloatArray
+    pool: NDArray[np.intp]
 
     def replace(self, **changes: object) -> SwarmState:
         return dataclasses.replace(self, **changes)
@@ -238,27 +246,68 @@ def _measure(
     return fix, cov, sensors
 
 
+def pool_size(cfg: ScenarioConfig) -> int:
+    """P, the sets a full ranking keeps for ``selection="screened"``: min(screen_pool, C(M, k))."""
+    return min(cfg.screen_pool, math.comb(cfg.n_uavs, cfg.n_select))
+
+
+def _rank(cfg: ScenarioConfig, uav_pos: FloatArray, predicted: FloatArray, top: int,
+          table: SubsetTable | NDArray[np.intp]) -> NDArray[np.intp]:
+    """The ``top`` best sets (B, top, k) at the predicted emitter, from ``table`` (all sets) or
+    per-swarm lists (B, C, k)."""
+    sig = sigma_toa_for(cfg, uav_pos, predicted)
+    idx, _ = unchecked_best_subsets(uav_pos, predicted, top, sig, cfg.sigma_pos, table)
+    return idx
+
+
+def _swaps(m: int, current: NDArray[np.intp]) -> NDArray[np.intp]:
+    """(B, k (M - k), k) the sets that replace one member of each current set (B, k) by a
+    non-member (members then sorted ascending)."""
+    b, k = current.shape
+    member = np.zeros((b, m), dtype=bool)
+    member[np.arange(b)[:, None], current] = True
+    outside = np.argsort(member, axis=1, kind="stable")[:, : m - k]  # (B, M - k) non-members, ascending
+    sets = np.broadcast_to(current[:, None, None, :], (b, k, m - k, k)).copy()  # (B, k, M - k, k)
+    for i in range(k):
+        sets[:, i, :, i] = outside
+    return np.sort(sets.reshape(b, k * (m - k), k), axis=-1)
+
+
 def _select(
     cfg: ScenarioConfig,
     selection: str,
+    state: SwarmState,
     uav_pos: FloatArray,
     predicted: FloatArray,
-    fixed_set: NDArray[np.intp],
+    step: NDArray[np.int64],
     scores: FloatArray | None,
     table: SubsetTable,
-) -> NDArray[np.intp]:
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The set measuring at ``step`` (B, k) and the screened selection's pool (B, P, k)."""
     if selection == "best":
-        sig = sigma_toa_for(cfg, uav_pos, predicted)
-        idx, _ = unchecked_best_subsets(uav_pos, predicted, 1, sig, cfg.sigma_pos, table)
-        return idx[:, 0, :]
+        return _rank(cfg, uav_pos, predicted, 1, table)[:, 0, :], state.pool
+    if selection == "screened":
+        # Every screen_period steps a full ranking refills the pool; between, the pool and the
+        # single-member swaps of the current set are ranked at the new prediction.
+        full = step % cfg.screen_period == 0
+        selected = np.empty_like(state.selected)
+        pool = state.pool.copy()
+        if full.any():
+            pool[full] = _rank(cfg, uav_pos[full], predicted[full], pool.shape[1], table)
+            selected[full] = pool[full, 0]
+        part = ~full
+        if part.any():
+            rows = np.concatenate([state.pool[part], _swaps(cfg.n_uavs, state.selected[part])], axis=1)
+            selected[part] = _rank(cfg, uav_pos[part], predicted[part], 1, rows)[:, 0, :]
+        return selected, pool
     if selection == "fixed":
-        return fixed_set
+        return state.fixed_set, state.pool
     if selection == "scores":
         if scores is None:
             raise ValueError("selection 'scores' needs scores of shape (B, M)")
         # Highest scores win; ties go to the lower index (stable sort of -score).
         order = np.argsort(-scores, axis=-1, kind="stable")[:, : cfg.n_select]
-        return np.sort(order, axis=-1)
+        return np.sort(order, axis=-1), state.pool
     raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
 
 
@@ -322,9 +371,12 @@ def reset_state(
         fixed_set=np.zeros((b, cfg.n_select), dtype=np.intp),
         fix=np.where(ok[:, None], fix, np.inf),
         gdop_estimate=np.zeros(b),
+        pool=np.zeros((b, 0, cfg.n_select), dtype=np.intp),
     )
-    first = _select(cfg, "best", uav_pos, mean[:, :3], state.fixed_set, None, table)
-    state = state.replace(selected=first, fixed_set=first.copy())
+    # One full ranking: its best set is the first (and the fixed) set, its top P the pool.
+    pool = _rank(cfg, uav_pos, mean[:, :3], pool_size(cfg), table)
+    first = pool[:, 0].copy()
+    state = state.replace(selected=first, fixed_set=first.copy(), pool=pool)
     out = _outputs(cfg, state, mean[:, :3], ok)
     return state.replace(gdop_estimate=out.gdop_estimate), out
 
@@ -344,13 +396,14 @@ def step_state(
         cfg: the scenario. state: B episodes.
         action: (B, M, 3) validated actions in [-1, 1].
         draws: stacked :func:`draw_step` draws (B, ...).
-        selection: "best", "scores" or "fixed" (see module doc). scores: (B, M) for "scores".
+        selection: "best", "screened", "scores" or "fixed" (see module doc). scores: (B, M) for
+            "scores".
         table: ``subset_table(cfg)``, precomputed (built on the fly when omitted).
 
     Returns:
         the new state and its :class:`StepOutput`.
     """
-    table = subset_table(cfg) if (table is None and selection == "best") else table
+    table = subset_table(cfg) if table is None else table
     pos, speed, heading, climb = uav_step(cfg, state.uav_pos, state.uav_speed, state.uav_heading,
                                           state.uav_climb, action)
     step = state.step + 1
@@ -358,7 +411,7 @@ def step_state(
     t = cfg.tracker
     mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, t.accel_std)
     predicted = mean[:, :3]
-    selected = _select(cfg, selection, pos, predicted, state.fixed_set, scores, table)  # type: ignore[arg-type]
+    selected, pool = _select(cfg, selection, state, pos, predicted, step, scores, table)  # type: ignore[arg-type]
     fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"])
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
     misses = np.where(accepted, 0, state.track_misses + 1)
@@ -386,6 +439,7 @@ def step_state(
         fixed_set=state.fixed_set,
         fix=fix,
         gdop_estimate=state.gdop_estimate,
+        pool=pool,
     )
     out = _outputs(cfg, new_state, predicted, accepted)
     return new_state.replace(gdop_estimate=out.gdop_estimate), out

@@ -54,8 +54,8 @@ UAV_FEATURES = 8
 GLOBAL_FEATURES = 11
 PRIVILEGED_FEATURES = 3
 LAYOUTS = ("central", "agent")
-SELECTION_MODES = ("best", "action", "fixed")
-_CORE_SELECTION = {"best": "best", "action": "scores", "fixed": "fixed"}
+SELECTION_MODES = ("best", "screened", "action", "fixed")
+_CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
 RESET_OPTIONS = ("uav_positions",)
 REWARD_FLOOR = -6.0
 """Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
@@ -200,8 +200,7 @@ class EpisodeBatch:
         draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
         whole = len(indices) == self.batch
         sub = self.state if whole else self.state.take(indices)
-        table = self.table if self.selection == "best" else None
-        new, out = step_state(self.cfg, sub, motion, draws, _CORE_SELECTION[self.selection], scores, table)
+        new, out = step_state(self.cfg, sub, motion, draws, _CORE_SELECTION[self.selection], scores, self.table)
         if whole:
             self.state, self.last = new, out
         else:
