@@ -14,6 +14,8 @@ Flow (Fig 4). Every ``t0`` steps a global search ranks all C(M, k) sets; the pap
 every one with the improved PSO, which is infeasible (~3e11 evaluations), so the ranking uses
 three probe actions per set (hold; climb to spread the members' altitudes while turning to the
 estimate; the greedy GDOP-gradient step) and the ``k_candidates`` best sets are optimised.
+Beyond ``global_pool`` sets (large swarms) the probes run on the ``global_pool`` best sets by
+GDOP at the one-step prediction.
 Between global searches the similarity screening of eq 36 picks the sets to optimise: for every set, the summed distance
 between its members' current positions and each kept solution's planned positions (members
 matched by the best of the n_select! permutations); the ``k_candidates`` most similar sets are
@@ -64,6 +66,9 @@ class PlannerConfig:
         best at reset, is kept all mission, its trajectory still optimised).
         altitude_only: optimise only the climb commands (speed and heading changes held at 0):
         separates the gain of altitude changes from that of horizontal motion.
+        global_pool: the global search's probes run on every set when there are at most this
+        many (C(20, 4) = 4,845: the paper scenario), else on this many best sets by GDOP at the
+        one-step prediction (an exact ranking, in bounded memory at any M).
     """
 
     horizon: int = 3
@@ -79,11 +84,12 @@ class PlannerConfig:
     schedule_iter: int | None = 32
     reselect: bool = True
     altitude_only: bool = False
+    global_pool: int = 5000
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("ipso", "pso"):
             raise ValueError(f"optimizer must be 'ipso' or 'pso', got {self.optimizer!r}")
-        for name in ("horizon", "t0", "k_candidates", "z_per_candidate", "particles", "max_iter", "q"):
+        for name in ("horizon", "t0", "k_candidates", "z_per_candidate", "particles", "max_iter", "q", "global_pool"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
@@ -292,10 +298,17 @@ class ScreeningPlanner:
         return solutions[0]
 
     def _global_rank(self, view: SwarmView, b: int) -> np.ndarray:
-        """The k_candidates best sets of all C(M, k) by the objective of two probe actions."""
+        """The k_candidates best sets by the objective of three probe actions, over all C(M, k)
+        sets when there are at most ``global_pool`` of them (M <= 20 for k = 4), else over the
+        ``global_pool`` best by GDOP at the one-step prediction (exact ranking, no table)."""
         cfg, c = self.cfg, self.config
-        idx = self.table.indices  # (C, k)
         path = _predicted_path(view, cfg, c.horizon, b)
+        if len(self.table) <= c.global_pool:
+            idx = self.table.indices  # (C, k)
+        else:
+            pos = view.uav_pos[b]
+            idx, _ = unchecked_best_subsets(pos, path[0], c.global_pool, sigma_toa_for(cfg, pos, path[0]),
+                                            cfg.sigma_pos, self.table)
         probes = [np.zeros(idx.shape + (3,)), _spread_probe(cfg, view, idx, b), _gradient_probe(cfg, view, idx, b)]
         pos, sp, hd, cl = (view.uav_pos[b, idx], view.uav_speed[b, idx], view.uav_heading[b, idx],
                            view.uav_climb[b, idx])
@@ -305,24 +318,38 @@ class ScreeningPlanner:
         return idx[top[np.argsort(vals[top])]]
 
     def _screen(self, view: SwarmView, b: int, kept: list[_Solution]) -> tuple[np.ndarray, list[tuple]]:
-        """eq 36: the sets whose members sit closest to a kept solution's planned positions."""
+        """eq 36: the k_candidates sets whose members sit closest to a kept solution's planned
+        positions (members matched to planned positions by the best assignment), exactly, without
+        visiting all C(M, k) sets. A set whose best assignment sends a UAV to a planned position
+        outside that position's L = k + K - 1 nearest UAVs has at least K sets at least as close
+        (swap that UAV for one of the L nearest not in the set), so only assignments within the
+        nearest lists are enumerated: L^k per kept solution (6,561 for k = 4, K = 6)."""
         c = self.config
-        idx = self.table.indices
-        cur = view.uav_pos[b, idx]  # (C, k, 3)
-        planned = np.stack([s.planned for s in kept])  # (J, k, 3)
-        d = np.sqrt(((cur[:, None, :, None, :] - planned[None, :, None, :, :]) ** 2).sum(-1))  # (C, J, k, k)
-        k = idx.shape[1]
-        # best matching of members: sum_i d[i, perm[i]] minimised over permutations
-        r = d[:, :, np.arange(k)[None, :], self._perms].sum(-1)  # (C, J, P)
-        best_perm = r.argmin(-1)
-        rij = np.take_along_axis(r, best_perm[..., None], -1)[..., 0]  # (C, J)
-        j_best = rij.argmin(1)
-        score = rij[np.arange(len(idx)), j_best]
-        n = min(c.k_candidates, len(idx))
-        top = np.argpartition(score, n - 1)[:n]
-        top = top[np.argsort(score[top])]
-        warm = [(kept[j_best[i]], self._perms[best_perm[i, j_best[i]]]) for i in top]
-        return idx[top], warm
+        m = view.uav_pos.shape[1]
+        k = self.cfg.n_select
+        near = min(m, k + c.k_candidates - 1)
+        grid = np.array(list(itertools.product(range(near), repeat=k)))  # (L^k, k)
+        sets, costs, sols, tuples = [], [], [], []
+        for j, sol in enumerate(kept):
+            d = np.sqrt(((sol.planned[:, None, :] - view.uav_pos[b][None]) ** 2).sum(-1))  # (k planned, M)
+            nn = np.argsort(d, axis=1, kind="stable")[:, :near]  # (k, L)
+            cand = nn[np.arange(k), grid]  # (T, k): UAV assigned to planned position p
+            srt = np.sort(cand, axis=1)
+            ok = (np.diff(srt, axis=1) > 0).all(1)
+            sets.append(srt[ok])
+            costs.append(d[np.arange(k), cand[ok]].sum(1))
+            sols.append(np.full(int(ok.sum()), j))
+            tuples.append(cand[ok])
+        srt, cost, sol_of, cand = (np.concatenate(v) for v in (sets, costs, sols, tuples))
+        order = np.lexsort((sol_of, cost))  # cheapest first, the first kept solution on ties
+        key = (srt * (m ** np.arange(k))).sum(1)
+        _, first = np.unique(key[order], return_index=True)  # each set at its cheapest assignment
+        best = order[first]
+        n = min(c.k_candidates, len(best))
+        top = best[np.argsort(cost[best], kind="stable")[:n]]
+        # member i of the set (ascending) takes the kept solution's planned position perm[i]
+        warm = [(kept[sol_of[i]], np.argsort(cand[i], kind="stable")) for i in top]
+        return srt[top], warm
 
     def _optimise(self, view: SwarmView, b: int, members: np.ndarray, warm: tuple | None) -> _Solution:
         cfg, c = self.cfg, self.config

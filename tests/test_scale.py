@@ -1,6 +1,9 @@
 """Large swarms: the screened selection against the exhaustive one, the envs and the planner at
 M = 100 without C(M, k) tables."""
 
+import math
+from itertools import combinations, permutations
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -97,3 +100,58 @@ def test_hundred_uavs_step_with_every_selection():
         for _ in range(3):
             _, r, *_, info = env.step(np.zeros((100, 3)))
             assert np.isfinite(r) and np.isfinite(info["gdop"])
+
+
+def brute_force_screen(pos, planned, k_candidates):
+    """eq 36 over every set and every matching: (sets (K, k), scores (K,), (solution, perm) each)."""
+    k = planned.shape[1]
+    best = []
+    for members in combinations(range(len(pos)), k):
+        score, arg = math.inf, None
+        for j, pl in enumerate(planned):
+            for perm in permutations(range(k)):
+                c = sum(np.linalg.norm(pos[members[i]] - pl[perm[i]]) for i in range(k))
+                if c < score:
+                    score, arg = c, (j, perm)
+        best.append((score, members, arg))
+    best.sort(key=lambda t: t[0])
+    return best[:k_candidates]
+
+
+@pytest.mark.parametrize("m, seed", [(9, 0), (12, 1), (12, 2)])
+def test_planner_screening_is_exact_eq36(m, seed):
+    from baselines.planner import ScreeningPlanner, _Solution
+
+    rng = np.random.default_rng(seed)
+    cfg = ScenarioConfig(n_uavs=m)
+    env = TdoaSwarmEnv(cfg, selection="action")
+    env.reset(seed=seed)
+    view = env.swarm_view()
+    planner = ScreeningPlanner()
+    planner.reset(cfg, env.subset_table, rng)
+    kept = [_Solution(members=np.arange(4), action=np.zeros((4, 3)),
+                      planned=view.uav_pos[0, rng.choice(m, 4, replace=False)] + rng.normal(0, 3e3, (4, 3)), value=0.0)
+            for _ in range(3)]
+    sets, warm = planner._screen(view, 0, kept)
+    ref = brute_force_screen(view.uav_pos[0], np.stack([s.planned for s in kept]), planner.config.k_candidates)
+    assert [tuple(s) for s in sets] == [r[1] for r in ref]
+    for (sol, perm), (_, _, (j, ref_perm)) in zip(warm, ref, strict=True):
+        assert sol is kept[j]
+        np.testing.assert_array_equal(perm, ref_perm)
+
+
+@pytest.mark.parametrize("m", [100, 200])
+def test_planner_decides_at_large_swarms(m):
+    from baselines.planner import ScreeningPlanner
+
+    cfg = ScenarioConfig(n_uavs=m, duration=240.0, start_area=(0.0, 40_000.0, 0.0, 100_000.0))
+    env = TdoaSwarmEnv(cfg, selection="action")
+    env.reset(seed=0)
+    planner = ScreeningPlanner()
+    planner.reset(cfg, env.subset_table, np.random.default_rng(0))
+    for _ in range(3):  # a global search, then two screened decisions
+        act = planner.act(env.swarm_view())[0]
+        assert act.shape == (m, 4) and np.isfinite(act).all() and (np.abs(act) <= 1).all()
+        assert (act[:, 3] == 1).sum() == 4
+        *_, info = env.step(act)
+        np.testing.assert_array_equal(np.flatnonzero(act[:, 3] == 1), info["selected"])
