@@ -3,7 +3,7 @@
 The command line sits in the top layer (it reaches ``baselines`` and ``agents``); ``compare``
 needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (imported when run).
 
-    tdoa-swarm compare [--scenario paper|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
+    tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
     tdoa-swarm train --algo ppo|sac --env central|parallel --timesteps N --seed S --out DIR [--resume|--overwrite]
     tdoa-swarm evaluate --model PATH [--scenario ...] [--runs N] [--out DIR]
 
@@ -22,6 +22,7 @@ from pathlib import Path
 
 from baselines import harness
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
+from tdoa_env import SCENARIO_PRESETS
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -59,11 +60,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return main_evaluate(args)
 
 
+_PRESETS = ", ".join(SCENARIO_PRESETS)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots")
-    p.add_argument("--scenario", default="paper", help="'paper' (default) or a TOML file")
+    p.add_argument("--scenario", default="paper", help=f"a preset ({_PRESETS}; default paper) or a TOML file")
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (the paper: 50)")
     p.add_argument("--methods", default=None,
                    help="comma-separated names among " + ", ".join(harness.METHODS) + ", or model:PATH "
@@ -85,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
     p.add_argument("--out", default="runs", help="parent folder of the run folder ALGO-ENV-seedSEED")
     p.add_argument("--scenario", default=None,
-                   help="'paper' or a TOML file (default: paper; on --resume the run's own)")
+                   help=f"a preset ({_PRESETS}) or a TOML file (default: paper; on --resume the run's own)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
     mode.add_argument("--overwrite", action="store_true",
@@ -98,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="evaluate a trained model through the compare harness")
     p.add_argument("--model", required=True)
     p.add_argument("--scenario", default=None,
-                   help="'paper' or a TOML file (default: the scenario the model was trained on)")
+                   help=f"a preset ({_PRESETS}) or a TOML file (default: the scenario the model was trained on)")
     p.add_argument("--runs", type=int, default=50)
     p.add_argument("--out", default="results/model")
     p.add_argument("--workers", type=int, default=1)

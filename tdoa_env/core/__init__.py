@@ -4,7 +4,7 @@ Nothing here imports gymnasium; every function is batched over leading axes, tak
 draws randomness only from a ``np.random.Generator`` passed in.
 """
 
-from .config import ScenarioConfig, TrackerConfig
+from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
     SubsetTable,
@@ -41,6 +41,7 @@ from .sim import (
     SwarmView,
     draw_reset,
     draw_step,
+    pool_size,
     reset_state,
     sigma_toa_for,
     stack_draws,
@@ -51,13 +52,13 @@ from .sim import (
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
 __all__ = [
-    "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
+    "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",
     "unchecked_best_subsets", "unchecked_crlb", "unchecked_gdop", "locate", "unchecked_locate",
     "simulate_tdoa", "tdoa_from_noise", "EMITTER_MODELS", "EmitterModel", "emitter_start", "emitter_step",
     "action_towards", "wrap_angle", "check_action", "constraint_violations", "emitter_random_step",
     "pairwise_distances", "sample_start", "uav_step", "uav_velocity", "waypoint_position", "SELECTIONS",
-    "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step",
+    "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step", "pool_size",
     "reset_state", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
     "cv_process_noise", "kf_init", "kf_predict", "kf_update",
 ]

@@ -13,6 +13,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -421,8 +422,20 @@ class ScenarioConfig:
         return "\n".join(lines) + "\n"
 
 
-SCENARIO_PRESETS: dict[str, Any] = {"paper": ScenarioConfig}
-"""Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``)."""
+def _preset(name: str) -> Any:
+    def load() -> ScenarioConfig:
+        text = resources.files("tdoa_env.scenarios").joinpath(f"{name}.toml").read_text(encoding="utf-8")
+        return ScenarioConfig.from_dict(tomllib.loads(text))
+
+    load.__doc__ = f"The {name!r} scenario (tdoa_env/scenarios/{name}.toml)."
+    return load
+
+
+SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in ("paper", "swarm100")}
+"""Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
+function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
+paper's scenario, every field at its default) and ``swarm100`` (the paper's mission flown by 100
+UAVs from a 50 x 120 km start box)."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

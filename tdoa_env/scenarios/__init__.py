@@ -1,0 +1,1 @@
+"""Scenario presets shipped as TOML (see ``tdoa_env.core.config.SCENARIO_PRESETS``)."""
