@@ -97,11 +97,44 @@ def _sorted_heap(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, out_sets: np.nd
 
 
 @njit(cache=True)
+def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-receiver features (B, M, 10): w, w u (3), w u u^T (xx, yy, zz, xy, xz, yz), with u the
+    unit vector from receiver to emitter, and (B, M) bool "receiver on the emitter" (u undefined:
+    its sets are degenerate), from positions p (B, M, 3), emitters x (B, 3), weights w (B, M)."""
+    nb, m, _ = p.shape
+    f = np.empty((nb, m, 10))
+    bad = np.zeros((nb, m), dtype=np.bool_)
+    for b in range(nb):
+        for i in range(m):
+            dx = x[b, 0] - p[b, i, 0]
+            dy = x[b, 1] - p[b, i, 1]
+            dz = x[b, 2] - p[b, i, 2]
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if r == 0.0:
+                bad[b, i] = True
+                r = 1.0
+            ux, uy, uz = dx / r, dy / r, dz / r
+            wi = w[b, i]
+            fi = f[b, i]
+            fi[0] = wi
+            fi[1] = wi * ux
+            fi[2] = wi * uy
+            fi[3] = wi * uz
+            fi[4] = fi[1] * ux
+            fi[5] = fi[2] * uy
+            fi[6] = fi[3] * uz
+            fi[7] = fi[1] * uy
+            fi[8] = fi[1] * uz
+            fi[9] = fi[2] * uz
+    return f, bad
+
+
+@njit(cache=True)
 def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``top`` best of all k-subsets, per swarm.
 
     Args:
-        feats: (B, M, 10) float64 per-receiver features (w, w u, w u u^T) with relative weights.
+        feats: (B, M, 10) float64 per-receiver features (:func:`features`).
         bad: (B, M) bool, a receiver on the emitter: every set holding it is degenerate.
         k: set size. top: how many to keep (<= C(M, k)).
 

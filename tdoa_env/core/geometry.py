@@ -475,11 +475,12 @@ def unchecked_best_subsets(
     """
     from . import _rank  # the compiled kernels (numba), loaded on first use
 
-    u, coincident = _unit_vectors(p, x)
-    w, scale = _weights(sigma_toa, sigma_pos, u.shape[:-1], check_sigma)
-    batch, m = u.shape[:-2], u.shape[-2]
-    feats = np.ascontiguousarray(np.moveaxis(_features(u, w), -2, -1).reshape((-1, m, 10)))
-    bad = np.ascontiguousarray(coincident.reshape((-1, m)))
+    shape = np.broadcast_shapes(p.shape, x.shape[:-1] + (1, 3))
+    batch, m = shape[:-2], shape[-2]
+    w, scale = _weights(sigma_toa, sigma_pos, shape[:-1], check_sigma)
+    feats, bad = _rank.features(np.ascontiguousarray(np.broadcast_to(p, shape).reshape((-1, m, 3)), dtype=np.float64),
+                                np.ascontiguousarray(np.broadcast_to(x, batch + (3,)).reshape((-1, 3)), dtype=np.float64),
+                                np.ascontiguousarray(np.broadcast_to(w, shape[:-1]).reshape((-1, m)), dtype=np.float64))
     if isinstance(table, SubsetTable) and table.complete:
         sets, traces = _rank.rank_all(feats, bad, table.k, int(top))
     else:
@@ -493,14 +494,3 @@ def unchecked_best_subsets(
     with np.errstate(invalid="ignore"):
         values = np.sqrt(traces * scale.reshape((-1, 1)))
     return sets.reshape(batch + sets.shape[-2:]).astype(np.intp, copy=False), values.reshape(batch + (int(top),))
-
-
-def _features(u: FloatArray, w: FloatArray) -> FloatArray:
-    """Per-receiver features (..., 10, M): w, w u (3), w u u^T (xx, yy, zz, xy, xz, yz)."""
-    wu = w[..., None] * u
-    return np.stack(
-        [w, wu[..., 0], wu[..., 1], wu[..., 2],
-         wu[..., 0] * u[..., 0], wu[..., 1] * u[..., 1], wu[..., 2] * u[..., 2],
-         wu[..., 0] * u[..., 1], wu[..., 0] * u[..., 2], wu[..., 1] * u[..., 2]],
-        axis=-2,
-    )
