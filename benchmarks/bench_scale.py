@@ -81,8 +81,16 @@ def screened_gap(sizes: list[int], seeds: int, steps: int) -> list[tuple[int, fl
     of steps where it is the best set."""
     from baselines.planner import GreedyGradientPlanner
     from tdoa_env import ScenarioConfig, best_subsets
-    from tdoa_env.core import draw_reset, draw_step, kf_predict, reset_state, sigma_toa_for, stack_draws, step_state
-    from tdoa_env.core import view_of
+    from tdoa_env.core import (
+        draw_reset,
+        draw_step,
+        kf_predict,
+        reset_state,
+        sigma_toa_for,
+        stack_draws,
+        step_state,
+        view_of,
+    )
 
     rows = []
     for m in sizes:

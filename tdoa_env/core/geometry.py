@@ -350,7 +350,9 @@ class SubsetTable:
         return self._complete
 
     def __len__(self) -> int:
-        return math.comb(self._m, self._k) if self._complete else int(self._rows.shape[0])
+        if self._complete or self._rows is None:
+            return math.comb(self._m, self._k)
+        return int(self._rows.shape[0])
 
     @property
     def indices(self) -> NDArray[np.intp]:
@@ -424,7 +426,7 @@ def best_subsets(
     set is O(top * k) per swarm), sums the per-receiver terms (w_i, w_i u_i, w_i u_i u_i^T) level
     by level and evaluates trace(G^-1) in closed form, keeping the ``top`` best in a bounded heap.
     Cost ~10 ns per set on one core: 0.05 ms for M = 20 (4,845 sets), ~40 ms for M = 100
-    (3.9 M sets), ~0.5 s for M = 200 (64.7 M); see ``benchmarks/bench_scale.py``.
+    (3.9 M sets), 0.7-1.1 s for M = 200 (64.7 M); see ``benchmarks/bench_scale.py``.
 
     Args:
         positions: (..., M, 3) receiver positions, m.
@@ -478,9 +480,12 @@ def unchecked_best_subsets(
     shape = np.broadcast_shapes(p.shape, x.shape[:-1] + (1, 3))
     batch, m = shape[:-2], shape[-2]
     w, scale = _weights(sigma_toa, sigma_pos, shape[:-1], check_sigma)
-    feats, bad = _rank.features(np.ascontiguousarray(np.broadcast_to(p, shape).reshape((-1, m, 3)), dtype=np.float64),
-                                np.ascontiguousarray(np.broadcast_to(x, batch + (3,)).reshape((-1, 3)), dtype=np.float64),
-                                np.ascontiguousarray(np.broadcast_to(w, shape[:-1]).reshape((-1, m)), dtype=np.float64))
+
+    def flat(a: ArrayLike, full: tuple[int, ...], rows: tuple[int, ...]) -> FloatArray:
+        return np.ascontiguousarray(np.broadcast_to(a, full).reshape(rows), dtype=np.float64)
+
+    feats, bad = _rank.features(flat(p, shape, (-1, m, 3)), flat(x, batch + (3,), (-1, 3)),
+                                flat(w, shape[:-1], (-1, m)))
     if isinstance(table, SubsetTable) and table.complete:
         sets, traces = _rank.rank_all(feats, bad, table.k, int(top))
     else:

@@ -10,7 +10,7 @@ One step (``cfg.dt`` seconds):
  2. the emitter moves (a model of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`);
  3. the tracker predicts to the new time;
  4. the localisation set is chosen: ``"best"`` (exhaustive best GDOP at the tracker's predicted
-    emitter position, exact at any swarm size: ~10 ns per set, 0.5 s per step at M = 200),
+    emitter position, exact at any swarm size: ~10 ns per set, ~0.7 s per step at M = 200),
     ``"screened"`` (for large swarms: every ``screen_period`` steps a full ranking keeps its
     ``screen_pool`` best sets; in between only those and the single-member swaps of the
     current set are ranked, ``screen_pool + k (M - k)`` sets, so the step costs O(M) instead

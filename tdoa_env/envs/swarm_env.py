@@ -95,7 +95,7 @@ class TdoaSwarmEnv(gym.Env):
 
     - ``config``: a :class:`~tdoa_env.core.config.ScenarioConfig` (default: the paper scenario).
     - ``selection``: ``"best"`` (exhaustive best set at the estimate every step, default; exact
-      at any swarm size, ~10 ns per set: 0.05 ms at M = 20, ~0.5 s at M = 200),
+      at any swarm size, ~10 ns per set: 0.05 ms at M = 20, ~0.7 s at M = 200),
       ``"screened"`` (large swarms: a full ranking every ``config.screen_period`` steps, then
       only its ``config.screen_pool`` best sets and the current set's single-member swaps),
       ``"action"`` (scored by the action) or ``"fixed"`` (the first set, all mission).
