@@ -33,13 +33,15 @@ from tdoa_env import ScenarioConfig, TdoaSwarmEnv
 from .checks import check_int
 from .fileio import replaced_folder
 from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
-from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, reachable_lower_bound
+from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
 from .policy import Policy
 
 __all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args", "compare", "summarise",
            "write_outputs", "worker_pool"]
 
 LOWER_BOUND = "lower-bound"
+VIOLATION_KEYS = ("violations_comm", "violations_separation", "violations_no_fly")
+"""Per-step constraint counts of :func:`run_episode` (the env's infos of the same names)."""
 
 
 def _screening() -> ScreeningPlanner:
@@ -58,17 +60,23 @@ def _fixed_altitude() -> ScreeningPlanner:
     return ScreeningPlanner(config=replace(PRESETS["default"], reselect=False, altitude_only=True))
 
 
+def _screening_plus() -> ScreeningPlanner:
+    return ScreeningPlanner(config=replace(PRESETS["default"], move_non_members=True))
+
+
 def _classic() -> ScreeningPlanner:
     return ScreeningPlanner(config=replace(PRESETS["default"], optimizer="pso"))
 
 
 METHODS: dict[str, Callable[[], Any] | None] = {
     "screening": _screening,
+    "screening+": _screening_plus,
     "fixed": lambda: HoldPolicy("fixed"),
     "fixed-optimised": _fixed_optimised,
     "reselect": lambda: HoldPolicy("best"),
     "classic-pso": _classic,
     "greedy-gradient": GreedyGradientPlanner,
+    "substitute": SubstitutePlanner,
     "random": RandomPolicy,
     LOWER_BOUND: None,
     "altitude-spread": AltitudeSpreadHeuristic,
@@ -80,11 +88,12 @@ loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entr
 
 # Relative cost of one episode on the paper scenario (measured: classic-pso 23 s, lower-bound
 # 21 s, screening 13 s, fixed-optimised 1.7 s, the rest under 0.3 s): the order tasks start in.
-_COST_HINT = {"screening-paper": 1000, "classic-pso": 23, LOWER_BOUND: 21, "screening": 13, "fixed-optimised": 2,
+_COST_HINT = {"screening-paper": 1000, "classic-pso": 23, LOWER_BOUND: 21, "screening": 13, "screening+": 13,
+              "fixed-optimised": 2,
               "fixed-altitude": 2}
 
-DEFAULT_METHODS = ("screening", "fixed", "fixed-optimised", "reselect", "classic-pso", "greedy-gradient", "random",
-                   LOWER_BOUND)
+DEFAULT_METHODS = ("screening", "screening+", "fixed", "fixed-optimised", "reselect", "classic-pso", "greedy-gradient",
+                   "substitute", "random", LOWER_BOUND)
 
 
 def _loaders() -> dict[str, Any]:
@@ -152,7 +161,9 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     knows.
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
-    ``gdop`` (m), ``decision_s``; with ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
+    ``gdop`` (m), ``decision_s``, and the UAVs violating each constraint after the step,
+    ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
+    ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
     """
     policy = make_policy(method)
@@ -160,7 +171,7 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     obs, info = env.reset(seed=seed)
     policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
     n = cfg.n_steps
-    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s")}
+    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s") + VIOLATION_KEYS}
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
@@ -171,6 +182,8 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
         out["error"][t] = err if math.isfinite(err) else np.nan
         out["track_error"][t] = info["track_error_m"]
         out["gdop"][t] = info["gdop"]
+        for key in VIOLATION_KEYS:
+            out[key][t] = info[key]
         if record:
             pos.append(env.swarm_view().uav_pos[0])
             emitter.append(info["emitter_true"])
@@ -193,7 +206,7 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 2])
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
     nan = np.full(cfg.n_steps, np.nan)
-    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan}
+    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan} | {key: nan for key in VIOLATION_KEYS}
 
 
 def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
@@ -336,8 +349,11 @@ def summarise(
     ``mean_track_error_m``, ``mean_gdop_m`` and ``median_gdop_m`` (over the steps whose set was not
     degenerate; those are counted in ``degenerate_steps``), ``median_decision_s``,
     ``mean_decision_s``, ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m``
-    (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run).
-    The lower bound has GDOP only. Every number is finite or null: the JSON is standard."""
+    (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run),
+    and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
+    in violation, summed over each run's steps and averaged over runs (a UAV out of
+    communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
+    or null: the JSON is standard."""
     out: dict[str, Any] = {"scenario": cfg.to_dict(), "seed": seed, "runs": runs, "steps": cfg.n_steps,
                            "dt_s": cfg.dt, "methods": {}}
     trajectories: dict[str, Any] = {}
@@ -364,6 +380,8 @@ def summarise(
                 "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
                 "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
                 "run_mean_error_m": _listing(np.nanmean(err, 1)),
+                "violations_per_run": {key.removeprefix("violations_"): _mean(
+                    np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }
         out["methods"][m] = entry
         first = eps[order[0]]
@@ -414,15 +432,19 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "median_decision_s": e["median_decision_s"],
             "error_vs_fixed": (e["mean_error_m"] / fixed) if (fixed and e["mean_error_m"] is not None) else None,
             "gdop_vs_lower_bound": (e["mean_gdop_m"] / bound) if (bound and e["mean_gdop_m"] is not None) else None,
+            **{f"{key}_violations_per_run": e.get("violations_per_run", {}).get(key)
+               for key in ("comm", "separation", "no_fly")},
         })
     return rows
 
 
 def markdown_table(results: dict[str, Any]) -> str:
     cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_gdop_km", "median_gdop_km",
-            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound"]
+            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "comm_violations_per_run",
+            "separation_violations_per_run", "no_fly_violations_per_run"]
     heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)", "mean GDOP (km)",
-             "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound"]
+             "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound", "comm viol. / run",
+             "sep. viol. / run", "no-fly viol. / run"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []
@@ -434,6 +456,8 @@ def markdown_table(results: dict[str, Any]) -> str:
                 cells.append(v)
             elif c == "median_decision_s":
                 cells.append(f"{v:.2g}")
+            elif c.endswith("_per_run"):
+                cells.append(f"{v:.1f}")
             else:
                 cells.append(f"{v:.3f}" if c.endswith("km") else f"{v:.2f}")
         lines.append("| " + " | ".join(cells) + " |")

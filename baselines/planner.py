@@ -46,7 +46,8 @@ from tdoa_env.core import (
 from .policy import spread_altitudes
 from .pso import OptimizeResult, minimize_ipso, minimize_pso
 
-__all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "PRESETS", "reachable_lower_bound"]
+__all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "SubstitutePlanner", "substitute_actions",
+           "PRESETS", "reachable_lower_bound"]
 
 _SEPARATION_PENALTY = 100.0
 
@@ -66,6 +67,10 @@ class PlannerConfig:
         best at reset, is kept all mission, its trajectory still optimised).
         altitude_only: optimise only the climb commands (speed and heading changes held at 0):
         separates the gain of altitude changes from that of horizontal motion.
+        move_non_members: *ours* (``screening+``): the UAVs outside the chosen set fly as ready
+        substitutes (:func:`substitute_actions`, with its communication guard) instead of holding,
+        their actions computed after IPSO has optimised the members' (whose separation penalty
+        still assumes the others hold).
         global_pool: the global search's probes run on every set when there are at most this
         many (C(20, 4) = 4,845: the paper scenario), else on this many best sets by GDOP at the
         one-step prediction (an exact ranking, in bounded memory at any M).
@@ -85,6 +90,7 @@ class PlannerConfig:
     reselect: bool = True
     altitude_only: bool = False
     global_pool: int = 5000
+    move_non_members: bool = False
 
     def __post_init__(self) -> None:
         if self.optimizer not in ("ipso", "pso"):
@@ -245,7 +251,8 @@ class ScreeningPlanner:
             config = PRESETS[preset]
         self.config = config
         self.selection = "action" if config.reselect else "fixed"
-        self.name = name or ("fixed-altitude" if not config.reselect and config.altitude_only else
+        self.name = name or ("screening+" if config.reselect and config.move_non_members else
+                             "fixed-altitude" if not config.reselect and config.altitude_only else
                              "fixed-optimised" if not config.reselect else
                              "classic-pso" if config.optimizer == "pso" else "screening")
 
@@ -271,6 +278,9 @@ class ScreeningPlanner:
             out[b, sol.members, :3] = sol.action
             if width == 4:
                 out[b, sol.members, 3] = 1.0
+            if self.config.move_non_members:
+                others, sub = substitute_actions(self.cfg, view, sol.members, b, member_actions=sol.action)
+                out[b, others, :3] = sub
         return out
 
     def _inherited(self, kept: list[_Solution], members: np.ndarray) -> tuple | None:
@@ -406,6 +416,104 @@ class GreedyGradientPlanner:
         for b in range(bn):
             members = view.selected[b]
             act[b, members] = _gradient_probe(cfg, view, members[None], b)[0]
+        return act
+
+
+def substitute_actions(
+    cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0, comm_guard: bool = True,
+    member_actions: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Actions for the UAVs outside the set ``members`` (k,): each prepares as a ready substitute.
+
+    For every non-member, the k sets in which it replaces one member are scored by GDOP at the
+    tracker's one-step prediction; the non-member then steps along minus the gradient of its best
+    such set's GDOP with respect to its own position (full speed horizontally, full climb rate
+    vertically), as the greedy step does for members. The swarm is the resource: when the
+    selection changes, the incoming UAV is already where it helps.
+
+    ``comm_guard``: where a UAV would end the step farther than ``0.8 comm_range`` from every
+    other one (members moved by ``member_actions`` (k, 3), zero when None; non-members by their
+    substitute step), its nearest non-member becomes a relay instead and flies towards it at full
+    speed, holding its altitude (see ``_comm_guard``), so the rule keeps the swarm in
+    communication.
+
+    Returns:
+        ``(others, actions)``: the non-members' indices (M - k,) and their actions (M - k, 3).
+    """
+    m, k = view.uav_pos.shape[1], len(members)
+    others = np.setdiff1d(np.arange(m), members)
+    if len(others) == 0:
+        return others, np.zeros((0, 3))
+    target = view.track_mean[b, :3] + cfg.dt * view.track_mean[b, 3:]
+    slots = np.broadcast_to(members, (len(others), k, k)).copy()  # (O, slot replaced, k)
+    slots[:, np.arange(k), np.arange(k)] = others[:, None]
+    pos = view.uav_pos[b, slots]  # (O, k, k, 3)
+    g = unchecked_gdop(pos, target, sigma_toa_for(cfg, pos, target), cfg.sigma_pos)  # (O, k)
+    slot = np.argmin(np.where(np.isfinite(g), g, np.inf), axis=1)
+    chosen = pos[np.arange(len(others)), slot]  # (O, k, 3): the best set each non-member joins
+    grads = _gdop_gradient(cfg, chosen, target)[np.arange(len(others)), slot]  # (O, 3) own gradient
+    act = _steer_along(cfg, view, others, grads, b)
+    if comm_guard:
+        act = _comm_guard(cfg, view, members, others, act, member_actions, b)
+    return others, act
+
+
+def _comm_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray, act: np.ndarray,
+                member_actions: np.ndarray | None, b: int, margin: float = 0.8) -> np.ndarray:
+    """Non-members' actions (O, 3) changed so that no UAV is left beyond ``margin * comm_range``
+    of every other one after the step: a lonely UAV's nearest non-member (itself, if it is one)
+    turns towards it at full speed and holds its altitude, a relay instead of a substitute."""
+    m = view.uav_pos.shape[1]
+    everyone = np.zeros((m, 3))
+    if member_actions is not None:
+        everyone[members] = member_actions
+    everyone[others] = act
+    nxt, *_ = uav_step(cfg, view.uav_pos[b], view.uav_speed[b], view.uav_heading[b], view.uav_climb[b], everyone)
+    d = np.sqrt(((nxt[:, None, :] - nxt[None, :, :]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    act = act.copy()
+    relay_of: dict[int, int] = {}
+    for u in np.flatnonzero(d.min(1) > margin * cfg.comm_range):
+        pool = [o for o in others if o != u and o not in relay_of]
+        if not pool:
+            break
+        o = int(u) if u in others and u not in relay_of else int(pool[int(np.argmin(d[u, pool]))])
+        target = nxt[d[u].argmin()] if o == u else nxt[u]
+        relay_of[o] = int(u)
+        delta = target[:2] - view.uav_pos[b, o, :2]
+        heading = np.arctan2(delta[1], delta[0])
+        act[np.searchsorted(others, o)] = action_towards(cfg, view.uav_speed[b, o], view.uav_heading[b, o],
+                                                         view.uav_climb[b, o], cfg.v_max, heading, 0.0)
+    return act
+
+
+class SubstitutePlanner:
+    """Greedy-gradient members and ready substitutes (not in the paper): the env picks the best
+    set; each member takes the greedy GDOP-gradient step (as :class:`GreedyGradientPlanner`) and
+    every other UAV moves by :func:`substitute_actions` (towards where it would best replace one
+    member, kept within communication range of the swarm). Where greedy-gradient holds 16 of
+    the paper's 20 UAVs, this rule flies the whole swarm."""
+
+    name = "substitute"
+    selection = "best"
+
+    def __init__(self, comm_guard: bool = True, name: str | None = None) -> None:
+        self.comm_guard = comm_guard
+        if name is not None:
+            self.name = name
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+
+    def act(self, view: SwarmView) -> np.ndarray:
+        cfg = self.cfg
+        bn, m = view.uav_speed.shape
+        act = np.zeros((bn, m, 3))
+        for b in range(bn):
+            members = view.selected[b]
+            act[b, members] = _gradient_probe(cfg, view, members[None], b)[0]
+            others, sub = substitute_actions(cfg, view, members, b, self.comm_guard, act[b, members])
+            act[b, others] = sub
         return act
 
 

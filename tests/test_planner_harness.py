@@ -133,6 +133,7 @@ def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path):
     assert e["mean_gdop_m"] == 3.0 and e["median_gdop_m"] == 3.0 and e["degenerate_steps"] == 1
     assert e["mean_error_m"] == 2.0 and e["missing_fixes"] == 1
     assert e["per_step_gdop_m"] == [2.0, None, 4.0]
+    assert e["violations_per_run"] == {"comm": None, "separation": None, "no_fly": None}  # not recorded
     harness.write_outputs(res, tmp_path)
     text = (tmp_path / "results.json").read_text()
     assert "Infinity" not in text and "NaN" not in text
