@@ -161,7 +161,8 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     knows.
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
-    ``gdop`` (m), ``decision_s``, and the UAVs violating each constraint after the step,
+    ``gdop`` (m), ``decision_s``, the fix error's horizontal and vertical parts ``h_error`` and
+    ``v_error`` (m; NaN where no fix), and the UAVs violating each constraint after the step,
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
@@ -171,7 +172,8 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     obs, info = env.reset(seed=seed)
     policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
     n = cfg.n_steps
-    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s") + VIOLATION_KEYS}
+    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error")
+           + VIOLATION_KEYS}
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
@@ -180,6 +182,9 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
         obs, _, _, _, info = env.step(action)
         err = info["fix_error_m"]
         out["error"][t] = err if math.isfinite(err) else np.nan
+        miss = info["fix"] - info["emitter_true"]
+        out["h_error"][t] = math.hypot(miss[0], miss[1]) if math.isfinite(err) else np.nan
+        out["v_error"][t] = abs(miss[2]) if math.isfinite(err) else np.nan
         out["track_error"][t] = info["track_error_m"]
         out["gdop"][t] = info["gdop"]
         for key in VIOLATION_KEYS:
@@ -206,7 +211,8 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 2])
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
     nan = np.full(cfg.n_steps, np.nan)
-    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan} | {key: nan for key in VIOLATION_KEYS}
+    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan, "h_error": nan, "v_error": nan} | {
+        key: nan for key in VIOLATION_KEYS}
 
 
 def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
@@ -341,6 +347,12 @@ def _median(x: np.ndarray) -> float | None:
     return float(np.median(x[ok])) if ok.any() else None
 
 
+def _quantile(x: np.ndarray, q: float) -> float | None:
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x)
+    return float(np.quantile(x[ok], q)) if ok.any() else None
+
+
 def summarise(
     episodes: dict[str, dict[int, dict[str, Any]]], cfg: ScenarioConfig, seed: int, runs: int
 ) -> dict[str, Any]:
@@ -350,6 +362,9 @@ def summarise(
     degenerate; those are counted in ``degenerate_steps``), ``median_decision_s``,
     ``mean_decision_s``, ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m``
     (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run),
+    the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,
+    ``cep50_m`` and ``cep90_m`` (radii holding 50% and 90% of the horizontal errors, over all
+    steps and runs), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
     communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
@@ -363,6 +378,9 @@ def summarise(
         trk = np.array([eps[s]["track_error"] for s in order])
         gd = np.array([eps[s]["gdop"] for s in order])
         dec = np.array([eps[s]["decision_s"] for s in order])
+        nan = np.full(err.shape[-1:], np.nan)
+        herr = np.array([eps[s].get("h_error", nan) for s in order])
+        verr = np.array([eps[s].get("v_error", nan) for s in order])
         with warnings.catch_warnings():  # nanmean of an all-NaN step (the lower bound's errors)
             warnings.simplefilter("ignore", RuntimeWarning)
             gd_finite = np.where(np.isfinite(gd), gd, np.nan)
@@ -376,7 +394,14 @@ def summarise(
                 "median_decision_s": _median(dec),
                 "mean_decision_s": _mean(dec),
                 "missing_fixes": int(np.isnan(err).sum()) if m != LOWER_BOUND else None,
+                "mean_h_error_m": _mean(herr),
+                "median_h_error_m": _median(herr),
+                "cep50_m": _quantile(herr, 0.5),
+                "cep90_m": _quantile(herr, 0.9),
+                "mean_v_error_m": _mean(verr),
+                "median_v_error_m": _median(verr),
                 "per_step_error_m": _listing(np.nanmean(err, 0)),
+                "per_step_h_error_m": _listing(np.nanmean(herr, 0)),
                 "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
                 "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
                 "run_mean_error_m": _listing(np.nanmean(err, 1)),
@@ -396,8 +421,9 @@ def _listing(x: np.ndarray) -> list[float | None]:
 
 
 # ---------------------------------------------------------------------------- outputs
-OUTPUT_NAMES = ("results.json", "results.csv", "results.md", "fig11_error_per_step.png", "fig14_decision_time.png",
-                "fig2_gdop_maps.png", "fig6_trajectories.png")
+OUTPUT_NAMES = ("results.json", "results.csv", "results.md", "fig11_error_per_step.png",
+                "fig11h_horizontal_error_per_step.png", "fig14_decision_time.png", "fig2_gdop_maps.png",
+                "fig6_trajectories.png")
 """Every file :func:`write_outputs` may write: anything else in an output folder is the user's."""
 
 
@@ -427,6 +453,10 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "mean_error_km": km(e["mean_error_m"]),
             "median_error_km": km(e["median_error_m"]),
             "mean_track_error_km": km(e["mean_track_error_m"]),
+            "mean_h_error_km": km(e.get("mean_h_error_m")),
+            "cep50_km": km(e.get("cep50_m")),
+            "cep90_km": km(e.get("cep90_m")),
+            "mean_v_error_km": km(e.get("mean_v_error_m")),
             "mean_gdop_km": km(e["mean_gdop_m"]),
             "median_gdop_km": km(e.get("median_gdop_m")),
             "median_decision_s": e["median_decision_s"],
@@ -439,10 +469,11 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def markdown_table(results: dict[str, Any]) -> str:
-    cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_gdop_km", "median_gdop_km",
-            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "comm_violations_per_run",
+    cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_h_error_km", "cep50_km",
+            "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "comm_violations_per_run",
             "separation_violations_per_run", "no_fly_violations_per_run"]
-    heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)", "mean GDOP (km)",
+    heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)",
+             "mean horizontal error (km)", "CEP50 (km)", "CEP90 (km)", "mean vertical error (km)", "mean GDOP (km)",
              "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound", "comm viol. / run",
              "sep. viol. / run", "no-fly viol. / run"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]

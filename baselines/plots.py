@@ -1,7 +1,9 @@
 """The comparison's figures (matplotlib, Agg, imported lazily by the harness).
 
 - ``fig11_error_per_step.png``: mean fix error per step for every method (paper Fig 11), the
-  lower bound's GDOP dashed;
+  reachable lower bound of GDOP dashed (it bounds the predicted RMS error, so a realised mean
+  error may fall below it);
+- ``fig11h_horizontal_error_per_step.png``: the same for the horizontal part of the fix error;
 - ``fig6_trajectories.png``: one run's 3-D trajectories with the chosen sets (paper Figs 6-10);
 - ``fig14_decision_time.png``: median decision time per method (paper Fig 14);
 - ``fig2_gdop_maps.png``: GDOP over the ground for the linear, Y, T and cross formations of
@@ -33,21 +35,22 @@ def png_bytes(fig: Any) -> bytes:
     return buf.getvalue()
 
 
-def error_per_step(results: dict[str, Any]) -> Any:
+def error_per_step(results: dict[str, Any], key: str = "per_step_error_m", what: str = "fix error") -> Any:
     fig = _figure((8, 4.5))
     ax = fig.add_subplot(1, 1, 1)
     minutes = np.arange(1, results["steps"] + 1) * results["dt_s"] / 60
     for name, e in results["methods"].items():
         if name == "lower-bound":
-            y = np.array([np.nan if v is None else v for v in e["per_step_gdop_m"]], dtype=float)
-            ax.plot(minutes, y / 1e3, "k--", lw=1.2, label="lower bound (GDOP)")
+            if key == "per_step_error_m":  # it bounds the predicted RMS error (GDOP), not a realised error
+                y = np.array([np.nan if v is None else v for v in e["per_step_gdop_m"]], dtype=float)
+                ax.plot(minutes, y / 1e3, "k--", lw=1.2, label="reachable lower bound of GDOP (not of the error)")
             continue
-        y = np.array([np.nan if v is None else v for v in e["per_step_error_m"]], dtype=float)
+        y = np.array([np.nan if v is None else v for v in e.get(key, [])] or [np.nan] * len(minutes), dtype=float)
         ax.plot(minutes, y / 1e3, lw=1.4 if name == "screening" else 1.0, label=name)
     ax.set_yscale("log")
     ax.set_xlabel("mission time (min)")
-    ax.set_ylabel("mean fix error (km)")
-    ax.set_title(f"Mean localisation error per step, {results['runs']} runs")
+    ax.set_ylabel(f"mean {what} (km)")
+    ax.set_title(f"Mean {what} per step, {results['runs']} runs")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     return fig
@@ -123,8 +126,9 @@ def gdop_maps(cfg: ScenarioConfig, extent: float = 150e3, n: int = 121) -> Any:
 
 
 def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
-    figs = {"fig11_error_per_step.png": error_per_step(results), "fig14_decision_time.png": decision_time(results),
-            "fig2_gdop_maps.png": gdop_maps(cfg)}
+    figs = {"fig11_error_per_step.png": error_per_step(results),
+            "fig11h_horizontal_error_per_step.png": error_per_step(results, "per_step_h_error_m", "horizontal fix error"),
+            "fig14_decision_time.png": decision_time(results), "fig2_gdop_maps.png": gdop_maps(cfg)}
     if traj:
         method = "screening" if "screening" in traj else next(iter(traj))
         figs["fig6_trajectories.png"] = trajectories(traj, method)
