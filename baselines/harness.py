@@ -470,8 +470,9 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 def markdown_table(results: dict[str, Any]) -> str:
     cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_h_error_km", "cep50_km",
-            "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "comm_violations_per_run",
-            "separation_violations_per_run", "no_fly_violations_per_run"]
+            "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "median_decision_s", "error_vs_fixed",
+            "gdop_vs_lower_bound", "comm_violations_per_run", "separation_violations_per_run",
+            "no_fly_violations_per_run"]
     heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)",
              "mean horizontal error (km)", "CEP50 (km)", "CEP90 (km)", "mean vertical error (km)", "mean GDOP (km)",
              "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound", "comm viol. / run",

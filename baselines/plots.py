@@ -127,7 +127,8 @@ def gdop_maps(cfg: ScenarioConfig, extent: float = 150e3, n: int = 121) -> Any:
 
 def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
     figs = {"fig11_error_per_step.png": error_per_step(results),
-            "fig11h_horizontal_error_per_step.png": error_per_step(results, "per_step_h_error_m", "horizontal fix error"),
+            "fig11h_horizontal_error_per_step.png": error_per_step(results, "per_step_h_error_m",
+                                                                   "horizontal fix error"),
             "fig14_decision_time.png": decision_time(results), "fig2_gdop_maps.png": gdop_maps(cfg)}
     if traj:
         method = "screening" if "screening" in traj else next(iter(traj))

@@ -135,7 +135,8 @@ def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path):
     assert e["per_step_gdop_m"] == [2.0, None, 4.0]
     assert e["violations_per_run"] == {"comm": None, "separation": None, "no_fly": None}  # not recorded
     ep2 = dict(ep, h_error=np.array([3.0, np.nan, 4.0]), v_error=np.array([4.0, np.nan, 3.0]))
-    e2 = harness.summarise({"x": {0: ep2, 1: dict(ep2, h_error=np.array([1.0, 2.0, np.nan]))}}, cfg, 0, 2)["methods"]["x"]
+    two = {"x": {0: ep2, 1: dict(ep2, h_error=np.array([1.0, 2.0, np.nan]))}}
+    e2 = harness.summarise(two, cfg, 0, 2)["methods"]["x"]
     assert e2["cep50_m"] == 2.5 and e2["median_h_error_m"] == 2.5 and e2["mean_h_error_m"] == 2.5
     assert e2["cep90_m"] == pytest.approx(np.quantile([3.0, 4.0, 1.0, 2.0], 0.9))
     assert e2["per_step_h_error_m"] == [2.0, 2.0, 4.0]
