@@ -36,11 +36,10 @@ from tdoa_env.core import (
     SubsetTable,
     SwarmView,
     action_towards,
-    sigma_toa_for,
+    scenario_best_subsets,
+    scenario_gdop,
     subset_table,
     uav_step,
-    unchecked_best_subsets,
-    unchecked_gdop,
 )
 
 from .policy import spread_altitudes
@@ -148,7 +147,7 @@ def _rollout_objective(
     p, s, h, c = pos, speed, heading, climb
     for step, e in enumerate(emitter_path):
         p, s, h, c = uav_step(cfg, p, s, h, c, actions)
-        g = unchecked_gdop(p, e, sigma_toa_for(cfg, p, e), cfg.sigma_pos) / cfg.sigma_eff
+        g = scenario_gdop(cfg, p, e) / cfg.sigma_eff
         total += gamma ** (step + 1) * np.where(np.isfinite(g), g, 1e6)
         if cfg.min_separation > 0:
             d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
@@ -211,8 +210,8 @@ def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: 
             plus, minus = pos.copy(), pos.copy()
             plus[..., i, a] += h
             minus[..., i, a] -= h
-            gp = unchecked_gdop(plus, target, sigma_toa_for(cfg, plus, target), cfg.sigma_pos)
-            gm = unchecked_gdop(minus, target, sigma_toa_for(cfg, minus, target), cfg.sigma_pos)
+            gp = scenario_gdop(cfg, plus, target)
+            gm = scenario_gdop(cfg, minus, target)
             with np.errstate(invalid="ignore"):
                 grads[..., i, a] = np.where(np.isfinite(gp) & np.isfinite(gm), (gp - gm) / (2 * h), 0.0)
     return grads
@@ -261,7 +260,6 @@ class ScreeningPlanner:
         self.table = table
         self.rng = rng
         self._kept: list[list[_Solution]] = []
-        self._perms = np.array(list(itertools.permutations(range(cfg.n_select))))
         self._identity = np.arange(cfg.n_select)
 
     # ------------------------------------------------------------------ decisions
@@ -317,8 +315,7 @@ class ScreeningPlanner:
             idx = self.table.indices  # (C, k)
         else:
             pos = view.uav_pos[b]
-            idx, _ = unchecked_best_subsets(pos, path[0], c.global_pool, sigma_toa_for(cfg, pos, path[0]),
-                                            cfg.sigma_pos, self.table)
+            idx, _ = scenario_best_subsets(cfg, pos, path[0], c.global_pool, self.table)
         probes = [np.zeros(idx.shape + (3,)), _spread_probe(cfg, view, idx, b), _gradient_probe(cfg, view, idx, b)]
         pos, sp, hd, cl = (view.uav_pos[b, idx], view.uav_speed[b, idx], view.uav_heading[b, idx],
                            view.uav_climb[b, idx])
@@ -448,7 +445,7 @@ def substitute_actions(
     slots = np.broadcast_to(members, (len(others), k, k)).copy()  # (O, slot replaced, k)
     slots[:, np.arange(k), np.arange(k)] = others[:, None]
     pos = view.uav_pos[b, slots]  # (O, k, k, 3)
-    g = unchecked_gdop(pos, target, sigma_toa_for(cfg, pos, target), cfg.sigma_pos)  # (O, k)
+    g = scenario_gdop(cfg, pos, target)  # (O, k)
     slot = np.argmin(np.where(np.isfinite(g), g, np.inf), axis=1)
     chosen = pos[np.arange(len(others)), slot]  # (O, k, 3): the best set each non-member joins
     grads = _gdop_gradient(cfg, chosen, target)[np.arange(len(others)), slot]  # (O, 3) own gradient
@@ -555,8 +552,7 @@ def reachable_lower_bound(
     table = subset_table(cfg)
     chosen: dict[tuple[int, ...], None] = {}
     for place in placements:
-        idx, _ = unchecked_best_subsets(place, emitter, n_sets, sigma_toa_for(cfg, place, emitter), cfg.sigma_pos,
-                                        table)
+        idx, _ = scenario_best_subsets(cfg, place, emitter, n_sets, table)
         for row in idx:
             chosen.setdefault(tuple(int(i) for i in row), None)
     best = math.inf
@@ -572,7 +568,7 @@ def reachable_lower_bound(
             ang = np.pi * x[..., 1]
             z = zl + x[..., 2] * (zh - zl)
             pos = np.stack([s0[:, 0] + r * np.cos(ang), s0[:, 1] + r * np.sin(ang), z], -1)
-            g = unchecked_gdop(pos, emitter, sigma_toa_for(cfg, pos, emitter), cfg.sigma_pos)
+            g = scenario_gdop(cfg, pos, emitter)
             return np.where(np.isfinite(g), g, 1e12)
 
         bounds = np.tile([[0.0, 1.0], [-1.0, 1.0], [0.0, 1.0]], (k, 1))

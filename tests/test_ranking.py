@@ -157,3 +157,38 @@ def test_large_swarms_rank_without_tables(m):
     others = np.setdiff1d(np.arange(m), best)
     swaps = np.array([np.sort(np.r_[np.delete(best, i), o]) for i in range(4) for o in others])
     assert gdop(pos[swaps], x).min() >= val[0] * (1 - 1e-12)
+
+
+def test_review_regressions_extreme_weights_never_raise_or_rank_a_degenerate_set_first():
+    # one receiver 1e50 times less precise than another: the one-pass sums of a degenerate set
+    # rounded to an indefinite matrix; the kernel raised ZeroDivisionError, or ranked it first
+    # with GDOP 0 (four receivers collinear with the emitter)
+    rng = np.random.default_rng(3)
+    p = rng.normal(size=(7, 3))
+    x = rng.normal(size=3) * 0.3
+    sig = np.ones(7)
+    sig[0], sig[1] = 1e-50, 1e50
+    for top in (1, 35):
+        _, val = best_subsets(p, x, top=top, sigma_toa=sig)
+        assert val[0] == pytest.approx(gdop(p[[3, 4, 5, 6]], x, sig[[3, 4, 5, 6]]), rel=1e-9)
+    d = np.array([0.2, 0.7, -0.3]) / np.linalg.norm([0.2, 0.7, -0.3])
+    p = np.vstack([[r * d for r in (1000.0, 2000.0, 3500.0, 5000.0)],
+                   np.random.default_rng(0).uniform(-9e3, 9e3, (5, 3))])
+    sig = np.ones(9)
+    sig[8] = 1e7
+    idx, val = best_subsets(p, np.zeros(3), top=3, sigma_toa=sig)
+    sets, ref = plain_ranking(p, np.zeros(3), sigma_toa=sig)
+    assert val[0] > 0 and val[0] == pytest.approx(np.sort(ref)[0], rel=1e-9)
+    assert np.isfinite(gdop(p[idx[0]], np.zeros(3), sig[idx[0]]))
+
+
+def test_far_emitter_keeps_its_digits():
+    # the emitter 500 swarm spreads away (GDOP 2.6e6): every unit vector nearly the same; summed
+    # as they are they lost 3.5e-3 of the GDOP, summed about their mean 2.4e-10
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(-1e3, 1e3, (12, 3))
+    x = np.array([1e6, 3e5, 0.0])
+    sets, ref = plain_ranking(pos, x)
+    idx, val = best_subsets(pos, x, top=5)
+    np.testing.assert_allclose(val, gdop(pos[idx], x), rtol=1e-8)
+    np.testing.assert_allclose(val, np.sort(ref)[:5], rtol=1e-8)

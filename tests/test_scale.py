@@ -17,6 +17,7 @@ from tdoa_env.core import (
     draw_step,
     kf_predict,
     reset_state,
+    scenario_gdop,
     sigma_toa_for,
     stack_draws,
     step_state,
@@ -42,7 +43,7 @@ def run_screened(cfg, seeds, steps):
             best_idx, best = best_subsets(state.uav_pos, pred, sigma_toa=sigma_toa_for(cfg, state.uav_pos, pred),
                                           sigma_pos=cfg.sigma_pos)
             rows.append((int(state.step[0]), out.gdop_estimate[0], best[0, 0], state.selected[0], best_idx[0, 0],
-                         prev))
+                         prev, state.uav_pos, pred))
     return rows
 
 
@@ -53,12 +54,26 @@ def test_screened_selection_gap_to_the_exhaustive_one(m):
     ratio = np.array([g / b for _, g, b, *_ in rows])
     assert (ratio >= 1 - 1e-12).all()  # never better than the optimum
     assert ratio.mean() < 1.01 and np.mean(ratio <= 1 + 1e-9) > 0.9  # measured: 0.1% mean gap at M = 20
-    for step, _g, _b, sel, best, prev in rows:
+    for step, _g, _b, sel, best, prev, *_ in rows:
         if step % cfg.screen_period == 0:  # a full ranking: the exhaustive best itself
             np.testing.assert_array_equal(sel, best)
-        else:  # a pool member or a single swap of the previous set
+        else:  # a pool member, the previous set or one of its single swaps: the best of them
             in_pool = (prev.pool[0] == sel).all(1).any()
-            assert in_pool or len(np.setdiff1d(sel, prev.selected[0])) == 1
+            assert in_pool or len(np.setdiff1d(sel, prev.selected[0])) <= 1
+
+
+def test_screened_selection_keeps_its_set_unless_a_candidate_is_better():
+    # between full rankings the current set is a candidate too: it is left only for a better one
+    # (before it was, 8 of 150 steps switched to a worse set: the review's case, pool of 8)
+    cfg = ScenarioConfig(n_uavs=20, duration=1800.0, screen_pool=8)
+    rows = run_screened(cfg, seeds=[0, 1], steps=30)
+    partial = 0
+    for step, g, _b, _sel, _best, prev, pos, pred in rows:
+        if step % cfg.screen_period:
+            kept = scenario_gdop(cfg, pos[:, prev.selected[0]], pred)[0]
+            assert g <= kept * (1 + 1e-12)
+            partial += 1
+    assert partial > 40
 
 
 def test_screened_with_period_one_is_the_exhaustive_selection():

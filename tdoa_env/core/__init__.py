@@ -43,6 +43,9 @@ from .sim import (
     draw_step,
     pool_size,
     reset_state,
+    scenario_best_subsets,
+    scenario_crlb,
+    scenario_gdop,
     sigma_toa_for,
     stack_draws,
     step_state,
@@ -59,6 +62,7 @@ __all__ = [
     "action_towards", "wrap_angle", "check_action", "constraint_violations", "emitter_random_step",
     "pairwise_distances", "sample_start", "uav_step", "uav_velocity", "waypoint_position", "SELECTIONS",
     "StepOutput", "SwarmState", "SwarmView", "view_of", "draw_reset", "draw_step", "pool_size",
+    "scenario_gdop", "scenario_crlb", "scenario_best_subsets",
     "reset_state", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
     "cv_process_noise", "kf_init", "kf_predict", "kf_update",
 ]

@@ -14,27 +14,42 @@ ranking, row order for an explicit list), as ``numpy.argsort(kind="stable")`` wo
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit as _numba_njit
+
+
+def njit(**options):
+    """numba's ``njit`` with the numpy error model (a division by zero gives inf or NaN, never an
+    exception) and the on-disk cache where there is one: an install that can write neither next
+    to this file nor in the user's cache directory compiles in each process instead (~6 s)."""
+
+    def wrap(fn):
+        try:
+            return _numba_njit(cache=True, error_model="numpy", **options)(fn)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return _numba_njit(cache=False, error_model="numpy", **options)(fn)
+
+    return wrap
 
 # Must equal geometry._DEGENERATE_RTOL / _ATOL (checked by tests/test_geometry.py).
 _RTOL = 1e-12
 _ATOL = 1e-14
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _set_parts(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: float, szz: float, sxy: float,
-               sxz: float, syz: float) -> tuple[float, float]:
+               sxz: float, syz: float, zinfo: float) -> tuple[float, float]:
     """trace(G^-1) (unitless, relative weights) of one set as (numerator, det) from its summed
     features (w, w ux, w uy, w uz, w ux ux, w uy uy, w uz uz, w ux uy, w ux uz, w uy uz); (inf, 1)
     when the information is rank deficient (the test of geometry._degenerate). The division is
-    left to the caller, which skips it for the sets that cannot enter the heap."""
+    left to the caller, which skips it for the sets that cannot enter the heap. ``zinfo`` is added
+    to the zz element (an altitude pseudo-measurement; 0 for none)."""
     iw = 1.0 / sw
     mx = sx * iw
     my = sy * iw
     mz = sz * iw
     gxx = sxx - sx * mx
     gyy = syy - sy * my
-    gzz = szz - sz * mz
+    gzz = szz - sz * mz + zinfo
     gxy = sxy - sx * my
     gxz = sxz - sx * mz
     gyz = syz - sy * mz
@@ -46,13 +61,15 @@ def _set_parts(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: floa
     det = gxx * axx + gxy * axy + gxz * axz
     t = (gxx + gyy + gzz) * (1.0 / 3.0)
     threshold = (t * _RTOL + _ATOL) * t * t
-    if not (det > threshold) or det == np.inf:
+    # rank deficient, or not positive definite at all (rounding of a degenerate set: a PD matrix
+    # has positive diagonal, adjugate diagonal and determinant): no fix, GDOP inf
+    if not (det > threshold and det > 0.0 and det < np.inf and t > 0.0 and axx > 0.0 and ayy > 0.0
+            and azz > 0.0):
         return np.inf, 1.0
-    num = axx + ayy + azz
-    return (num if num > 0.0 else 0.0), det
+    return axx + ayy + azz, det
 
 
-@njit(cache=True, inline="always")
+@njit(inline="always")
 def _heap_push(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, members: np.ndarray, v: float, order: int) -> None:
     """Offer (v, order) with its members to the max-heap (hv, ho, hs) of fixed size (root = worst).
     Empty slots hold (inf, int64 max), so any set (even an infinite one) fills them first."""
@@ -83,7 +100,7 @@ def _heap_push(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, members: np.ndarr
         hs[i, j] = members[j]
 
 
-@njit(cache=True)
+@njit()
 def _sorted_heap(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, out_sets: np.ndarray, out_vals: np.ndarray) -> None:
     """Write the heap's entries best first (value, then enumeration order)."""
     n = hv.shape[0]
@@ -96,15 +113,22 @@ def _sorted_heap(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, out_sets: np.nd
             out_sets[r, j] = hs[order[r], j]
 
 
-@njit(cache=True)
+@njit()
 def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-receiver features (B, M, 10): w, w u (3), w u u^T (xx, yy, zz, xy, xz, yz), with u the
-    unit vector from receiver to emitter, and (B, M) bool "receiver on the emitter" (u undefined:
-    its sets are degenerate), from positions p (B, M, 3), emitters x (B, 3), weights w (B, M)."""
+    """Per-receiver features (B, M, 10): w, w v (3), w v v^T (xx, yy, zz, xy, xz, yz), and (B, M)
+    bool "receiver on the emitter" (u undefined: its sets are degenerate), from positions
+    p (B, M, 3), emitters x (B, 3), weights w (B, M).
+
+    v = u - c, with u the unit vector from receiver to emitter and c the swarm's weighted mean of
+    u: the centred information sum w u u^T - (sum w u)(sum w u)^T / sum w of any set is the same
+    for v as for u (a common shift cancels), and summing v, which is small when the emitter is
+    far away and every u nearly the same, keeps the digits that summing u would cancel."""
     nb, m, _ = p.shape
     f = np.empty((nb, m, 10))
     bad = np.zeros((nb, m), dtype=np.bool_)
+    u = np.empty((m, 3))
     for b in range(nb):
+        cx = cy = cz = sw = 0.0
         for i in range(m):
             dx = x[b, 0] - p[b, i, 0]
             dy = x[b, 1] - p[b, i, 1]
@@ -113,7 +137,16 @@ def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
             if r == 0.0:
                 bad[b, i] = True
                 r = 1.0
-            ux, uy, uz = dx / r, dy / r, dz / r
+            u[i, 0], u[i, 1], u[i, 2] = dx / r, dy / r, dz / r
+            if not bad[b, i]:
+                cx += w[b, i] * u[i, 0]
+                cy += w[b, i] * u[i, 1]
+                cz += w[b, i] * u[i, 2]
+                sw += w[b, i]
+        if sw > 0.0:
+            cx, cy, cz = cx / sw, cy / sw, cz / sw
+        for i in range(m):
+            ux, uy, uz = u[i, 0] - cx, u[i, 1] - cy, u[i, 2] - cz
             wi = w[b, i]
             fi = f[b, i]
             fi[0] = wi
@@ -129,13 +162,15 @@ def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
     return f, bad
 
 
-@njit(cache=True)
-def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.ndarray, np.ndarray]:
+@njit()
+def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``top`` best of all k-subsets, per swarm.
 
     Args:
         feats: (B, M, 10) float64 per-receiver features (:func:`features`).
         bad: (B, M) bool, a receiver on the emitter: every set holding it is degenerate.
+        zinfo: (B,) information of an altitude pseudo-measurement added to every set's zz element
+            (relative units; 0: unconstrained).
         k: set size. top: how many to keep (<= C(M, k)).
 
     Returns:
@@ -153,6 +188,7 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.n
     hs = np.empty((top, k), dtype=np.int64)
     for b in range(nb):
         f = feats[b]
+        zb = zinfo[b]
         hv[:] = np.inf
         ho[:] = np.iinfo(np.int64).max
         order = 0
@@ -184,7 +220,7 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.n
                 else:
                     fj = f[j]
                     num, det = _set_parts(a0 + fj[0], a1 + fj[1], a2 + fj[2], a3 + fj[3], a4 + fj[4], a5 + fj[5],
-                                          a6 + fj[6], a7 + fj[7], a8 + fj[8], a9 + fj[9])
+                                          a6 + fj[6], a7 + fj[7], a8 + fj[8], a9 + fj[9], zb)
                     # num / det > worst (with a margin for the rounding of this product): no division
                     if num > worst * det * (1.0 + 1e-9):
                         order += 1
@@ -200,8 +236,9 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, k: int, top: int) -> tuple[np.n
     return out_sets, out_vals
 
 
-@njit(cache=True)
-def rank_rows(feats: np.ndarray, bad: np.ndarray, rows: np.ndarray, top: int) -> tuple[np.ndarray, np.ndarray]:
+@njit()
+def rank_rows(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, rows: np.ndarray,
+              top: int) -> tuple[np.ndarray, np.ndarray]:
     """:func:`rank_all` over explicit sets, each swarm its own list ``rows`` (B, C, k) int64 (ties
     by row order); returns ((B, top) row numbers, (B, top) trace(G^-1)), best first."""
     nb = feats.shape[0]
@@ -225,7 +262,8 @@ def rank_rows(feats: np.ndarray, bad: np.ndarray, rows: np.ndarray, top: int) ->
                 anybad = anybad or bad[b, i]
                 for c in range(10):
                     acc[c] += f[i, c]
-            num, det = _set_parts(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9])
+            num, det = _set_parts(acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9],
+                                  zinfo[b])
             v = np.inf if anybad else num / det
             label[0] = r
             _heap_push(hv, ho, hs, label, v, r)

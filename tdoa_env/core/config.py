@@ -59,7 +59,7 @@ MAX_PENALTY = 1e6
 MAX_UAVS = 10_000
 # The exhaustive localisation-set ranking (every reset, selection "best", the planners) visits all
 # C(n_uavs, n_select) sets on the fly, ~10 ns each on one core and no memory per set; beyond this
-# count one ranking takes longer than a minute, so larger swarms are refused (M <= 570 for k = 4).
+# count one ranking takes 40 s or more, so larger swarms are refused (M <= 568 for k = 4).
 MAX_RANKED_SETS = 1 << 32
 
 
@@ -134,6 +134,14 @@ class ScenarioConfig:
         noise_reference_range: m (50 km). noise_range_exponent: (1.0). The range-dependent std
             is capped at 1e6 m (the ceiling of ``sigma_toa``).
 
+    Estimator (*ours*; the paper's fusion centre solves in 3-D):
+        altitude_constraint: the fusion centre knows the emitter is on the ground (False): it
+            solves the altitude-constrained fix (the pseudo-measurement z = ground_altitude with
+            std altitude_std), and every GDOP (selection, reward, infos, the planners' objective)
+            is the constrained one.
+        ground_altitude: the surface the emitter is on, m (0: the paper's emitter, z = 0; in
+            [-1e8, 1e8]). altitude_std: how well it is known, m (10; in (0, 1e6]).
+
     Swarm constraints (*ours*; reported in info and penalised, never enforced silently):
         min_separation: pairs closer than this (3-D) are a collision violation, m (200).
         comm_range: a UAV whose nearest neighbour is farther is out of communication, m (50 km).
@@ -144,7 +152,7 @@ class ScenarioConfig:
     alternative to the exhaustive ``"best"``, as the paper's screening does for its planner):
         screen_pool: sets kept from each full ranking (32; an int in [1, 1e6]).
         screen_period: steps between full rankings (10; an int in [1, 1e6]); between them only
-            the pool and the current set's single-member swaps are ranked.
+            the pool, the current set and its single-member swaps are ranked.
 
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
 
@@ -155,7 +163,7 @@ class ScenarioConfig:
     ``dtheta_max`` in (0, 2 pi]; ``sigma_toa`` and ``sigma_pos`` in [0, 1e6] m with
     ``sigma_eff`` >= 1e-3 m; ``noise_range_exponent`` in [0, 4]; penalties in [0, 1e6];
     ``n_uavs`` <= 10,000 with C(n_uavs, n_select) <= 2**32 sets (the exhaustive ranking at every
-    reset visits them all, ~10 ns each, in no memory per set: M <= 570 for n_select = 4).
+    reset visits them all, ~10 ns each, in no memory per set: M <= 568 for n_select = 4).
     """
 
     n_uavs: int = 20
@@ -193,6 +201,9 @@ class ScenarioConfig:
     penalty_no_fly: float = 1.0
     screen_pool: int = 32
     screen_period: int = 10
+    altitude_constraint: bool = False
+    ground_altitude: float = 0.0
+    altitude_std: float = 10.0
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     # ------------------------------------------------------------------ validation
@@ -212,6 +223,8 @@ class ScenarioConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ValueError(f"{name} must be an int, got {v!r}")
+        if not isinstance(self.altitude_constraint, bool):
+            raise ValueError(f"altitude_constraint must be true or false, got {self.altitude_constraint!r}")
         for name in ("screen_pool", "screen_period"):
             if not 1 <= getattr(self, name) <= 1_000_000:
                 raise ValueError(f"{name} must be in [1, 1000000], got {getattr(self, name)!r}")
@@ -227,7 +240,7 @@ class ScenarioConfig:
             raise ValueError(
                 f"n_uavs={self.n_uavs}, n_select={self.n_select}: the exhaustive localisation-set ranking visits all "
                 f"C({self.n_uavs}, {self.n_select}) = {n_sets:,} sets at every reset, more than the "
-                f"{MAX_RANKED_SETS:,} supported (about a minute per ranking); lower n_uavs or n_select")
+                f"{MAX_RANKED_SETS:,} supported (40 s or more per ranking); lower n_uavs or n_select")
 
         floats = [f.name for f in fields(self) if f.type in ("float", float)]
         for name in floats:
@@ -247,6 +260,7 @@ class ScenarioConfig:
             "min_separation": (0.0, MAX_LENGTH, False), "comm_range": (0.0, MAX_LENGTH, True),
             "penalty_separation": (0.0, MAX_PENALTY, False), "penalty_comm": (0.0, MAX_PENALTY, False),
             "penalty_no_fly": (0.0, MAX_PENALTY, False),
+            "ground_altitude": (-MAX_LENGTH, MAX_LENGTH, False), "altitude_std": (0.0, MAX_SCENARIO_SIGMA, True),
         }
         assert set(ranges) == set(floats), set(floats) ^ set(ranges)
         for name, (lo, hi, lo_open) in ranges.items():
@@ -311,6 +325,11 @@ class ScenarioConfig:
     def n_steps(self) -> int:
         """Decision steps in a mission: floor(duration / dt) (100 for the paper)."""
         return int(math.floor(self.duration / self.dt + 1e-9))
+
+    @property
+    def sigma_altitude(self) -> float | None:
+        """The estimator's altitude std, m: ``altitude_std`` with the constraint, None without."""
+        return self.altitude_std if self.altitude_constraint else None
 
     @property
     def sigma_eff(self) -> float:
@@ -431,11 +450,12 @@ def _preset(name: str) -> Any:
     return load
 
 
-SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in ("paper", "swarm100")}
+SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in ("paper", "paper-ground", "swarm100")}
 """Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
 function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
-paper's scenario, every field at its default) and ``swarm100`` (the paper's mission flown by 100
-UAVs from a 50 x 120 km start box)."""
+paper's scenario, every field at its default), ``paper-ground`` (the same with the
+altitude-constrained estimator: the emitter known to be on flat ground, z = 0 +- 10 m) and
+``swarm100`` (the paper's mission flown by 100 UAVs from a 50 x 120 km start box)."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

@@ -70,6 +70,25 @@ def _sigma(name: str, x: ArrayLike) -> FloatArray:
 
 
 
+def _altitude_info(sigma_altitude: ArrayLike | None, scale: FloatArray, check: bool = True) -> FloatArray | None:
+    """The altitude pseudo-measurement's information on z in the relative units of the set's
+    information (scale / sigma_altitude^2, broadcast to the sets' shape), or None without one."""
+    if sigma_altitude is None:
+        return None
+    sa = np.asarray(sigma_altitude, dtype=np.float64)
+    if check and not (np.isfinite(sa).all() and (sa > 0).all() and (sa <= MAX_SIGMA).all()):
+        raise ValueError(f"sigma_altitude must be finite, > 0 and <= {MAX_SIGMA:g} m (None: no constraint)")
+    try:
+        return np.broadcast_to(scale / (sa * sa), scale.shape)
+    except ValueError:
+        raise ValueError(f"sigma_altitude {sa.shape} must broadcast to the sets' batch shape {scale.shape}") from None
+
+
+def _with_altitude(g: tuple[FloatArray, ...], zinfo: FloatArray | None) -> tuple[FloatArray, ...]:
+    """Information elements (xx, yy, zz, xy, xz, yz) plus the altitude pseudo-measurement on zz."""
+    return g if zinfo is None else (g[0], g[1], g[2] + zinfo, g[3], g[4], g[5])
+
+
 def range_differences(sensors: ArrayLike, emitter: ArrayLike) -> FloatArray:
     """Noise-free range differences against the first sensor of the set.
 
@@ -226,7 +245,8 @@ def _prepare(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike, sigma
 
 
 def fisher_information(
-    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0,
+    sigma_altitude: ArrayLike | None = None,
 ) -> FloatArray:
     """Fisher information of the TDOA fix, (..., 3, 3), 1/m^2.
 
@@ -234,9 +254,12 @@ def fisher_information(
         sensors: (..., n, 3) receivers (n >= 4), m. emitter: (..., 3), m.
         sigma_toa: timing std as range, m: scalar or per sensor (..., n).
         sigma_pos: std of each receiver's own position per axis, m: scalar or (..., n).
+        sigma_altitude: the emitter's altitude known to this std, m (a ground emitter on a known
+            surface: a pseudo-measurement of z, which adds 1 / sigma_altitude^2 to the zz
+            element); None (default): unconstrained 3-D.
     """
     u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
-    g = _info_elements(u, w)
+    g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale))
     out = _symmetric(g)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = out / scale[..., None, None]
@@ -244,23 +267,30 @@ def fisher_information(
 
 
 def crlb(
-    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0,
+    sigma_altitude: ArrayLike | None = None,
 ) -> FloatArray:
     """Cramer-Rao lower bound of the emitter position, (..., 3, 3), m^2.
 
-    Same arguments as :func:`fisher_information`. For degenerate geometry (rank-deficient
-    information, or the emitter on a receiver) the result has +inf on the diagonal and 0 off it.
+    Same arguments as :func:`fisher_information` (with ``sigma_altitude`` the bound of the
+    altitude-constrained fix). For degenerate geometry (rank-deficient information, or the
+    emitter on a receiver) the result has +inf on the diagonal and 0 off it.
     """
-    return _crlb(*_prepare(sensors, emitter, sigma_toa, sigma_pos))
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    return _crlb(u, w, scale, coincident, sigma_altitude=sigma_altitude)
 
 
-def unchecked_crlb(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike) -> FloatArray:
+def unchecked_crlb(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike,
+                   sigma_altitude: ArrayLike | None = None) -> FloatArray:
     """:func:`crlb` without input validation, for the simulation's internal calls."""
-    return _crlb(*_prepare(sensors, emitter, sigma_toa, sigma_pos, check=False))
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos, check=False)
+    return _crlb(u, w, scale, coincident, sigma_altitude=sigma_altitude, check=False)
 
 
-def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_]) -> FloatArray:
-    adj, det, degenerate = _inverse_parts(_info_elements(u, w))
+def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
+          sigma_altitude: ArrayLike | None = None, check: bool = True) -> FloatArray:
+    g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale, check))
+    adj, det, degenerate = _inverse_parts(g)
     degenerate = degenerate | coincident
     p = _symmetric(adj)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -270,7 +300,8 @@ def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[n
 
 
 def gdop(
-    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0,
+    sigma_altitude: ArrayLike | None = None,
 ) -> FloatArray:
     """Geometric dilution of precision, sqrt(trace CRLB), shape (...).
 
@@ -283,20 +314,27 @@ def gdop(
         emitter: (..., 3) emitter position, m.
         sigma_toa: timing std as range, m, scalar or per sensor (..., n) (see :func:`toa_sigma`).
         sigma_pos: receiver position std per axis, m, scalar or per sensor.
+        sigma_altitude: None (unconstrained 3-D, default), or the std of the emitter's known
+            altitude, m: the GDOP of the altitude-constrained fix (see :func:`fisher_information`).
 
     Returns:
         (...) GDOP; +inf for degenerate geometry.
     """
-    return _gdop(*_prepare(sensors, emitter, sigma_toa, sigma_pos))
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
+    return _gdop(u, w, scale, coincident, sigma_altitude=sigma_altitude)
 
 
-def unchecked_gdop(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike) -> FloatArray:
+def unchecked_gdop(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLike, sigma_pos: ArrayLike,
+                   sigma_altitude: ArrayLike | None = None) -> FloatArray:
     """:func:`gdop` without input validation, for the simulation's internal calls."""
-    return _gdop(*_prepare(sensors, emitter, sigma_toa, sigma_pos, check=False))
+    u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos, check=False)
+    return _gdop(u, w, scale, coincident, sigma_altitude=sigma_altitude, check=False)
 
 
-def _gdop(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_]) -> FloatArray:
-    adj, det, degenerate = _inverse_parts(_info_elements(u, w))
+def _gdop(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
+          sigma_altitude: ArrayLike | None = None, check: bool = True) -> FloatArray:
+    g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale, check))
+    adj, det, degenerate = _inverse_parts(g)
     degenerate = degenerate | coincident
     with np.errstate(divide="ignore", invalid="ignore"):
         tr = (adj[0] + adj[1] + adj[2]) / np.where(degenerate, 1.0, det)
@@ -305,14 +343,16 @@ def _gdop(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[n
 
 
 def gdop_components(
-    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0
+    sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, sigma_pos: ArrayLike = 0.0,
+    sigma_altitude: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Horizontal and vertical parts of GDOP: sqrt(P_xx + P_yy) and sqrt(P_zz), each (...).
 
     hdop**2 + vdop**2 == gdop**2. For a ground emitter seen from altitude the vertical part
-    dominates. Same arguments as :func:`gdop`; +inf for degenerate geometry.
+    dominates unless the altitude is constrained (``sigma_altitude``). Same arguments as
+    :func:`gdop`; +inf for degenerate geometry.
     """
-    p = crlb(sensors, emitter, sigma_toa, sigma_pos)
+    p = crlb(sensors, emitter, sigma_toa, sigma_pos, sigma_altitude)
     return np.sqrt(p[..., 0, 0] + p[..., 1, 1]), np.sqrt(p[..., 2, 2])
 
 
@@ -326,7 +366,7 @@ class SubsetTable:
     Attributes:
         m, k: receivers and set size. complete: all C(M, k) subsets (lexicographic order).
         indices: (C, k) receiver indices of each subset, read-only; for a complete table built on
-            first access (C * k * 8 bytes: 155 MB at M = 100, k = 4).
+            first access (C * k * 8 bytes: 125 MB at M = 100, k = 4).
         indicator: (M, C) 0/1 matrix, ``indicator[i, c] = 1`` when receiver i is in subset c,
             built on first access (C * M * 8 bytes).
     """
@@ -419,12 +459,19 @@ def best_subsets(
     sigma_toa: ArrayLike = 1.0,
     sigma_pos: ArrayLike = 0.0,
     subsets: SubsetTable | ArrayLike | None = None,
+    sigma_altitude: ArrayLike | None = None,
 ) -> tuple[NDArray[np.intp], FloatArray]:
     """Rank every k-subset of M receivers by GDOP and return the best ``top``: exact, for any M.
 
     A compiled kernel enumerates the C(M, k) subsets on the fly (no table in memory: the working
     set is O(top * k) per swarm), sums the per-receiver terms (w_i, w_i u_i, w_i u_i u_i^T) level
     by level and evaluates trace(G^-1) in closed form, keeping the ``top`` best in a bounded heap.
+    Exact means the set a full ranking by :func:`gdop` finds, to rounding: the kernel sums the
+    per-receiver terms about the swarm's mean direction in one pass, which keeps a relative
+    precision of ~1e-16 times the square of a set's unitless GDOP (the tests check 1e-9 * GDOP^2),
+    so only sets whose GDOP differ by less than that can swap places. Per-receiver sigmas
+    spanning more than ~1e40 within a swarm overflow the relative weights: the sets then rank as
+    inf (the scenario caps sigmas at 1e6 m, far from that).
     Cost ~10 ns per set on one core: 0.05 ms for M = 20 (4,845 sets), ~40 ms for M = 100
     (3.9 M sets), 0.7-1.1 s for M = 200 (64.7 M); see ``benchmarks/bench_scale.py``.
 
@@ -435,6 +482,8 @@ def best_subsets(
         sigma_toa, sigma_pos: as in :func:`gdop`; per-receiver arrays have shape (..., M).
         subsets: optional ``combinations_index(M, k)`` (the default: every set), or any (C, k)
             index array or :class:`SubsetTable` (then only those sets are ranked).
+        sigma_altitude: None, or rank by the altitude-constrained GDOP (see :func:`gdop`);
+            scalar or per swarm (...).
 
     Returns:
         ``(indices, values)``: indices (..., top, k) into the M receivers, best first, each set in
@@ -458,7 +507,8 @@ def best_subsets(
     n_sets = len(table)
     if not isinstance(top, (int, np.integer)) or not 1 <= top <= n_sets:
         raise ValueError(f"top must be an int in [1, {n_sets}], got {top!r}")
-    return unchecked_best_subsets(p, x, top, sigma_toa, sigma_pos, table, check_sigma=True)
+    return unchecked_best_subsets(p, x, top, sigma_toa, sigma_pos, table, check_sigma=True,
+                                  sigma_altitude=sigma_altitude)
 
 
 def unchecked_best_subsets(
@@ -469,6 +519,7 @@ def unchecked_best_subsets(
     sigma_pos: ArrayLike,
     table: SubsetTable | NDArray[np.intp],
     check_sigma: bool = False,
+    sigma_altitude: ArrayLike | None = None,
 ) -> tuple[NDArray[np.intp], FloatArray]:
     """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table.
 
@@ -486,14 +537,16 @@ def unchecked_best_subsets(
 
     feats, bad = _rank.features(flat(p, shape, (-1, m, 3)), flat(x, batch + (3,), (-1, 3)),
                                 flat(w, shape[:-1], (-1, m)))
+    zinfo = _altitude_info(sigma_altitude, scale, check_sigma)
+    zi = np.zeros(len(feats)) if zinfo is None else flat(zinfo, batch, (-1,))
     if isinstance(table, SubsetTable) and table.complete:
-        sets, traces = _rank.rank_all(feats, bad, table.k, int(top))
+        sets, traces = _rank.rank_all(feats, bad, zi, table.k, int(top))
     else:
         rows = table.indices if isinstance(table, SubsetTable) else np.asarray(table)
         k = rows.shape[-1]
         rows = np.ascontiguousarray(np.broadcast_to(rows, batch + rows.shape[-2:]).reshape((-1,) + rows.shape[-2:]),
                                     dtype=np.int64)
-        picked, traces = _rank.rank_rows(feats, bad, rows, int(top))
+        picked, traces = _rank.rank_rows(feats, bad, zi, rows, int(top))
         sets = np.sort(np.take_along_axis(rows, picked[..., None], 1), axis=-1)
         sets = sets.reshape((-1, int(top), k))
     with np.errstate(invalid="ignore"):

@@ -248,9 +248,12 @@ def _admissible(x: FloatArray, dr: FloatArray, tol: FloatArray) -> NDArray[np.bo
 
 
 def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
-               iterations: int = _ML_ITERATIONS) -> tuple[FloatArray, FloatArray]:
+               iterations: int = _ML_ITERATIONS, z_target: FloatArray | None = None,
+               z_weight: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Levenberg-Marquardt on the weighted TDOA residuals, the maximum-likelihood cost
-    C(x) = r(x)^T Q^-1 r(x), from each candidate x (..., c, 3) (origin at S_0).
+    C(x) = r(x)^T Q^-1 r(x), from each candidate x (..., c, 3) (origin at S_0); with
+    ``z_target`` and ``z_weight`` (...) the altitude pseudo-measurement adds
+    z_weight (x_z - z_target)^2 (z_weight = 1 / sigma_altitude^2 in the units of ``info``).
 
     A step is taken only where it lowers the cost, so every candidate ends at least as good as
     it started; non-finite candidates stay as they are. ``info`` is Q^-1 up to a common scale.
@@ -258,10 +261,13 @@ def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
     w = info[..., None, :, :]  # (..., 1, n-1, n-1)
     finite = np.isfinite(x).all(-1)
     x = np.where(finite[..., None], x, 0.0)
+    zt = None if z_target is None else z_target[..., None]
+    zw = None if z_weight is None else z_weight[..., None]
 
     def cost(p: FloatArray) -> FloatArray:
         r = dr[..., None, :] - _predicted_dr(p, s)
-        return np.einsum("...i,...ij,...j->...", r, w, r)
+        c = np.einsum("...i,...ij,...j->...", r, w, r)
+        return c if zt is None or zw is None else c + zw * (p[..., 2] - zt) ** 2
 
     c = cost(x)
     lam = np.full(c.shape, 1e-3)
@@ -277,6 +283,9 @@ def _ml_refine(x: FloatArray, s: FloatArray, dr: FloatArray, info: FloatArray,
         jt_w = np.swapaxes(jac, -1, -2) @ w
         a = jt_w @ jac
         g = np.einsum("...ij,...j->...i", jt_w, r)
+        if zt is not None and zw is not None:
+            a[..., 2, 2] += zw
+            g[..., 2] += zw * (zt - x[..., 2])
         diag = np.diagonal(a, axis1=-2, axis2=-1)
         damped = a + (lam[..., None] * diag)[..., None] * eye + 1e-300 * eye
         step = _solve3(damped, g)
@@ -313,11 +322,42 @@ def _plausible(x: FloatArray, cost: FloatArray, s: FloatArray, info: FloatArray,
     return np.where(keep[..., None] & np.isfinite(x).all(-1, keepdims=True), x, np.inf)
 
 
+_SURFACE_ITERATIONS = 20  # Levenberg-Marquardt steps of the altitude-constrained fix
+
+
+def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray, fix3d: FloatArray,
+                altitude: FloatArray, sigma_altitude: FloatArray) -> FloatArray:
+    """The altitude-constrained maximum-likelihood fix (..., 3): TDOA residuals plus the
+    pseudo-measurement z = altitude (std sigma_altitude), by Levenberg-Marquardt from the 3-D fix
+    and the prior moved onto the surface and from the receivers' centroid above it; the start
+    that ends with the lowest cost wins (+inf where no start is finite)."""
+    s0 = s_abs[..., 0, :]
+    s = s_abs[..., 1:, :] - s0[..., None, :]
+    sig_max = sig.max(-1)
+    info = _information_dr(np.maximum(sig / sig_max[..., None], _MIN_RELATIVE_SIGMA))
+    z_target = altitude - s0[..., 2]
+    z_weight = (sig_max / sigma_altitude) ** 2
+
+    def onto(p: FloatArray) -> FloatArray:
+        q = p - s0
+        return np.concatenate([q[..., :2], z_target[..., None]], -1)
+
+    centroid = s_abs.mean(-2)
+    starts = [onto(fix3d), onto(centroid)] + ([onto(pr)] if pr is not None else [])
+    with np.errstate(all="ignore"):
+        cand, cost = _ml_refine(np.stack(starts, -2), s, dr, info, _SURFACE_ITERATIONS, z_target, z_weight)
+        best = np.argmin(np.where(np.isfinite(cost), cost, np.inf), axis=-1)
+        out = np.take_along_axis(cand, best[..., None, None], -2)[..., 0, :] + s0
+    return np.where(np.isfinite(out).all(-1, keepdims=True), out, np.inf)
+
+
 def locate(
     sensors: ArrayLike,
     range_differences: ArrayLike,
     prior: ArrayLike | None = None,
     sigma: ArrayLike | None = None,
+    altitude: ArrayLike | None = None,
+    sigma_altitude: ArrayLike | None = None,
 ) -> FloatArray:
     """Emitter position from TDOA range differences.
 
@@ -332,6 +372,12 @@ def locate(
             weights the least squares and decides whether the mirror image of the fix across the
             receivers' plane is distinguishable (range differences more than 5 sigma apart) or is
             a second candidate for the prior to choose.
+        altitude, sigma_altitude: optional (...) known altitude of the emitter's surface (a
+            ground emitter: the terrain height, flat ground z = 0) and its std, m, given together:
+            the altitude-constrained maximum-likelihood fix (TDOA residuals plus the
+            pseudo-measurement z = altitude), refined by Levenberg-Marquardt from the 3-D fix, the
+            prior and the receivers' centroid, each moved onto the surface. Receivers at one
+            altitude, which leave the 3-D fix's vertical part unobservable, give a good fix here.
 
     Returns:
         (..., 3) fix, m. Where no fix exists (collinear or coincident receivers) the row is +inf:
@@ -363,8 +409,17 @@ def locate(
         sig = _broadcast("sigma", real_array("sigma", sigma), batch + (n,))
         if not (np.isfinite(sig).all() and (sig > 0).all()):
             raise ValueError("sigma must be finite and > 0")
-
-    return unchecked_locate(s_abs, dr, pr, sig)
+    if (altitude is None) != (sigma_altitude is None):
+        raise ValueError("altitude and sigma_altitude must be given together (or neither)")
+    if altitude is None:
+        return unchecked_locate(s_abs, dr, pr, sig)
+    alt = _broadcast("altitude", real_array("altitude", altitude), batch)
+    sa = _broadcast("sigma_altitude", real_array("sigma_altitude", sigma_altitude), batch)
+    if not np.isfinite(alt).all() or np.abs(alt).max(initial=0.0) > _MAX_COORDINATE:
+        raise ValueError(f"altitude must be finite and within +-{_MAX_COORDINATE:g} m")
+    if not (np.isfinite(sa).all() and (sa > 0).all()):
+        raise ValueError("sigma_altitude must be finite and > 0")
+    return unchecked_locate(s_abs, dr, pr, sig, alt, sa)
 
 
 def _broadcast(name: str, a: FloatArray, shape: tuple[int, ...]) -> FloatArray:
@@ -374,9 +429,15 @@ def _broadcast(name: str, a: FloatArray, shape: tuple[int, ...]) -> FloatArray:
         raise ValueError(f"{name} of shape {a.shape} must broadcast to {shape}") from None
 
 
-def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray) -> FloatArray:
+def unchecked_locate(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray,
+                     altitude: FloatArray | None = None, sigma_altitude: FloatArray | None = None) -> FloatArray:
     """:func:`locate` on validated, broadcast inputs: sensors (..., n, 3), dr (..., n - 1),
-    prior (..., 3) or None, sigma (..., n)."""
+    prior (..., 3) or None, sigma (..., n); altitude and sigma_altitude (...) or None."""
+    if altitude is not None:
+        batch = s_abs.shape[:-2]
+        fix3d = unchecked_locate(s_abs, dr, pr, sig)
+        return _on_surface(s_abs, dr, pr, sig, fix3d, np.broadcast_to(altitude, batch),
+                           np.broadcast_to(sigma_altitude, batch))
     n = s_abs.shape[-2]
     batch = s_abs.shape[:-2]
     s0 = s_abs[..., 0, :]

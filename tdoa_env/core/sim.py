@@ -12,8 +12,8 @@ One step (``cfg.dt`` seconds):
  4. the localisation set is chosen: ``"best"`` (exhaustive best GDOP at the tracker's predicted
     emitter position, exact at any swarm size: ~10 ns per set, ~0.7 s per step at M = 200),
     ``"screened"`` (for large swarms: every ``screen_period`` steps a full ranking keeps its
-    ``screen_pool`` best sets; in between only those and the single-member swaps of the
-    current set are ranked, ``screen_pool + k (M - k)`` sets, so the step costs O(M) instead
+    ``screen_pool`` best sets; in between only those, the current set and its single-member
+    swaps are ranked, ``screen_pool + 1 + k (M - k)`` sets, so the step costs O(M) instead
     of O(M^k); its gap to "best" is measured in ``benchmarks/bench_scale.py``), ``"scores"``
     (the n_select UAVs with the highest scores) or ``"fixed"`` (the set chosen at reset);
  5. the set measures TDOA from the true emitter, the fusion centre solves the fix from the
@@ -53,6 +53,9 @@ from .tracker import kf_init, kf_predict, kf_update
 __all__ = [
     "SELECTIONS",
     "pool_size",
+    "scenario_gdop",
+    "scenario_crlb",
+    "scenario_best_subsets",
     "SwarmState",
     "StepOutput",
     "draw_reset",
@@ -194,6 +197,26 @@ def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray)
                      max_sigma=MAX_SCENARIO_SIGMA)
 
 
+def scenario_gdop(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray:
+    """GDOP (m) of sets (..., n, 3) seeing emitters (..., 3) under the scenario's noise and
+    estimator (the altitude-constrained one with ``altitude_constraint``): the one GDOP that the
+    selection, the reward, the infos and the planners use."""
+    return unchecked_gdop(sensors, emitter, sigma_toa_for(cfg, sensors, emitter), cfg.sigma_pos, cfg.sigma_altitude)
+
+
+def scenario_crlb(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray:
+    """CRLB (..., 3, 3), m^2, of the scenario's estimator (see :func:`scenario_gdop`)."""
+    return unchecked_crlb(sensors, emitter, sigma_toa_for(cfg, sensors, emitter), cfg.sigma_pos, cfg.sigma_altitude)
+
+
+def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: FloatArray, top: int,
+                          table: SubsetTable | NDArray[np.intp]) -> tuple[NDArray[np.intp], FloatArray]:
+    """The ``top`` best sets (..., top, k) of receivers (..., M, 3) at emitters (..., 3) by
+    :func:`scenario_gdop`, and their GDOP (m): ``table`` all sets or per-swarm lists (..., C, k)."""
+    return unchecked_best_subsets(positions, emitter, top, sigma_toa_for(cfg, positions, emitter), cfg.sigma_pos,
+                                  table, sigma_altitude=cfg.sigma_altitude)
+
+
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
     """All random draws of one episode's reset, from its generator (fixed order)."""
     pos, heading = sample_start(cfg, rng)
@@ -238,10 +261,15 @@ def _measure(
     # acquisition fix, which has no prior. (The true emitter sets only the measurement noise.)
     sig_est = sigma_toa_for(cfg, believed, prior) if prior is not None else cfg.sigma_toa
     sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
-    fix = unchecked_locate(believed, dr, prior, sig_eff)
+    if cfg.altitude_constraint:  # a ground emitter: the surface height is a pseudo-measurement of z
+        b = sensors.shape[0]
+        fix = unchecked_locate(believed, dr, prior, sig_eff, np.full(b, cfg.ground_altitude),
+                               np.full(b, cfg.altitude_std))
+    else:
+        fix = unchecked_locate(believed, dr, prior, sig_eff)
     ok = np.isfinite(fix).all(-1)
     safe_fix = np.where(ok[:, None], fix, believed.mean(1) + np.array([0.0, 0.0, -1.0]))
-    cov = unchecked_crlb(believed, safe_fix, sigma_toa_for(cfg, believed, safe_fix), cfg.sigma_pos)
+    cov = scenario_crlb(cfg, believed, safe_fix)
     cov = np.where(ok[:, None, None], cov, np.inf)
     return fix, cov, sensors
 
@@ -255,9 +283,7 @@ def _rank(cfg: ScenarioConfig, uav_pos: FloatArray, predicted: FloatArray, top: 
           table: SubsetTable | NDArray[np.intp]) -> NDArray[np.intp]:
     """The ``top`` best sets (B, top, k) at the predicted emitter, from ``table`` (all sets) or
     per-swarm lists (B, C, k)."""
-    sig = sigma_toa_for(cfg, uav_pos, predicted)
-    idx, _ = unchecked_best_subsets(uav_pos, predicted, top, sig, cfg.sigma_pos, table)
-    return idx
+    return scenario_best_subsets(cfg, uav_pos, predicted, top, table)[0]
 
 
 def _swaps(m: int, current: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -287,8 +313,8 @@ def _select(
     if selection == "best":
         return _rank(cfg, uav_pos, predicted, 1, table)[:, 0, :], state.pool
     if selection == "screened":
-        # Every screen_period steps a full ranking refills the pool; between, the pool and the
-        # single-member swaps of the current set are ranked at the new prediction.
+        # Every screen_period steps a full ranking refills the pool; between, the pool, the
+        # current set and its single-member swaps are ranked at the new prediction.
         full = step % cfg.screen_period == 0
         selected = np.empty_like(state.selected)
         pool = state.pool.copy()
@@ -297,7 +323,8 @@ def _select(
             selected[full] = pool[full, 0]
         part = ~full
         if part.any():
-            rows = np.concatenate([state.pool[part], _swaps(cfg.n_uavs, state.selected[part])], axis=1)
+            current = state.selected[part]
+            rows = np.concatenate([state.pool[part], current[:, None, :], _swaps(cfg.n_uavs, current)], axis=1)
             selected[part] = _rank(cfg, uav_pos[part], predicted[part], 1, rows)[:, 0, :]
         return selected, pool
     if selection == "fixed":
@@ -316,7 +343,7 @@ def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, acce
     truth = state.emitter_pos
     # GDOP at the truth and at the prediction in one batched call: (2, B).
     both = np.stack([truth, predicted])
-    g_true, g_est = unchecked_gdop(sensors, both, sigma_toa_for(cfg, sensors, both), cfg.sigma_pos)
+    g_true, g_est = scenario_gdop(cfg, sensors, both)
     with np.errstate(invalid="ignore"):
         fix_err = norm(state.fix - truth)
     fix_err = np.where(np.isfinite(fix_err), fix_err, np.inf)

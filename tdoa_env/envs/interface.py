@@ -62,7 +62,7 @@ REWARD_FLOOR = -6.0
 
 INFO_KEYS: dict[str, str] = {
     "gdop": "(,) m: sqrt(trace CRLB) of the set at the true emitter, the predicted RMS fix error "
-            "(+inf for a degenerate set)",
+            "(+inf for a degenerate set; the altitude-constrained CRLB with the scenario's altitude_constraint)",
     "gdop_estimate": "(,) m: the same at the tracker's prediction, what the swarm can compute (+inf: degenerate)",
     "selected": "(k,) int: the localisation set, reference first",
     "selected_mask": "(M,) int8: 1 for the members of the set",

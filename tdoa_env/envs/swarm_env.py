@@ -97,7 +97,7 @@ class TdoaSwarmEnv(gym.Env):
     - ``selection``: ``"best"`` (exhaustive best set at the estimate every step, default; exact
       at any swarm size, ~10 ns per set: 0.05 ms at M = 20, ~0.7 s at M = 200),
       ``"screened"`` (large swarms: a full ranking every ``config.screen_period`` steps, then
-      only its ``config.screen_pool`` best sets and the current set's single-member swaps),
+      only its ``config.screen_pool`` best sets, the current set and its single-member swaps),
       ``"action"`` (scored by the action) or ``"fixed"`` (the first set, all mission).
     - ``privileged``: append the estimate's true error to the observation (for studies only).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
