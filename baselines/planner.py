@@ -432,7 +432,9 @@ def substitute_actions(
     other one (members moved by ``member_actions`` (k, 3), zero when None; non-members by their
     substitute step), its nearest non-member becomes a relay instead and flies towards it at full
     speed, holding its altitude (see ``_comm_guard``), so the rule keeps the swarm in
-    communication.
+    communication; and a non-member that would end within 3 min_separation of another UAV turns
+    and climbs away from it instead (``_separation_guard``), so it does not close in on the
+    member it prepares to replace.
 
     Returns:
         ``(others, actions)``: the non-members' indices (M - k,) and their actions (M - k, 3).
@@ -452,6 +454,7 @@ def substitute_actions(
     act = _steer_along(cfg, view, others, grads, b)
     if comm_guard:
         act = _comm_guard(cfg, view, members, others, act, member_actions, b)
+        act = _separation_guard(cfg, view, members, others, act, member_actions, b)
     return others, act
 
 
@@ -460,12 +463,7 @@ def _comm_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, other
     """Non-members' actions (O, 3) changed so that no UAV is left beyond ``margin * comm_range``
     of every other one after the step: a lonely UAV's nearest non-member (itself, if it is one)
     turns towards it at full speed and holds its altitude, a relay instead of a substitute."""
-    m = view.uav_pos.shape[1]
-    everyone = np.zeros((m, 3))
-    if member_actions is not None:
-        everyone[members] = member_actions
-    everyone[others] = act
-    nxt, *_ = uav_step(cfg, view.uav_pos[b], view.uav_speed[b], view.uav_heading[b], view.uav_climb[b], everyone)
+    nxt = _next_positions(cfg, view, members, others, act, member_actions, b)
     d = np.sqrt(((nxt[:, None, :] - nxt[None, :, :]) ** 2).sum(-1))
     np.fill_diagonal(d, np.inf)
     act = act.copy()
@@ -481,6 +479,43 @@ def _comm_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, other
         heading = np.arctan2(delta[1], delta[0])
         act[np.searchsorted(others, o)] = action_towards(cfg, view.uav_speed[b, o], view.uav_heading[b, o],
                                                          view.uav_climb[b, o], cfg.v_max, heading, 0.0)
+    return act
+
+
+def _next_positions(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray,
+                    act: np.ndarray, member_actions: np.ndarray | None, b: int) -> np.ndarray:
+    """(M, 3) every UAV's position after the step: members by ``member_actions`` (zero when
+    None), non-members by ``act``."""
+    everyone = np.zeros((view.uav_pos.shape[1], 3))
+    if member_actions is not None:
+        everyone[members] = member_actions
+    everyone[others] = act
+    nxt, *_ = uav_step(cfg, view.uav_pos[b], view.uav_speed[b], view.uav_heading[b], view.uav_climb[b], everyone)
+    return nxt
+
+
+def _separation_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray,
+                      act: np.ndarray, member_actions: np.ndarray | None, b: int, margin: float = 3.0) -> np.ndarray:
+    """Non-members' actions (O, 3) changed so that a non-member that would end the step within
+    ``margin * min_separation`` of another UAV turns away from it at full speed and climbs or
+    descends away from it at the full rate instead (a substitute's best spot is next to the
+    member it would replace: without this it closes in on it)."""
+    if cfg.min_separation <= 0 or len(others) == 0:
+        return act
+    nxt = _next_positions(cfg, view, members, others, act, member_actions, b)
+    d = np.sqrt(((nxt[:, None, :] - nxt[None, :, :]) ** 2).sum(-1))
+    np.fill_diagonal(d, np.inf)
+    close = d[others].min(1) < margin * cfg.min_separation
+    if not close.any():
+        return act
+    act = act.copy()
+    o = others[close]
+    near = d[o].argmin(1)
+    away = view.uav_pos[b, o] - nxt[near]
+    heading = np.arctan2(away[:, 1], away[:, 0])
+    climb = np.where(away[:, 2] >= 0, cfg.vz_max, -cfg.vz_max)
+    act[close] = action_towards(cfg, view.uav_speed[b, o], view.uav_heading[b, o], view.uav_climb[b, o], cfg.v_max,
+                                heading, climb)
     return act
 
 
