@@ -28,6 +28,9 @@ def test_substitute_beats_greedy_gradient_without_more_comm_violations():
     comm_sub = sum(e["violations_comm"].sum() for e in sub)
     comm_greedy = sum(e["violations_comm"].sum() for e in greedy)
     assert comm_greedy > 0 and comm_sub <= comm_greedy  # greedy-gradient's members do leave the network
+    # and no more UAV pairs too close (without the separation guard: ~20 UAV-steps per run)
+    for key in ("violations_separation", "violations_no_fly"):
+        assert sum(e[key].sum() for e in sub) <= sum(e[key].sum() for e in greedy), key
 
 
 def test_non_members_keep_every_motion_limit():
@@ -59,9 +62,9 @@ def test_non_members_keep_every_motion_limit():
 def test_comm_guard_sends_a_relay_to_a_member_about_to_leave_the_network():
     cfg = ScenarioConfig(n_uavs=6, comm_range=10_000.0, min_start_separation=100.0)
     env = TdoaSwarmEnv(cfg)
-    # five UAVs together, one member 9.9 km out (beyond 0.8 comm_range of everyone)
-    pos = np.array([[0, 0, 5000], [500, 0, 5000], [0, 500, 5000], [500, 500, 5000], [250, 250, 6000],
-                    [9900, 0, 5000]], dtype=float)
+    # five UAVs 2 km apart, one member 9 km from the nearest (beyond 0.8 comm_range of everyone)
+    pos = np.array([[0, 0, 5000], [2000, 0, 5000], [0, 2000, 5000], [2000, 2000, 5000], [1000, 1000, 6000],
+                    [11000, 0, 5000]], dtype=float)
     env.reset(seed=0, options={"uav_positions": pos})
     view = env.swarm_view()
     members = np.array([0, 1, 2, 5])
@@ -69,15 +72,32 @@ def test_comm_guard_sends_a_relay_to_a_member_about_to_leave_the_network():
     _, without = substitute_actions(cfg, view, members, comm_guard=False, member_actions=np.zeros((4, 3)))
     np.testing.assert_array_equal(others, [3, 4])
     changed = np.flatnonzero((with_guard != without).any(1))
-    assert len(changed) == 1  # one relay, the non-member nearest to UAV 5
+    assert len(changed) == 1  # one relay: the non-member nearest to UAV 5
     relay = others[changed[0]]
     assert relay == 3
-    env.step(np.zeros((6, 3)))  # heading after the guard's action points towards UAV 5 (east)
+    bearing = np.arctan2(pos[5, 1] - pos[3, 1], pos[5, 0] - pos[3, 0])
     act = np.zeros((6, 3))
     act[others] = with_guard
-    env.reset(seed=0, options={"uav_positions": pos})
     env.step(act)
-    assert abs(wrap_angle(env.swarm_view().uav_heading[0, relay])) < abs(wrap_angle(view.uav_heading[0, relay])) + 1e-9
+    turned = env.swarm_view().uav_heading[0, relay]
+    assert abs(wrap_angle(turned - bearing)) < abs(wrap_angle(view.uav_heading[0, relay] - bearing))
+    assert abs(env.swarm_view().uav_climb[0, relay]) < 1e-9  # holds its altitude
+
+
+def test_separation_guard_turns_a_substitute_away_from_the_member_it_closes_in_on():
+    cfg = ScenarioConfig(n_uavs=5, min_start_separation=100.0)
+    env = TdoaSwarmEnv(cfg)
+    # UAV 4 (a non-member) 500 m east of member 0, everyone else far apart
+    pos = np.array([[0, 0, 5000], [20000, 0, 5000], [0, 20000, 5000], [20000, 20000, 7000], [500, 0, 5000]], float)
+    env.reset(seed=0, options={"uav_positions": pos})
+    view = env.swarm_view()
+    members = np.array([0, 1, 2, 3])
+    from baselines.planner import _next_positions
+
+    others, act = substitute_actions(cfg, view, members, member_actions=np.zeros((4, 3)))
+    nxt = _next_positions(cfg, view, members, others, act, np.zeros((4, 3)), 0)
+    assert np.linalg.norm(nxt[4] - nxt[0]) >= np.linalg.norm(pos[4] - pos[0])  # moved away, not closer
+    assert act[0, 2] == 1.0  # and climbs away (it is level with the member: climb)
 
 
 def test_violations_are_reported_per_method_in_every_output(tmp_path):
