@@ -250,10 +250,10 @@ class ScreeningPlanner:
             config = PRESETS[preset]
         self.config = config
         self.selection = "action" if config.reselect else "fixed"
-        self.name = name or ("screening+" if config.reselect and config.move_non_members else
-                             "fixed-altitude" if not config.reselect and config.altitude_only else
-                             "fixed-optimised" if not config.reselect else
-                             "classic-pso" if config.optimizer == "pso" else "screening")
+        base = ("fixed-altitude" if not config.reselect and config.altitude_only else
+                "fixed-optimised" if not config.reselect else
+                "classic-pso" if config.optimizer == "pso" else "screening")
+        self.name = name or (base + "+" if config.move_non_members else base)
 
     def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
         self.cfg = cfg
@@ -453,8 +453,9 @@ def substitute_actions(
     grads = _gdop_gradient(cfg, chosen, target)[np.arange(len(others)), slot]  # (O, 3) own gradient
     act = _steer_along(cfg, view, others, grads, b)
     if comm_guard:
-        act = _comm_guard(cfg, view, members, others, act, member_actions, b)
+        # relays last: a UAV about to leave the network matters more than a neighbour at 600 m
         act = _separation_guard(cfg, view, members, others, act, member_actions, b)
+        act = _comm_guard(cfg, view, members, others, act, member_actions, b)
     return others, act
 
 

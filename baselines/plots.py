@@ -112,7 +112,8 @@ def gdop_maps(cfg: ScenarioConfig, extent: float = 150e3, n: int = 121) -> Any:
     ground = np.stack([gx, gy, np.zeros_like(gx)], -1)
     for i, (name, s) in enumerate(formations().items()):
         ax = fig.add_subplot(2, 2, i + 1)
-        g = gdop(np.broadcast_to(s, ground.shape[:2] + (4, 3)), ground, cfg.sigma_toa, cfg.sigma_pos) / 1e3
+        g = gdop(np.broadcast_to(s, ground.shape[:2] + (4, 3)), ground, cfg.sigma_toa, cfg.sigma_pos,
+                 cfg.sigma_altitude) / 1e3
         im = ax.pcolormesh(xs / 1e3, xs / 1e3, np.log10(np.clip(g, 1e-3, 1e3)), shading="auto", cmap="viridis",
                            vmin=-1, vmax=2)
         ax.scatter(s[:, 0] / 1e3, s[:, 1] / 1e3, color="r", s=20)

@@ -49,7 +49,7 @@ def test_constraint_adds_altitude_information_and_makes_one_altitude_sets_usable
     rng = np.random.default_rng(0)
     s = np.c_[rng.uniform(0, 2e4, 6), rng.uniform(0, 1e5, 6), np.full(6, 5000.0)]
     x = np.array([8e4, 2e4, 0.0])
-    for sa in (1.0, 10.0, 1e3):
+    for sa in (5.1, 10.0, 1e3):
         j = fisher_information(s, x, 50.0, 10.0, sigma_altitude=sa)
         np.testing.assert_allclose(j - fisher_information(s, x, 50.0, 10.0), np.diag([0, 0, sa**-2]), atol=1e-15)
         np.testing.assert_allclose(crlb(s, x, 50.0, 10.0, sa), np.linalg.inv(j), rtol=1e-8)
@@ -63,14 +63,44 @@ def test_constraint_adds_altitude_information_and_makes_one_altitude_sets_usable
     np.testing.assert_allclose(val, gdop(s[idx], x, 50.0, 10.0, 10.0), rtol=1e-9)
 
 
+def test_altitude_known_better_than_a_tenth_of_the_timing_std_is_used_at_that_tenth():
+    # the review's case: 4 receivers at one altitude, sigma 30 m; at sigma_altitude <= 0.1 m the
+    # constraint's information swamped the degeneracy test's scale and every set read as inf
+    rng = np.random.default_rng(2)
+    s = np.c_[rng.uniform(0, 2e4, 4), rng.uniform(0, 1e5, 4), np.full(4, 5000.0)]
+    x = np.array([8e4, 2e4, 0.0])
+    at_cap = gdop(s, x, 30.0, 0.0, sigma_altitude=3.0)  # 30 m / 10
+    for sa in (1e-2, 1e-6, 1e-300):
+        assert gdop(s, x, 30.0, 0.0, sigma_altitude=sa) == pytest.approx(at_cap, rel=1e-12)
+        _, v = best_subsets(s, x, sigma_toa=30.0, sigma_altitude=sa)
+        assert v[0] == pytest.approx(at_cap, rel=1e-9)
+    assert np.isfinite(at_cap) and at_cap < gdop(s, x, 30.0, 0.0, sigma_altitude=30.0)
+    fix = locate(s, range_differences(s, x), altitude=0.0, sigma_altitude=1e-6)
+    np.testing.assert_allclose(fix, x, atol=1e-3)
+
+
 def test_degenerate_sets_stay_inf_under_the_constraint():
     x = np.array([1e4, 1e4, 0.0])
     vertical_line = np.array([[0.0, 0.0, 1e3], [0.0, 0.0, 3e3], [0.0, 0.0, 6e3], [0.0, 0.0, 9e3]])
     coincident = np.array([[0.0, 0.0, 5e3]] * 4)
     on_emitter = np.array([[1e4, 1e4, 0.0], [0.0, 0.0, 5e3], [2e4, 0, 6e3], [0, 2e4, 7e3]])
+    horizontal_line = np.array([[0.0, 0.0, 5e3], [1e4, 0.0, 5e3], [2e4, 0.0, 5e3], [3e4, 0.0, 5e3]])
     for s in (vertical_line, coincident, on_emitter):
         assert np.isinf(gdop(s, x, sigma_altitude=10.0))
         assert np.isinf(gdop_components(s, x, sigma_altitude=10.0)[0])
+    # coincident receivers: the constrained fix says so (+inf), as the 3-D one does
+    y = np.array([2e4, 3e4, 0.0])
+    assert np.isinf(locate(coincident, range_differences(coincident, y), altitude=0.0, sigma_altitude=10.0)).all()
+    # receivers on a horizontal line: no 3-D fix, but the known altitude leaves only the mirror
+    # image across the line's vertical plane; the fix used to stall on that plane (4.8 km, 0, -210 m)
+    assert np.isfinite(gdop(horizontal_line, y, sigma_altitude=10.0))
+    assert np.isinf(locate(horizontal_line, range_differences(horizontal_line, y))).all()
+    fix = locate(horizontal_line, range_differences(horizontal_line, y), altitude=0.0, sigma_altitude=10.0)
+    mirror = y * [1, -1, 1]
+    assert min(np.abs(fix - y).max(), np.abs(fix - mirror).max()) < 1.0
+    with_prior = locate(horizontal_line, range_differences(horizontal_line, y), prior=y + 3e3, altitude=0.0,
+                        sigma_altitude=10.0)
+    np.testing.assert_allclose(with_prior, y, atol=1.0)
     _, val = best_subsets(np.stack([vertical_line, coincident]), np.stack([x, x]), sigma_altitude=10.0)
     assert np.isinf(val).all()
 
@@ -114,6 +144,10 @@ def test_envs_pass_their_checkers_with_the_constraint_on():
 
     cfg = ScenarioConfig.from_spec("paper-ground")
     assert cfg.altitude_constraint and cfg.sigma_altitude == 10.0
+    with pytest.raises(ValueError, match="emitter_waypoints"):  # an emitter off the known surface
+        ScenarioConfig(altitude_constraint=True, ground_altitude=1000.0)
+    with pytest.raises(ValueError, match="altitude_constraint"):
+        ScenarioConfig(altitude_constraint=1)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym.utils.env_checker.check_env(TdoaSwarmEnv(cfg), skip_render_check=True)

@@ -140,7 +140,11 @@ class ScenarioConfig:
             std altitude_std), and every GDOP (selection, reward, infos, the planners' objective)
             is the constrained one.
         ground_altitude: the surface the emitter is on, m (0: the paper's emitter, z = 0; in
-            [-1e8, 1e8]). altitude_std: how well it is known, m (10; in (0, 1e6]).
+            [-1e8, 1e8]); with the constraint every emitter waypoint must lie within
+            altitude_std of it. altitude_std: how well it is known, m (10; in (0, 1e6]): each
+            fix's pseudo-measurement is ground_altitude plus a fresh N(0, altitude_std^2) error
+            (terrain-model error), and a std below a tenth of the receivers' largest range std
+            is used as that tenth (see ``geometry.MAX_ALTITUDE_INFO``).
 
     Swarm constraints (*ours*; reported in info and penalised, never enforced silently):
         min_separation: pairs closer than this (3-D) are a collision violation, m (200).
@@ -297,6 +301,15 @@ class ScenarioConfig:
             raise ValueError(f"sigma_toa and sigma_pos give sigma_eff = hypot(sigma_toa, sigma_pos) = "
                              f"{self.sigma_eff:g} m, below {MIN_SIGMA_EFF:g} m: the CRLB and the tracker's "
                              "covariances underflow")
+        if self.altitude_constraint:
+            h, sh = self.ground_altitude, self.altitude_std
+            off = [i for i, w in enumerate(self.emitter_waypoints) if abs(w[2] - h) > sh]
+            if off:
+                z = self.emitter_waypoints[off[0]][2]
+                raise ValueError(
+                    f"altitude_constraint: emitter_waypoints[{off[0]}] is at z = {z:g} m, more than altitude_std "
+                    f"({sh:g} m) from ground_altitude ({h:g} m): the constrained estimator is for an emitter on "
+                    "that surface")
         for _zx, _zy, zr in self.no_fly_zones:
             if zr <= 0:
                 raise ValueError(f"no_fly_zones radius must be > 0, got {zr}")

@@ -70,16 +70,25 @@ def _sigma(name: str, x: ArrayLike) -> FloatArray:
 
 
 
+# The altitude pseudo-measurement's information is capped at this many times the least precise
+# receiver's weight (sigma_altitude used as at least sigma_max / 10): beyond it the constraint's
+# term swamps the trace that the degeneracy test scales with, and well-posed sets would read as
+# degenerate. The fix's Levenberg-Marquardt weight uses the same cap (locate.py).
+MAX_ALTITUDE_INFO = 100.0
+
+
 def _altitude_info(sigma_altitude: ArrayLike | None, scale: FloatArray, check: bool = True) -> FloatArray | None:
     """The altitude pseudo-measurement's information on z in the relative units of the set's
-    information (scale / sigma_altitude^2, broadcast to the sets' shape), or None without one."""
+    information (scale / sigma_altitude^2 capped at :data:`MAX_ALTITUDE_INFO`, broadcast to the
+    sets' shape), or None without one."""
     if sigma_altitude is None:
         return None
     sa = np.asarray(sigma_altitude, dtype=np.float64)
     if check and not (np.isfinite(sa).all() and (sa > 0).all() and (sa <= MAX_SIGMA).all()):
         raise ValueError(f"sigma_altitude must be finite, > 0 and <= {MAX_SIGMA:g} m (None: no constraint)")
     try:
-        return np.broadcast_to(scale / (sa * sa), scale.shape)
+        with np.errstate(over="ignore", divide="ignore"):  # sa * sa underflows to 0: capped below
+            return np.broadcast_to(np.minimum(scale / (sa * sa), MAX_ALTITUDE_INFO), scale.shape)
     except ValueError:
         raise ValueError(f"sigma_altitude {sa.shape} must broadcast to the sets' batch shape {scale.shape}") from None
 
@@ -256,7 +265,9 @@ def fisher_information(
         sigma_pos: std of each receiver's own position per axis, m: scalar or (..., n).
         sigma_altitude: the emitter's altitude known to this std, m (a ground emitter on a known
             surface: a pseudo-measurement of z, which adds 1 / sigma_altitude^2 to the zz
-            element); None (default): unconstrained 3-D.
+            element); None (default): unconstrained 3-D. A std below a tenth of the least
+            precise receiver's range std is used as that tenth (:data:`MAX_ALTITUDE_INFO`):
+            beyond it the 3x3 information's degeneracy test loses its meaning.
     """
     u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
     g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale))

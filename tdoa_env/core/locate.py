@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._util import norm, real_array
+from .geometry import MAX_ALTITUDE_INFO, unchecked_gdop
 
 __all__ = ["locate", "unchecked_locate"]
 
@@ -329,26 +330,38 @@ def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: F
                 altitude: FloatArray, sigma_altitude: FloatArray) -> FloatArray:
     """The altitude-constrained maximum-likelihood fix (..., 3): TDOA residuals plus the
     pseudo-measurement z = altitude (std sigma_altitude), by Levenberg-Marquardt from the 3-D fix
-    and the prior moved onto the surface and from the receivers' centroid above it; the start
-    that ends with the lowest cost wins (+inf where no start is finite)."""
+    and the prior moved onto the surface and from the receivers' centroid and four points one
+    receiver spread around it; the start that ends with the lowest cost wins (+inf where no
+    start is finite, or where the constrained geometry is degenerate). Without a prior, a mirror
+    ambiguity that the constraint leaves (receivers in a vertical plane) is resolved by cost
+    alone: either image may come back."""
     s0 = s_abs[..., 0, :]
     s = s_abs[..., 1:, :] - s0[..., None, :]
     sig_max = sig.max(-1)
     info = _information_dr(np.maximum(sig / sig_max[..., None], _MIN_RELATIVE_SIGMA))
     z_target = altitude - s0[..., 2]
-    z_weight = (sig_max / sigma_altitude) ** 2
+    with np.errstate(over="ignore", divide="ignore"):  # the same cap as the CRLB's (geometry.MAX_ALTITUDE_INFO)
+        z_weight = np.minimum((sig_max / sigma_altitude) ** 2, MAX_ALTITUDE_INFO)
 
     def onto(p: FloatArray) -> FloatArray:
         q = p - s0
         return np.concatenate([q[..., :2], z_target[..., None]], -1)
 
     centroid = s_abs.mean(-2)
-    starts = [onto(fix3d), onto(centroid)] + ([onto(pr)] if pr is not None else [])
+    # the centroid and four points around it one receiver spread away: a set symmetric about a
+    # plane through its centroid (collinear receivers) leaves the centroid on a stationary ridge
+    spread = np.abs(s).max(axis=(-1, -2))[..., None]
+    around = [centroid + spread * np.array(d) for d in ((1.0, 0, 0), (-1.0, 0, 0), (0, 1.0, 0), (0, -1.0, 0))]
+    starts = [onto(fix3d), onto(centroid)] + [onto(a) for a in around] + ([onto(pr)] if pr is not None else [])
     with np.errstate(all="ignore"):
         cand, cost = _ml_refine(np.stack(starts, -2), s, dr, info, _SURFACE_ITERATIONS, z_target, z_weight)
         best = np.argmin(np.where(np.isfinite(cost), cost, np.inf), axis=-1)
         out = np.take_along_axis(cand, best[..., None, None], -2)[..., 0, :] + s0
-    return np.where(np.isfinite(out).all(-1, keepdims=True), out, np.inf)
+        # no fix where even the constrained geometry is degenerate (collinear, coincident receivers)
+        finite = np.isfinite(out).all(-1)
+        at = np.where(finite[..., None], out, s_abs.mean(-2) + 1.0)
+        ok = finite & np.isfinite(unchecked_gdop(s_abs, at, sig, 0.0, sigma_altitude))
+    return np.where(ok[..., None], out, np.inf)
 
 
 def locate(
@@ -377,7 +390,8 @@ def locate(
             the altitude-constrained maximum-likelihood fix (TDOA residuals plus the
             pseudo-measurement z = altitude), refined by Levenberg-Marquardt from the 3-D fix, the
             prior and the receivers' centroid, each moved onto the surface. Receivers at one
-            altitude, which leave the 3-D fix's vertical part unobservable, give a good fix here.
+            altitude, which leave the 3-D fix's vertical part unobservable, give a good fix here;
+            a set degenerate even with the constraint (collinear, coincident) gives +inf.
 
     Returns:
         (..., 3) fix, m. Where no fix exists (collinear or coincident receivers) the row is +inf:

@@ -221,20 +221,26 @@ def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, Float
     """All random draws of one episode's reset, from its generator (fixed order)."""
     pos, heading = sample_start(cfg, rng)
     m = cfg.n_uavs
-    return {
+    out = {
         "uav_pos": pos,
         "uav_heading": heading,
         "toa": rng.standard_normal(m),
         "pos_noise": rng.standard_normal((m, 3)),
         "emitter_heading": rng.uniform(-np.pi, np.pi, ()),
     }
+    if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
+        out["altitude"] = rng.standard_normal(())
+    return out
 
 
 def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
     """All random draws of one episode's step, from its generator (fixed order)."""
     k = cfg.n_select
-    z = rng.standard_normal(k * 4 + 1)
-    return {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
+    z = rng.standard_normal(k * 4 + 1 + int(cfg.altitude_constraint))
+    out = {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
+    if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
+        out["altitude"] = z[4 * k + 1]
+    return out
 
 
 def stack_draws(draws: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
@@ -250,6 +256,7 @@ def _measure(
     prior: FloatArray | None,
     toa: FloatArray,
     pos_noise: FloatArray,
+    altitude_noise: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The set measures and is solved: returns (fix (B, 3), fix covariance (B, 3, 3), true-sensor
     positions (B, k, 3))."""
@@ -263,7 +270,8 @@ def _measure(
     sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
     if cfg.altitude_constraint:  # a ground emitter: the surface height is a pseudo-measurement of z
         b = sensors.shape[0]
-        fix = unchecked_locate(believed, dr, prior, sig_eff, np.full(b, cfg.ground_altitude),
+        noise = np.zeros(b) if altitude_noise is None else np.asarray(altitude_noise, dtype=np.float64).reshape(b)
+        fix = unchecked_locate(believed, dr, prior, sig_eff, cfg.ground_altitude + cfg.altitude_std * noise,
                                np.full(b, cfg.altitude_std))
     else:
         fix = unchecked_locate(believed, dr, prior, sig_eff)
@@ -373,7 +381,8 @@ def reset_state(
     b, m = uav_pos.shape[:2]
     emitter, e_heading = emitter_start(cfg, np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b))
     everyone = np.broadcast_to(np.arange(m), (b, m))
-    fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"])
+    fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"],
+                           draws.get("altitude"))
     # A failed acquisition (no fix, or a fix whose CRLB is infinite: a degenerate swarm, such as
     # receivers in one plane with the emitter) starts the track at the start-box centre, uncertain.
     ok = np.isfinite(fix).all(-1) & np.isfinite(cov).all((-1, -2))
@@ -439,7 +448,8 @@ def step_state(
     mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, t.accel_std)
     predicted = mean[:, :3]
     selected, pool = _select(cfg, selection, state, pos, predicted, step, scores, table)  # type: ignore[arg-type]
-    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"])
+    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"],
+                               draws.get("altitude"))
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
     misses = np.where(accepted, 0, state.track_misses + 1)
     # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
