@@ -364,7 +364,8 @@ def summarise(
     (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run),
     the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,
     ``cep50_m`` and ``cep90_m`` (radii holding 50% and 90% of the horizontal errors, over all
-    steps and runs), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
+    steps and runs with a fix: like the fix error's mean and median, they leave out the steps
+    counted in ``missing_fixes``), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
     communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite

@@ -520,32 +520,26 @@ def _separation_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray,
     return act
 
 
-class SubstitutePlanner:
+class SubstitutePlanner(GreedyGradientPlanner):
     """Greedy-gradient members and ready substitutes (not in the paper): the env picks the best
     set; each member takes the greedy GDOP-gradient step (as :class:`GreedyGradientPlanner`) and
     every other UAV moves by :func:`substitute_actions` (towards where it would best replace one
-    member, kept within communication range of the swarm). Where greedy-gradient holds 16 of
+    member, kept within communication range of the swarm and clear of the other UAVs). Where
+    greedy-gradient holds 16 of
     the paper's 20 UAVs, this rule flies the whole swarm."""
 
     name = "substitute"
-    selection = "best"
 
     def __init__(self, comm_guard: bool = True, name: str | None = None) -> None:
         self.comm_guard = comm_guard
         if name is not None:
             self.name = name
 
-    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
-        self.cfg = cfg
-
     def act(self, view: SwarmView) -> np.ndarray:
-        cfg = self.cfg
-        bn, m = view.uav_speed.shape
-        act = np.zeros((bn, m, 3))
-        for b in range(bn):
+        act = super().act(view)  # the members' greedy step; the others hold ...
+        for b in range(view.uav_speed.shape[0]):  # ... until they fly as substitutes
             members = view.selected[b]
-            act[b, members] = _gradient_probe(cfg, view, members[None], b)[0]
-            others, sub = substitute_actions(cfg, view, members, b, self.comm_guard, act[b, members])
+            others, sub = substitute_actions(self.cfg, view, members, b, self.comm_guard, act[b, members])
             act[b, others] = sub
         return act
 

@@ -313,7 +313,9 @@ class Rewards:
 def gdop_reward(cfg: ScenarioConfig, gdop_m: np.ndarray) -> np.ndarray:
     """The shared accuracy term: -log10(GDOP / sigma_eff), minus decades of unitless GDOP.
 
-    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85; a
+    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85 (both
+    for the unconstrained 3-D GDOP; with the scenario's altitude_constraint the GDOP, and so the
+    score, is the constrained one, higher at the same geometry); a
     degenerate set scores :data:`REWARD_FLOOR`. Maximising its discounted sum minimises the
     discounted sum of log-GDOP, the scale-free form of the paper's objective (eq 32)."""
     with np.errstate(divide="ignore"):
