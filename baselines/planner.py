@@ -525,8 +525,7 @@ class SubstitutePlanner(GreedyGradientPlanner):
     set; each member takes the greedy GDOP-gradient step (as :class:`GreedyGradientPlanner`) and
     every other UAV moves by :func:`substitute_actions` (towards where it would best replace one
     member, kept within communication range of the swarm and clear of the other UAVs). Where
-    greedy-gradient holds 16 of
-    the paper's 20 UAVs, this rule flies the whole swarm."""
+    greedy-gradient holds 16 of the paper's 20 UAVs, this rule flies the whole swarm."""
 
     name = "substitute"
 
