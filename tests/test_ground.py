@@ -166,3 +166,18 @@ def test_envs_pass_their_checkers_with_the_constraint_on():
         assert abs(ia["fix"][2]) < 100.0  # on the ground, to a few altitude stds
         assert ia["gdop"] < ib["gdop"]  # the constraint only adds information
     assert np.mean(ea) < 0.5 * np.mean(eb)
+
+
+def test_far_minimum_along_the_asymptotes_is_not_taken_over_the_prior():
+    # paper-ground, seed 10013, greedy-gradient, step 3: the lowest-cost constrained candidate was
+    # 1,900 km off (a far minimum fitting the data about as well); the prior now tells them apart
+    from baselines.planner import GreedyGradientPlanner
+    from tdoa_env import ScenarioConfig, TdoaSwarmEnv
+
+    cfg = ScenarioConfig.from_spec("paper-ground")
+    env = TdoaSwarmEnv(cfg)
+    env.reset(seed=10013)
+    pol = GreedyGradientPlanner()
+    pol.reset(cfg, env.subset_table, np.random.default_rng(0))
+    errors = [env.step(pol.act(env.swarm_view())[0])[4]["fix_error_m"] for _ in range(6)]
+    assert max(errors) < 5_000.0, errors

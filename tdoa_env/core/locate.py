@@ -324,6 +324,7 @@ def _plausible(x: FloatArray, cost: FloatArray, s: FloatArray, info: FloatArray,
 
 
 _SURFACE_ITERATIONS = 20  # Levenberg-Marquardt steps of the altitude-constrained fix
+_SURFACE_CHI2_MARGIN = 16.0  # candidates this close to the best fit (chi-square) are told apart by the prior
 
 
 def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: FloatArray, fix3d: FloatArray,
@@ -331,8 +332,9 @@ def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: F
     """The altitude-constrained maximum-likelihood fix (..., 3): TDOA residuals plus the
     pseudo-measurement z = altitude (std sigma_altitude), by Levenberg-Marquardt from the 3-D fix
     and the prior moved onto the surface and from the receivers' centroid and four points one
-    receiver spread around it; the start that ends with the lowest cost wins (+inf where no
-    start is finite, or where the constrained geometry is degenerate). Without a prior, a mirror
+    receiver spread around it; the start that ends with the lowest cost wins, or, with a prior,
+    the one nearest the prior among those within 16 chi-square units of the lowest (+inf where
+    no start is finite, or where the constrained geometry is degenerate). Without a prior, a mirror
     ambiguity that the constraint leaves (receivers in a vertical plane) is resolved by cost
     alone: either image may come back."""
     s0 = s_abs[..., 0, :]
@@ -355,7 +357,17 @@ def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: F
     starts = [onto(fix3d), onto(centroid)] + [onto(a) for a in around] + ([onto(pr)] if pr is not None else [])
     with np.errstate(all="ignore"):
         cand, cost = _ml_refine(np.stack(starts, -2), s, dr, info, _SURFACE_ITERATIONS, z_target, z_weight)
-        best = np.argmin(np.where(np.isfinite(cost), cost, np.inf), axis=-1)
+        cost = np.where(np.isfinite(cost), cost, np.inf)
+        if pr is not None:
+            # Far along a hyperbola's asymptotes another minimum can fit the data about as well
+            # (a fix 1,900 km off in a paper-ground run): among the candidates within
+            # _SURFACE_CHI2_MARGIN (chi-square units; cost = sig_max^2 chi^2) of the best, the
+            # one nearest the prior is taken, as the prior tells the two roots of n = 4 apart.
+            near = cost <= np.min(cost, -1, keepdims=True) + _SURFACE_CHI2_MARGIN * (sig_max**2)[..., None]
+            dist = norm(cand + s0[..., None, :] - pr[..., None, :])
+            best = np.argmin(np.where(near & np.isfinite(dist), dist, np.inf), axis=-1)
+        else:
+            best = np.argmin(cost, axis=-1)
         out = np.take_along_axis(cand, best[..., None, None], -2)[..., 0, :] + s0
         # no fix where even the constrained geometry is degenerate (collinear, coincident receivers)
         finite = np.isfinite(out).all(-1)
