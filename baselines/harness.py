@@ -341,16 +341,15 @@ def _mean(x: np.ndarray) -> float | None:
     return float(x[ok].mean()) if ok.any() else None
 
 
-def _median(x: np.ndarray) -> float | None:
-    x = np.asarray(x, dtype=float)
-    ok = np.isfinite(x)
-    return float(np.median(x[ok])) if ok.any() else None
-
-
 def _quantile(x: np.ndarray, q: float) -> float | None:
+    """The q-quantile over the finite entries (None when there are none)."""
     x = np.asarray(x, dtype=float)
     ok = np.isfinite(x)
     return float(np.quantile(x[ok], q)) if ok.any() else None
+
+
+def _median(x: np.ndarray) -> float | None:
+    return _quantile(x, 0.5)
 
 
 def summarise(

@@ -201,19 +201,31 @@ def _gradient_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b
     return _steer_along(cfg, view, members, grads, b)
 
 
-def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: float = 50.0) -> np.ndarray:
-    """Central-difference gradient (..., k, 3) of GDOP (m) of sets ``pos`` (..., k, 3) at ``target``."""
+def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: float = 50.0,
+                   member: np.ndarray | None = None) -> np.ndarray:
+    """Central-difference gradient (..., k, 3) of GDOP (m) of sets ``pos`` (..., k, 3) at ``target``
+    with respect to each member's position; with ``member`` (S,) (for sets (S, k, 3)) only the
+    gradient (S, 3) with respect to member ``member[s]`` of set s (a sixth of the evaluations for k = 4)."""
     k = pos.shape[-2]
-    grads = np.zeros(pos.shape)
-    for i in range(k):
+    rows = None if member is None else np.arange(len(member))
+    grads = np.zeros(pos.shape if member is None else pos.shape[:-2] + (3,))
+    for i in range(k) if member is None else [member]:
         for a in range(3):
             plus, minus = pos.copy(), pos.copy()
-            plus[..., i, a] += h
-            minus[..., i, a] -= h
+            if rows is None:
+                plus[..., i, a] += h
+                minus[..., i, a] -= h
+            else:
+                plus[rows, i, a] += h
+                minus[rows, i, a] -= h
             gp = scenario_gdop(cfg, plus, target)
             gm = scenario_gdop(cfg, minus, target)
             with np.errstate(invalid="ignore"):
-                grads[..., i, a] = np.where(np.isfinite(gp) & np.isfinite(gm), (gp - gm) / (2 * h), 0.0)
+                g = np.where(np.isfinite(gp) & np.isfinite(gm), (gp - gm) / (2 * h), 0.0)
+            if rows is None:
+                grads[..., i, a] = g
+            else:
+                grads[:, a] = g
     return grads
 
 
@@ -417,7 +429,7 @@ class GreedyGradientPlanner:
 
 
 def substitute_actions(
-    cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0, comm_guard: bool = True,
+    cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b: int = 0, guards: bool = True,
     member_actions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Actions for the UAVs outside the set ``members`` (k,): each prepares as a ready substitute.
@@ -428,7 +440,7 @@ def substitute_actions(
     vertically), as the greedy step does for members. The swarm is the resource: when the
     selection changes, the incoming UAV is already where it helps.
 
-    ``comm_guard``: where a UAV would end the step farther than ``0.8 comm_range`` from every
+    ``guards`` (both on by default): where a UAV would end the step farther than ``0.8 comm_range`` from every
     other one (members moved by ``member_actions`` (k, 3), zero when None; non-members by their
     substitute step), its nearest non-member becomes a relay instead and flies towards it at full
     speed, holding its altitude (see ``_comm_guard``), so the rule keeps the swarm in
@@ -450,9 +462,9 @@ def substitute_actions(
     g = scenario_gdop(cfg, pos, target)  # (O, k)
     slot = np.argmin(np.where(np.isfinite(g), g, np.inf), axis=1)
     chosen = pos[np.arange(len(others)), slot]  # (O, k, 3): the best set each non-member joins
-    grads = _gdop_gradient(cfg, chosen, target)[np.arange(len(others)), slot]  # (O, 3) own gradient
+    grads = _gdop_gradient(cfg, chosen, target, member=slot)  # (O, 3): its own position's gradient
     act = _steer_along(cfg, view, others, grads, b)
-    if comm_guard:
+    if guards:
         # relays last: a UAV about to leave the network matters more than a neighbour at 600 m
         act = _separation_guard(cfg, view, members, others, act, member_actions, b)
         act = _comm_guard(cfg, view, members, others, act, member_actions, b)
@@ -529,8 +541,8 @@ class SubstitutePlanner(GreedyGradientPlanner):
 
     name = "substitute"
 
-    def __init__(self, comm_guard: bool = True, name: str | None = None) -> None:
-        self.comm_guard = comm_guard
+    def __init__(self, guards: bool = True, name: str | None = None) -> None:
+        self.guards = guards
         if name is not None:
             self.name = name
 
@@ -538,7 +550,7 @@ class SubstitutePlanner(GreedyGradientPlanner):
         act = super().act(view)  # the members' greedy step; the others hold ...
         for b in range(view.uav_speed.shape[0]):  # ... until they fly as substitutes
             members = view.selected[b]
-            others, sub = substitute_actions(self.cfg, view, members, b, self.comm_guard, act[b, members])
+            others, sub = substitute_actions(self.cfg, view, members, b, self.guards, act[b, members])
             act[b, others] = sub
         return act
 

@@ -68,8 +68,8 @@ def test_comm_guard_sends_a_relay_to_a_member_about_to_leave_the_network():
     env.reset(seed=0, options={"uav_positions": pos})
     view = env.swarm_view()
     members = np.array([0, 1, 2, 5])
-    others, with_guard = substitute_actions(cfg, view, members, comm_guard=True, member_actions=np.zeros((4, 3)))
-    _, without = substitute_actions(cfg, view, members, comm_guard=False, member_actions=np.zeros((4, 3)))
+    others, with_guard = substitute_actions(cfg, view, members, guards=True, member_actions=np.zeros((4, 3)))
+    _, without = substitute_actions(cfg, view, members, guards=False, member_actions=np.zeros((4, 3)))
     np.testing.assert_array_equal(others, [3, 4])
     changed = np.flatnonzero((with_guard != without).any(1))
     assert len(changed) == 1  # one relay: the non-member nearest to UAV 5
