@@ -371,7 +371,7 @@ def _on_surface(s_abs: FloatArray, dr: FloatArray, pr: FloatArray | None, sig: F
         out = np.take_along_axis(cand, best[..., None, None], -2)[..., 0, :] + s0
         # no fix where even the constrained geometry is degenerate (collinear, coincident receivers)
         finite = np.isfinite(out).all(-1)
-        at = np.where(finite[..., None], out, s_abs.mean(-2) + 1.0)
+        at = np.where(finite[..., None], out, centroid + 1.0)
         ok = finite & np.isfinite(unchecked_gdop(s_abs, at, sig, 0.0, sigma_altitude))
     return np.where(ok[..., None], out, np.inf)
 
@@ -401,7 +401,8 @@ def locate(
             ground emitter: the terrain height, flat ground z = 0) and its std, m, given together:
             the altitude-constrained maximum-likelihood fix (TDOA residuals plus the
             pseudo-measurement z = altitude), refined by Levenberg-Marquardt from the 3-D fix, the
-            prior and the receivers' centroid, each moved onto the surface. Receivers at one
+            prior, the receivers' centroid and four points around it, each moved onto the surface
+            (with a prior, the candidate nearest it among those that fit about as well). Receivers at one
             altitude, which leave the 3-D fix's vertical part unobservable, give a good fix here;
             a set degenerate even with the constraint (collinear, coincident) gives +inf.
 
