@@ -298,11 +298,20 @@ def unchecked_crlb(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLik
     return _crlb(u, w, scale, coincident, sigma_altitude=sigma_altitude, check=False)
 
 
-def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
-          sigma_altitude: ArrayLike | None = None, check: bool = True) -> FloatArray:
+def _information_inverse(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
+                         sigma_altitude: ArrayLike | None, check: bool) -> tuple[tuple[FloatArray, ...], FloatArray,
+                                                                                  NDArray[np.bool_]]:
+    """Adjugate elements, determinant and degeneracy mask of each set's relative information
+    (with the altitude pseudo-measurement when ``sigma_altitude`` is given): what the CRLB and
+    GDOP are built from."""
     g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale, check))
     adj, det, degenerate = _inverse_parts(g)
-    degenerate = degenerate | coincident
+    return adj, det, degenerate | coincident
+
+
+def _crlb(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
+          sigma_altitude: ArrayLike | None = None, check: bool = True) -> FloatArray:
+    adj, det, degenerate = _information_inverse(u, w, scale, coincident, sigma_altitude, check)
     p = _symmetric(adj)
     with np.errstate(divide="ignore", invalid="ignore"):
         p *= (scale / np.where(degenerate, 1.0, det))[..., None, None]
@@ -344,9 +353,7 @@ def unchecked_gdop(sensors: FloatArray, emitter: FloatArray, sigma_toa: ArrayLik
 
 def _gdop(u: FloatArray, w: FloatArray, scale: FloatArray, coincident: NDArray[np.bool_],
           sigma_altitude: ArrayLike | None = None, check: bool = True) -> FloatArray:
-    g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale, check))
-    adj, det, degenerate = _inverse_parts(g)
-    degenerate = degenerate | coincident
+    adj, det, degenerate = _information_inverse(u, w, scale, coincident, sigma_altitude, check)
     with np.errstate(divide="ignore", invalid="ignore"):
         tr = (adj[0] + adj[1] + adj[2]) / np.where(degenerate, 1.0, det)
         out = np.sqrt(np.maximum(tr, 0.0) * scale)
