@@ -2,7 +2,8 @@
 :func:`tdoa_env.core.geometry.best_subsets`.
 
 Every k-subset of M receivers is visited in lexicographic order, enumerated on the fly (no
-C(M, k) table is ever held): the per-receiver terms (w, w u, w u u^T) are summed level by level
+C(M, k) table is ever held): the per-receiver terms (w, w v, w v v^T, v the unit vector about the
+swarm's mean direction: :func:`features`) are summed level by level
 (the sums of the first j members are kept, so one more member costs 10 additions), the 3x3
 trace of the inverse information is closed form, and the ``top`` best sets are kept in a bounded
 max-heap keyed by (value, enumeration order). Memory is O(B * top * k), whatever C(M, k) is.
@@ -15,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit as _numba_njit
+
+from .geometry import _DEGENERATE_ATOL, _DEGENERATE_RTOL
 
 
 def njit(**options):
@@ -30,9 +33,9 @@ def njit(**options):
 
     return wrap
 
-# Must equal geometry._DEGENERATE_RTOL / _ATOL (checked by tests/test_geometry.py).
-_RTOL = 1e-12
-_ATOL = 1e-14
+# The degeneracy test's tolerances are geometry's own (one definition; numba reads them at compile time).
+_RTOL = _DEGENERATE_RTOL
+_ATOL = _DEGENERATE_ATOL
 
 
 @njit(inline="always")
