@@ -67,7 +67,7 @@ class PlannerConfig:
         altitude_only: optimise only the climb commands (speed and heading changes held at 0):
         separates the gain of altitude changes from that of horizontal motion.
         move_non_members: *ours* (``screening+``): the UAVs outside the chosen set fly as ready
-        substitutes (:func:`substitute_actions`, with its communication guard) instead of holding,
+        substitutes (:func:`substitute_actions`, with its guards) instead of holding,
         their actions computed after IPSO has optimised the members' (whose separation penalty
         still assumes the others hold).
         global_pool: the global search's probes run on every set when there are at most this
@@ -205,7 +205,7 @@ def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: 
                    member: np.ndarray | None = None) -> np.ndarray:
     """Central-difference gradient (..., k, 3) of GDOP (m) of sets ``pos`` (..., k, 3) at ``target``
     with respect to each member's position; with ``member`` (S,) (for sets (S, k, 3)) only the
-    gradient (S, 3) with respect to member ``member[s]`` of set s (a sixth of the evaluations for k = 4)."""
+    gradient (S, 3) with respect to member ``member[s]`` of set s (a quarter of the evaluations for k = 4)."""
     k = pos.shape[-2]
     rows = None if member is None else np.arange(len(member))
     grads = np.zeros(pos.shape if member is None else pos.shape[:-2] + (3,))
