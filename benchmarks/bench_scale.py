@@ -17,23 +17,18 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import median_time  # noqa: E402
 
 MEASURES = ("imports", "best_subsets", "step best", "step screened", "step fixed", "planner decision")
 
 
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
-
-
-def _median(fn, n: int) -> float:
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def child(measure: str, m: int) -> dict:
@@ -49,13 +44,14 @@ def child(measure: str, m: int) -> dict:
     elif measure == "best_subsets":
         pos = np.c_[rng.uniform(0, 2e4, m), rng.uniform(0, 1e5, m), rng.uniform(500, 1e4, m)]
         x = np.asarray(cfg.emitter_waypoints[0])
-        seconds = _median(lambda: best_subsets(pos, x, sigma_toa=cfg.sigma_toa, sigma_pos=cfg.sigma_pos), repeats)
+        seconds = median_time(lambda: best_subsets(pos, x, sigma_toa=cfg.sigma_toa, sigma_pos=cfg.sigma_pos), repeats,
+                              warmup=0)
     elif measure.startswith("step"):
         env = TdoaSwarmEnv(cfg, selection=measure.split()[1])
         env.reset(seed=0)
         acts = rng.uniform(-1, 1, (repeats,) + env.action_space.shape)
         it = iter(acts)
-        seconds = _median(lambda: env.step(next(it)), repeats)
+        seconds = median_time(lambda: env.step(next(it)), repeats, warmup=0)
     elif measure == "planner decision":
         from baselines.planner import ScreeningPlanner
 
