@@ -5,8 +5,11 @@ of ``agents``) and every policy that needs an observation calls these functions;
 its own observation, reward or info. Shapes: B episodes, M UAVs, k = ``n_select``.
 
 - :class:`EpisodeBatch`: B episodes of one scenario, each with its own generator.
-- :func:`observe`: the observation of a :class:`~tdoa_env.core.sim.SwarmView` in either layout,
-  ``"central"`` (B, D) or ``"agent"`` (B, M, D), D = :func:`observation_dim`.
+- :func:`observe`: the observation of a :class:`~tdoa_env.core.sim.SwarmView` in a layout:
+  ``"central"`` (B, D) or ``"agent"`` (B, M, D), D = :func:`observation_dim` (the fixed-slot
+  observation, ``observation="slots"`` of the envs), or ``"relative"`` (B, M, R), R =
+  :func:`relative_dim`: every UAV's size-agnostic ego-centric features (``observation="relative"``),
+  :func:`relative_features`. :func:`observation_space_of` gives the env's space for each choice.
 - :func:`rewards`: the team reward (B,) and each agent's reward (B, M), from one formula.
 - :func:`infos`: the info entries, flat and numeric, batched; :func:`info_row` one episode's.
 
@@ -43,7 +46,9 @@ from ..core import (
 from ..core._util import real_array
 
 __all__ = [
-    "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "SELECTION_MODES",
+    "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
+    "RELATIVE_NEIGHBOURS", "SELECTION_MODES", "check_observation", "relative_dim", "relative_length",
+    "relative_features", "observation_space_of", "observation_layout", "symlog",
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "rewards", "infos", "info_row",
@@ -53,7 +58,13 @@ OBS_BOUND = 10.0
 UAV_FEATURES = 8
 GLOBAL_FEATURES = 11
 PRIVILEGED_FEATURES = 3
-LAYOUTS = ("central", "agent")
+LAYOUTS = ("central", "agent", "relative")
+OBSERVATIONS = ("slots", "relative")
+"""The envs' ``observation`` choices: ``"slots"`` (the fixed-slot layout, 8 M + 11 features:
+the default of the v0 ids) and ``"relative"`` (R features per UAV, independent of M)."""
+RELATIVE_NEIGHBOURS = 4
+"""Nearest other UAVs in each UAV's relative observation (rows padded, ``valid`` = 0, where the
+swarm has fewer)."""
 SELECTION_MODES = ("best", "screened", "action", "fixed")
 _CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
 RESET_OPTIONS = ("uav_positions",)
@@ -95,6 +106,13 @@ def check_config(config: ScenarioConfig | None) -> ScenarioConfig:
     if not isinstance(config, ScenarioConfig):
         raise ValueError(f"config must be a ScenarioConfig, got {type(config).__name__}")
     return config
+
+
+def check_observation(observation: str) -> str:
+    """``observation`` if it is one of :data:`OBSERVATIONS`, else ``ValueError``."""
+    if observation not in OBSERVATIONS:
+        raise ValueError(f"observation must be one of {OBSERVATIONS}, got {observation!r}")
+    return observation
 
 
 def check_common(
@@ -268,6 +286,100 @@ def global_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     return np.concatenate([pos, vel, logstd, t, lg[:, None]], -1)
 
 
+def relative_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
+    """R = 16 + 4 k + 5 :data:`RELATIVE_NEIGHBOURS` (+ 3 with ``privileged``): 52 for k = 4, at any M."""
+    return 16 + 4 * cfg.n_select + 5 * RELATIVE_NEIGHBOURS + (PRIVILEGED_FEATURES if privileged else 0)
+
+
+def relative_length(cfg: ScenarioConfig) -> float:
+    """The length L of the relative observation's :func:`symlog`: what a UAV flies in ten steps
+    at full speed, ``10 v_max dt`` (5 km in the paper), m."""
+    return 10.0 * cfg.v_max * cfg.dt
+
+
+def symlog(x: np.ndarray, scale: float) -> np.ndarray:
+    """``sign(x) log(1 + |x| / scale)``, elementwise: linear (x / scale) for |x| << scale and
+    logarithmic beyond, so that 500 m (0.10), 5 km (0.69) and 200 km (3.7) are all O(1) at
+    scale 5 km, where dividing by one length leaves either the near or the far end at ~0."""
+    return np.sign(x) * np.log1p(np.abs(x) / scale)
+
+
+def _body(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Vectors v (..., 3) in the frame of a UAV whose heading has cos c, sin s (...):
+    x forward, y to the left, z up."""
+    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], -1)
+
+
+def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M, R) every UAV's ego-centric, size-agnostic features (R = :func:`relative_dim`).
+
+    Every vector is in the UAV's own frame (x along its heading, y to its left, z up) and every
+    scalar is invariant under rotations about the vertical and horizontal translations of the
+    whole scene, so that one rule serves every UAV in every orientation and place; lengths go
+    through :func:`symlog` with L = :func:`relative_length`, so that km-scale geometry is O(1)
+    (divided by ``length_scale``, 228 km in the paper, it would be ~0.004). The count does not
+    depend on M: the same network flies a swarm of any size.
+
+    | index | content |
+    |---|---|
+    | 0 | own altitude mapped to [-1, 1] over [z_min, z_max] |
+    | 1 | own speed / v_max |
+    | 2 | own climb rate / vz_max |
+    | 3 | 1 if the UAV is in the localisation set |
+    | 4..6 | unit vector from the UAV to the emitter estimate |
+    | 7 | log(1 + distance to the estimate / L) |
+    | 8..10 | estimated emitter velocity / max(emitter_speed, v_max) |
+    | 11..13 | log10(track position std / sigma_eff) / 4: horizontal RMS, horizontal major axis, vertical |
+    | 14 | mission time fraction |
+    | 15 | log10(GDOP of the set at the estimate / sigma_eff) / 4 |
+    | 16 + 4 j + 0..2 | set member j (in set order, reference first) minus own position, symlog |
+    | 16 + 4 j + 3 | 1 if member j is this UAV |
+    | 16 + 4 k + 5 n + 0..2 | n-th nearest other UAV minus own position, symlog |
+    | 16 + 4 k + 5 n + 3 | 1 if that UAV is in the set |
+    | 16 + 4 k + 5 n + 4 | 1 if the row is a UAV (0: padding, the swarm has fewer others) |
+    """
+    b, m = view.uav_speed.shape
+    k = view.selected.shape[-1]
+    pos = view.uav_pos
+    c, s = np.cos(view.uav_heading), np.sin(view.uav_heading)  # (B, M)
+    ell = relative_length(cfg)
+    sel = np.zeros((b, m))
+    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
+    z = (2.0 * (pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
+    own = np.stack([z, view.uav_speed / cfg.v_max, view.uav_climb / cfg.vz_max, sel], -1)  # (B, M, 4)
+
+    to_est = _body(view.track_mean[:, None, :3] - pos, c, s)  # (B, M, 3)
+    dist = np.linalg.norm(to_est, axis=-1, keepdims=True)
+    unit = np.divide(to_est, dist, out=np.zeros_like(to_est), where=dist > 0)
+    vel = view.track_mean[:, None, 3:] / max(cfg.emitter_speed, cfg.v_max)
+    vel = _body(np.broadcast_to(vel, (b, m, 3)), c, s)
+    cov = view.track_cov[:, :3, :3]
+    a, d, c2 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 0, 1]
+    major = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + c2 ** 2)  # the horizontal ellipse's major axis
+    var = np.maximum(np.stack([0.5 * (a + d), major, cov[:, 2, 2]], -1), 1e-12)
+    with np.errstate(divide="ignore"):
+        logstd = np.log10(np.sqrt(var) / cfg.sigma_eff) / 4.0
+    glob = np.concatenate([logstd, global_features(cfg, view)[:, 9:]], -1)  # (B, 5): log stds, time, log GDOP
+    target = np.concatenate([unit, np.log1p(dist / ell), vel, np.broadcast_to(glob[:, None], (b, m, 5))], -1)
+
+    rows = np.arange(b)[:, None, None]
+    members = pos[rows[..., 0], view.selected]  # (B, k, 3)
+    rel_m = _body(members[:, None] - pos[:, :, None], c[..., None], s[..., None])  # (B, M, k, 3)
+    is_self = (view.selected[:, None, :] == np.arange(m)[None, :, None]).astype(float)
+    mem = np.concatenate([symlog(rel_m, ell), is_self[..., None]], -1).reshape(b, m, 4 * k)
+
+    n = RELATIVE_NEIGHBOURS
+    d2 = ((pos[:, :, None] - pos[:, None]) ** 2).sum(-1)  # (B, M, M)
+    d2[:, np.arange(m), np.arange(m)] = np.inf
+    have = min(n, m - 1)
+    near = np.argsort(d2, axis=-1, kind="stable")[..., :have]  # (B, M, have)
+    rel_n = _body(pos[rows, near] - pos[:, :, None], c[..., None], s[..., None])
+    nb = np.zeros((b, m, n, 5))
+    nb[:, :, :have] = np.concatenate([symlog(rel_n, ell), sel[rows, near][..., None], np.ones((b, m, have, 1))],
+                                     -1)
+    return np.concatenate([own, target, mem, nb.reshape(b, m, 5 * n)], -1)
+
+
 def _finish(x: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(x, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND), -OBS_BOUND, OBS_BOUND).astype(
         np.float32)
@@ -282,13 +394,20 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
         layout: ``"central"``: (B, D), every UAV's 8 features in index order, then the 11 global
             ones; ``"agent"``: (B, M, D), for agent i its own features first, then the other UAVs
             in index order, then the global features (one layout for every agent: parameter
-            sharing).
+            sharing); ``"relative"``: (B, M, R), :func:`relative_features` (any M, one layout for
+            every agent and for the central env's set observation).
         truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
-            (truth - estimate) / (100 sigma_eff).
+            (truth - estimate) / (100 sigma_eff) (to every row of the per-UAV layouts).
     """
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     b = view.batch_size
+    if layout == "relative":
+        rel = relative_features(cfg, view)
+        if truth is not None:
+            err = (np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)
+            rel = np.concatenate([rel, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
+        return _finish(rel)
     u = uav_features(cfg, view)  # (B, M, F)
     g = global_features(cfg, view)
     extra = [] if truth is None else [(np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)]
@@ -299,6 +418,28 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
     parts = [u[:, order, :].reshape(b, m, -1)] + [np.broadcast_to(x[:, None, :], (b, m, x.shape[-1]))
                                                   for x in [g] + extra]
     return _finish(np.concatenate(parts, -1))
+
+
+def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False):
+    """The Box an env declares: ``per_agent`` (the PettingZoo envs, one agent's) gives (D,) for
+    ``"slots"`` and (R,) for ``"relative"``; central gives (D,) and (M, R), the set of every UAV's
+    relative rows (a shared per-UAV network consumes it row by row)."""
+    from gymnasium import spaces
+
+    check_observation(observation)
+    if observation == "slots":
+        shape: tuple[int, ...] = (observation_dim(cfg, privileged),)
+    else:
+        r = relative_dim(cfg, privileged)
+        shape = (r,) if per_agent else (cfg.n_uavs, r)
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape, dtype=np.float32)
+
+
+def observation_layout(observation: str, per_agent: bool) -> str:
+    """The :func:`observe` layout behind an env's ``observation`` choice."""
+    if check_observation(observation) == "relative":
+        return "relative"
+    return "agent" if per_agent else "central"
 
 
 # ---------------------------------------------------------------------------- rewards

@@ -29,10 +29,15 @@ class TdoaSwarmParallelEnv(ParallelEnv):
 
     ## Observation space (per agent)
 
-    ``Box(-10, 10, (8 M + 11,), float32)``: the agent's own 8 UAV features first, then the other
-    UAVs' in index order, then the 11 global features (see the single env's table); the same
-    layout for every agent, so one policy can be shared. ``state()`` returns the centralised
-    observation of the single env (for centralised critics).
+    ``observation="slots"`` (default): ``Box(-10, 10, (8 M + 11,), float32)``: the agent's own 8
+    UAV features first, then the other UAVs' in index order, then the 11 global features (see
+    the single env's table); the same layout for every agent, so one policy can be shared.
+    ``observation="relative"``: ``Box(-10, 10, (R,))``, R = 52 for k = 4 at any swarm size: the
+    agent's own state, the emitter estimate and its uncertainty, the localisation set's members
+    and its 4 nearest UAVs, all in its own frame and scaled so that km-scale geometry is O(1)
+    (the table is ``tdoa_env.envs.interface.relative_features``'s): one network flies every
+    agent of a swarm of any size. ``state()`` returns the centralised slot observation of the
+    single env (for centralised critics), whichever ``observation``.
 
     ## Rewards
 
@@ -51,7 +56,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``config``, ``selection``, ``privileged``, ``render_mode`` as for the single env; ``reset``
+    ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation`` as for the single env; ``reset``
     accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
     the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
     ``options={"options": 1}``.
@@ -66,16 +71,19 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         selection: str = "best",
         privileged: bool = False,
         render_mode: str | None = None,
+        observation: str = "slots",
     ) -> None:
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.observation = api.check_observation(observation)
+        self._layout = api.observation_layout(self.observation, per_agent=True)
         m = self.config.n_uavs
         self.possible_agents = [f"uav_{i}" for i in range(m)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._width = api.action_width(self.selection)
+        self._obs_space = api.observation_space_of(self.config, self.observation, True, self.privileged)
         dim = api.observation_dim(self.config, self.privileged)
-        self._obs_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
         self._act_space = spaces.Box(-1.0, 1.0, (self._width,), dtype=np.float32)
         self.state_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
         self._batch = api.EpisodeBatch(self.config, 1, self.selection)
@@ -96,7 +104,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._recorder.clear()
         self._recorder.record(self._batch.state)
-        obs = self._observe("agent")
+        obs = self._observe(self._layout)
         info = api.info_row(api.infos(self._batch.state, out), 0)
         return ({a: obs[i] for i, a in enumerate(self.agents)}, {a: dict(info) for a in self.agents})
 
@@ -115,7 +123,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         state = self._batch.state
         assert state is not None
         self._recorder.record(state)
-        obs = self._observe("agent")
+        obs = self._observe(self._layout)
         per_agent = api.rewards(self.config, out).agents[0]
         done = bool(state.step[0] >= self.config.n_steps)
         info = api.info_row(api.infos(state, out), 0)

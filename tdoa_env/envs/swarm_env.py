@@ -29,11 +29,17 @@ class TdoaSwarmEnv(gym.Env):
     With ``selection="action"`` the shape is ``(M, 4)`` and column 3 is a score: the
     ``n_select`` UAVs with the highest scores form the set (ties to the lower index). Values
     outside [-1, 1] are clipped; a wrong shape or NaN/inf raises ``ValueError``. A flat array of
-    the right size is accepted.
+    the right size is accepted. With ``flat_action=True`` the space itself is flat,
+    ``Box(-1, 1, (M * 3,))`` (UAV i's commands at 3 i .. 3 i + 2), for the single-agent stacks
+    that assume a 1-D action (CleanRL's ``ppo_continuous_action.py`` allocates
+    ``single_action_space.shape`` per step); the default stays (M, 3), the v0 layout.
 
     ## Observation space
 
-    ``Box(-10, 10, (8 M + 11,), float32)``, all normalised, nothing the swarm cannot know:
+    ``observation="slots"`` (default): ``Box(-10, 10, (8 M + 11,), float32)``, all normalised,
+    nothing the swarm cannot know (``observation="relative"``: ``Box(-10, 10, (M, R))``, row i
+    UAV i's ego-centric features, R = 52 for k = 4 at any M; the table is
+    ``tdoa_env.envs.interface.relative_features``'s):
 
     | index | content |
     |---|---|
@@ -100,6 +106,8 @@ class TdoaSwarmEnv(gym.Env):
       only its ``config.screen_pool`` best sets, the current set and its single-member swaps),
       ``"action"`` (scored by the action) or ``"fixed"`` (the first set, all mission).
     - ``privileged``: append the estimate's true error to the observation (for studies only).
+    - ``observation``: ``"slots"`` (the table above) or ``"relative"`` (size-agnostic rows).
+    - ``flat_action``: declare the action space flat, ``(M * 3,)`` (or ``(M * 4,)``).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
@@ -114,14 +122,20 @@ class TdoaSwarmEnv(gym.Env):
         selection: str = "best",
         privileged: bool = False,
         render_mode: str | None = None,
+        observation: str = "slots",
+        flat_action: bool = False,
     ) -> None:
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.observation = api.check_observation(observation)
+        if not isinstance(flat_action, bool):
+            raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
         m = self.config.n_uavs
         self._action_shape = (m, api.action_width(self.selection))
-        self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        dim = api.observation_dim(self.config, self.privileged)
-        self.observation_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
+        shape = (m * self._action_shape[1],) if flat_action else self._action_shape
+        self.action_space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
+        self.observation_space = api.observation_space_of(self.config, self.observation, False, self.privileged)
+        self._layout = api.observation_layout(self.observation, per_agent=False)
         self._batch = api.EpisodeBatch(self.config, 1, self.selection)
         self._recorder = Recorder(self.config, self.render_mode)
 
@@ -151,7 +165,7 @@ class TdoaSwarmEnv(gym.Env):
         return self._observe(), reward, False, truncated, api.info_row(api.infos(state, out), 0)
 
     def _observe(self) -> np.ndarray:
-        return self._batch.observe("central", self.privileged)[0]
+        return self._batch.observe(self._layout, self.privileged)[0]
 
     def render(self):
         if self.render_mode is None:

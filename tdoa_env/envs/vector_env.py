@@ -24,6 +24,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
     |---|---|
     | action | ``Box(-1, 1, (N, M, 3 or 4), float32)``: the single env's per copy (a flat ``(N, M * 3)`` is accepted) |
     | observation | ``Box(-10, 10, (N, 8 M + 11 [+ 3]), float32)``: the single env's table per copy |
+    | | ``(N, M, R)`` with ``observation="relative"`` |
 
     ## Rewards, episode end, info
 
@@ -40,7 +41,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ## Arguments
 
     - ``num_envs``: N >= 1.
-    - ``config``, ``selection``, ``privileged``: as for the single env.
+    - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``: as for the single env.
     - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
       default ``config.n_steps``). Copies also truncate when the mission ends.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
@@ -56,6 +57,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
         privileged: bool = False,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        observation: str = "slots",
+        flat_action: bool = False,
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
@@ -65,11 +68,16 @@ class TdoaSwarmVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        self.observation = api.check_observation(observation)
+        if not isinstance(flat_action, bool):
+            raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
+        self._layout = api.observation_layout(self.observation, per_agent=False)
         m = self.config.n_uavs
         self._action_shape = (m, api.action_width(self.selection))
-        self.single_action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        dim = api.observation_dim(self.config, self.privileged)
-        self.single_observation_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
+        shape = (m * self._action_shape[1],) if flat_action else self._action_shape
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
+        self.single_observation_space = api.observation_space_of(self.config, self.observation, False,
+                                                                 self.privileged)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection)
@@ -127,7 +135,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
         return self._observe(), rewards, terminated, truncated, self._infos(np.arange(self.num_envs))
 
     def _observe(self) -> np.ndarray:
-        return self._batch.observe("central", self.privileged)
+        return self._batch.observe(self._layout, self.privileged)
 
     def _infos(self, indices: np.ndarray) -> dict[str, Any]:
         """The single env's infos batched, each with its ``_key`` mask (Gymnasium's convention)."""
