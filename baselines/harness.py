@@ -358,7 +358,10 @@ def summarise(
     """The results schema: per method ``mean_error_m`` (mean fix error over all steps and runs,
     steps without a fix excluded and counted in ``missing_fixes``), ``median_error_m``,
     ``mean_track_error_m``, ``mean_gdop_m`` and ``median_gdop_m`` (over the steps whose set was not
-    degenerate; those are counted in ``degenerate_steps``), ``median_decision_s``,
+    degenerate; those are counted in ``degenerate_steps``), ``mean_gdop_after_first_m`` and
+    ``median_gdop_after_first_m`` (the same over steps 2..N: step 1's set is chosen at the
+    acquisition fix, before any decision, and its mean, tens of km, would dominate the
+    all-steps mean; these compare policies on what they control), ``median_decision_s``,
     ``mean_decision_s``, ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m``
     (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run),
     the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,
@@ -390,6 +393,8 @@ def summarise(
                 "mean_track_error_m": _mean(trk),
                 "mean_gdop_m": _mean(gd),
                 "median_gdop_m": _median(gd),
+                "mean_gdop_after_first_m": _mean(gd[:, 1:]),
+                "median_gdop_after_first_m": _median(gd[:, 1:]),
                 "degenerate_steps": int(np.isinf(gd).sum()),
                 "median_decision_s": _median(dec),
                 "mean_decision_s": _mean(dec),
@@ -443,6 +448,7 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
     methods = results["methods"]
     fixed = methods.get("fixed", {}).get("mean_error_m")
     bound = methods.get(LOWER_BOUND, {}).get("mean_gdop_m")
+    bound_2n = methods.get(LOWER_BOUND, {}).get("mean_gdop_after_first_m")
     rows = []
     for name, e in methods.items():
         def km(v: float | None) -> float | None:
@@ -459,24 +465,32 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "mean_v_error_km": km(e.get("mean_v_error_m")),
             "mean_gdop_km": km(e["mean_gdop_m"]),
             "median_gdop_km": km(e.get("median_gdop_m")),
+            "mean_gdop_2n_km": km(e.get("mean_gdop_after_first_m")),
+            "median_gdop_2n_km": km(e.get("median_gdop_after_first_m")),
             "median_decision_s": e["median_decision_s"],
             "error_vs_fixed": (e["mean_error_m"] / fixed) if (fixed and e["mean_error_m"] is not None) else None,
             "gdop_vs_lower_bound": (e["mean_gdop_m"] / bound) if (bound and e["mean_gdop_m"] is not None) else None,
+            "gdop_2n_vs_lower_bound": _ratio(e.get("mean_gdop_after_first_m"), bound_2n),
             **{f"{key}_violations_per_run": e.get("violations_per_run", {}).get(key)
                for key in ("comm", "separation", "no_fly")},
         })
     return rows
 
 
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return a / b if (a is not None and b) else None
+
+
 def markdown_table(results: dict[str, Any]) -> str:
     cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_h_error_km", "cep50_km",
-            "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "median_decision_s", "error_vs_fixed",
-            "gdop_vs_lower_bound", "comm_violations_per_run", "separation_violations_per_run",
-            "no_fly_violations_per_run"]
+            "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "mean_gdop_2n_km", "median_gdop_2n_km",
+            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "gdop_2n_vs_lower_bound",
+            "comm_violations_per_run", "separation_violations_per_run", "no_fly_violations_per_run"]
     heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)",
              "mean horizontal error (km)", "CEP50 (km)", "CEP90 (km)", "mean vertical error (km)", "mean GDOP (km)",
-             "median GDOP (km)", "median decision (s)", "error / fixed", "GDOP / lower bound", "comm viol. / run",
-             "sep. viol. / run", "no-fly viol. / run"]
+             "median GDOP (km)", "mean GDOP 2..N (km)", "median GDOP 2..N (km)", "median decision (s)",
+             "error / fixed", "GDOP / lower bound", "GDOP 2..N / bound", "comm viol. / run", "sep. viol. / run",
+             "no-fly viol. / run"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []
