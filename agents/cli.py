@@ -4,7 +4,8 @@ The command line sits in the top layer (it reaches ``baselines`` and ``agents``)
 needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (imported when run).
 
     tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
-    tdoa-swarm train --algo ppo|sac --env central|parallel --timesteps N --seed S --out DIR [--resume|--overwrite]
+    tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative]
+                     [--expert METHOD] [--init-from MODEL] --timesteps N --seed S --out DIR [--resume|--overwrite]
     tdoa-swarm evaluate --model PATH [--scenario ...] [--runs N] [--out DIR]
 
 Bad input (an unknown method or scenario file, malformed TOML, runs < 1, a negative seed,
@@ -78,16 +79,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("train", help="train a stable-baselines3 agent (needs the rl extra)")
-    p.add_argument("--algo", choices=["ppo", "sac"], default="ppo")
-    p.add_argument("--env", choices=["central", "parallel"], default="central")
-    p.add_argument("--timesteps", type=int, default=200_000,
+    p = sub.add_parser("train", help="train a stable-baselines3 agent, or imitate a method (needs the rl extra)")
+    p.add_argument("--algo", choices=["ppo", "sac", "bc", "dagger"], default="ppo",
+                   help="ppo, sac, or bc / dagger: imitation of --expert (behaviour cloning; DAgger's rounds)")
+    p.add_argument("--env", choices=["central", "parallel"], default="central",
+                   help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
+    p.add_argument("--observation", choices=["slots", "relative"], default=None,
+                   help="slots: 8 M + 11 fixed-slot features (default); relative: size-agnostic ego-centric "
+                        "features per UAV (with --env parallel the model flies any swarm size)")
+    p.add_argument("--expert", default=None,
+                   help="bc/dagger: the method imitated, a harness method that flies with the env's best set ("
+                        + ", ".join(m for m in harness.METHODS if m not in ("fixed", "fixed-optimised",
+                                                                             "fixed-altitude", "lower-bound"))
+                        + ") or model:PATH")
+    p.add_argument("--rounds", type=int, default=None, help="dagger: rounds (default 4)")
+    p.add_argument("--epochs", type=int, default=None,
+                   help="bc/dagger: passes over the demonstrations per round; ppo: n_epochs (default 10)")
+    p.add_argument("--init-from", default=None,
+                   help="ppo/sac: start from this model.zip's weights (a bc/dagger or ppo run's; same spaces)")
+    p.add_argument("--normalize-obs", action="store_true",
+                   help="standardise observations inside the policy, statistics frozen from the first data")
+    p.add_argument("--eval-every", type=int, default=None,
+                   help="timesteps between evaluations on validation episodes, logged to eval.csv (0: none; "
+                        "bc/dagger: after every round)")
+    p.add_argument("--eval-runs", type=int, default=None, help="validation episodes per evaluation (default 5)")
+    p.add_argument("--n-copies", type=int, default=None, help="simulated episode copies (default 8)")
+    p.add_argument("--n-steps", type=int, default=None, help="ppo: rollout length per sub-env (default 100)")
+    p.add_argument("--batch-size", type=int, default=None, help="minibatch size (default 200)")
+    p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default 3e-4)")
+    p.add_argument("--timesteps", type=int, default=None,
                    help="training budget in SB3 timesteps: one per sub-env step, i.e. env steps summed over the "
                         "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
                         "parallel; rounded up to whole rollouts (PPO: n_steps x sub-envs; SAC: sub-envs), as "
-                        "announced at the start (default: 200000)")
+                        "announced at the start; bc/dagger: expert-labelled env steps summed over copies, rounded "
+                        "up to whole waves of episodes (default: 200000; bc/dagger 6400)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
-    p.add_argument("--out", default="runs", help="parent folder of the run folder ALGO-ENV-seedSEED")
+    p.add_argument("--out", default="runs",
+                   help="parent folder of the run folder ALGO[-EXPERT]-ENV[-relative]-seedSEED")
     p.add_argument("--scenario", default=None,
                    help=f"a preset ({_PRESETS}) or a TOML file (default: paper; on --resume the run's own)")
     mode = p.add_mutually_exclusive_group()
@@ -96,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="replace an existing run folder (it is moved away once training starts, deleted when "
                            "the new run ends)")
     p.add_argument("--log-std-init", type=float, default=None,
-                   help="PPO's initial log std of its actions (default 0; on --resume the run's own)")
+                   help="initial log std of the actions (default 0 for ppo/sac, -1 for bc/dagger; an --init-from "
+                        "run keeps its source's; on --resume the run's own)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained model through the compare harness")

@@ -9,7 +9,19 @@ from typing import Any
 import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
-from tdoa_env.envs.interface import observation_dim, observe
+from tdoa_env.envs.interface import OBSERVATIONS, observation_layout, observation_space_of, observe
+
+MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
+"""The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
+
+
+def model_class(algo: Any) -> Any:
+    """The SB3 class that loads a model of ``algo`` (``ValueError`` for another)."""
+    import stable_baselines3
+
+    if not isinstance(algo, str) or algo not in MODEL_CLASSES:
+        raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(MODEL_CLASSES)})")
+    return getattr(stable_baselines3, MODEL_CLASSES[algo])
 
 
 def metadata_path(model_path: Path) -> Path:
@@ -22,9 +34,23 @@ class ModelPolicy:
     (:func:`tdoa_env.envs.interface.observe`) and acts with ``model.predict(obs,
     deterministic=True)``. Central models see the central layout; parameter-sharing models are
     queried for every UAV at once with its own agent-layout observation. The env's set is the
-    best one (``selection="best"``), as in training."""
+    best one (``selection="best"``), as in training.
+
+    A parameter-sharing model on the relative observation (``--env parallel --observation
+    relative``) flies a swarm of any size with the same ``n_select``; every other layout fixes M,
+    and :meth:`check` refuses another scenario's with the reason."""
 
     selection = "best"
+
+    @classmethod
+    def from_model(cls, model: Any, meta: dict[str, Any]) -> ModelPolicy:
+        """A policy over an SB3 model in memory (a training run's evaluations)."""
+        self = cls.__new__(cls)
+        self.meta, self.model = dict(meta), model
+        self.kind, self.observation = self.meta["env"], self.meta.get("observation", "slots")
+        self.scenario = ScenarioConfig.from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
+        self.name = str(self.meta.get("name", "model"))
+        return self
 
     def __init__(self, path: str | Path) -> None:
         path = Path(path)
@@ -41,13 +67,16 @@ class ModelPolicy:
             raise ValueError(f"unreadable model metadata {meta_file}: expected a JSON object, got "
                              f"{type(self.meta).__name__}")
         algo, self.kind = self.meta.get("algo"), self.meta.get("env")
-        from stable_baselines3 import PPO, SAC
-
-        cls: Any = {"ppo": PPO, "sac": SAC}.get(algo) if isinstance(algo, str) else None
-        if cls is None:
-            raise ValueError(f"unknown algorithm {algo!r} in {meta_file} (expected 'ppo' or 'sac')")
+        try:
+            cls = model_class(algo)
+        except ValueError as exc:
+            raise ValueError(f"{exc} in {meta_file}") from None
         if self.kind not in ("central", "parallel"):
             raise ValueError(f"unknown env {self.kind!r} in {meta_file} (expected 'central' or 'parallel')")
+        self.observation = self.meta.get("observation", "slots")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"unknown observation {self.observation!r} in {meta_file} (expected one of "
+                             f"{', '.join(OBSERVATIONS)})")
         self.scenario = self._scenario(meta_file)
         try:
             self.model = cls.load(path, device="cpu")
@@ -68,11 +97,16 @@ class ModelPolicy:
 
     def check(self, cfg: ScenarioConfig) -> None:
         """Raise ``ValueError`` when the scenario's observation differs from the model's."""
-        want = (observation_dim(cfg),)
+        want = tuple(observation_space_of(cfg, self.observation, self.kind == "parallel").shape)
         have = tuple(self.model.observation_space.shape)
         if have != want:
+            trained = self.scenario.n_uavs if self.scenario is not None else "?"
+            any_size = ("" if self.kind == "parallel" and self.observation == "relative" else
+                        "; its layout fixes the swarm size: a model for any size is trained with --env parallel "
+                        "--observation relative")
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
-                             f"(n_uavs = {cfg.n_uavs})")
+                             f"(n_uavs = {cfg.n_uavs}, n_select = {cfg.n_select}; trained with n_uavs = {trained})"
+                             + any_size)
         act = tuple(self.model.action_space.shape)
         expect = (cfg.n_uavs, 3) if self.kind == "central" else (3,)
         if act != expect:
@@ -85,10 +119,9 @@ class ModelPolicy:
     def act(self, view: SwarmView) -> np.ndarray:
         """(B, M, 3) actions for B episodes."""
         b, m = view.batch_size, self.cfg.n_uavs
-        if self.kind == "central":
-            obs = observe(self.cfg, view, "central")  # (B, D)
-        else:
-            obs = observe(self.cfg, view, "agent").reshape(b * m, -1)  # (B M, D): one row per UAV
+        obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"))
+        # central: (B, D) or (B, M, R); parallel: (B M, D or R), one row per UAV
+        obs = obs.reshape(b * m, -1) if self.kind == "parallel" else obs
         action, _ = self.model.predict(obs, deterministic=True)
         return np.asarray(action, dtype=np.float64).reshape(b, m, 3)
 

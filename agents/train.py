@@ -37,9 +37,14 @@ import numpy as np
 from baselines.checks import check_int, check_out_dir, check_real, load_scenario
 from baselines.fileio import atomic_path, atomic_write, move_aside
 from tdoa_env import ScenarioConfig
+from tdoa_env.envs.interface import OBSERVATIONS
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "bc", "dagger")
+IMITATION = ("bc", "dagger")
 ENVS = ("central", "parallel")
+VALIDATION_SEED = 20_000
+"""Episodes of the in-training evaluations (``eval.csv``) start here: apart from the training
+episodes (seed, seed + 1, ...) and from the evaluation seeds 10000-10049 of the README's tables."""
 
 
 @dataclass(frozen=True)
@@ -47,18 +52,30 @@ class TrainConfig:
     """Everything a training run depends on (saved as ``config.json``).
 
     Attributes:
-        algo: "ppo" or "sac". env: "central" (one controller, action (M, 3)) or "parallel"
-        (parameter sharing: every UAV an agent, action (3,)). timesteps: the training budget in
-        SB3 timesteps, one per sub-env step: for "central" env steps summed over the copies, for
-        "parallel" agent steps (env steps x M x copies). SB3 trains on whole rollouts (PPO:
-        ``n_steps`` x sub-envs timesteps; SAC: one step of every sub-env), so the budget is
-        rounded up to whole rollouts (:meth:`budget`) and a run ends within one rollout of it.
+        algo: "ppo", "sac", "bc" or "dagger" (imitation of ``expert``, :mod:`agents.imitation`).
+        env: "central" (one controller, action (M, 3)) or "parallel" (parameter sharing: every
+        UAV an agent, action (3,)). observation: "slots" (fixed per-UAV slots, 8 M + 11) or
+        "relative" (size-agnostic per-UAV features; with "parallel" the model flies any M).
+        timesteps: the training budget in SB3 timesteps, one per sub-env step: for "central" env
+        steps summed over the copies, for "parallel" agent steps (env steps x M x copies). SB3
+        trains on whole rollouts (PPO: ``n_steps`` x sub-envs timesteps; SAC: one step of every
+        sub-env), so the budget is rounded up to whole rollouts (:meth:`budget`) and a run ends
+        within one rollout of it. For "bc" and "dagger": expert-labelled env steps (summed over
+        copies, whatever ``env``), rounded up to whole waves of ``n_copies`` episodes per round.
+        expert: the harness method imitated (bc/dagger only). rounds: DAgger's rounds.
+        epochs: passes over the demonstrations per round (bc/dagger) or PPO's ``n_epochs``.
+        init_from: a model.zip whose policy weights start this PPO/SAC run
+        (:func:`agents.nets.transfer_weights`); its network layout is taken over.
+        normalize_obs: standardise observations inside the policy (:class:`agents.nets.Standardize`).
+        eval_every: timesteps (bc/dagger: each round) between evaluations on ``eval_runs``
+        validation episodes, logged to ``eval.csv`` with the wall time (0: none).
         seed (>= 0). out: parent folder of the run folder. scenario: "paper" or a TOML
         path. n_copies: simulated episode copies (central: sub-envs; parallel: each holds M).
         checkpoint_every: timesteps between checkpoints. learning_rate, gamma, n_steps (PPO
         rollout length per sub-env), batch_size, net_arch, learning_starts (SAC), log_std_init
-        (PPO's initial log std of its Gaussian actions; SB3's 0 means std 1, mostly clipped noise
-        over 60 action dimensions).
+        (the initial log std of the Gaussian actions; None: 0 for PPO and SAC from scratch, SB3's,
+        std 1, mostly clipped noise over 60 action dimensions; -1 for bc/dagger; an
+        ``init_from`` run keeps its source's unless given).
         progress_bar: SB3's (tqdm + rich).
     """
 
@@ -76,21 +93,45 @@ class TrainConfig:
     batch_size: int = 200
     net_arch: tuple[int, ...] = (256, 256)
     learning_starts: int = 1000
-    log_std_init: float = 0.0
+    log_std_init: float | None = None
     progress_bar: bool = True
+    observation: str = "slots"
+    expert: str | None = None
+    rounds: int = 4
+    epochs: int = 10
+    init_from: str | None = None
+    normalize_obs: bool = False
+    eval_every: int = 0
+    eval_runs: int = 5
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
         if self.env not in ENVS:
             raise ValueError(f"env must be one of {ENVS}, got {self.env!r}")
-        for name in ("timesteps", "n_copies", "checkpoint_every", "n_steps", "batch_size"):
+        for name in ("timesteps", "n_copies", "checkpoint_every", "n_steps", "batch_size", "rounds", "epochs",
+                     "eval_runs"):
             check_int(name, getattr(self, name), 1)
         check_int("seed", self.seed, 0)
         check_int("learning_starts", self.learning_starts, 0)
+        check_int("eval_every", self.eval_every, 0)
         check_real("learning_rate", self.learning_rate, 0.0, math.inf, low_open=True)
         check_real("gamma", self.gamma, 0.0, 1.0, low_open=True)
-        check_real("log_std_init", self.log_std_init, -20.0, 20.0)
+        if self.log_std_init is not None:
+            check_real("log_std_init", self.log_std_init, -20.0, 20.0)
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if (self.algo in IMITATION) != (self.expert is not None):
+            raise ValueError(f"--expert is needed by bc and dagger and only by them (algo {self.algo!r}, "
+                             f"expert {self.expert!r})")
+        if self.init_from is not None and self.algo not in ("ppo", "sac"):
+            raise ValueError(f"--init-from starts a PPO or SAC run, not {self.algo!r}")
+        for name in ("expert", "init_from"):
+            v = getattr(self, name)
+            if v is not None and (not isinstance(v, str) or not v):
+                raise ValueError(f"{name} must be a non-empty string or None, got {v!r}")
+        if not isinstance(self.normalize_obs, bool):
+            raise ValueError(f"normalize_obs must be a bool, got {self.normalize_obs!r}")
         if not isinstance(self.net_arch, (tuple, list)):
             raise ValueError(f"net_arch must be a sequence of layer widths, got {self.net_arch!r}")
         for width in self.net_arch:
@@ -104,7 +145,22 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        return f"{self.algo}-{self.env}-seed{self.seed}"
+        """``ALGO[-EXPERT]-ENV[-relative]-seedS`` (an expert's ``model:PATH`` as ``model``)."""
+        expert = f"-{self.expert.partition(':')[0]}" if self.expert else ""
+        obs = "" if self.observation == "slots" else f"-{self.observation}"
+        return f"{self.algo}{expert}-{self.env}{obs}-seed{self.seed}"
+
+    @property
+    def imitation(self) -> bool:
+        return self.algo in IMITATION
+
+    def std_init(self) -> float | None:
+        """The log std to start with (None: keep the ``init_from`` source's)."""
+        if self.log_std_init is not None:
+            return self.log_std_init
+        if self.init_from is not None:
+            return None
+        return -1.0 if self.imitation else 0.0
 
     @property
     def run_dir(self) -> Path:
@@ -121,13 +177,17 @@ class TrainConfig:
         """Timesteps SB3 collects between two updates (PPO: a rollout; SAC: one vec step)."""
         return self.n_envs(n_uavs) * (self.n_steps if self.algo == "ppo" else 1)
 
-    def budget(self, n_uavs: int) -> int:
-        """``timesteps`` rounded up to whole rollouts: the num_timesteps a run ends at."""
+    def budget(self, n_uavs: int, n_steps: int = 100) -> int:
+        """``timesteps`` rounded up to whole rollouts: the num_timesteps a run ends at (bc/dagger:
+        to whole waves of ``n_copies`` episodes of ``n_steps`` per round)."""
+        if self.imitation:
+            wave = self.n_copies * n_steps * (1 if self.algo == "bc" else self.rounds)
+            return -(-self.timesteps // wave) * wave
         r = self.rollout(n_uavs)
         return -(-self.timesteps // r) * r
 
 
-RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every")
+RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every", "eval_every", "eval_runs")
 """Fields a resumed run may change; every other one must match the run's config.json."""
 
 
@@ -135,29 +195,83 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None):
     from .vec_env import CentralVecEnv, ParallelVecEnv
 
     scen = cfg.scenario_config() if scen is None else scen
-    venv = CentralVecEnv(cfg.n_copies, scen) if cfg.env == "central" else ParallelVecEnv(cfg.n_copies, scen)
+    cls = CentralVecEnv if cfg.env == "central" else ParallelVecEnv
+    venv = cls(cfg.n_copies, scen, observation=cfg.observation)
     venv.seed(cfg.seed)
     return venv
 
 
-def make_model(cfg: TrainConfig, venv: Any):
-    from stable_baselines3 import PPO, SAC
+def load_source(cfg: TrainConfig, venv: Any):
+    """The ``init_from`` model, loaded and checked against this run's spaces (``ValueError``
+    naming the mismatch): before anything is created."""
+    from .policy import ModelPolicy, model_class
 
+    assert cfg.init_from is not None
+    source = ModelPolicy(cfg.init_from)  # ValueError: missing, not ours, unreadable
+    want_obs, want_act = tuple(venv.observation_space.shape), tuple(venv.action_space.shape)
+    have_obs, have_act = tuple(source.model.observation_space.shape), tuple(source.model.action_space.shape)
+    if (have_obs, have_act) != (want_obs, want_act):
+        raise ValueError(f"incompatible --init-from {cfg.init_from}: its observation/action spaces are {have_obs}/"
+                         f"{have_act}, this run's ({cfg.env}, observation {cfg.observation}) {want_obs}/{want_act}")
+    if model_class(source.meta.get("algo")).__name__ == "SAC" and cfg.algo == "ppo":
+        raise ValueError(f"incompatible --init-from {cfg.init_from}: a SAC model cannot start a PPO run")
+    return source.model
+
+
+def make_model(cfg: TrainConfig, venv: Any, source: Any = None):
+    """A fresh SB3 model for the run (PPO for ppo/bc/dagger, SAC for sac); with ``source`` (the
+    ``init_from`` model) its network layout and then its weights."""
+    from stable_baselines3 import PPO, SAC
+    from torch import nn
+
+    from .nets import Standardize, transfer_weights
+
+    policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
+    if cfg.normalize_obs or cfg.imitation:
+        policy_kwargs["features_extractor_class"] = Standardize
+    if source is not None:
+        skw = dict(source.policy_kwargs)
+        policy_kwargs = {k: skw[k] for k in ("net_arch", "features_extractor_class", "activation_fn") if k in skw}
+        if cfg.algo == "sac":
+            policy_kwargs.setdefault("activation_fn", nn.Tanh)  # PPO's default, the source's layers
+            arch = policy_kwargs.get("net_arch")
+            if isinstance(arch, dict):
+                policy_kwargs["net_arch"] = {"pi": arch.get("pi", []), "qf": arch.get("vf", arch.get("pi", []))}
     kwargs = dict(policy="MlpPolicy", env=venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
-                  device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"),
-                  policy_kwargs={"net_arch": list(cfg.net_arch)})
-    if cfg.algo == "ppo":
-        kwargs["policy_kwargs"]["log_std_init"] = cfg.log_std_init
-        return PPO(n_steps=cfg.n_steps, batch_size=cfg.batch_size, **kwargs)
-    return SAC(batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, buffer_size=200_000,
-               **kwargs)
+                  device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"), policy_kwargs=policy_kwargs)
+    std = cfg.std_init()
+    model: Any
+    if cfg.algo in ("ppo", "bc", "dagger"):
+        if std is not None:
+            policy_kwargs["log_std_init"] = std
+        model = PPO(n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.epochs, **kwargs)
+    else:
+        model = SAC(batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, buffer_size=200_000, **kwargs)
+    if source is not None:
+        transfer_weights(source, model, std)
+    elif cfg.normalize_obs and not cfg.imitation:
+        from .nets import set_standardizer
+
+        set_standardizer(model.policy, _warmup_observations(cfg, venv))
+    return model
+
+
+def _warmup_observations(cfg: TrainConfig, venv: Any) -> np.ndarray:
+    """The observations of one mission flown with zero actions on fresh copies (the
+    standardiser's statistics for an RL run from scratch); ``venv`` is left untouched."""
+    probe = make_vec_env(cfg, venv.config)
+    obs = [probe.reset()]
+    zero = np.zeros((probe.num_envs, *probe.action_space.shape), dtype=np.float32)
+    for _ in range(venv.config.n_steps - 1):
+        o, *_ = probe.step(zero)
+        obs.append(o)
+    return np.concatenate(obs)
 
 
 def _load_model(cfg: TrainConfig, path: Path, venv: Any):
-    from stable_baselines3 import PPO, SAC
+    from .policy import model_class
 
-    cls = PPO if cfg.algo == "ppo" else SAC
-    return cls.load(path, env=venv, device="cpu", tensorboard_log=str(cfg.run_dir / "tb"))
+    return model_class(cfg.algo).load(path, env=venv, device="cpu", tensorboard_log=str(cfg.run_dir / "tb"))
 
 
 def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) -> Path:
@@ -227,7 +341,7 @@ def latest_checkpoint(cfg: TrainConfig, directory: Path) -> Path:
     return stem
 
 
-def _callbacks(cfg: TrainConfig, venv: Any):
+def _callbacks(cfg: TrainConfig, venv: Any, evals: Any = None):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class ExactCheckpoint(BaseCallback):
@@ -240,12 +354,16 @@ def _callbacks(cfg: TrainConfig, venv: Any):
 
         def _on_training_start(self) -> None:
             self.last = self.model.num_timesteps
+            self.last_eval = self.model.num_timesteps if self.model.num_timesteps else -cfg.eval_every
             self.csv = open(cfg.run_dir / "progress.csv", "a")  # noqa: SIM115 - closed at training end
 
         def _on_rollout_start(self) -> None:
             if self.model.num_timesteps - self.last >= cfg.checkpoint_every:
                 save_checkpoint(self.model, venv, cfg, cfg.run_dir / "checkpoints")
                 self.last = self.model.num_timesteps
+            if evals is not None and self.model.num_timesteps - self.last_eval >= cfg.eval_every:
+                evals(self.model, self.model.num_timesteps)
+                self.last_eval = self.model.num_timesteps
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", []):
@@ -256,15 +374,21 @@ def _callbacks(cfg: TrainConfig, venv: Any):
         def _on_training_end(self) -> None:
             # after the last update: as clean a boundary as a rollout start
             save_checkpoint(self.model, venv, cfg, cfg.run_dir / "checkpoints")
+            if evals is not None:
+                evals(self.model, self.model.num_timesteps)
             self.csv.close()
 
     return ExactCheckpoint()
+
+
+_NOT_RESUMABLE = "{} runs are not resumable (minutes long, no checkpoints): start it again with --overwrite"
 
 
 @dataclass
 class _Plan:
     scenario: ScenarioConfig
     replace_existing: bool
+    source: Any = None
 
 
 def _read_config(run: Path) -> dict[str, Any]:
@@ -313,6 +437,15 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     check_out_dir(run, "run folder")
     scen = cfg.scenario_config()
     holds_run = run.is_dir() and any(run.iterdir())
+    source = None
+    if cfg.imitation:
+        from .imitation import check_expert
+
+        check_expert(cfg.expert, scen)
+        if resume:
+            raise ValueError(_NOT_RESUMABLE.format(cfg.algo))
+    if cfg.init_from is not None and not resume:
+        source = load_source(cfg, make_vec_env(cfg, scen))
     if resume:
         if not holds_run or not (run / "config.json").is_file():
             raise _no_run(cfg)
@@ -331,7 +464,7 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     elif holds_run and not overwrite:
         raise ValueError(f"run folder {run} already holds a run: pass --resume to continue it or --overwrite to "
                          "replace it")
-    return _Plan(scen, holds_run and not resume)
+    return _Plan(scen, holds_run and not resume, source)
 
 
 def _jsonable(value: Any) -> Any:
@@ -395,17 +528,65 @@ def _exclusive(run: Path) -> Iterator[None]:
         lock.unlink(missing_ok=True)
 
 
+def model_meta(cfg: TrainConfig, venv: Any, timesteps: int) -> dict[str, Any]:
+    """``model.tdoa.json``: what ``evaluate`` needs to rebuild the model's observation."""
+    return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "expert": cfg.expert,
+            "name": cfg.run_name, "scenario": venv.config.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
+            "observation_shape": list(venv.observation_space.shape), "action_shape": list(venv.action_space.shape)}
+
+
+class EvalLog:
+    """``eval.csv``: wall_s (training wall time, summed over resumes), timesteps, and the mean fix
+    error and mean GDOP (steps 2..N) of the deterministic policy on ``eval_runs`` validation
+    episodes (seeds from :data:`VALIDATION_SEED`): quality against wall time."""
+
+    header = "wall_s,timesteps,mean_error_m,mean_gdop_after_first_m\n"
+
+    def __init__(self, cfg: TrainConfig, venv: Any, resume: bool) -> None:
+        import time
+
+        self.cfg, self.venv, self.path = cfg, venv, cfg.run_dir / "eval.csv"
+        self.offset = 0.0
+        if resume and self.path.is_file():
+            rows = self.path.read_text().splitlines()[1:]
+            with contextlib.suppress(ValueError, IndexError):
+                self.offset = float(rows[-1].split(",")[0])
+        elif not resume:
+            atomic_write(self.path, self.header.encode())
+        self.start = time.perf_counter()
+
+    def __call__(self, model: Any, timesteps: int) -> float:
+        """Evaluate ``model`` now and append a row; the evaluation's own time is not counted."""
+        import time
+
+        from baselines.harness import run_episode
+
+        from .policy import ModelPolicy
+
+        t0 = time.perf_counter()
+        wall = self.offset + t0 - self.start
+        policy = ModelPolicy.from_model(model, model_meta(self.cfg, self.venv, timesteps))
+        eps = [run_episode(policy, self.venv.config, VALIDATION_SEED + r) for r in range(self.cfg.eval_runs)]
+        err = float(np.nanmean([e["error"] for e in eps]))
+        gd = np.array([e["gdop"][1:] for e in eps])
+        gdop = float(np.mean(gd[np.isfinite(gd)])) if np.isfinite(gd).any() else float("nan")
+        with open(self.path, "a") as fh:
+            fh.write(f"{wall:.2f},{timesteps},{err:.3f},{gdop:.3f}\n")
+        self.start += time.perf_counter() - t0
+        return err
+
+
 def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
     torch.set_num_threads(1)
     run = cfg.run_dir
     venv = make_vec_env(cfg, plan.scenario)
-    budget = cfg.budget(venv.config.n_uavs)
+    budget = cfg.budget(venv.config.n_uavs, venv.config.n_steps)
     replaced = None
     if resume:
         model = load_checkpoint(cfg, run / "checkpoints", venv)
         _truncate_progress(run / "progress.csv", model.num_timesteps)
     else:
-        model = make_model(cfg, venv)
+        model = make_model(cfg, venv, plan.source)
         if plan.replace_existing:  # --overwrite: only now, and kept until the new run ends
             replaced = move_aside(run, "replaced")
             print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
@@ -413,25 +594,34 @@ def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
         config = dataclasses.asdict(cfg) | {"scenario_config": plan.scenario.to_dict()}
         atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
         atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+    evals = EvalLog(cfg, venv, resume) if cfg.eval_every or cfg.imitation else None
+    if cfg.imitation:
+        from .imitation import imitate
+
+        timesteps = imitate(model, cfg, venv.config, cfg.env == "parallel",
+                            on_round=lambda r, steps, loss: evals(model, steps) if evals else None)
+    else:
+        timesteps = _learn(cfg, model, venv, budget, resume, evals)
+    path = run / "model.zip"
+    with atomic_path(path) as tmp:
+        model.save(tmp)
+    atomic_write(run / "model.tdoa.json", json.dumps(model_meta(cfg, venv, timesteps), indent=1).encode())
+    plot_training_curve(run)
+    if replaced is not None:
+        shutil.rmtree(replaced, ignore_errors=True)
+    return path
+
+
+def _learn(cfg: TrainConfig, model: Any, venv: Any, budget: int, resume: bool, evals: EvalLog | None) -> int:
     remaining = budget - model.num_timesteps
     if remaining > 0:
         if budget != cfg.timesteps:
             print(f"training to {budget} timesteps: {cfg.timesteps} rounded up to whole rollouts of "
                   f"{cfg.rollout(venv.config.n_uavs)} ({cfg.algo}/{cfg.env}, {venv.num_envs} sub-envs)",
                   file=sys.stderr)
-        model.learn(total_timesteps=remaining, callback=_callbacks(cfg, venv), reset_num_timesteps=not resume,
+        model.learn(total_timesteps=remaining, callback=_callbacks(cfg, venv, evals), reset_num_timesteps=not resume,
                     tb_log_name="train", progress_bar=cfg.progress_bar)
-    path = run / "model.zip"
-    with atomic_path(path) as tmp:
-        model.save(tmp)
-    meta = {"algo": cfg.algo, "env": cfg.env, "name": cfg.run_name, "scenario": venv.config.to_dict(),
-            "timesteps": int(model.num_timesteps), "seed": cfg.seed,
-            "observation_shape": list(venv.observation_space.shape), "action_shape": list(venv.action_space.shape)}
-    atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
-    plot_training_curve(run)
-    if replaced is not None:
-        shutil.rmtree(replaced, ignore_errors=True)
-    return path
+    return int(model.num_timesteps)
 
 
 def plot_training_curve(run: Path) -> Path | None:
@@ -461,10 +651,20 @@ def plot_training_curve(run: Path) -> Path | None:
     return path
 
 
+OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds", "epochs", "init_from",
+                  "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate")
+"""TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
+
+
 def main_train(args: argparse.Namespace) -> int:
-    explicit = {k: v for k, v in (("scenario", args.scenario), ("log_std_init", args.log_std_init)) if v is not None}
-    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=args.timesteps, seed=args.seed, out=args.out, **explicit)
+    explicit = {k: getattr(args, k) for k in OPTIONAL_FLAGS if getattr(args, k, None) is not None}
+    if getattr(args, "normalize_obs", False):
+        explicit["normalize_obs"] = True
+    timesteps = args.timesteps if args.timesteps is not None else 6_400 if args.algo in IMITATION else 200_000
+    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=timesteps, seed=args.seed, out=args.out, **explicit)
     if args.resume:
+        if cfg.imitation:
+            raise ValueError(_NOT_RESUMABLE.format(cfg.algo))
         cfg = resume_config(cfg, explicit)
     path = train(cfg, resume=args.resume, overwrite=args.overwrite)
     print(f"model: {path}\ntraining curve: {cfg.run_dir / 'training_curve.png'}\ntensorboard: {cfg.run_dir / 'tb'}")

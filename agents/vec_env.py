@@ -1,10 +1,14 @@
 """stable-baselines3 VecEnvs over the batched simulation (no SuperSuit).
 
-- :class:`CentralVecEnv`: ``n_envs`` copies of the centralised env (obs ``8 M + 11``, action
-  ``(M, 3)``) in one batched simulation.
+- :class:`CentralVecEnv`: ``n_envs`` copies of the centralised env (obs ``8 M + 11``, or
+  ``(M, R)`` with ``observation="relative"``; action ``(M, 3)``) in one batched simulation.
 - :class:`ParallelVecEnv`: parameter sharing over the PettingZoo env: each agent of each of
   ``n_copies`` copies is one sub-env (``num_envs = n_copies * M``), obs per agent (own features
-  first), action ``(3,)``, reward the team term minus the agent's own penalties.
+  first, or the ``(R,)`` relative features), action ``(3,)``, reward the team term minus the
+  agent's own penalties.
+
+The observations are the envs' own (:func:`tdoa_env.envs.interface.observe`, the layout named
+by ``observation``: ``"slots"`` or ``"relative"``).
 
 Both follow SB3's conventions: ``reset()`` returns observations only; ``step`` returns
 ``(obs, rewards, dones, infos)``; a copy whose mission ends is reset at once, every one of its
@@ -36,12 +40,16 @@ class _BatchVecEnv(VecEnv):
     """Shared machinery: a batch of episode copies, SB3 autoreset and seeding."""
 
     selection = "best"
+    per_agent = False
 
-    def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, observation_space: spaces.Space,
-                 action_space: spaces.Space) -> None:
+    def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
+                 observation: str = "slots") -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.config = api.check_config(config)
+        self.observation = api.check_observation(observation)
+        self._layout = api.observation_layout(self.observation, self.per_agent)
+        observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
         self.n_copies = n_copies
         self._batch = api.EpisodeBatch(self.config, n_copies, self.selection)
         self._pending_seeds: list[int | None] = [None] * n_copies
@@ -169,17 +177,16 @@ class _BatchVecEnv(VecEnv):
 class CentralVecEnv(_BatchVecEnv):
     """``n_envs`` centralised envs (selection "best") as one SB3 VecEnv; see the module doc."""
 
-    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None) -> None:
+    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots") -> None:
         cfg = api.check_config(config)
-        obs = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (api.observation_dim(cfg),), dtype=np.float32)
         act = spaces.Box(-1.0, 1.0, (cfg.n_uavs, 3), dtype=np.float32)
-        super().__init__(n_envs, cfg, n_envs, obs, act)
+        super().__init__(n_envs, cfg, n_envs, act, observation)
 
     def _copy_of(self, i: int) -> int:
         return i
 
     def _observe(self) -> np.ndarray:
-        return self._batch.observe("central")
+        return self._batch.observe(self._layout)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         return check_action(actions, (self.n_copies, self.config.n_uavs, 3), name="actions")
@@ -195,18 +202,19 @@ class ParallelVecEnv(_BatchVecEnv):
     """Parameter sharing: every agent of ``n_copies`` PettingZoo-env copies is one sub-env
     (index ``copy * M + agent``); see the module doc."""
 
-    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None) -> None:
+    per_agent = True
+
+    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots") -> None:
         cfg = api.check_config(config)
-        obs = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (api.observation_dim(cfg),), dtype=np.float32)
         act = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self.n_agents = cfg.n_uavs
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, obs, act)
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents
 
     def _observe(self) -> np.ndarray:
-        return self._batch.observe("agent").reshape(self.num_envs, -1)
+        return self._batch.observe(self._layout).reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         a = check_action(actions, (self.num_envs, 3), name="actions")

@@ -1,0 +1,229 @@
+"""Behaviour cloning and DAgger on stable-baselines3's policy classes.
+
+The ``imitation`` library (1.0.1) pins gymnasium~=0.29 and SB3~=2.2.1, so it cannot serve this
+stack; the little needed is here. The learner is an SB3 ``ActorCriticPolicy`` (PPO's
+``MlpPolicy``), so the result is a PPO ``model.zip`` that ``evaluate`` loads and that
+``train --algo ppo --init-from`` fine-tunes.
+
+- The expert is any harness method that flies with the env's re-selection of the best set
+  (``selection`` "best", or "action", of which the motion part is taken): ``greedy-gradient``,
+  ``substitute``, ``screening``, ``screening+``, ``model:PATH``... Methods that keep a fixed set
+  cannot label states of an env that re-selects.
+- Data: episodes flown in waves of ``n_copies`` in one :class:`~tdoa_env.envs.interface.EpisodeBatch`
+  (selection "best"), each step labelled with the expert's action on what the swarm knows
+  (``policy.act(view)``), as rows of the learner's observation: one row per copy (central) or
+  per UAV (parallel, parameter sharing).
+- BC: one round of expert-flown episodes. DAgger: ``rounds`` rounds; in round i a copy's step is
+  flown by the expert with probability beta_i = 1 - i / (rounds - 1) (1 in the first round, 0 in
+  the last), else by the current learner, and every state is labelled by the expert; the
+  learner is refitted on everything gathered so far after each round (Ross et al., 2011).
+- Fit: mean squared error between the policy's deterministic action (PPO's Gaussian mean) and
+  the expert's, Adam, minibatches; the value head is fitted at the same time to the
+  demonstrations' discounted returns (the reward the RL run will see, ``gamma`` of the run), so
+  that PPO fine-tuning starts with a critic that knows the expert's values. The Gaussian's log
+  std is then set to ``log_std_init`` (default -1: std 0.37, exploration around the expert's
+  mostly saturated actions, not the unit noise that buries them).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from baselines import harness
+from tdoa_env import ScenarioConfig
+from tdoa_env.envs import interface as api
+
+__all__ = ["check_expert", "Demonstrations", "collect", "fit", "imitate"]
+
+EXPERT_SELECTIONS = ("best", "action")
+
+
+def check_expert(name: Any, cfg: ScenarioConfig | None = None) -> str:
+    """``name`` if it names a harness method that can label states of the learner's env (see the
+    module doc), else ``ValueError`` saying which can."""
+    usable = [m for m, f in harness.METHODS.items() if f is not None and f().selection in EXPERT_SELECTIONS]
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"--expert must name a method: one of {', '.join(usable)} or model:PATH")
+    try:
+        harness.check_methods([name], cfg)
+    except ValueError as exc:
+        raise ValueError(f"--expert {name!r}: {exc}") from None
+    if name == harness.LOWER_BOUND:
+        raise ValueError(f"--expert {name!r} is a bound, not a policy; experts: {', '.join(usable)} or model:PATH")
+    policy = harness.make_policy(name)
+    if policy.selection not in EXPERT_SELECTIONS:
+        raise ValueError(f"--expert {name!r} keeps its set (selection {policy.selection!r}); the learner's env "
+                         f"re-selects the best set every step, so it cannot be imitated there. Experts: "
+                         f"{', '.join(usable)} or model:PATH")
+    return name
+
+
+@dataclass
+class Demonstrations:
+    """Rows of (observation, expert action (A,), discounted return): the learner's training set."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    returns: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    def extend(self, other: Demonstrations) -> Demonstrations:
+        if len(self) == 0:
+            return other
+        return Demonstrations(np.concatenate([self.obs, other.obs]), np.concatenate([self.actions, other.actions]),
+                              np.concatenate([self.returns, other.returns]))
+
+
+def _returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """Discounted reward-to-go along axis 0 (steps) of ``rewards`` (T, ...)."""
+    out = np.zeros_like(rewards)
+    run = np.zeros(rewards.shape[1:])
+    for t in range(len(rewards) - 1, -1, -1):
+        run = rewards[t] + gamma * run
+        out[t] = run
+    return out
+
+
+def collect(
+    expert: Any,
+    cfg: ScenarioConfig,
+    n_copies: int,
+    waves: int,
+    seed: int,
+    observation: str,
+    per_agent: bool,
+    gamma: float,
+    beta: float = 1.0,
+    learner: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> tuple[Demonstrations, int]:
+    """Fly ``waves`` waves of ``n_copies`` whole episodes (episode j of the call: env seed
+    ``seed + j``) and label every state with the expert's action (``expert``: a harness method
+    name or a :class:`~baselines.policy.Policy`, reset at every wave). Each copy's step is flown by
+    the expert with probability ``beta``, else by ``learner`` (obs rows -> action rows). Returns
+    the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
+    layout = api.observation_layout(observation, per_agent)
+    n, m = cfg.n_steps, cfg.n_uavs
+    obs_rows, act_rows, ret_rows = [], [], []
+    for w in range(waves):
+        policy = harness.make_policy(expert)
+        batch = api.EpisodeBatch(cfg, n_copies, "best")
+        for i in range(n_copies):
+            batch.seed(i, seed + w * n_copies + i)
+        everyone = np.arange(n_copies)
+        batch.reset(everyone)
+        policy.reset(cfg, batch.table, np.random.default_rng([seed, w, 1]))
+        mix = np.random.default_rng([seed, w, 2])
+        obs_w, act_w, rew_w = [], [], []
+        for _ in range(n):
+            view = batch.view()
+            target = np.clip(np.asarray(policy.act(view), dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
+            obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
+            rows = obs.reshape(n_copies * m, -1) if per_agent else obs.reshape(n_copies, -1)
+            flown = target
+            if beta < 1.0:
+                assert learner is not None
+                own = np.asarray(learner(rows), dtype=np.float64).reshape(n_copies, m, 3)
+                use_expert = mix.random(n_copies) < beta
+                flown = np.where(use_expert[:, None, None], target, own)
+            out = batch.step(everyone, flown, None)
+            r = api.rewards(cfg, out)
+            obs_w.append(rows)
+            act_w.append(target.reshape(n_copies * m, 3) if per_agent else target.reshape(n_copies, m * 3))
+            rew_w.append(r.agents.reshape(-1) if per_agent else r.team)
+        obs_rows.append(np.stack(obs_w))
+        act_rows.append(np.stack(act_w))
+        ret_rows.append(_returns(np.stack(rew_w), gamma))
+    cat = lambda xs: np.concatenate([x.reshape(-1, *x.shape[2:]) for x in xs])  # noqa: E731
+    return Demonstrations(cat(obs_rows).astype(np.float32), cat(act_rows).astype(np.float32),
+                          cat(ret_rows).astype(np.float32)), waves * n_copies * n
+
+
+def fit(policy: Any, data: Demonstrations, epochs: int, batch_size: int, lr: float, seed: int,
+        value_weight: float = 0.5) -> float:
+    """Fit ``policy`` (an SB3 ``ActorCriticPolicy``) to ``data`` in place: MSE of its
+    deterministic action against the expert's plus ``value_weight`` x MSE of its value against
+    the discounted return (scaled by the returns' std), ``epochs`` passes in shuffled minibatches.
+    Returns the last epoch's mean action loss."""
+    import torch
+
+    from .nets import deterministic_actions
+
+    gen = np.random.default_rng([seed, 3])
+    params = [p for name, p in policy.named_parameters() if name != "log_std"]
+    opt = torch.optim.Adam(params, lr=lr)
+    obs = torch.as_tensor(data.obs)
+    act = torch.as_tensor(data.actions).reshape(len(data), -1)
+    ret = torch.as_tensor(data.returns)
+    scale = float(ret.std()) if len(ret) > 1 and float(ret.std()) > 0 else 1.0
+    policy.set_training_mode(True)
+    last = math.nan
+    for _ in range(epochs):
+        order = gen.permutation(len(data))
+        total, count = 0.0, 0
+        for start in range(0, len(order), batch_size):
+            idx = torch.as_tensor(order[start:start + batch_size])
+            pred = deterministic_actions(policy, obs[idx])
+            loss_a = ((pred - act[idx]) ** 2).mean()
+            values = policy.predict_values(obs[idx]).reshape(-1)
+            loss_v = (((values - ret[idx]) / scale) ** 2).mean()
+            loss = loss_a + value_weight * loss_v
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss_a.detach()) * len(idx)
+            count += len(idx)
+        last = total / max(count, 1)
+    policy.set_training_mode(False)
+    return last
+
+
+def imitate(model: Any, cfg: Any, scen: ScenarioConfig, per_agent: bool,
+            on_round: Callable[[int, int, float], None] | None = None) -> int:
+    """Train ``model`` (a PPO model on the run's VecEnv) by BC (``cfg.algo == "bc"``: one round)
+    or DAgger (``cfg.rounds`` rounds) on ``cfg.timesteps`` expert-labelled env steps, rounded up
+    to whole waves of ``cfg.n_copies`` episodes per round. ``on_round(round, labelled steps so
+    far, action loss)`` is called after every refit. Returns the labelled env steps."""
+    import torch
+
+    from .nets import set_standardizer
+
+    rounds = 1 if cfg.algo == "bc" else cfg.rounds
+    wave = cfg.n_copies * scen.n_steps
+    waves = max(1, -(-cfg.timesteps // (rounds * wave)))
+    if waves * rounds * wave != cfg.timesteps:
+        print(f"labelling {waves * rounds * wave} env steps: {cfg.timesteps} rounded up to {rounds} round(s) of "
+              f"{waves} whole wave(s) of {cfg.n_copies} episodes of {scen.n_steps} steps", file=sys.stderr)
+    policy = model.policy
+
+    def learner(rows: np.ndarray) -> np.ndarray:
+        action, _ = policy.predict(rows, deterministic=True)
+        return action
+
+    data = Demonstrations(np.zeros((0,)), np.zeros((0,)), np.zeros((0,)))
+    labelled = 0
+    for r in range(rounds):
+        beta = 1.0 if rounds == 1 else 1.0 - r / (rounds - 1)
+        t0 = time.perf_counter()
+        new, steps = collect(cfg.expert, scen, cfg.n_copies, waves, cfg.seed + 1_000_000 * r, cfg.observation,
+                             per_agent, cfg.gamma, beta, learner if beta < 1.0 else None)
+        labelled += steps
+        data = data.extend(new)
+        if r == 0:
+            with torch.no_grad():
+                set_standardizer(policy, data.obs)
+        t1 = time.perf_counter()
+        loss = fit(policy, data, cfg.epochs, cfg.batch_size, cfg.learning_rate, cfg.seed + r)
+        print(f"round {r + 1}/{rounds}: beta {beta:.2f}, {len(data)} rows, labelled in {t1 - t0:.1f} s, "
+              f"fitted in {time.perf_counter() - t1:.1f} s, action MSE {loss:.4f}", file=sys.stderr)
+        if on_round is not None:
+            on_round(r, labelled, loss)
+    return labelled

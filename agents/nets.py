@@ -1,0 +1,123 @@
+"""Network pieces on stable-baselines3's policy classes: a frozen observation standardiser, the
+deterministic action a policy is fitted and evaluated on, and weight transfer for ``--init-from``.
+
+Observation normalisation is a layer of the policy (:class:`Standardize`, SB3's
+``features_extractor_class``) rather than SB3's ``VecNormalize`` wrapper: its mean and std are
+buffers of the policy's state dict, so they travel inside ``model.zip`` (to ``evaluate``, to a
+fine-tuning run's ``--init-from``, to an exact checkpoint) with nothing beside it to keep in
+step. They are set once, from the first observations a run sees (the expert's demonstrations
+for BC/DAgger, a rollout of zero actions for PPO/SAC), and frozen: a policy's input never drifts
+under it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights"]
+
+
+class Standardize(BaseFeaturesExtractor):
+    """Flatten, then ``(obs - mean) / std`` with frozen buffers (identity until
+    :func:`set_standardizer` sets them), clipped to [-10, 10]."""
+
+    def __init__(self, observation_space: spaces.Box) -> None:
+        dim = int(np.prod(observation_space.shape))
+        super().__init__(observation_space, dim)
+        self.mean: torch.Tensor
+        self.std: torch.Tensor
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        x = observations.reshape(observations.shape[0], -1)
+        return torch.clamp((x - self.mean) / self.std, -10.0, 10.0)
+
+
+def _standardizers(policy: Any) -> list[Standardize]:
+    return [m for m in policy.modules() if isinstance(m, Standardize)]
+
+
+def set_standardizer(policy: Any, observations: np.ndarray) -> bool:
+    """Set every :class:`Standardize` of ``policy`` from ``observations`` (N, ...): per feature
+    mean and std (a feature that never varies keeps std 1). False if the policy has none."""
+    layers = _standardizers(policy)
+    if not layers:
+        return False
+    x = np.asarray(observations, dtype=np.float64).reshape(len(observations), -1)
+    mean, std = x.mean(0), x.std(0)
+    std = np.where(std > 1e-6, std, 1.0)
+    for layer in layers:
+        layer.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        layer.std.copy_(torch.as_tensor(std, dtype=torch.float32))
+    return True
+
+
+def deterministic_actions(policy: Any, obs: torch.Tensor) -> torch.Tensor:
+    """The differentiable deterministic action of an SB3 policy, (N, A) before clipping: PPO's
+    Gaussian mean (``ActorCriticPolicy``) or SAC's squashed mean (``SACPolicy``)."""
+    if hasattr(policy, "actor"):  # SAC
+        return policy.actor(obs, deterministic=True)
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    latent = policy.mlp_extractor.forward_actor(features)
+    return policy.action_net(latent)
+
+
+def transfer_weights(source: Any, target: Any, log_std: float | None) -> list[str]:
+    """Copy ``source``'s policy weights into ``target``'s (both SB3 models), in place, and
+    return what was copied. The same kind (PPO into PPO, SAC into SAC): every parameter and
+    buffer, which must match in name and shape. A PPO-format policy (PPO, BC, DAgger) into SAC:
+    the standardiser, the actor's hidden layers (``mlp_extractor.policy_net`` ->
+    ``actor.latent_pi``) and its mean head (``action_net`` -> ``actor.mu``); SAC then squashes
+    that mean through tanh, so the warm start is the source's policy up to tanh(a) against
+    clip(a) (equal in sign, 0.76 for a saturated 1). ``log_std`` (if given) then sets the
+    initial log std (PPO: the parameter; SAC: the log-std head's bias, weights zeroed).
+    ``ValueError`` names the first mismatch."""
+    src, dst = source.policy, target.policy
+    copied: list[str] = []
+    if hasattr(dst, "actor") and not hasattr(src, "actor"):
+        pairs = [("mlp_extractor.policy_net.", "actor.latent_pi."), ("action_net.", "actor.mu."),
+                 ("pi_features_extractor.", "actor.features_extractor."),
+                 ("features_extractor.", "critic.features_extractor.")]
+        want = dst.state_dict()
+        new: dict[str, torch.Tensor] = {}
+        for name, value in src.state_dict().items():
+            for a, b in pairs:
+                if name.startswith(a):
+                    key = b + name[len(a):]
+                    if key not in want or want[key].shape != value.shape:
+                        raise ValueError(f"incompatible --init-from: its {name} {tuple(value.shape)} has no match "
+                                         f"{key} in this SAC policy (same --net-arch and observation needed)")
+                    new[key] = value
+                    copied.append(f"{name} -> {key}")
+        if not any(k.startswith("actor.latent_pi.") for k in new):
+            raise ValueError("incompatible --init-from: its policy has no actor network to copy")
+        dst.load_state_dict(new, strict=False)
+        if "critic_target.features_extractor.mean" in want and "critic.features_extractor.mean" in new:
+            dst.critic_target.load_state_dict(dst.critic.state_dict())
+    else:
+        if hasattr(dst, "actor") != hasattr(src, "actor"):
+            raise ValueError("incompatible --init-from: a SAC model cannot start a PPO run")
+        have, want = src.state_dict(), dst.state_dict()
+        for name in want:
+            if name not in have:
+                raise ValueError(f"incompatible --init-from: it has no {name} (another network layout)")
+            if have[name].shape != want[name].shape:
+                raise ValueError(f"incompatible --init-from: its {name} has shape {tuple(have[name].shape)}, this "
+                                 f"run's {tuple(want[name].shape)} (another observation, action or --net-arch)")
+        dst.load_state_dict(have)
+        copied = list(want)
+    with torch.no_grad():
+        if log_std is not None and hasattr(dst, "log_std"):
+            dst.log_std.fill_(log_std)
+        elif log_std is not None and hasattr(dst, "actor") and isinstance(getattr(dst.actor, "log_std", None),
+                                                                           nn.Linear):
+            dst.actor.log_std.weight.zero_()
+            dst.actor.log_std.bias.fill_(log_std)
+    return copied

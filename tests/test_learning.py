@@ -1,0 +1,336 @@
+"""Issue "Learning": the size-agnostic relative observation, the flat action, BC/DAgger on SB3's
+policy classes, --init-from, models across swarm sizes, and a CleanRL-style loop."""
+
+import json
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import tdoa_env
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv, TdoaSwarmParallelEnv, TdoaSwarmVectorEnv
+from tdoa_env.envs import interface as api
+
+TINY = ScenarioConfig(duration=300.0)  # 5-step missions
+
+
+def _view(cfg, seed=0, batch=1, steps=2):
+    b = api.EpisodeBatch(cfg, batch, "best")
+    for i in range(batch):
+        b.seed(i, seed + i)
+    b.reset(np.arange(batch))
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        b.step(np.arange(batch), rng.uniform(-1, 1, (batch, cfg.n_uavs, 3)), None)
+    return b.view()
+
+
+def _moved(view, angle, shift):
+    """The whole scene rotated by ``angle`` about the vertical and shifted by ``shift`` (x, y)."""
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pos = view.uav_pos @ rot.T + np.array([shift[0], shift[1], 0.0])
+    mean = view.track_mean.copy()
+    mean[:, :3] = mean[:, :3] @ rot.T + np.array([shift[0], shift[1], 0.0])
+    mean[:, 3:] = mean[:, 3:] @ rot.T
+    big = np.zeros((6, 6))
+    big[:3, :3] = big[3:, 3:] = rot
+    cov = big @ view.track_cov @ big.T
+    return replace(view, uav_pos=pos, uav_heading=view.uav_heading + angle, track_mean=mean, track_cov=cov)
+
+
+# ---------------------------------------------------------------------------- the observation
+@pytest.mark.parametrize("m", [4, 5, 8, 20, 40])
+def test_relative_observation_has_the_same_size_at_every_swarm_size(m):
+    cfg = ScenarioConfig(n_uavs=m, duration=300.0, start_area=(0.0, 20_000.0, 0.0, 100_000.0))
+    x = api.relative_features(cfg, _view(cfg))
+    assert x.shape == (1, m, api.relative_dim(cfg)) == (1, m, 52)
+    valid = x[0, :, 16 + 4 * 4 + 4::5]  # the neighbour rows' valid flags
+    assert (valid.sum(-1) == min(m - 1, api.RELATIVE_NEIGHBOURS)).all()
+    assert np.isfinite(x).all()
+
+
+@given(angle=st.floats(-np.pi, np.pi), dx=st.floats(-1e5, 1e5), dy=st.floats(-1e5, 1e5),
+       seed=st.integers(0, 20))
+def test_relative_observation_is_invariant_under_rotation_and_translation(angle, dx, dy, seed):
+    cfg = TINY
+    view = _view(cfg, seed)
+    a = api.relative_features(cfg, view)
+    b = api.relative_features(cfg, _moved(view, angle, (dx, dy)))
+    # conditioning: positions ~1e5 m, symlog of differences: absolute 1e-6 is ~1e-3 m
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_relative_observation_follows_the_uavs_under_a_permutation():
+    cfg = TINY
+    view = _view(cfg, 3)
+    perm = np.random.default_rng(0).permutation(cfg.n_uavs)
+    inv = np.argsort(perm)
+    moved = replace(view, uav_pos=view.uav_pos[:, perm], uav_speed=view.uav_speed[:, perm],
+                    uav_heading=view.uav_heading[:, perm], uav_climb=view.uav_climb[:, perm],
+                    selected=inv[view.selected])
+    np.testing.assert_allclose(api.relative_features(cfg, moved), api.relative_features(cfg, view)[:, perm],
+                               atol=1e-12)
+
+
+def test_relative_observation_mixed_batch_gives_each_row_what_it_gives_alone():
+    cfg = TINY
+    views = [_view(cfg, s) for s in (1, 2, 3)] + [_view(ScenarioConfig(duration=300.0, n_uavs=20), 9, steps=0)]
+    batch = type(views[0])(**{f: np.concatenate([getattr(v, f) for v in views])
+                              for f in views[0].__dataclass_fields__})
+    together = api.relative_features(cfg, batch)
+    for i, v in enumerate(views):
+        np.testing.assert_array_equal(together[i], api.relative_features(cfg, v)[0])
+
+
+def test_relative_observation_scales_km_geometry_to_order_one():
+    x = api.relative_features(ScenarioConfig(), _view(ScenarioConfig()))
+    members = x[0, :, 16:32].reshape(20, 4, 4)[..., :3]
+    assert 0.05 < np.abs(members).max() < 10.0  # km to tens of km: O(1), not ~0.004
+    assert api.symlog(np.array([500.0, 5e3, 2e5]), 5e3).round(2).tolist() == [0.1, 0.69, 3.71]
+
+
+def test_envs_declare_and_return_the_relative_observation():
+    from gymnasium.utils.env_checker import check_env
+    from pettingzoo.test import parallel_api_test
+
+    env = TdoaSwarmEnv(TINY, observation="relative", flat_action=True)
+    check_env(env, skip_render_check=True)
+    assert env.observation_space.shape == (20, 52) and env.action_space.shape == (60,)
+    par = TdoaSwarmParallelEnv(TINY, observation="relative")
+    parallel_api_test(par, num_cycles=10)
+    obs, _ = par.reset(seed=4)
+    assert obs["uav_3"].shape == (52,) and par.state().shape == (api.observation_dim(TINY),)
+    single, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(single[3], obs["uav_3"])  # one observation, every front-end
+    vec = TdoaSwarmVectorEnv(2, TINY, observation="relative", flat_action=True)
+    vobs, _ = vec.reset(seed=4)
+    np.testing.assert_array_equal(vobs[0], single)
+    assert vec.single_action_space.shape == (60,)
+    with pytest.raises(ValueError, match="observation"):
+        TdoaSwarmEnv(TINY, observation="graph")
+    with pytest.raises(ValueError, match="flat_action"):
+        TdoaSwarmEnv(TINY, flat_action="yes")
+
+
+def test_flat_action_steps_like_the_two_dimensional_one():
+    a, b = TdoaSwarmEnv(TINY), TdoaSwarmEnv(TINY, flat_action=True)
+    a.reset(seed=5)
+    b.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        act = rng.uniform(-1, 1, (20, 3)).astype(np.float32)
+        oa, ra, *_ = a.step(act)
+        ob, rb, *_ = b.step(act.reshape(-1))
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+
+
+def test_a_cleanrl_style_loop_runs_with_gymnasiums_standard_wrappers():
+    """CleanRL's ppo_continuous_action.py, its env stack and its buffers, with the flat action."""
+    torch = pytest.importorskip("torch")
+
+    def make_env():
+        env = gym.make(tdoa_env.ENV_ID, config=TINY, flat_action=True, max_episode_steps=TINY.n_steps)
+        env = gym.wrappers.FlattenObservation(env)
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        env = gym.wrappers.ClipAction(env)
+        env = gym.wrappers.NormalizeObservation(env)
+        env = gym.wrappers.TransformObservation(env, lambda o: np.clip(o, -10, 10), env.observation_space)
+        env = gym.wrappers.NormalizeReward(env, gamma=0.99)
+        return gym.wrappers.TransformReward(env, lambda r: float(np.clip(r, -10, 10)))
+
+    envs = gym.vector.SyncVectorEnv([make_env for _ in range(2)])
+    num_steps = 12
+    obs_shape, act_shape = envs.single_observation_space.shape, envs.single_action_space.shape
+    obs_buf = torch.zeros((num_steps, 2) + obs_shape)
+    actions = torch.zeros((num_steps, 2) + act_shape)
+    rewards = torch.zeros((num_steps, 2))
+    actor = torch.nn.Sequential(torch.nn.Linear(int(np.prod(obs_shape)), 32), torch.nn.Tanh(),
+                                torch.nn.Linear(32, int(np.prod(act_shape))))
+    next_obs, _ = envs.reset(seed=1)
+    episodes = 0
+    for step in range(num_steps):
+        obs_buf[step] = torch.as_tensor(next_obs, dtype=torch.float32)
+        with torch.no_grad():
+            action = actor(obs_buf[step]) + 0.1 * torch.randn((2,) + act_shape)
+        actions[step] = action  # crashed with the (M, 3) action: "expanded size 3 ... 60"
+        next_obs, reward, term, trunc, infos = envs.step(action.numpy())
+        rewards[step] = torch.as_tensor(reward)
+        episodes += int(np.sum(infos.get("_episode", [])))
+    assert episodes == 4  # two 5-step missions per copy in 12 steps, RecordEpisodeStatistics saw both
+    assert torch.isfinite(rewards).all() and torch.isfinite(obs_buf).all()
+
+
+# ---------------------------------------------------------------------------- imitation
+pytest.importorskip("stable_baselines3")
+
+
+class _LinearExpert:
+    """A known expert: a fixed smooth function of each UAV's relative features."""
+
+    name = "linear"
+    selection = "best"
+
+    def reset(self, cfg, table, rng):
+        self.cfg = cfg
+
+    def act(self, view):
+        f = api.relative_features(self.cfg, view)
+        return np.clip(np.stack([0.5 * f[..., 4], f[..., 5], -f[..., 0]], -1), -1, 1)
+
+
+def _imitation_cfg(tmp_path, **kw):
+    from agents.train import TrainConfig
+
+    base = dict(algo="bc", expert="greedy-gradient", env="parallel", observation="relative", timesteps=400,
+                n_copies=4, out=str(tmp_path), epochs=30, batch_size=128, learning_rate=1e-3, net_arch=(64, 64),
+                progress_bar=False, scenario="paper", eval_runs=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def _held_out_mse(policy, expert, seed):
+    from agents.imitation import collect
+
+    data, _ = collect(expert, TINY, 2, 1, seed, "relative", True, 0.95)
+    pred, _ = policy.predict(data.obs, deterministic=True)
+    return float(((pred - data.actions) ** 2).mean()), float(data.actions.var())
+
+
+@pytest.mark.parametrize("algo, rounds", [("bc", 1), ("dagger", 3)])
+def test_bc_and_dagger_recover_a_known_expert(tmp_path, algo, rounds):
+    from agents.imitation import imitate
+    from agents.train import make_model, make_vec_env
+
+    cfg = _imitation_cfg(tmp_path, algo=algo, rounds=rounds, timesteps=480)
+    venv = make_vec_env(cfg, TINY)
+    model = make_model(cfg, venv)
+    object.__setattr__(cfg, "expert", _LinearExpert())  # imitate() takes a Policy too; the CLI a name
+    before, var = _held_out_mse(model.policy, _LinearExpert(), 777)
+    labelled = imitate(model, cfg, TINY, per_agent=True)
+    assert labelled == 480  # 4 copies x 5 steps x 24 waves (bc) / 8 waves x 3 rounds (dagger)
+    after, _ = _held_out_mse(model.policy, _LinearExpert(), 777)
+    assert after < 0.02 * var < before  # the expert's actions, recovered to 2% of their variance
+    assert np.isclose(model.policy.log_std.detach().numpy(), -1.0).all()  # small initial std for RL
+
+
+def test_dagger_cli_writes_a_model_that_evaluate_flies_at_two_swarm_sizes(tmp_path, capsys):
+    from agents.cli import main
+
+    tiny = tmp_path / "tiny.toml"
+    TINY.to_toml(tiny)
+    out = tmp_path / "runs"
+    assert main(["train", "--algo", "dagger", "--expert", "greedy-gradient", "--env", "parallel", "--observation",
+                 "relative", "--timesteps", "40", "--rounds", "2", "--n-copies", "2", "--eval-runs", "1",
+                 "--scenario", str(tiny), "--out", str(out)]) == 0
+    run = out / "dagger-greedy-gradient-parallel-relative-seed0"
+    meta = json.loads((run / "model.tdoa.json").read_text())
+    assert meta["algo"] == "dagger" and meta["observation"] == "relative" and meta["timesteps"] == 40
+    assert len((run / "eval.csv").read_text().splitlines()) == 3  # header + one row per round
+    for m in (8, 12):
+        small = tmp_path / f"m{m}.toml"
+        replace(TINY, n_uavs=m).to_toml(small)
+        res = tmp_path / f"eval{m}"
+        assert main(["evaluate", "--model", str(run / "model.zip"), "--scenario", str(small), "--runs", "1",
+                     "--out", str(res), "--with", "greedy-gradient", "--quiet"]) == 0
+        data = json.loads((res / "results.json").read_text())
+        assert data["scenario"]["n_uavs"] == m and data["methods"][meta["name"]]["mean_error_m"] > 0
+
+
+def test_a_model_of_fixed_slots_refuses_another_swarm_size(tmp_path, capsys):
+    from agents.cli import main
+    from agents.policy import ModelPolicy
+    from agents.train import train
+
+    path = train(_imitation_cfg(tmp_path, observation="slots", timesteps=20, n_copies=1, epochs=1,
+                                scenario=str(_toml(tmp_path, TINY))))
+    policy = ModelPolicy(path)
+    with pytest.raises(ValueError, match="layout fixes the swarm size"):
+        policy.check(replace(TINY, n_uavs=8))
+    assert main(["evaluate", "--model", str(path), "--scenario", str(_toml(tmp_path, replace(TINY, n_uavs=8))),
+                 "--runs", "1", "--out", str(tmp_path / "never")]) == 2
+    assert "incompatible model" in capsys.readouterr().err and not (tmp_path / "never").exists()
+
+
+def _toml(tmp_path, cfg):
+    path = tmp_path / f"scenario-{cfg.n_uavs}-{cfg.n_steps}.toml"
+    cfg.to_toml(path)
+    return path
+
+
+def test_init_from_loads_the_weights_for_ppo_and_sac(tmp_path):
+    import torch
+
+    from agents.policy import ModelPolicy
+    from agents.train import TrainConfig, load_source, make_model, make_vec_env, train
+
+    bc = train(_imitation_cfg(tmp_path, timesteps=20, n_copies=1, epochs=2, scenario=str(_toml(tmp_path, TINY))))
+    source = ModelPolicy(bc).model
+    for algo in ("ppo", "sac"):
+        cfg = TrainConfig(algo=algo, env="parallel", observation="relative", init_from=str(bc), n_copies=1,
+                          out=str(tmp_path / "ft"), scenario=str(_toml(tmp_path, TINY)), progress_bar=False,
+                          net_arch=(64, 64))
+        venv = make_vec_env(cfg, TINY)
+        model = make_model(cfg, venv, load_source(cfg, venv))
+        src = source.policy.state_dict()
+        dst = model.policy.state_dict()
+        if algo == "ppo":
+            for k in src:
+                assert torch.equal(src[k], dst[k]), k
+        else:
+            for a, b in (("mlp_extractor.policy_net.0.weight", "actor.latent_pi.0.weight"),
+                         ("mlp_extractor.policy_net.2.bias", "actor.latent_pi.2.bias"),
+                         ("action_net.weight", "actor.mu.weight"),
+                         ("features_extractor.std", "critic.features_extractor.std")):
+                assert torch.equal(src[a], dst[b]), (a, b)
+        obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, 52)), dtype=torch.float32)
+        from agents.nets import deterministic_actions
+
+        with torch.no_grad():
+            want = deterministic_actions(source.policy, obs)
+            got = deterministic_actions(model.policy, obs)
+        torch.testing.assert_close(got, want if algo == "ppo" else torch.tanh(want))
+    # and a whole fine-tuning run from the command line
+    from agents.cli import main
+
+    assert main(["train", "--algo", "ppo", "--env", "parallel", "--observation", "relative", "--init-from", str(bc),
+                 "--timesteps", "100", "--n-copies", "1", "--n-steps", "5", "--batch-size", "50",
+                 "--scenario", str(_toml(tmp_path, TINY)), "--out", str(tmp_path / "cli")]) == 0
+    assert (tmp_path / "cli" / "ppo-parallel-relative-seed0" / "model.zip").is_file()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "dagger", "--expert", "nope"], "unknown method"),
+    (["--algo", "dagger", "--expert", "fixed"], "keeps its set"),
+    (["--algo", "bc", "--expert", "lower-bound"], "a bound"),
+    (["--algo", "bc"], "--expert is needed"),
+    (["--algo", "ppo", "--expert", "greedy-gradient"], "only by them"),
+    (["--algo", "bc", "--expert", "model:/no/such.zip"], "not found"),
+    (["--algo", "dagger", "--expert", "greedy-gradient", "--resume"], "not resumable"),
+    (["--algo", "ppo", "--init-from", "/no/such.zip"], "not found"),
+    (["--algo", "dagger", "--expert", "greedy-gradient", "--init-from", "x.zip"], "starts a PPO or SAC run"),
+])
+def test_bad_expert_or_init_from_exits_2_with_nothing_written(tmp_path, capsys, argv, message):
+    from agents.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["train", *argv, "--out", str(out), "--timesteps", "20"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_an_init_from_of_another_layout_exits_2_with_nothing_written(tmp_path, capsys):
+    from agents.cli import main
+    from agents.train import train
+
+    slots = train(_imitation_cfg(tmp_path / "a", observation="slots", timesteps=20, n_copies=1, epochs=1,
+                                 scenario=str(_toml(tmp_path, TINY))))
+    out = tmp_path / "runs"
+    assert main(["train", "--algo", "ppo", "--env", "parallel", "--observation", "relative", "--init-from",
+                 str(slots), "--scenario", str(_toml(tmp_path, TINY)), "--out", str(out)]) == 2
+    assert "incompatible --init-from" in capsys.readouterr().err and not out.exists()
