@@ -47,8 +47,8 @@ def _moved(view, angle, shift):
 def test_relative_observation_has_the_same_size_at_every_swarm_size(m):
     cfg = ScenarioConfig(n_uavs=m, duration=300.0, start_area=(0.0, 20_000.0, 0.0, 100_000.0))
     x = api.relative_features(cfg, _view(cfg))
-    assert x.shape == (1, m, api.relative_dim(cfg)) == (1, m, 52)
-    valid = x[0, :, 16 + 4 * 4 + 4::5]  # the neighbour rows' valid flags
+    assert x.shape == (1, m, api.relative_dim(cfg)) == (1, m, 68)
+    valid = x[0, :, 16 + 8 * 4 + 4::5]  # the neighbour rows' valid flags
     assert (valid.sum(-1) == min(m - 1, api.RELATIVE_NEIGHBOURS)).all()
     assert np.isfinite(x).all()
 
@@ -88,7 +88,7 @@ def test_relative_observation_mixed_batch_gives_each_row_what_it_gives_alone():
 
 def test_relative_observation_scales_km_geometry_to_order_one():
     x = api.relative_features(ScenarioConfig(), _view(ScenarioConfig()))
-    members = x[0, :, 16:32].reshape(20, 4, 4)[..., :3]
+    members = x[0, :, 16:48].reshape(20, 4, 8)[..., :3]
     assert 0.05 < np.abs(members).max() < 10.0  # km to tens of km: O(1), not ~0.004
     assert api.symlog(np.array([500.0, 5e3, 2e5]), 5e3).round(2).tolist() == [0.1, 0.69, 3.71]
 
@@ -99,11 +99,11 @@ def test_envs_declare_and_return_the_relative_observation():
 
     env = TdoaSwarmEnv(TINY, observation="relative", flat_action=True)
     check_env(env, skip_render_check=True)
-    assert env.observation_space.shape == (20, 52) and env.action_space.shape == (60,)
+    assert env.observation_space.shape == (20, 68) and env.action_space.shape == (60,)
     par = TdoaSwarmParallelEnv(TINY, observation="relative")
     parallel_api_test(par, num_cycles=10)
     obs, _ = par.reset(seed=4)
-    assert obs["uav_3"].shape == (52,) and par.state().shape == (api.observation_dim(TINY),)
+    assert obs["uav_3"].shape == (68,) and par.state().shape == (api.observation_dim(TINY),)
     single, _ = env.reset(seed=4)
     np.testing.assert_array_equal(single[3], obs["uav_3"])  # one observation, every front-end
     vec = TdoaSwarmVectorEnv(2, TINY, observation="relative", flat_action=True)
@@ -187,7 +187,7 @@ def _imitation_cfg(tmp_path, **kw):
     from agents.train import TrainConfig
 
     base = dict(algo="bc", expert="greedy-gradient", env="parallel", observation="relative", timesteps=400,
-                n_copies=4, out=str(tmp_path), epochs=30, batch_size=128, learning_rate=1e-3, net_arch=(64, 64),
+                n_copies=4, out=str(tmp_path), epochs=30, batch_size=100, learning_rate=1e-3, net_arch=(64, 64),
                 progress_bar=False, scenario="paper", eval_runs=1)
     base.update(kw)
     return TrainConfig(**base)
@@ -231,6 +231,15 @@ def test_dagger_cli_writes_a_model_that_evaluate_flies_at_two_swarm_sizes(tmp_pa
     meta = json.loads((run / "model.tdoa.json").read_text())
     assert meta["algo"] == "dagger" and meta["observation"] == "relative" and meta["timesteps"] == 40
     assert len((run / "eval.csv").read_text().splitlines()) == 3  # header + one row per round
+    # the shared network consumes the central env's set observation as it is: (M, R) rows in, (M, 3) out
+    from stable_baselines3 import PPO
+
+    model = PPO.load(run / "model.zip", device="cpu")
+    env = TdoaSwarmEnv(TINY, observation="relative")
+    obs, _ = env.reset(seed=3)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == env.action_space.shape == (20, 3)
+    env.step(action)
     for m in (8, 12):
         small = tmp_path / f"m{m}.toml"
         replace(TINY, n_uavs=m).to_toml(small)
@@ -287,7 +296,7 @@ def test_init_from_loads_the_weights_for_ppo_and_sac(tmp_path):
                          ("action_net.weight", "actor.mu.weight"),
                          ("features_extractor.std", "critic.features_extractor.std")):
                 assert torch.equal(src[a], dst[b]), (a, b)
-        obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, 52)), dtype=torch.float32)
+        obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, 68)), dtype=torch.float32)
         from agents.nets import deterministic_actions
 
         with torch.no_grad():

@@ -463,12 +463,14 @@ def _preset(name: str) -> Any:
     return load
 
 
-SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in ("paper", "paper-ground", "swarm100")}
+SCENARIO_PRESETS: dict[str, Any] = {
+    name: _preset(name) for name in ("paper", "paper-ground", "swarm8", "swarm12", "swarm40", "swarm100")}
 """Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
 function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
 paper's scenario, every field at its default), ``paper-ground`` (the same with the
-altitude-constrained estimator: the emitter known to be on flat ground, z = 0 +- 10 m) and
-``swarm100`` (the paper's mission flown by 100 UAVs from a 50 x 120 km start box)."""
+altitude-constrained estimator: the emitter known to be on flat ground, z = 0 +- 10 m),
+``swarm8``, ``swarm12``, ``swarm40`` (the paper's mission flown by 8, 12, 40 UAVs, all else
+the paper's) and ``swarm100`` (100 UAVs from a 50 x 120 km start box)."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

@@ -287,8 +287,8 @@ def global_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
 
 
 def relative_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
-    """R = 16 + 4 k + 5 :data:`RELATIVE_NEIGHBOURS` (+ 3 with ``privileged``): 52 for k = 4, at any M."""
-    return 16 + 4 * cfg.n_select + 5 * RELATIVE_NEIGHBOURS + (PRIVILEGED_FEATURES if privileged else 0)
+    """R = 16 + 8 k + 5 :data:`RELATIVE_NEIGHBOURS` (+ 3 with ``privileged``): 68 for k = 4, at any M."""
+    return 16 + 8 * cfg.n_select + 5 * RELATIVE_NEIGHBOURS + (PRIVILEGED_FEATURES if privileged else 0)
 
 
 def relative_length(cfg: ScenarioConfig) -> float:
@@ -332,11 +332,18 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     | 11..13 | log10(track position std / sigma_eff) / 4: horizontal RMS, horizontal major axis, vertical |
     | 14 | mission time fraction |
     | 15 | log10(GDOP of the set at the estimate / sigma_eff) / 4 |
-    | 16 + 4 j + 0..2 | set member j (in set order, reference first) minus own position, symlog |
-    | 16 + 4 j + 3 | 1 if member j is this UAV |
-    | 16 + 4 k + 5 n + 0..2 | n-th nearest other UAV minus own position, symlog |
-    | 16 + 4 k + 5 n + 3 | 1 if that UAV is in the set |
-    | 16 + 4 k + 5 n + 4 | 1 if the row is a UAV (0: padding, the swarm has fewer others) |
+    | 16 + 8 j + 0..2 | set member j (in set order, reference first) minus own position, symlog |
+    | 16 + 8 j + 3 | 1 if member j is this UAV |
+    | 16 + 8 j + 4..6 | unit vector from the emitter estimate to member j |
+    | 16 + 8 j + 7 | log(1 + member j's distance to the estimate / L) |
+    | 16 + 8 k + 5 n + 0..2 | n-th nearest other UAV minus own position, symlog |
+    | 16 + 8 k + 5 n + 3 | 1 if that UAV is in the set |
+    | 16 + 8 k + 5 n + 4 | 1 if the row is a UAV (0: padding, the swarm has fewer others) |
+
+    The members' unit vectors seen from the estimate are what the set's GDOP is made of (the
+    TDOA Fisher information is built from their differences, and the gradient with respect to a
+    receiver from its unit vector over its range): given directly, a network need not
+    reconstruct them from differences of log-scaled positions.
     """
     b, m = view.uav_speed.shape
     k = view.selected.shape[-1]
@@ -366,7 +373,12 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     members = pos[rows[..., 0], view.selected]  # (B, k, 3)
     rel_m = _body(members[:, None] - pos[:, :, None], c[..., None], s[..., None])  # (B, M, k, 3)
     is_self = (view.selected[:, None, :] == np.arange(m)[None, :, None]).astype(float)
-    mem = np.concatenate([symlog(rel_m, ell), is_self[..., None]], -1).reshape(b, m, 4 * k)
+    from_est = members - view.track_mean[:, None, :3]  # (B, k, 3)
+    rng_m = np.linalg.norm(from_est, axis=-1, keepdims=True)
+    u_m = np.divide(from_est, rng_m, out=np.zeros_like(from_est), where=rng_m > 0)
+    u_m = _body(np.broadcast_to(u_m[:, None], (b, m, k, 3)), c[..., None], s[..., None])
+    mem = np.concatenate([symlog(rel_m, ell), is_self[..., None], u_m,
+                          np.broadcast_to(np.log1p(rng_m / ell)[:, None], (b, m, k, 1))], -1).reshape(b, m, 8 * k)
 
     n = RELATIVE_NEIGHBOURS
     d2 = ((pos[:, :, None] - pos[:, None]) ** 2).sum(-1)  # (B, M, M)

@@ -32,7 +32,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     ``observation="slots"`` (default): ``Box(-10, 10, (8 M + 11,), float32)``: the agent's own 8
     UAV features first, then the other UAVs' in index order, then the 11 global features (see
     the single env's table); the same layout for every agent, so one policy can be shared.
-    ``observation="relative"``: ``Box(-10, 10, (R,))``, R = 52 for k = 4 at any swarm size: the
+    ``observation="relative"``: ``Box(-10, 10, (R,))``, R = 68 for k = 4 at any swarm size: the
     agent's own state, the emitter estimate and its uncertainty, the localisation set's members
     and its 4 nearest UAVs, all in its own frame and scaled so that km-scale geometry is O(1)
     (the table is ``tdoa_env.envs.interface.relative_features``'s): one network flies every

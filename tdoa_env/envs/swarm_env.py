@@ -38,7 +38,7 @@ class TdoaSwarmEnv(gym.Env):
 
     ``observation="slots"`` (default): ``Box(-10, 10, (8 M + 11,), float32)``, all normalised,
     nothing the swarm cannot know (``observation="relative"``: ``Box(-10, 10, (M, R))``, row i
-    UAV i's ego-centric features, R = 52 for k = 4 at any M; the table is
+    UAV i's ego-centric features, R = 68 for k = 4 at any M; the table is
     ``tdoa_env.envs.interface.relative_features``'s):
 
     | index | content |
