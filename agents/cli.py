@@ -96,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=None,
                    help="bc/dagger: passes over the demonstrations per round; ppo: n_epochs (default 10)")
     p.add_argument("--init-from", default=None,
-                   help="ppo/sac: start from this model.zip's weights (a bc/dagger or ppo run's; same spaces)")
+                   help="ppo/sac: start from this model.zip's weights (a bc/dagger or ppo run's; same spaces); "
+                        "for ppo, unless given, --learning-rate 5e-5 --epochs 3 --batch-size 2000 then")
     p.add_argument("--normalize-obs", action="store_true",
                    help="standardise observations inside the policy, statistics frozen from the first data")
     p.add_argument("--eval-every", type=int, default=None,

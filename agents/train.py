@@ -656,10 +656,19 @@ OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds",
 """TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
 
 
+FINE_TUNE_DEFAULTS = {"learning_rate": 5e-5, "epochs": 3, "batch_size": 2000}
+"""PPO's settings for a run started ``--init-from`` an imitation model, where not given: small,
+few, large updates. With SB3's (3e-4, 10 epochs of minibatches of 200) the DAgger policy's
+validation error grew 13% within 300k timesteps; with these it fell (README, Learning)."""
+
+
 def main_train(args: argparse.Namespace) -> int:
     explicit = {k: getattr(args, k) for k in OPTIONAL_FLAGS if getattr(args, k, None) is not None}
     if getattr(args, "normalize_obs", False):
         explicit["normalize_obs"] = True
+    if getattr(args, "init_from", None) is not None and args.algo == "ppo" and not args.resume:
+        for key, value in FINE_TUNE_DEFAULTS.items():
+            explicit.setdefault(key, value)
     timesteps = args.timesteps if args.timesteps is not None else 6_400 if args.algo in IMITATION else 200_000
     cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=timesteps, seed=args.seed, out=args.out, **explicit)
     if args.resume:

@@ -1,0 +1,124 @@
+"""The README's learning table and docs/learning_curves.png, from training runs and their evaluations.
+
+    python benchmarks/learning_report.py --runs runs/learning --results results/learning \\
+        [--reference results/learning/reference] [--plot docs/learning_curves.png]
+
+Each ``--results`` sub-folder is one ``tdoa-swarm evaluate --out`` of a model (its results.json
+names the model); ``--reference`` one ``tdoa-swarm compare`` of the planner and baselines on
+the same seeds. Training wall time is read from ``--runs``/times.txt (lines ``name start end
+rc``, seconds since the epoch, written by the driver that ran the trainings) when present,
+else from the run's eval.csv. The plot shows the validation error (``eval.csv``) against
+training wall time, the mean over seeds with a min-max band where a setup has several.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _eval_csv(run: Path) -> np.ndarray | None:
+    path = run / "eval.csv"
+    if not path.is_file():
+        return None
+    rows = [line.split(",") for line in path.read_text().splitlines()[1:] if line]
+    return np.array([[float(v) for v in r] for r in rows]) if rows else None
+
+
+def _setup(name: str) -> str:
+    return re.sub(r"-seed\d+$", "", name)
+
+
+def table(results: Path, reference: Path | None, runs: Path) -> str:
+    lines = ["| policy | seeds | mean fix error (km) | mean GDOP 2..N (km) | median GDOP 2..N (km) | "
+             "median decision (ms) | training wall time (min) | timesteps |", "|---|---|---|---|---|---|---|---|"]
+    rows: dict[str, list[dict]] = defaultdict(list)
+    for res in sorted(results.glob("*/results.json")):
+        if reference is not None and res.parent == reference:
+            continue
+        data = json.loads(res.read_text())
+        for name, e in data["methods"].items():
+            run = runs / name
+            meta = json.loads((run / "model.tdoa.json").read_text()) if (run / "model.tdoa.json").is_file() else {}
+            ev = _eval_csv(run)
+            wall = float(ev[-1, 0]) if ev is not None else float("nan")
+            rows[_setup(name)].append({"err": e["mean_error_m"], "gd": e.get("mean_gdop_after_first_m"),
+                                       "gdm": e.get("median_gdop_after_first_m"), "dec": e["median_decision_s"],
+                                       "wall": wall, "steps": meta.get("timesteps")})
+    if reference is not None and (reference / "results.json").is_file():
+        for name, e in json.loads((reference / "results.json").read_text())["methods"].items():
+            if e.get("mean_error_m") is None and name != "lower-bound":
+                continue
+            rows[name].append({"err": e.get("mean_error_m"), "gd": e.get("mean_gdop_after_first_m"),
+                               "gdm": e.get("median_gdop_after_first_m"), "dec": e.get("median_decision_s"),
+                               "wall": None, "steps": None})
+
+    def cell(vals: list, scale: float, fmt: str) -> str:
+        v = [x * scale for x in vals if x is not None and np.isfinite(x)]
+        if not v:
+            return "n/a"
+        if len(v) == 1:
+            return format(v[0], fmt)
+        return f"{format(np.mean(v), fmt)} ({format(min(v), fmt)}-{format(max(v), fmt)})"
+
+    for setup, rs in sorted(rows.items(), key=lambda kv: np.mean([r["err"] or np.inf for r in kv[1]])):
+        lines.append(f"| {setup} | {len(rs)} | {cell([r['err'] for r in rs], 1e-3, '.3f')} | "
+                     f"{cell([r['gd'] for r in rs], 1e-3, '.3f')} | {cell([r['gdm'] for r in rs], 1e-3, '.3f')} | "
+                     f"{cell([r['dec'] for r in rs], 1e3, '.2g')} | {cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
+                     f"{cell([r['steps'] for r in rs], 1, ',.0f')} |")
+    return "\n".join(lines)
+
+
+def plot(runs: Path, path: Path, reference: dict[str, float]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    groups: dict[str, list[np.ndarray]] = defaultdict(list)
+    for run in sorted(p for p in runs.iterdir() if p.is_dir()):
+        ev = _eval_csv(run)
+        if ev is not None and len(ev) > 1:
+            groups[_setup(run.name)].append(ev)
+    fig = Figure(figsize=(8, 5), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for setup, evs in groups.items():
+        n = min(len(e) for e in evs)
+        wall = np.mean([e[:n, 0] for e in evs], 0) / 60
+        err = np.array([e[:n, 2] for e in evs]) / 1e3
+        (line,) = ax.plot(wall, err.mean(0), marker=".", label=f"{setup} ({len(evs)} seed{'s' * (len(evs) > 1)})")
+        if len(evs) > 1:
+            ax.fill_between(wall, err.min(0), err.max(0), color=line.get_color(), alpha=0.2)
+    for name, value in reference.items():
+        ax.axhline(value / 1e3, ls="--", lw=1, color="grey")
+        ax.annotate(name, (ax.get_xlim()[1], value / 1e3), fontsize=7, ha="right", va="bottom")
+    ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlabel("training wall time (min, one core; evaluations excluded)")
+    ax.set_ylabel("validation mean fix error (km, 10 episodes)")
+    ax.set_title("quality against wall-clock time")
+    ax.legend(fontsize=7)
+    fig.savefig(path, bbox_inches="tight")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=Path, default=Path("runs/learning"))
+    parser.add_argument("--results", type=Path, default=Path("results/learning"))
+    parser.add_argument("--reference", type=Path, default=None)
+    parser.add_argument("--plot", type=Path, default=None)
+    parser.add_argument("--validation-reference", default="",
+                        help="name=metres,... horizontal lines on the plot (the experts on the validation seeds)")
+    args = parser.parse_args()
+    print(table(args.results, args.reference, args.runs))
+    if args.plot is not None:
+        ref = {k: float(v) for k, v in (kv.split("=") for kv in args.validation_reference.split(",") if kv)}
+        plot(args.runs, args.plot, ref)
+        print(f"\nwrote {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
