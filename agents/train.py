@@ -538,7 +538,11 @@ def model_meta(cfg: TrainConfig, venv: Any, timesteps: int) -> dict[str, Any]:
 class EvalLog:
     """``eval.csv``: wall_s (training wall time, summed over resumes), timesteps, and the mean fix
     error and mean GDOP (steps 2..N) of the deterministic policy on ``eval_runs`` validation
-    episodes (seeds from :data:`VALIDATION_SEED`): quality against wall time."""
+    episodes (seeds from :data:`VALIDATION_SEED`): quality against wall time. The policy with
+    the lowest validation error so far is kept as ``best_model.zip`` (with its
+    ``best_model.tdoa.json``: ``evaluate --model RUN/best_model.zip``), as SB3's
+    ``EvalCallback`` keeps its best model: early stopping on validation episodes, never on the
+    evaluation seeds of the README's tables."""
 
     header = "wall_s,timesteps,mean_error_m,mean_gdop_after_first_m\n"
 
@@ -547,10 +551,12 @@ class EvalLog:
 
         self.cfg, self.venv, self.path = cfg, venv, cfg.run_dir / "eval.csv"
         self.offset = 0.0
+        self.best = math.inf
         if resume and self.path.is_file():
             rows = self.path.read_text().splitlines()[1:]
             with contextlib.suppress(ValueError, IndexError):
                 self.offset = float(rows[-1].split(",")[0])
+                self.best = min(float(r.split(",")[2]) for r in rows)
         elif not resume:
             atomic_write(self.path, self.header.encode())
         self.start = time.perf_counter()
@@ -572,6 +578,13 @@ class EvalLog:
         gdop = float(np.mean(gd[np.isfinite(gd)])) if np.isfinite(gd).any() else float("nan")
         with open(self.path, "a") as fh:
             fh.write(f"{wall:.2f},{timesteps},{err:.3f},{gdop:.3f}\n")
+        if err < self.best:  # the validation-best policy, as SB3's EvalCallback keeps it
+            self.best = err
+            best = self.cfg.run_dir / "best_model.zip"
+            with atomic_path(best) as tmp:
+                model.save(tmp)
+            meta = model_meta(self.cfg, self.venv, timesteps) | {"name": self.cfg.run_name + "-best"}
+            atomic_write(self.cfg.run_dir / "best_model.tdoa.json", json.dumps(meta, indent=1).encode())
         self.start += time.perf_counter() - t0
         return err
 

@@ -230,7 +230,11 @@ def test_dagger_cli_writes_a_model_that_evaluate_flies_at_two_swarm_sizes(tmp_pa
     run = out / "dagger-greedy-gradient-parallel-relative-seed0"
     meta = json.loads((run / "model.tdoa.json").read_text())
     assert meta["algo"] == "dagger" and meta["observation"] == "relative" and meta["timesteps"] == 40
-    assert len((run / "eval.csv").read_text().splitlines()) == 3  # header + one row per round
+    rows = (run / "eval.csv").read_text().splitlines()
+    assert len(rows) == 3  # header + one row per round
+    best = json.loads((run / "best_model.tdoa.json").read_text())  # the validation-best round's policy
+    errors = [float(r.split(",")[2]) for r in rows[1:]]
+    assert best["timesteps"] == [20, 40][int(np.argmin(errors))] and (run / "best_model.zip").is_file()
     # the shared network consumes the central env's set observation as it is: (M, R) rows in, (M, 3) out
     from stable_baselines3 import PPO
 
