@@ -5,9 +5,9 @@
 
 Each ``--results`` sub-folder is one ``tdoa-swarm evaluate --out`` of a model (its results.json
 names the model); ``--reference`` one ``tdoa-swarm compare`` of the planner and baselines on
-the same seeds. Training wall time is read from ``--runs``/times.txt (lines ``name start end
-rc``, seconds since the epoch, written by the driver that ran the trainings) when present,
-else from the run's eval.csv. The plot shows the validation error (``eval.csv``) against
+the same seeds. Training wall time (``--runs``/times.txt, lines ``name start end
+rc``...) is not needed: the wall time is the last row of each run's eval.csv (evaluations
+excluded), plus the ``init_from`` source run's for a fine-tuned model. The plot shows the validation error (``eval.csv``) against
 training wall time, the mean over seeds with a min-max band where a setup has several.
 """
 
@@ -30,6 +30,19 @@ def _eval_csv(run: Path) -> np.ndarray | None:
     return np.array([[float(v) for v in r] for r in rows]) if rows else None
 
 
+def _wall(run: Path) -> float:
+    """Training wall time of a run (s, evaluations excluded), plus its ``init_from`` source's:
+    a fine-tuned model's time includes the imitation that started it."""
+    ev = _eval_csv(run)
+    wall = float(ev[-1, 0]) if ev is not None else float("nan")
+    config = run / "config.json"
+    if config.is_file():
+        source = json.loads(config.read_text()).get("init_from")
+        if source:
+            wall += _wall(Path(source).parent)
+    return wall
+
+
 def _setup(name: str) -> str:
     return re.sub(r"-seed\d+$", "", name)
 
@@ -45,8 +58,7 @@ def table(results: Path, reference: Path | None, runs: Path) -> str:
         for name, e in data["methods"].items():
             run = runs / name
             meta = json.loads((run / "model.tdoa.json").read_text()) if (run / "model.tdoa.json").is_file() else {}
-            ev = _eval_csv(run)
-            wall = float(ev[-1, 0]) if ev is not None else float("nan")
+            wall = _wall(run)
             rows[_setup(name)].append({"err": e["mean_error_m"], "gd": e.get("mean_gdop_after_first_m"),
                                        "gdm": e.get("median_gdop_after_first_m"), "dec": e["median_decision_s"],
                                        "wall": wall, "steps": meta.get("timesteps")})
