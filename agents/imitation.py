@@ -8,7 +8,10 @@ stack; the little needed is here. The learner is an SB3 ``ActorCriticPolicy`` (P
 - The expert is any harness method that flies with the env's re-selection of the best set
   (``selection`` "best", or "action", of which the motion part is taken): ``greedy-gradient``,
   ``substitute``, ``screening``, ``screening+``, ``model:PATH``... Methods that keep a fixed set
-  cannot label states of an env that re-selects.
+  cannot label states of an env that re-selects. An "action" expert (the screening planners)
+  plans its motion for the set it scores; the learner's env flies the best set at the estimate
+  instead (mostly the same set), so what is imitated is the expert's motion under best-set
+  selection, not exactly its row of the harness tables.
 - Data: episodes flown in waves of ``n_copies`` in one :class:`~tdoa_env.envs.interface.EpisodeBatch`
   (selection "best"), each step labelled with the expert's action on what the swarm knows
   (``policy.act(view)``), as rows of the learner's observation: one row per copy (central) or
@@ -18,9 +21,11 @@ stack; the little needed is here. The learner is an SB3 ``ActorCriticPolicy`` (P
   the last), else by the current learner, and every state is labelled by the expert; the
   learner is refitted on everything gathered so far after each round (Ross et al., 2011).
 - Fit: mean squared error between the policy's deterministic action (PPO's Gaussian mean) and
-  the expert's, Adam, minibatches; the value head is fitted at the same time to the
-  demonstrations' discounted returns (the reward the RL run will see, ``gamma`` of the run), so
-  that PPO fine-tuning starts with a critic that knows the expert's values. The Gaussian's log
+  the expert's, Adam, minibatches; the value head is fitted at the same time to the discounted
+  returns of the flown trajectories (the reward the RL run will see, ``gamma`` of the run;
+  expert-flown in the first round, mixed with the learner's later; cut at the mission end,
+  where PPO bootstraps, so the last ~1 / (1 - gamma) steps' targets are low), a warm start for
+  the critic of a PPO fine-tuning rather than an untrained one. The Gaussian's log
   std is then set to ``log_std_init`` (default -1: std 0.37, exploration around the expert's
   mostly saturated actions, not the unit noise that buries them).
 """
@@ -127,7 +132,7 @@ def collect(
             view = batch.view()
             target = np.clip(np.asarray(policy.act(view), dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
             obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
-            rows = obs.reshape(n_copies * m, -1) if per_agent else obs.reshape(n_copies, -1)
+            rows = obs.reshape(n_copies * m, *obs.shape[2:]) if per_agent else obs  # the learner's obs rows
             flown = target
             if beta < 1.0:
                 assert learner is not None

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights"]
+__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights", "set_log_std"]
 
 
 class Standardize(BaseFeaturesExtractor):
@@ -77,7 +77,8 @@ def transfer_weights(source: Any, target: Any, log_std: float | None) -> list[st
     ``actor.latent_pi``) and its mean head (``action_net`` -> ``actor.mu``); SAC then squashes
     that mean through tanh, so the warm start is the source's policy up to tanh(a) against
     clip(a) (equal in sign, 0.76 for a saturated 1). ``log_std`` (if given) then sets the
-    initial log std (PPO: the parameter; SAC: the log-std head's bias, weights zeroed).
+    initial log std (PPO: the parameter; SAC: the log-std head's bias, weights zeroed; None
+    keeps the source's, for a PPO-format source into SAC its log std as that bias).
     ``ValueError`` names the first mismatch."""
     src, dst = source.policy, target.policy
     copied: list[str] = []
@@ -113,11 +114,23 @@ def transfer_weights(source: Any, target: Any, log_std: float | None) -> list[st
                                  f"run's {tuple(want[name].shape)} (another observation, action or --net-arch)")
         dst.load_state_dict(have)
         copied = list(want)
-    with torch.no_grad():
-        if log_std is not None and hasattr(dst, "log_std"):
-            dst.log_std.fill_(log_std)
-        elif log_std is not None and hasattr(dst, "actor") and isinstance(getattr(dst.actor, "log_std", None),
-                                                                           nn.Linear):
-            dst.actor.log_std.weight.zero_()
-            dst.actor.log_std.bias.fill_(log_std)
+    if log_std is None and hasattr(dst, "actor") and not hasattr(src, "actor"):
+        log_std = src.log_std.detach().clone()  # keep the source's exploration (SAC: as its head's bias)
+    if log_std is not None:
+        set_log_std(dst, log_std)
     return copied
+
+
+def set_log_std(policy: Any, log_std: float | torch.Tensor) -> None:
+    """Set a policy's initial log std: PPO's ``log_std`` parameter; SAC's log-std head becomes
+    state-independent at first (weights 0, bias ``log_std``), training may make it depend on
+    the state again."""
+    with torch.no_grad():
+        if hasattr(policy, "actor"):
+            head = getattr(policy.actor, "log_std", None)
+            if not isinstance(head, nn.Linear):
+                raise ValueError("this SAC policy has no log-std head to set (gSDE?)")
+            head.weight.zero_()
+            head.bias.copy_(torch.as_tensor(log_std, dtype=head.bias.dtype).expand_as(head.bias))
+        else:
+            policy.log_std.copy_(torch.as_tensor(log_std, dtype=policy.log_std.dtype).expand_as(policy.log_std))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +108,13 @@ class ModelPolicy:
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
                              f"(n_uavs = {cfg.n_uavs}, n_select = {cfg.n_select}; trained with n_uavs = {trained})"
                              + any_size)
+        if self.observation == "relative" and self.scenario is not None:
+            scales = ("v_max", "dt", "z_min", "z_max", "vz_max", "sigma_toa", "sigma_pos", "emitter_speed", "duration")
+            moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in scales
+                     if getattr(self.scenario, k) != getattr(cfg, k)]
+            if moved:
+                warnings.warn(f"{self.name}: this scenario scales the relative features otherwise than the one it "
+                              f"was trained on ({', '.join(moved)})", UserWarning, stacklevel=2)
         act = tuple(self.model.action_space.shape)
         expect = (cfg.n_uavs, 3) if self.kind == "central" else (3,)
         if act != expect:

@@ -73,9 +73,10 @@ class TrainConfig:
         path. n_copies: simulated episode copies (central: sub-envs; parallel: each holds M).
         checkpoint_every: timesteps between checkpoints. learning_rate, gamma, n_steps (PPO
         rollout length per sub-env), batch_size, net_arch, learning_starts (SAC), log_std_init
-        (the initial log std of the Gaussian actions; None: 0 for PPO and SAC from scratch, SB3's,
-        std 1, mostly clipped noise over 60 action dimensions; -1 for bc/dagger; an
-        ``init_from`` run keeps its source's unless given).
+        (the initial log std of the Gaussian actions; None: 0 for PPO from scratch, SB3's, std 1,
+        mostly clipped noise over 60 action dimensions; SB3's initialisation of SAC's
+        state-dependent log-std head; -1 for bc/dagger; an ``init_from`` run keeps its
+        source's unless given; for SAC a given value is the head's bias, its weights zeroed).
         progress_bar: SB3's (tqdm + rich).
     """
 
@@ -160,7 +161,7 @@ class TrainConfig:
             return self.log_std_init
         if self.init_from is not None:
             return None
-        return -1.0 if self.imitation else 0.0
+        return -1.0 if self.imitation else 0.0 if self.algo == "ppo" else None  # SAC: SB3's state-dependent head
 
     @property
     def run_dir(self) -> Path:
@@ -224,19 +225,20 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None):
     from stable_baselines3 import PPO, SAC
     from torch import nn
 
-    from .nets import Standardize, transfer_weights
+    from .nets import Standardize, set_log_std, transfer_weights
 
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
     if cfg.normalize_obs or cfg.imitation:
         policy_kwargs["features_extractor_class"] = Standardize
     if source is not None:
         skw = dict(source.policy_kwargs)
-        policy_kwargs = {k: skw[k] for k in ("net_arch", "features_extractor_class", "activation_fn") if k in skw}
-        if cfg.algo == "sac":
-            policy_kwargs.setdefault("activation_fn", nn.Tanh)  # PPO's default, the source's layers
-            arch = policy_kwargs.get("net_arch")
-            if isinstance(arch, dict):
-                policy_kwargs["net_arch"] = {"pi": arch.get("pi", []), "qf": arch.get("vf", arch.get("pi", []))}
+        keep = ("net_arch", "features_extractor_class", "activation_fn")
+        policy_kwargs = {k: skw[k] for k in keep if k in skw}
+        if cfg.algo == "sac" and not hasattr(source.policy, "actor"):  # a PPO-format actor into SAC
+            policy_kwargs["activation_fn"] = skw.get("activation_fn", nn.Tanh)  # the source's (PPO's default)
+            arch = skw.get("net_arch", [64, 64])
+            pi = list(arch.get("pi", [])) if isinstance(arch, dict) else list(arch)
+            policy_kwargs["net_arch"] = {"pi": pi, "qf": pi}  # the critics start afresh, as wide
     kwargs = dict(policy="MlpPolicy", env=venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
                   device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"), policy_kwargs=policy_kwargs)
     std = cfg.std_init()
@@ -249,6 +251,8 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None):
         model = SAC(batch_size=cfg.batch_size, learning_starts=cfg.learning_starts, buffer_size=200_000, **kwargs)
     if source is not None:
         transfer_weights(source, model, std)
+    elif std is not None and cfg.algo == "sac":
+        set_log_std(model.policy, std)
     elif cfg.normalize_obs and not cfg.imitation:
         from .nets import set_standardizer
 
@@ -546,19 +550,35 @@ class EvalLog:
 
     header = "wall_s,timesteps,mean_error_m,mean_gdop_after_first_m\n"
 
-    def __init__(self, cfg: TrainConfig, venv: Any, resume: bool) -> None:
+    def __init__(self, cfg: TrainConfig, venv: Any, resume: bool, timesteps: int = 0) -> None:
         import time
 
         self.cfg, self.venv, self.path = cfg, venv, cfg.run_dir / "eval.csv"
         self.offset = 0.0
         self.best = math.inf
-        if resume and self.path.is_file():
-            rows = self.path.read_text().splitlines()[1:]
-            with contextlib.suppress(ValueError, IndexError):
-                self.offset = float(rows[-1].split(",")[0])
-                self.best = min(float(r.split(",")[2]) for r in rows)
-        elif not resume:
-            atomic_write(self.path, self.header.encode())
+        rows: list[list[float]] = []
+        if resume and self.path.is_file():  # a killed run's rows past the checkpoint go (as progress.csv's)
+            for line in self.path.read_text().splitlines()[1:]:
+                with contextlib.suppress(ValueError):
+                    row = [float(v) for v in line.split(",")]
+                    if len(row) == 4 and row[1] <= timesteps:
+                        rows.append(row)
+        atomic_write(self.path, (self.header + "".join(
+            f"{r[0]:.2f},{int(r[1])},{r[2]:.3f},{r[3]:.3f}\n" for r in rows)).encode())
+        if rows:
+            self.offset = rows[-1][0]
+            finite = [r[2] for r in rows if math.isfinite(r[2])]
+            self.best = min(finite) if finite else math.inf
+        best_meta = cfg.run_dir / "best_model.tdoa.json"
+        if resume and best_meta.is_file():
+            try:
+                kept = json.loads(best_meta.read_text()).get("timesteps", math.inf) <= timesteps
+            except (ValueError, UnicodeDecodeError):
+                kept = False
+            if not kept:  # from the discarded timeline: the resumed run finds its own
+                for name in ("best_model.zip", "best_model.tdoa.json"):
+                    (cfg.run_dir / name).unlink(missing_ok=True)
+                self.best = math.inf
         self.start = time.perf_counter()
 
     def __call__(self, model: Any, timesteps: int) -> float:
@@ -578,7 +598,7 @@ class EvalLog:
         gdop = float(np.mean(gd[np.isfinite(gd)])) if np.isfinite(gd).any() else float("nan")
         with open(self.path, "a") as fh:
             fh.write(f"{wall:.2f},{timesteps},{err:.3f},{gdop:.3f}\n")
-        if err < self.best:  # the validation-best policy, as SB3's EvalCallback keeps it
+        if math.isfinite(err) and err < self.best:  # the validation-best policy, as SB3's EvalCallback keeps it
             self.best = err
             best = self.cfg.run_dir / "best_model.zip"
             with atomic_path(best) as tmp:
@@ -607,7 +627,7 @@ def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
         config = dataclasses.asdict(cfg) | {"scenario_config": plan.scenario.to_dict()}
         atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
         atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
-    evals = EvalLog(cfg, venv, resume) if cfg.eval_every or cfg.imitation else None
+    evals = EvalLog(cfg, venv, resume, model.num_timesteps) if cfg.eval_every or cfg.imitation else None
     if cfg.imitation:
         from .imitation import imitate
 
@@ -675,8 +695,18 @@ few, large updates. With SB3's (3e-4, 10 epochs of minibatches of 200) the DAgge
 validation error grew 13% within 300k timesteps; with these it fell (README, Learning)."""
 
 
+_ONLY_FOR = {"rounds": ("dagger",), "n_steps": ("ppo",), "epochs": ("ppo", "bc", "dagger")}
+"""Flags that mean something for some algorithms only: elsewhere they are refused, not ignored."""
+
+
 def main_train(args: argparse.Namespace) -> int:
     explicit = {k: getattr(args, k) for k in OPTIONAL_FLAGS if getattr(args, k, None) is not None}
+    for key, algos in _ONLY_FOR.items():
+        if key in explicit and args.algo not in algos:
+            raise ValueError(f"--{key.replace('_', '-')} applies to {' and '.join(algos)} only, not --algo {args.algo}")
+    if getattr(args, "normalize_obs", False) and getattr(args, "init_from", None) is not None:
+        raise ValueError("--normalize-obs and --init-from exclude each other: the source's network (with its "
+                         "standardiser, if it has one) is taken over")
     if getattr(args, "normalize_obs", False):
         explicit["normalize_obs"] = True
     if getattr(args, "init_from", None) is not None and args.algo == "ppo" and not args.resume:

@@ -5,10 +5,10 @@
 
 Each ``--results`` sub-folder is one ``tdoa-swarm evaluate --out`` of a model (its results.json
 names the model); ``--reference`` one ``tdoa-swarm compare`` of the planner and baselines on
-the same seeds. Training wall time (``--runs``/times.txt, lines ``name start end
-rc``...) is not needed: the wall time is the last row of each run's eval.csv (evaluations
-excluded), plus the ``init_from`` source run's for a fine-tuned model. The plot shows the validation error (``eval.csv``) against
-training wall time, the mean over seeds with a min-max band where a setup has several.
+the same seeds. The training wall time is the last row of each run's eval.csv (evaluations
+excluded), plus the ``init_from`` source run's for a fine-tuned model. The plot shows the
+validation error (``eval.csv``) against training wall time, the mean over seeds with a
+min-max band where a setup has several.
 """
 
 from __future__ import annotations

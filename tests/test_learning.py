@@ -347,3 +347,107 @@ def test_an_init_from_of_another_layout_exits_2_with_nothing_written(tmp_path, c
     assert main(["train", "--algo", "ppo", "--env", "parallel", "--observation", "relative", "--init-from",
                  str(slots), "--scenario", str(_toml(tmp_path, TINY)), "--out", str(out)]) == 2
     assert "incompatible --init-from" in capsys.readouterr().err and not out.exists()
+
+
+def test_relative_frame_is_x_forward_y_left():
+    view = _view(TINY, 0, steps=0)
+    pos = view.uav_pos.copy()
+    mean = view.track_mean.copy()
+    mean[0, :3] = pos[0, 0] + np.array([0.0, 10_000.0, 0.0])  # the estimate 10 km north of UAV 0
+    heading = view.uav_heading.copy()
+    heading[0, 0] = 0.0  # UAV 0 flies east: the estimate is on its left
+    x = api.relative_features(TINY, replace(view, track_mean=mean, uav_heading=heading))
+    np.testing.assert_allclose(x[0, 0, 4:7], [0.0, 1.0, 0.0], atol=1e-12)
+    heading[0, 0] = np.pi / 2  # flying north: straight ahead
+    x = api.relative_features(TINY, replace(view, track_mean=mean, uav_heading=heading))
+    np.testing.assert_allclose(x[0, 0, 4:7], [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_dagger_on_the_central_set_observation(tmp_path):
+    from agents.train import train
+
+    cfg = _imitation_cfg(tmp_path, algo="dagger", env="central", rounds=2, timesteps=20, n_copies=2, epochs=1,
+                         scenario=str(_toml(tmp_path, TINY)))
+    path = train(cfg)
+    from agents.policy import ModelPolicy
+
+    policy = ModelPolicy(path)
+    assert policy.model.observation_space.shape == (20, 68)
+    with pytest.raises(ValueError, match="layout fixes the swarm size"):  # flat MLP over the whole set
+        policy.check(replace(TINY, n_uavs=8))
+
+
+def test_sac_init_from_sac_keeps_its_network_and_log_std_settings(tmp_path):
+    import torch
+
+    from agents.nets import deterministic_actions
+    from agents.train import TrainConfig, load_source, make_model, make_vec_env, train
+
+    scen = str(_toml(tmp_path, TINY))
+    base = dict(algo="sac", env="parallel", observation="relative", n_copies=1, scenario=scen, progress_bar=False,
+                net_arch=(32, 32), learning_starts=0, batch_size=32)
+    sac = train(TrainConfig(timesteps=40, out=str(tmp_path / "a"), log_std_init=-2.0, **base))
+    from agents.policy import ModelPolicy
+
+    source = ModelPolicy(sac).model
+    cfg = TrainConfig(timesteps=40, out=str(tmp_path / "b"), init_from=str(sac), **base)
+    venv = make_vec_env(cfg, TINY)
+    model = make_model(cfg, venv, load_source(cfg, venv))
+    assert type(model.policy.actor.latent_pi[1]) is type(source.policy.actor.latent_pi[1]) is torch.nn.ReLU
+    obs = torch.as_tensor(np.random.default_rng(1).uniform(-1, 1, (4, 68)), dtype=torch.float32)
+    with torch.no_grad():
+        torch.testing.assert_close(deterministic_actions(model.policy, obs), deterministic_actions(source.policy, obs))
+    fresh = make_model(TrainConfig(timesteps=40, out=str(tmp_path / "c"), log_std_init=-1.5, **base), venv)
+    assert torch.all(fresh.policy.actor.log_std.bias == -1.5) and torch.all(fresh.policy.actor.log_std.weight == 0)
+
+
+def test_sac_from_an_imitation_model_starts_with_its_log_std(tmp_path):
+    from agents.train import TrainConfig, load_source, make_model, make_vec_env, train
+
+    scen = str(_toml(tmp_path, TINY))
+    bc = train(_imitation_cfg(tmp_path, timesteps=20, n_copies=1, epochs=1, scenario=scen))
+    cfg = TrainConfig(algo="sac", env="parallel", observation="relative", init_from=str(bc), n_copies=1,
+                      out=str(tmp_path / "s"), scenario=scen, progress_bar=False)
+    venv = make_vec_env(cfg, TINY)
+    model = make_model(cfg, venv, load_source(cfg, venv))
+    assert np.allclose(model.policy.actor.log_std.bias.detach().numpy(), -1.0)
+
+
+def test_eval_log_survives_resume_and_drops_a_killed_runs_rows(tmp_path):
+    from agents.train import TrainConfig, train
+
+    kw = dict(algo="ppo", env="central", n_copies=1, n_steps=5, batch_size=5, checkpoint_every=10, eval_every=5,
+              eval_runs=1, out=str(tmp_path), scenario=str(_toml(tmp_path, TINY)), progress_bar=False,
+              net_arch=(16,))
+    train(TrainConfig(timesteps=10, **kw))
+    run = tmp_path / "ppo-central-seed0"
+    log = run / "eval.csv"
+    log.write_text(log.read_text() + "99.00,500,1.000,1.000\n")  # a killed run's row past the checkpoint
+    train(TrainConfig(timesteps=20, **kw), resume=True)
+    rows = log.read_text().splitlines()
+    assert rows[0].startswith("wall_s,") and not any(r.startswith("99.00,500") for r in rows)
+    steps = [int(r.split(",")[1]) for r in rows[1:]]
+    assert steps == sorted(steps) and steps[-1] == 20
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "ppo", "--rounds", "3"], "--rounds applies to dagger only"),
+    (["--algo", "sac", "--n-steps", "10"], "--n-steps applies to ppo only"),
+    (["--algo", "sac", "--epochs", "3"], "--epochs applies to"),
+    (["--algo", "ppo", "--normalize-obs", "--init-from", "m.zip"], "exclude each other"),
+])
+def test_flags_that_would_be_ignored_are_refused(tmp_path, capsys, argv, message):
+    from agents.cli import main
+
+    assert main(["train", *argv, "--out", str(tmp_path / "r")]) == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "r").exists()
+
+
+def test_gdop_after_the_first_step_leaves_out_step_one():
+    from baselines.harness import summarise
+
+    ep = {k: np.zeros(3) for k in ("error", "track_error", "decision_s", "h_error", "v_error")}
+    ep["gdop"] = np.array([50_000.0, 500.0, 700.0])
+    out = summarise({"m": {0: ep}}, TINY, 0, 1)["methods"]["m"]
+    assert out["mean_gdop_m"] == pytest.approx(17_066.666, rel=1e-6)
+    assert out["mean_gdop_after_first_m"] == 600.0 and out["median_gdop_after_first_m"] == 600.0

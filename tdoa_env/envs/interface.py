@@ -340,6 +340,9 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     | 16 + 8 k + 5 n + 3 | 1 if that UAV is in the set |
     | 16 + 8 k + 5 n + 4 | 1 if the row is a UAV (0: padding, the swarm has fewer others) |
 
+    Index 15 (and 11..13 for a degenerate track) is +-inf where the GDOP is infinite (a
+    degenerate set); :func:`observe` clips every feature to [-10, 10].
+
     The members' unit vectors seen from the estimate are what the set's GDOP is made of (the
     TDOA Fisher information is built from their differences, and the gradient with respect to a
     receiver from its unit vector over its range): given directly, a network need not
