@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 # make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo near 2 minutes here: 2 min 2 s)
 RUNS ?= 3
 
-.PHONY: install demo test test-slow test-fuzz bench lint clean
+.PHONY: install demo test test-slow test-fuzz test-distributed bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,6 +31,21 @@ demo: $(STAMP)
 test: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q
 
+# The distributed suite in its own venv: ray[rllib] pins gymnasium==1.2.2 (the default install stays free of Ray).
+RAY_VENV := .venv-ray
+RAY_STAMP := $(RAY_VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+
+$(RAY_STAMP): pyproject.toml
+	test -x $(RAY_VENV)/bin/python || $(PYTHON) -m venv $(RAY_VENV)
+	$(RAY_VENV)/bin/python -m pip install -q --upgrade pip
+	$(RAY_VENV)/bin/python -m pip install -q torch==2.13.0
+	$(RAY_VENV)/bin/python -m pip install -q -e '.[rl,dev,distributed]'
+	rm -f $(RAY_VENV)/.installed-*
+	touch $@
+
+test-distributed: $(RAY_STAMP)
+	OMP_NUM_THREADS=1 RAY_DEDUP_LOGS=0 HYPOTHESIS_PROFILE=ci $(RAY_VENV)/bin/python -m pytest -q -m distributed
+
 test-slow: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q -m slow
 
@@ -48,4 +63,4 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) results runs .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) $(RAY_VENV) results runs .pytest_cache .ruff_cache .mypy_cache

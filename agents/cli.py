@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from baselines import harness
+from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 from tdoa_env import SCENARIO_PRESETS
 
@@ -40,9 +41,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario)
     methods = parse_names(args.methods, "--methods", harness.DEFAULT_METHODS)
     harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--", cfg=cfg)
+    check_backend(args.backend, args.address)
     check_out_dir(args.out)
     results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers,
-                              progress=not args.quiet)
+                              progress=not args.quiet, backend=args.backend, address=args.address)
     written = harness.write_outputs(results, Path(args.out))
     print(harness.markdown_table(results))
     print("\nwrote " + ", ".join(str(p) for p in written))
@@ -64,6 +66,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _PRESETS = ", ".join(SCENARIO_PRESETS)
 
 
+def _backend_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=list(BACKENDS), default="local",
+                   help="local: this machine's processes (--workers); ray: every episode a Ray task, on a local "
+                        "Ray of --workers CPUs or the cluster at --address (needs the distributed extra); the "
+                        "results are the same for the same seeds")
+    p.add_argument("--address", default=None, help="--backend ray: a running Ray cluster (HOST:PORT, "
+                                                    "ray://HOST:PORT or auto)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -77,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="worker processes")
     p.add_argument("--seed", type=int, default=0, help="episode r uses env seed SEED + r")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _backend_flags(p)
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("train", help="train a stable-baselines3 agent, or imitate a method (needs the rl extra)")
@@ -108,6 +120,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-steps", type=int, default=None, help="ppo: rollout length per sub-env (default 100)")
     p.add_argument("--batch-size", type=int, default=None, help="minibatch size (default 200)")
     p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default 3e-4)")
+    p.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
+                   help="sb3 (default) or rllib: shared-policy multi-agent PPO via RLlib on the PettingZoo env "
+                        "(--algo ppo --env parallel; the relative observation unless given; distributed extra)")
+    p.add_argument("--address", default=None, help="--backend rllib: a running Ray cluster (HOST:PORT or auto)")
+    p.add_argument("--num-env-runners", type=int, default=None,
+                   help="--backend rllib: RLlib env runners (0, default: sampling in the driver)")
     p.add_argument("--timesteps", type=int, default=None,
                    help="training budget in SB3 timesteps: one per sub-env step, i.e. env steps summed over the "
                         "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
@@ -140,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--with", dest="with_methods", default=None,
                    help="also run these methods (comma-separated) on the same episodes")
     p.add_argument("--quiet", action="store_true")
+    _backend_flags(p)
     p.set_defaults(func=_cmd_evaluate)
     return parser
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from baselines import harness
+from baselines.backends import check_backend
 from baselines.checks import check_out_dir, load_scenario, parse_names
 from tdoa_env import ScenarioConfig
 
@@ -20,6 +21,7 @@ def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfi
     key = f"model:{Path(args.model)}"
     methods = list(dict.fromkeys([key, *with_methods]))
     harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--")
+    check_backend(args.backend, args.address)
     check_out_dir(args.out)
     policy = ModelPolicy(args.model)  # ValueError: missing, not ours, unreadable
     cfg = explicit if explicit is not None else policy.scenario if policy.scenario is not None else ScenarioConfig()
@@ -30,7 +32,8 @@ def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfi
 def main_evaluate(args: argparse.Namespace) -> int:
     policy, cfg, methods = check_evaluate(args)
     key = methods[0]
-    results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers, progress=not args.quiet)
+    results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers, progress=not args.quiet,
+                              backend=args.backend, address=args.address)
     results["methods"] = {(policy.name if k == key else k): v for k, v in results["methods"].items()}
     traj = results.get("_trajectories", {})
     if key in traj:

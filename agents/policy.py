@@ -55,9 +55,10 @@ class ModelPolicy:
 
     def __init__(self, path: str | Path) -> None:
         path = Path(path)
-        if not path.is_file():
+        rllib = path.is_dir()  # an RLlib run folder: model.tdoa.json and the module it names
+        if not path.is_file() and not rllib:
             raise ValueError(f"model file not found: {path}")
-        meta_file = metadata_path(path)
+        meta_file = path / "model.tdoa.json" if rllib else metadata_path(path)
         if not meta_file.is_file():
             raise ValueError(f"{path} has no {meta_file.name} beside it: not a tdoa-swarm model")
         try:
@@ -79,10 +80,19 @@ class ModelPolicy:
             raise ValueError(f"unknown observation {self.observation!r} in {meta_file} (expected one of "
                              f"{', '.join(OBSERVATIONS)})")
         self.scenario = self._scenario(meta_file)
-        try:
-            self.model = cls.load(path, device="cpu")
-        except Exception as exc:  # SB3 raises many kinds on a broken zip
-            raise ValueError(f"cannot load model {path}: {exc}") from exc
+        if rllib or self.meta.get("backend") == "rllib":
+            from .rllib import RLlibModel
+
+            module = self.meta.get("module")
+            if not rllib or not isinstance(module, str) or not (path / module).is_dir():
+                raise ValueError(f"{path} is not a complete RLlib run folder (its model.tdoa.json must name the "
+                                 "module folder beside it)")
+            self.model = RLlibModel(path / module, self.meta)
+        else:
+            try:
+                self.model = cls.load(path, device="cpu")
+            except Exception as exc:  # SB3 raises many kinds on a broken zip
+                raise ValueError(f"cannot load model {path}: {exc}") from exc
         name = self.meta.get("name")
         self.name = name if isinstance(name, str) and name else path.stem
 

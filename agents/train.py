@@ -104,6 +104,8 @@ class TrainConfig:
     normalize_obs: bool = False
     eval_every: int = 0
     eval_runs: int = 5
+    backend: str = "sb3"
+    num_env_runners: int = 0
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -131,6 +133,9 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and (not isinstance(v, str) or not v):
                 raise ValueError(f"{name} must be a non-empty string or None, got {v!r}")
+        if self.backend not in ("sb3", "rllib"):
+            raise ValueError(f"backend must be 'sb3' or 'rllib', got {self.backend!r}")
+        check_int("num_env_runners", self.num_env_runners, 0)
         if not isinstance(self.normalize_obs, bool):
             raise ValueError(f"normalize_obs must be a bool, got {self.normalize_obs!r}")
         if not isinstance(self.net_arch, (tuple, list)):
@@ -148,8 +153,9 @@ class TrainConfig:
     def run_name(self) -> str:
         """``ALGO[-EXPERT]-ENV[-relative]-seedS`` (an expert's ``model:PATH`` as ``model``)."""
         expert = f"-{self.expert.partition(':')[0]}" if self.expert else ""
+        backend = "-rllib" if self.backend == "rllib" else ""
         obs = "" if self.observation == "slots" else f"-{self.observation}"
-        return f"{self.algo}{expert}-{self.env}{obs}-seed{self.seed}"
+        return f"{self.algo}{backend}{expert}-{self.env}{obs}-seed{self.seed}"
 
     @property
     def imitation(self) -> bool:
@@ -188,7 +194,7 @@ class TrainConfig:
         return -(-self.timesteps // r) * r
 
 
-RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every", "eval_every", "eval_runs")
+RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every", "eval_every", "eval_runs", "num_env_runners")
 """Fields a resumed run may change; every other one must match the run's config.json."""
 
 
@@ -442,6 +448,10 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     scen = cfg.scenario_config()
     holds_run = run.is_dir() and any(run.iterdir())
     source = None
+    if cfg.backend == "rllib":
+        from . import rllib
+
+        rllib.check(cfg, cfg.num_env_runners, scen)
     if cfg.imitation:
         from .imitation import check_expert
 
@@ -464,7 +474,10 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
             diff.append(f"scenario={saved.get('scenario')!r} (not {cfg.scenario!r})")
         if diff:
             raise ValueError(f"cannot resume {run}: it was trained with {'; '.join(diff)}")
-        latest_checkpoint(cfg, run / "checkpoints")
+        if cfg.backend == "rllib":
+            rllib.latest(run / "checkpoints")
+        else:
+            latest_checkpoint(cfg, run / "checkpoints")
     elif holds_run and not overwrite:
         raise ValueError(f"run folder {run} already holds a run: pass --resume to continue it or --overwrite to "
                          "replace it")
@@ -491,13 +504,24 @@ def _truncate_progress(path: Path, timesteps: int) -> None:
     atomic_write(path, (header + "".join(keep)).encode())
 
 
-def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> Path:
-    """Train (or resume) and return the path of the final model. Everything is checked first
-    (:func:`prepare`); the run folder is created when training starts."""
+def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, address: str | None = None) -> Path:
+    """Train (or resume) and return the path of the final model (an RLlib run: its folder).
+    Everything is checked first (:func:`prepare`); the run folder is created when training
+    starts. ``address``: the Ray cluster of an RLlib run (None: a local Ray for the run)."""
     import torch
 
+    if address is not None:
+        if cfg.backend != "rllib":
+            raise ValueError("--address needs --backend rllib (or, for compare/evaluate, --backend ray)")
+        from baselines.backends import check_backend
+
+        check_backend("ray", address)
     plan = prepare(cfg, resume, overwrite)
     with _exclusive(cfg.run_dir):
+        if cfg.backend == "rllib":
+            from . import rllib
+
+            return rllib.train(cfg, plan, resume, address, cfg.num_env_runners)
         return _train(cfg, plan, resume, torch)
 
 
@@ -685,7 +709,7 @@ def plot_training_curve(run: Path) -> Path | None:
 
 
 OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds", "epochs", "init_from",
-                  "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate")
+                  "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate", "num_env_runners")
 """TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
 
 
@@ -713,11 +737,18 @@ def main_train(args: argparse.Namespace) -> int:
         for key, value in FINE_TUNE_DEFAULTS.items():
             explicit.setdefault(key, value)
     timesteps = args.timesteps if args.timesteps is not None else 6_400 if args.algo in IMITATION else 200_000
-    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=timesteps, seed=args.seed, out=args.out, **explicit)
+    backend = getattr(args, "backend", "sb3")
+    if backend == "rllib":
+        explicit.setdefault("observation", "relative")  # the size-agnostic one, where it exists
+    elif "num_env_runners" in explicit:
+        raise ValueError("--num-env-runners applies to --backend rllib only")
+    cfg = TrainConfig(algo=args.algo, env=args.env, timesteps=timesteps, seed=args.seed, out=args.out,
+                      backend=backend, **explicit)
     if args.resume:
         if cfg.imitation:
             raise ValueError(_NOT_RESUMABLE.format(cfg.algo))
         cfg = resume_config(cfg, explicit)
-    path = train(cfg, resume=args.resume, overwrite=args.overwrite)
-    print(f"model: {path}\ntraining curve: {cfg.run_dir / 'training_curve.png'}\ntensorboard: {cfg.run_dir / 'tb'}")
+    path = train(cfg, resume=args.resume, overwrite=args.overwrite, address=getattr(args, "address", None))
+    curve = "" if cfg.backend == "rllib" else f"\ntraining curve: {cfg.run_dir / 'training_curve.png'}"
+    print(f"model: {path}{curve}\ntensorboard: {cfg.run_dir / 'tb'}")
     return 0

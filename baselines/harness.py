@@ -30,6 +30,7 @@ import numpy as np
 
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv
 
+from .backends import check_backend, ray_map, ray_session
 from .checks import check_int
 from .fileio import replaced_folder
 from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
@@ -135,7 +136,7 @@ def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> 
             if prefix not in loaders:
                 raise ValueError(f"no policy loader for {prefix + ':'!r} (entry point group tdoa_swarm.policies; "
                                  "reinstall the package, e.g. pip install -e '.[rl]')")
-            if prefix == "model" and not Path(argument).is_file():
+            if prefix == "model" and not (Path(argument).is_file() or Path(argument).is_dir()):
                 raise ValueError(f"model file not found: {argument}")
             if cfg is not None:
                 policy = loaders[prefix].load()(argument)
@@ -235,16 +236,28 @@ def compare(
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`)."""
+    """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`).
+
+    ``backend`` (:mod:`baselines.backends`): ``"local"`` (this process, or ``workers``
+    processes) or ``"ray"`` (Ray tasks: a local Ray of ``workers`` CPUs, or the cluster at
+    ``address``); every backend gives the same results for the same seeds, decision times aside."""
     check_compare_args(methods, runs, seed, workers, cfg=cfg)
+    check_backend(backend, address)
     tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
     # Longest first (the order does not change any result): the pool's last tasks are then
     # short, and the workers finish together.
     tasks.sort(key=lambda t: -_COST_HINT.get(t[0], 1))
     episodes: dict[str, dict[int, dict[str, Any]]] = {m: {} for m in methods}
     bar = _progress(len(tasks), progress)
-    if workers <= 1:
+    if backend == "ray":
+        with ray_session(address, workers) as ray:
+            for m, s, ep in ray_map(ray, _task, tasks):
+                episodes[m][s] = ep
+                bar(1)
+    elif workers <= 1:
         for t in tasks:
             m, s, ep = _task(t)
             episodes[m][s] = ep
@@ -359,9 +372,10 @@ def summarise(
     steps without a fix excluded and counted in ``missing_fixes``), ``median_error_m``,
     ``mean_track_error_m``, ``mean_gdop_m`` and ``median_gdop_m`` (over the steps whose set was not
     degenerate; those are counted in ``degenerate_steps``), ``mean_gdop_after_first_m`` and
-    ``median_gdop_after_first_m`` (the same over steps 2..N: step 1's set is chosen at the
-    acquisition fix, before any decision, and its mean, tens of km, would dominate the
-    all-steps mean; these compare policies on what they control), ``median_decision_s``,
+    ``median_gdop_after_first_m`` (the same over steps 2..N: step 1's GDOP is that of the random
+    start, the UAVs one step of at most ``v_max dt`` from where they were drawn, and its mean,
+    tens of km, would dominate the all-steps mean; these compare policies on what their
+    decisions shape), ``median_decision_s``,
     ``mean_decision_s``, ``per_step_error_m``, ``per_step_track_error_m``, ``per_step_gdop_m``
     (means over runs of the finite values; null where none), ``run_mean_error_m`` (one per run),
     the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,

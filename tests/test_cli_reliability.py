@@ -487,3 +487,18 @@ def test_two_trainings_cannot_share_a_run_folder(tmp_path):
     with _exclusive(run):
         pass
     assert not (run.parent / f".{run.name}.lock").exists()
+
+
+def test_ray_backend_without_ray_exits_2_naming_the_extra(tmp_path, capsys):
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("Ray is installed here (the distributed suite covers the backend)")
+    from agents.cli import main
+
+    for argv in (["compare", "--backend", "ray", "--runs", "1", "--methods", "fixed"],
+                 ["train", "--backend", "rllib", "--algo", "ppo", "--env", "parallel"]):
+        assert main(argv + ["--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert "distributed" in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / "out").exists()

@@ -1,0 +1,251 @@
+"""RLlib training: multi-agent PPO with one shared policy on the PettingZoo env (``--backend rllib``).
+
+RLlib's new API stack, unchanged: ``ParallelPettingZooEnv`` over :class:`~tdoa_env.TdoaSwarmParallelEnv`
+(the relative observation by default here: the size-agnostic one), every ``uav_i`` mapped to
+the module ``shared``. Needs the ``distributed`` extra (Ray pins gymnasium 1.2.2, so it lives
+in its own venv: ``make test-distributed`` builds ``.venv-ray``).
+
+Run folder ``OUT/ppo-rllib-parallel[-relative]-seedS/``, the layout of SB3 runs: ``config.json``,
+``progress.csv`` (agent timesteps, mean episode return of the iteration), ``tb/`` (TensorBoard
+scalars of every iteration), ``checkpoints/step_N/`` (RLlib algorithm checkpoints, ``latest.txt``
+naming the last complete one), ``model/`` (the shared RLModule's checkpoint) and
+``model.tdoa.json``; ``tdoa-swarm evaluate --model RUN_FOLDER`` flies ``model/`` through the
+harness like any policy (the Gaussian's mean, clipped to the box).
+
+Budget: ``timesteps`` are agent steps, as for SB3's parallel runs (env steps x M); every
+iteration samples ``n_steps x n_copies`` env steps (``train_batch_size_per_learner``) and runs
+``epochs`` passes of minibatches of ``batch_size`` agent steps (at most the batch). ``--resume``
+restores the algorithm from the last checkpoint (weights, optimiser, counters); unlike the SB3
+path it is not bit-exact, RLlib's env runners restart their episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from baselines.backends import ray_session
+from baselines.fileio import atomic_write, move_aside
+from tdoa_env import ScenarioConfig
+
+__all__ = ["check", "algorithm_config", "train", "latest", "RLlibModel"]
+
+ENV_NAME = "tdoa_swarm_parallel"
+MODULE = "shared"
+
+
+def check(cfg: Any, num_env_runners: int, scen: ScenarioConfig | None = None) -> None:
+    """What RLlib runs here, refused before anything is created (``ValueError``, one line)."""
+    if cfg.algo != "ppo":
+        raise ValueError(f"--backend rllib trains --algo ppo only (shared-policy multi-agent PPO), not {cfg.algo!r}")
+    if cfg.env != "parallel":
+        raise ValueError("--backend rllib trains the PettingZoo env: --env parallel")
+    if cfg.init_from is not None or cfg.normalize_obs:
+        raise ValueError("--init-from and --normalize-obs are for the SB3 backend")
+    if not isinstance(num_env_runners, int) or num_env_runners < 0:
+        raise ValueError(f"--num-env-runners must be an int >= 0, got {num_env_runners!r}")
+    try:
+        import ray.rllib  # noqa: F401
+    except ImportError:
+        raise ValueError("--backend rllib needs RLlib, which is not installed: pip install -e '.[distributed]' "
+                         "(torch==2.13.0 first), or make test-distributed, which builds .venv-ray") from None
+    if scen is not None:
+        try:
+            algorithm_config(cfg, scen, num_env_runners).validate()
+        except Exception as exc:  # RLlib's own checks of the settings
+            raise ValueError(f"RLlib refuses these settings: {' '.join(str(exc).split())[:300]}") from None
+
+
+def _make_env(env_config: dict[str, Any]) -> Any:
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    from tdoa_env import TdoaSwarmParallelEnv
+
+    scen = ScenarioConfig.from_dict(env_config["scenario"])
+    return ParallelPettingZooEnv(TdoaSwarmParallelEnv(scen, observation=env_config["observation"]))
+
+
+def _mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
+    return MODULE
+
+
+def algorithm_config(cfg: Any, scen: ScenarioConfig, num_env_runners: int) -> Any:
+    """The RLlib ``PPOConfig`` of a run (see the module doc for the budget's units)."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+    from ray.tune.registry import register_env
+
+    register_env(ENV_NAME, _make_env)
+    batch = cfg.n_steps * cfg.n_copies  # env steps per iteration
+    model = DefaultModelConfig(fcnet_hiddens=list(cfg.net_arch), fcnet_activation="tanh")
+    return (
+        PPOConfig()
+        .environment(ENV_NAME, env_config={"scenario": scen.to_dict(), "observation": cfg.observation})
+        .env_runners(num_env_runners=num_env_runners, rollout_fragment_length="auto")
+        .multi_agent(policies={MODULE}, policy_mapping_fn=_mapping)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={MODULE: RLModuleSpec(model_config=model)}))
+        .training(train_batch_size_per_learner=batch, minibatch_size=min(cfg.batch_size, batch),
+                  num_epochs=cfg.epochs, lr=cfg.learning_rate, gamma=cfg.gamma)
+        .debugging(seed=cfg.seed)
+    )
+
+
+def _agent_steps(result: dict[str, Any]) -> int:
+    steps = result.get("env_runners", {}).get("num_agent_steps_sampled_lifetime", 0)
+    return int(sum(steps.values()) if isinstance(steps, dict) else steps)
+
+
+def train(cfg: Any, plan: Any, resume: bool, address: str | None, num_env_runners: int) -> Path:
+    """Train (or resume) an RLlib run; returns the run folder (what ``evaluate --model`` takes)."""
+    import torch
+    from ray.rllib.algorithms.algorithm import Algorithm
+    from torch.utils.tensorboard import SummaryWriter
+
+    from .train import model_meta
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    run = cfg.run_dir
+    scen = plan.scenario
+    budget = cfg.timesteps
+    replaced = None
+    with ray_session(address, max(1, num_env_runners + 1)):
+        if resume:
+            stem = latest(run / "checkpoints")
+            algo = Algorithm.from_checkpoint(str(stem))
+            done = int(json.loads((stem / "tdoa_progress.json").read_text())["timesteps"])
+            _truncate(run / "progress.csv", done)
+        else:
+            algo = algorithm_config(cfg, scen, num_env_runners).build_algo()
+            done = 0
+            if plan.replace_existing:
+                replaced = move_aside(run, "replaced")
+                print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
+            run.mkdir(parents=True, exist_ok=True)
+            config = dataclasses.asdict(cfg) | {"scenario_config": scen.to_dict(), "backend": "rllib",
+                                                "num_env_runners": num_env_runners}
+            atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
+            atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+        writer = SummaryWriter(str(run / "tb"))
+        last_ckpt = done
+        try:
+            while done < budget:
+                result = algo.train()
+                done = _agent_steps(result)  # lifetime counters: restored with the algorithm
+                ret = result.get("env_runners", {}).get("episode_return_mean")
+                with open(run / "progress.csv", "a") as fh:
+                    if ret is not None:
+                        fh.write(f"{done},{float(ret):.6f}\n")
+                for key, value in (("episode_return_mean", ret),
+                                   ("iteration_s", result.get("time_this_iter_s"))):
+                    if value is not None:
+                        writer.add_scalar(f"rllib/{key}", float(value), done)
+                if done - last_ckpt >= cfg.checkpoint_every or done >= budget:
+                    _checkpoint(algo, run / "checkpoints", done)
+                    last_ckpt = done
+        finally:
+            writer.close()
+        module_dir = run / "model"
+        tmp = run / ".model.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        algo.get_module(MODULE).save_to_path(str(tmp))
+        if module_dir.exists():
+            shutil.rmtree(module_dir)
+        os.replace(tmp, module_dir)
+        algo.stop()
+    obs_shape = [int(v) for v in _obs_shape(scen, cfg.observation)]
+    meta = model_meta(cfg, _Spaces(obs_shape, [3], scen), done) | {"backend": "rllib", "module": "model"}
+    atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
+    if replaced is not None:
+        shutil.rmtree(replaced, ignore_errors=True)
+    return run
+
+
+def latest(directory: Path) -> Path:
+    """The checkpoint ``latest.txt`` names, checked to be a complete RLlib checkpoint."""
+    marker = directory / "latest.txt"
+    if not marker.is_file():
+        raise ValueError(f"no checkpoint to resume in {directory} (the run stopped before its first one: start it "
+                         "again with --overwrite)")
+    stem = directory / marker.read_text().strip()
+    if not (stem / "rllib_checkpoint.json").is_file() or not (stem / "tdoa_progress.json").is_file():
+        raise ValueError(f"broken checkpoint {stem} in {directory}")
+    return stem
+
+
+class _Spaces:
+    """The bits of a VecEnv that :func:`agents.train.model_meta` reads."""
+
+    def __init__(self, obs: list[int], act: list[int], scen: ScenarioConfig) -> None:
+        from types import SimpleNamespace
+
+        self.observation_space = SimpleNamespace(shape=tuple(obs))
+        self.action_space = SimpleNamespace(shape=tuple(act))
+        self.config = scen
+
+
+def _obs_shape(scen: ScenarioConfig, observation: str) -> tuple[int, ...]:
+    from tdoa_env.envs.interface import observation_space_of
+
+    return tuple(observation_space_of(scen, observation, per_agent=True).shape)
+
+
+def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
+    """``step_N/``: the algorithm's checkpoint written to a temporary folder and renamed into
+    place, then ``latest.txt`` (last: it names only complete checkpoints)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    final = directory / f"step_{timesteps}"
+    tmp = directory / f".step_{timesteps}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    algo.save_to_path(str(tmp))
+    atomic_write(tmp / "tdoa_progress.json", json.dumps({"timesteps": timesteps}).encode())
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    atomic_write(directory / "latest.txt", final.name.encode())
+    return final
+
+
+def _truncate(path: Path, timesteps: int) -> None:
+    from .train import _truncate_progress
+
+    _truncate_progress(path, timesteps)
+
+
+class RLlibModel:
+    """A trained RLlib module with the slice of SB3's model API the harness policy uses:
+    ``predict(obs, deterministic=True)`` (the Gaussian's mean, clipped to [-1, 1]) and the
+    spaces' shapes."""
+
+    def __init__(self, module_dir: Path, meta: dict[str, Any]) -> None:
+        from types import SimpleNamespace
+
+        try:
+            from ray.rllib.core.rl_module.rl_module import RLModule
+        except ImportError:
+            raise ValueError("this model was trained with RLlib, which is not installed: pip install -e "
+                             "'.[distributed]' (or use .venv-ray)") from None
+        try:
+            self.module = RLModule.from_checkpoint(str(module_dir))
+        except Exception as exc:  # RLlib raises many kinds on a broken checkpoint
+            raise ValueError(f"cannot load the RLlib module {module_dir}: {exc}") from exc
+        self.observation_space = SimpleNamespace(shape=tuple(meta.get("observation_shape", ())))
+        self.action_space = SimpleNamespace(shape=tuple(meta.get("action_shape", ())))
+
+    def predict(self, obs: Any, deterministic: bool = True) -> tuple[Any, None]:
+        import numpy as np
+        import torch
+
+        with torch.no_grad():
+            out = self.module.forward_inference({"obs": torch.as_tensor(np.asarray(obs), dtype=torch.float32)})
+        inputs = out["action_dist_inputs"].numpy()
+        width = inputs.shape[-1] // 2  # DiagGaussian: means, then log stds
+        return np.clip(inputs[..., :width], -1.0, 1.0), None
+
