@@ -134,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "up to whole waves of episodes (default: 200000; bc/dagger 6400)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
     p.add_argument("--out", default="runs",
-                   help="parent folder of the run folder ALGO[-EXPERT]-ENV[-relative]-seedSEED")
+                   help="parent folder of the run folder ALGO[-rllib|-init][-EXPERT]-ENV[-relative]-seedSEED")
     p.add_argument("--scenario", default=None,
                    help=f"a preset ({_PRESETS}) or a TOML file (default: paper; on --resume the run's own)")
     mode = p.add_mutually_exclusive_group()

@@ -151,9 +151,10 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        """``ALGO[-EXPERT]-ENV[-relative]-seedS`` (an expert's ``model:PATH`` as ``model``)."""
+        """``ALGO[-rllib][-init][-EXPERT]-ENV[-relative]-seedS`` (an expert's ``model:PATH`` as
+        ``model``; ``-init`` for a run started ``--init-from`` a model)."""
         expert = f"-{self.expert.partition(':')[0]}" if self.expert else ""
-        backend = "-rllib" if self.backend == "rllib" else ""
+        backend = "-rllib" if self.backend == "rllib" else "-init" if self.init_from else ""
         obs = "" if self.observation == "slots" else f"-{self.observation}"
         return f"{self.algo}{backend}{expert}-{self.env}{obs}-seed{self.seed}"
 

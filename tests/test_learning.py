@@ -313,7 +313,7 @@ def test_init_from_loads_the_weights_for_ppo_and_sac(tmp_path):
     assert main(["train", "--algo", "ppo", "--env", "parallel", "--observation", "relative", "--init-from", str(bc),
                  "--timesteps", "100", "--n-copies", "1", "--n-steps", "5", "--batch-size", "50",
                  "--scenario", str(_toml(tmp_path, TINY)), "--out", str(tmp_path / "cli")]) == 0
-    assert (tmp_path / "cli" / "ppo-parallel-relative-seed0" / "model.zip").is_file()
+    assert (tmp_path / "cli" / "ppo-init-parallel-relative-seed0" / "model.zip").is_file()
 
 
 @pytest.mark.parametrize("argv, message", [
