@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                         + ", ".join(m for m in harness.METHODS if m not in ("fixed", "fixed-optimised",
                                                                              "fixed-altitude", "lower-bound"))
                         + ") or model:PATH")
-    p.add_argument("--rounds", type=int, default=None, help="dagger: rounds (default 4)")
+    p.add_argument("--rounds", type=int, default=None, help="dagger: rounds (default 8)")
     p.add_argument("--epochs", type=int, default=None,
                    help="bc/dagger: passes over the demonstrations per round; ppo: n_epochs (default 10)")
     p.add_argument("--init-from", default=None,
@@ -131,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
                         "parallel; rounded up to whole rollouts (PPO: n_steps x sub-envs; SAC: sub-envs), as "
                         "announced at the start; bc/dagger: expert-labelled env steps summed over copies, rounded "
-                        "up to whole waves of episodes (default: 200000; bc/dagger 6400)")
+                        "up to whole waves of episodes (default: 200000; bc/dagger 12800, the README's learning runs)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
     p.add_argument("--out", default="runs",
                    help="parent folder of the run folder ALGO[-rllib|-init][-EXPERT]-ENV[-relative]-seedSEED")

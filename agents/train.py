@@ -98,7 +98,7 @@ class TrainConfig:
     progress_bar: bool = True
     observation: str = "slots"
     expert: str | None = None
-    rounds: int = 4
+    rounds: int = 8
     epochs: int = 10
     init_from: str | None = None
     normalize_obs: bool = False
@@ -737,7 +737,7 @@ def main_train(args: argparse.Namespace) -> int:
     if getattr(args, "init_from", None) is not None and args.algo == "ppo" and not args.resume:
         for key, value in FINE_TUNE_DEFAULTS.items():
             explicit.setdefault(key, value)
-    timesteps = args.timesteps if args.timesteps is not None else 6_400 if args.algo in IMITATION else 200_000
+    timesteps = args.timesteps if args.timesteps is not None else 12_800 if args.algo in IMITATION else 200_000
     backend = getattr(args, "backend", "sb3")
     if backend == "rllib":
         explicit.setdefault("observation", "relative")  # the size-agnostic one, where it exists

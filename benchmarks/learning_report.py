@@ -44,19 +44,22 @@ def _wall(run: Path) -> float:
 
 
 def _setup(name: str) -> str:
-    return re.sub(r"-seed\d+$", "", name)
+    return re.sub(r"-seed\d+", "", name)
 
 
 def table(results: Path, reference: Path | None, runs: Path) -> str:
     lines = ["| policy | seeds | mean fix error (km) | mean GDOP 2..N (km) | median GDOP 2..N (km) | "
              "median decision (ms) | training wall time (min) | timesteps |", "|---|---|---|---|---|---|---|---|"]
     rows: dict[str, list[dict]] = defaultdict(list)
+    paper = json.loads((reference / "results.json").read_text())["scenario"] if reference is not None else None
     for res in sorted(results.glob("*/results.json")):
         if reference is not None and res.parent == reference:
             continue
         data = json.loads(res.read_text())
+        if paper is not None and data["scenario"] != paper:
+            continue  # another scenario (the swarm-size table's)
         for name, e in data["methods"].items():
-            run = runs / name
+            run = runs / name.removesuffix("-best")
             meta = json.loads((run / "model.tdoa.json").read_text()) if (run / "model.tdoa.json").is_file() else {}
             wall = _wall(run)
             rows[_setup(name)].append({"err": e["mean_error_m"], "gd": e.get("mean_gdop_after_first_m"),
@@ -83,6 +86,26 @@ def table(results: Path, reference: Path | None, runs: Path) -> str:
                      f"{cell([r['gd'] for r in rs], 1e-3, '.3f')} | {cell([r['gdm'] for r in rs], 1e-3, '.3f')} | "
                      f"{cell([r['dec'] for r in rs], 1e3, '.2g')} | {cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
                      f"{cell([r['steps'] for r in rs], 1, ',.0f')} |")
+    return "\n".join(lines)
+
+
+def size_table(results: Path, baseline: str = "greedy-gradient") -> str:
+    """One row per evaluation of a model with ``baseline`` beside it on another swarm size."""
+    lines = [f"| M | model | its mean fix error (km) | {baseline} (km) | ratio | mean GDOP 2..N ratio |",
+             "|---|---|---|---|---|---|"]
+    found = []
+    for res in results.glob("*/results.json"):
+        data = json.loads(res.read_text())
+        methods = data["methods"]
+        if baseline not in methods or len(methods) != 2:
+            continue
+        (name,) = [m for m in methods if m != baseline]
+        e, g = methods[name], methods[baseline]
+        found.append((data["scenario"]["n_uavs"], name, e, g))
+    for m, name, e, g in sorted(found, key=lambda r: r[0]):
+        lines.append(f"| {m} | {name} | {e['mean_error_m'] / 1e3:.3f} | {g['mean_error_m'] / 1e3:.3f} | "
+                     f"{e['mean_error_m'] / g['mean_error_m']:.2f} | "
+                     f"{e['mean_gdop_after_first_m'] / g['mean_gdop_after_first_m']:.2f} |")
     return "\n".join(lines)
 
 
@@ -126,6 +149,7 @@ def main() -> None:
                         help="name=metres,... horizontal lines on the plot (the experts on the validation seeds)")
     args = parser.parse_args()
     print(table(args.results, args.reference, args.runs))
+    print("\n" + size_table(args.results))
     if args.plot is not None:
         ref = {k: float(v) for k, v in (kv.split("=") for kv in args.validation_reference.split(",") if kv)}
         plot(args.runs, args.plot, ref)
