@@ -84,7 +84,7 @@ def table(results: Path, reference: Path | None, runs: Path) -> str:
     for setup, rs in sorted(rows.items(), key=lambda kv: np.mean([r["err"] or np.inf for r in kv[1]])):
         lines.append(f"| {setup} | {len(rs)} | {cell([r['err'] for r in rs], 1e-3, '.3f')} | "
                      f"{cell([r['gd'] for r in rs], 1e-3, '.3f')} | {cell([r['gdm'] for r in rs], 1e-3, '.3f')} | "
-                     f"{cell([r['dec'] for r in rs], 1e3, '.2g')} | {cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
+                     f"{cell([r['dec'] for r in rs], 1e3, '.2g' if max(r['dec'] or 0 for r in rs) < 0.01 else '.0f')} | {cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
                      f"{cell([r['steps'] for r in rs], 1, ',.0f')} |")
     return "\n".join(lines)
 
@@ -117,6 +117,8 @@ def plot(runs: Path, path: Path, reference: dict[str, float]) -> None:
     for run in sorted(p for p in runs.iterdir() if p.is_dir()):
         ev = _eval_csv(run)
         if ev is not None and len(ev) > 1:
+            ev = ev.copy()
+            ev[:, 0] += _wall(run) - ev[-1, 0]  # a fine-tuning starts when its imitation ended
             groups[_setup(run.name)].append(ev)
     fig = Figure(figsize=(8, 5), dpi=110)
     FigureCanvasAgg(fig)
@@ -128,12 +130,16 @@ def plot(runs: Path, path: Path, reference: dict[str, float]) -> None:
         (line,) = ax.plot(wall, err.mean(0), marker=".", label=f"{setup} ({len(evs)} seed{'s' * (len(evs) > 1)})")
         if len(evs) > 1:
             ax.fill_between(wall, err.min(0), err.max(0), color=line.get_color(), alpha=0.2)
-    for name, value in reference.items():
+    for i, (name, value) in enumerate(reference.items()):
         ax.axhline(value / 1e3, ls="--", lw=1, color="grey")
-        ax.annotate(name, (ax.get_xlim()[1], value / 1e3), fontsize=7, ha="right", va="bottom")
-    ax.set_xscale("symlog", linthresh=1.0)
-    ax.set_xlabel("training wall time (min, one core; evaluations excluded)")
-    ax.set_ylabel("validation mean fix error (km, 10 episodes)")
+        ax.annotate(f"{name} (expert)", (0.99, value / 1e3), xycoords=("axes fraction", "data"), fontsize=7,
+                    ha="right", va="bottom" if i % 2 else "top", color="grey")
+    ax.set_yscale("log")
+    ax.set_ylim(0.4, 2.0)
+    ax.set_yticks([0.4, 0.5, 0.6, 0.8, 1.0, 1.5, 2.0], ["0.4", "0.5", "0.6", "0.8", "1.0", "1.5", "2.0"])
+    ax.set_xlabel("training wall time (min, one core, the other busy; evaluations excluded; "
+                  "a fine-tuning starts after its imitation)", fontsize=8)
+    ax.set_ylabel("validation mean fix error (km, 10 episodes, log scale)")
     ax.set_title("quality against wall-clock time")
     ax.legend(fontsize=7)
     fig.savefig(path, bbox_inches="tight")
