@@ -4,9 +4,14 @@ The command line sits in the top layer (it reaches ``baselines`` and ``agents``)
 needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (imported when run).
 
     tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
+                       [--backend local|ray [--address ADDR]]
     tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative]
                      [--expert METHOD] [--init-from MODEL] --timesteps N --seed S --out DIR [--resume|--overwrite]
-    tdoa-swarm evaluate --model PATH [--scenario ...] [--runs N] [--out DIR]
+                     [--backend sb3|rllib [--address ADDR] [--num-env-runners N]]
+    tdoa-swarm evaluate --model PATH|RLLIB_RUN_FOLDER [--scenario ...] [--runs N] [--out DIR] [--backend ...]
+
+``--backend ray`` and ``--backend rllib`` need the ``distributed`` extra (its own venv:
+``make test-distributed`` builds ``.venv-ray``).
 
 Bad input (an unknown method or scenario file, malformed TOML, runs < 1, a negative seed,
 workers < 1, an output folder that is a file, a missing or incompatible model, a run folder
