@@ -84,7 +84,7 @@ class ModelPolicy:
             from .rllib import RLlibModel
 
             module = self.meta.get("module")
-            if not rllib or not isinstance(module, str) or not (path / module).is_dir():
+            if not rllib or not isinstance(module, str) or "/" in module or not (path / module).is_dir():
                 raise ValueError(f"{path} is not a complete RLlib run folder (its model.tdoa.json must name the "
                                  "module folder beside it)")
             self.model = RLlibModel(path / module, self.meta)

@@ -6,30 +6,35 @@ the module ``shared``. Needs the ``distributed`` extra (Ray pins gymnasium 1.2.2
 in its own venv: ``make test-distributed`` builds ``.venv-ray``).
 
 Run folder ``OUT/ppo-rllib-parallel[-relative]-seedS/``, the layout of SB3 runs: ``config.json``,
-``progress.csv`` (agent timesteps, mean episode return of the iteration), ``tb/`` (TensorBoard
-scalars of every iteration), ``checkpoints/step_N/`` (RLlib algorithm checkpoints, ``latest.txt``
-naming the last complete one), ``model/`` (the shared RLModule's checkpoint) and
-``model.tdoa.json``; ``tdoa-swarm evaluate --model RUN_FOLDER`` flies ``model/`` through the
-harness like any policy (the Gaussian's mean, clipped to the box).
+``progress.csv`` (agent timesteps, RLlib's mean episode return per agent, smoothed over its
+last 100 episodes), ``tb/`` (TensorBoard scalars of every iteration), ``checkpoints/step_N/``
+(RLlib algorithm checkpoints, renamed into place, ``latest.txt`` naming the last complete one),
+``model-step_N/`` (the shared RLModule's checkpoint) and ``model.tdoa.json``, written last and
+naming it, so that an interrupted run leaves the old model or the new one;
+``tdoa-swarm evaluate --model RUN_FOLDER`` flies that module through the harness like any
+policy (the Gaussian's mean, clipped to the box).
 
 Budget: ``timesteps`` are agent steps, as for SB3's parallel runs (env steps x M); every
-iteration samples ``n_steps x n_copies`` env steps (``train_batch_size_per_learner``) and runs
-``epochs`` passes of minibatches of ``batch_size`` agent steps (at most the batch). ``--resume``
-restores the algorithm from the last checkpoint (weights, optimiser, counters); unlike the SB3
-path it is not bit-exact, RLlib's env runners restart their episodes.
+iteration samples ``n_steps x n_copies x M`` agent steps (``train_batch_size_per_learner``,
+RLlib counting agent steps) and runs ``epochs`` passes of minibatches of ``batch_size`` agent
+steps (at most the batch). ``--resume`` restores the algorithm from the last checkpoint
+(weights, optimiser, counters, the env-runner count: a resume must keep the run's settings);
+unlike the SB3 path it is not bit-exact, RLlib's env runners restart their episodes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import logging
 import os
 import shutil
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from baselines.backends import ray_session
 from baselines.fileio import atomic_write, move_aside
 from tdoa_env import ScenarioConfig
 
@@ -52,11 +57,12 @@ def check(cfg: Any, num_env_runners: int, scen: ScenarioConfig | None = None) ->
     try:
         import ray.rllib  # noqa: F401
     except ImportError:
-        raise ValueError("--backend rllib needs RLlib, which is not installed: pip install -e '.[distributed]' "
+        raise ValueError("--backend rllib needs RLlib, which is not installed: pip install -e '.[rl,distributed]' "
                          "(torch==2.13.0 first), or make test-distributed, which builds .venv-ray") from None
     if scen is not None:
         try:
-            algorithm_config(cfg, scen, num_env_runners).validate()
+            with _quiet_rllib():
+                algorithm_config(cfg, scen, num_env_runners).validate()
         except Exception as exc:  # RLlib's own checks of the settings
             raise ValueError(f"RLlib refuses these settings: {' '.join(str(exc).split())[:300]}") from None
 
@@ -83,13 +89,13 @@ def algorithm_config(cfg: Any, scen: ScenarioConfig, num_env_runners: int) -> An
     from ray.tune.registry import register_env
 
     register_env(ENV_NAME, _make_env)
-    batch = cfg.n_steps * cfg.n_copies  # env steps per iteration
+    batch = cfg.n_steps * cfg.n_copies * scen.n_uavs  # agent steps per iteration (count_steps_by)
     model = DefaultModelConfig(fcnet_hiddens=list(cfg.net_arch), fcnet_activation="tanh")
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config={"scenario": scen.to_dict(), "observation": cfg.observation})
         .env_runners(num_env_runners=num_env_runners, rollout_fragment_length="auto")
-        .multi_agent(policies={MODULE}, policy_mapping_fn=_mapping)
+        .multi_agent(policies={MODULE}, policy_mapping_fn=_mapping, count_steps_by="agent_steps")
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={MODULE: RLModuleSpec(model_config=model)}))
         .training(train_batch_size_per_learner=batch, minibatch_size=min(cfg.batch_size, batch),
                   num_epochs=cfg.epochs, lr=cfg.learning_rate, gamma=cfg.gamma)
@@ -102,8 +108,9 @@ def _agent_steps(result: dict[str, Any]) -> int:
     return int(sum(steps.values()) if isinstance(steps, dict) else steps)
 
 
-def train(cfg: Any, plan: Any, resume: bool, address: str | None, num_env_runners: int) -> Path:
-    """Train (or resume) an RLlib run; returns the run folder (what ``evaluate --model`` takes)."""
+def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
+    """Train (or resume) an RLlib run on an initialised Ray (:func:`baselines.backends.ray_session`);
+    returns the run folder (what ``evaluate --model`` takes)."""
     import torch
     from ray.rllib.algorithms.algorithm import Algorithm
     from torch.utils.tensorboard import SummaryWriter
@@ -112,11 +119,11 @@ def train(cfg: Any, plan: Any, resume: bool, address: str | None, num_env_runner
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    run = cfg.run_dir
+    run = cfg.run_dir.resolve()  # RLlib takes a relative path for a URI without a scheme
     scen = plan.scenario
     budget = cfg.timesteps
     replaced = None
-    with ray_session(address, max(1, num_env_runners + 1)):
+    with _quiet_rllib():
         if resume:
             stem = latest(run / "checkpoints")
             algo = Algorithm.from_checkpoint(str(stem))
@@ -125,47 +132,65 @@ def train(cfg: Any, plan: Any, resume: bool, address: str | None, num_env_runner
         else:
             algo = algorithm_config(cfg, scen, num_env_runners).build_algo()
             done = 0
-            if plan.replace_existing:
-                replaced = move_aside(run, "replaced")
-                print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
-            run.mkdir(parents=True, exist_ok=True)
-            config = dataclasses.asdict(cfg) | {"scenario_config": scen.to_dict(), "backend": "rllib",
-                                                "num_env_runners": num_env_runners}
-            atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
-            atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
-        writer = SummaryWriter(str(run / "tb"))
-        last_ckpt = done
-        try:
-            while done < budget:
-                result = algo.train()
-                done = _agent_steps(result)  # lifetime counters: restored with the algorithm
-                ret = result.get("env_runners", {}).get("episode_return_mean")
-                with open(run / "progress.csv", "a") as fh:
-                    if ret is not None:
-                        fh.write(f"{done},{float(ret):.6f}\n")
-                for key, value in (("episode_return_mean", ret),
-                                   ("iteration_s", result.get("time_this_iter_s"))):
-                    if value is not None:
-                        writer.add_scalar(f"rllib/{key}", float(value), done)
-                if done - last_ckpt >= cfg.checkpoint_every or done >= budget:
-                    _checkpoint(algo, run / "checkpoints", done)
-                    last_ckpt = done
-        finally:
-            writer.close()
-        module_dir = run / "model"
-        tmp = run / ".model.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        algo.get_module(MODULE).save_to_path(str(tmp))
-        if module_dir.exists():
-            shutil.rmtree(module_dir)
-        os.replace(tmp, module_dir)
-        algo.stop()
+    if not resume:
+        if plan.replace_existing:
+            replaced = move_aside(run, "replaced")
+            print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
+        run.mkdir(parents=True, exist_ok=True)
+        config = dataclasses.asdict(cfg) | {"scenario_config": scen.to_dict()}
+        atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
+        atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+    writer = SummaryWriter(str(run / "tb"))
+    last_ckpt = done
+    try:
+        while done < budget:
+            result = algo.train()
+            done = _agent_steps(result)  # lifetime counters: restored with the algorithm
+            ret = result.get("env_runners", {}).get("episode_return_mean")
+            ret = None if ret is None else float(ret) / scen.n_uavs  # per agent, as SB3's parallel runs log it
+            with open(run / "progress.csv", "a") as fh:
+                if ret is not None:
+                    fh.write(f"{done},{ret:.6f}\n")
+            for key, value in (("episode_return_mean_per_agent", ret), ("iteration_s", result.get("time_this_iter_s"))):
+                if value is not None:
+                    writer.add_scalar(f"rllib/{key}", float(value), done)
+            if done - last_ckpt >= cfg.checkpoint_every or done >= budget:
+                _checkpoint(algo, run / "checkpoints", done)
+                last_ckpt = done
+    finally:
+        writer.close()
+    # the module into a fresh folder, then model.tdoa.json (atomically) names it: old or new, never a mix
+    name = f"model-step_{done}"
+    tmp = run / f".{name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    algo.get_module(MODULE).save_to_path(str(tmp))
+    if (run / name).exists():
+        shutil.rmtree(run / name)
+    os.replace(tmp, run / name)
     obs_shape = [int(v) for v in _obs_shape(scen, cfg.observation)]
-    meta = model_meta(cfg, _Spaces(obs_shape, [3], scen), done) | {"backend": "rllib", "module": "model"}
+    meta = model_meta(cfg, _Spaces(obs_shape, [3], scen), done) | {"backend": "rllib", "module": name}
     atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
+    for old in run.glob("model-step_*"):
+        if old.name != name:
+            shutil.rmtree(old, ignore_errors=True)
+    algo.stop()
     if replaced is not None:
         shutil.rmtree(replaced, ignore_errors=True)
     return run
+
+
+@contextlib.contextmanager
+def _quiet_rllib() -> Iterator[None]:
+    """RLlib's start-up warnings (the new API stack's notice, gputil) off stderr for a block."""
+    loggers = [logging.getLogger(n) for n in ("ray", "ray.rllib", "ray.tune")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
 
 
 def latest(directory: Path) -> Path:
@@ -201,6 +226,7 @@ def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
     """``step_N/``: the algorithm's checkpoint written to a temporary folder and renamed into
     place, then ``latest.txt`` (last: it names only complete checkpoints)."""
     directory.mkdir(parents=True, exist_ok=True)
+    directory = directory.resolve()
     final = directory / f"step_{timesteps}"
     tmp = directory / f".step_{timesteps}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
@@ -219,6 +245,12 @@ def _truncate(path: Path, timesteps: int) -> None:
     _truncate_progress(path, timesteps)
 
 
+def _zeros(shape: Any) -> Any:
+    import torch
+
+    return torch.zeros((1, *[int(v) for v in shape]), dtype=torch.float32)
+
+
 class RLlibModel:
     """A trained RLlib module with the slice of SB3's model API the harness policy uses:
     ``predict(obs, deterministic=True)`` (the Gaussian's mean, clipped to [-1, 1]) and the
@@ -231,11 +263,15 @@ class RLlibModel:
             from ray.rllib.core.rl_module.rl_module import RLModule
         except ImportError:
             raise ValueError("this model was trained with RLlib, which is not installed: pip install -e "
-                             "'.[distributed]' (or use .venv-ray)") from None
+                             "'.[rl,distributed]' (or use .venv-ray)") from None
         try:
-            self.module = RLModule.from_checkpoint(str(module_dir))
+            self.module = RLModule.from_checkpoint(str(Path(module_dir).resolve()))
+            probe = self.module.forward_inference({"obs": _zeros(meta.get("observation_shape", ()))})
         except Exception as exc:  # RLlib raises many kinds on a broken checkpoint
             raise ValueError(f"cannot load the RLlib module {module_dir}: {exc}") from exc
+        if "action_dist_inputs" not in probe:
+            raise ValueError(f"cannot load the RLlib module {module_dir}: it is not a PPO policy module (no "
+                             "action_dist_inputs)")
         self.observation_space = SimpleNamespace(shape=tuple(meta.get("observation_shape", ())))
         self.action_space = SimpleNamespace(shape=tuple(meta.get("action_shape", ())))
 

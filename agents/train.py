@@ -195,7 +195,7 @@ class TrainConfig:
         return -(-self.timesteps // r) * r
 
 
-RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every", "eval_every", "eval_runs", "num_env_runners")
+RESUMABLE = ("timesteps", "out", "progress_bar", "checkpoint_every", "eval_every", "eval_runs")
 """Fields a resumed run may change; every other one must match the run's config.json."""
 
 
@@ -518,11 +518,14 @@ def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, addre
 
         check_backend("ray", address)
     plan = prepare(cfg, resume, overwrite)
-    with _exclusive(cfg.run_dir):
-        if cfg.backend == "rllib":
-            from . import rllib
+    if cfg.backend == "rllib":
+        from baselines.backends import ray_session
 
-            return rllib.train(cfg, plan, resume, address, cfg.num_env_runners)
+        from . import rllib
+
+        with ray_session(address, cfg.num_env_runners + 1), _exclusive(cfg.run_dir):  # Ray first: nothing written
+            return rllib.train(cfg, plan, resume, cfg.num_env_runners)
+    with _exclusive(cfg.run_dir):
         return _train(cfg, plan, resume, torch)
 
 
@@ -740,6 +743,10 @@ def main_train(args: argparse.Namespace) -> int:
     timesteps = args.timesteps if args.timesteps is not None else 12_800 if args.algo in IMITATION else 200_000
     backend = getattr(args, "backend", "sb3")
     if backend == "rllib":
+        sb3_only = [k for k in ("log_std_init", "eval_every", "eval_runs") if k in explicit]
+        if sb3_only:
+            raise ValueError(f"--{sb3_only[0].replace('_', '-')} is for the SB3 backend (RLlib runs log progress.csv "
+                             "and TensorBoard only)")
         explicit.setdefault("observation", "relative")  # the size-agnostic one, where it exists
     elif "num_env_runners" in explicit:
         raise ValueError("--num-env-runners applies to --backend rllib only")

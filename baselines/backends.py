@@ -27,9 +27,14 @@ RAY_CONNECT_TIMEOUT_S = 15
 """How long joining ``--address`` may take before it counts as unreachable."""
 
 
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
 def _reachable(address: str, timeout: float = 5.0) -> None:
-    """``ValueError`` unless a TCP connection to ``address`` (``HOST:PORT`` or ``ray://HOST:PORT``)
-    opens within ``timeout`` s: Ray itself retries an unreachable cluster for minutes."""
+    """``ValueError`` unless ``address`` (``HOST:PORT``: a head's GCS, or ``ray://HOST:PORT``: its
+    client server) answers like a gRPC server within ``timeout`` s: a TCP connection, then an
+    HTTP/2 SETTINGS frame in reply to the client preface. Ray itself retries a dead or wrong
+    address for minutes; this refuses it at once."""
     import socket
 
     if address == "auto":
@@ -38,16 +43,22 @@ def _reachable(address: str, timeout: float = 5.0) -> None:
     if not sep or not host or not port.isdigit():
         raise ValueError(f"--address must be HOST:PORT, ray://HOST:PORT or auto, got {address!r}")
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout) as conn:
+            conn.settimeout(timeout)
+            conn.sendall(_HTTP2_PREFACE)
+            head = conn.recv(9)
     except OSError as exc:
         raise ValueError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+    if len(head) < 4 or head[3] != 0x04:
+        raise ValueError(f"cannot reach the Ray cluster at {address}: something answers there, but not a Ray "
+                         "(gRPC) endpoint")
 
 
 def _ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise ValueError("--backend ray needs Ray, which is not installed: pip install -e '.[distributed]' "
+        raise ValueError("--backend ray needs Ray, which is not installed: pip install -e '.[rl,distributed]' "
                          "(torch==2.13.0 first), or run make test-distributed, which builds .venv-ray") from None
     return ray
 
@@ -72,8 +83,8 @@ def check_backend(backend: Any, address: Any = None) -> str:
 @contextlib.contextmanager
 def ray_session(address: str | None, num_cpus: int) -> Iterator[Any]:
     """Ray, initialised for the block: a local instance of ``num_cpus`` CPUs started here (and
-    shut down after), or the cluster at ``address`` (left running). An unreachable address is a
-    ``ValueError`` after :data:`RAY_CONNECT_TIMEOUT_S`."""
+    shut down after), or the cluster at ``address`` (left running; :func:`check_backend` has
+    probed it). A failure to start or join is a ``ValueError``."""
     ray = _ray()
     if ray.is_initialized():
         yield ray

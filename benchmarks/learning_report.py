@@ -47,6 +47,11 @@ def _setup(name: str) -> str:
     return re.sub(r"-seed\d+", "", name)
 
 
+def _ms_format(rows: list[dict]) -> str:
+    """Decision times in ms: two significant digits below 10 ms, whole ms above."""
+    return ".2g" if max(r["dec"] or 0 for r in rows) < 0.01 else ".0f"
+
+
 def table(results: Path, reference: Path | None, runs: Path) -> str:
     lines = ["| policy | seeds | mean fix error (km) | mean GDOP 2..N (km) | median GDOP 2..N (km) | "
              "median decision (ms) | training wall time (min) | timesteps |", "|---|---|---|---|---|---|---|---|"]
@@ -84,7 +89,8 @@ def table(results: Path, reference: Path | None, runs: Path) -> str:
     for setup, rs in sorted(rows.items(), key=lambda kv: np.mean([r["err"] or np.inf for r in kv[1]])):
         lines.append(f"| {setup} | {len(rs)} | {cell([r['err'] for r in rs], 1e-3, '.3f')} | "
                      f"{cell([r['gd'] for r in rs], 1e-3, '.3f')} | {cell([r['gdm'] for r in rs], 1e-3, '.3f')} | "
-                     f"{cell([r['dec'] for r in rs], 1e3, '.2g' if max(r['dec'] or 0 for r in rs) < 0.01 else '.0f')} | {cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
+                     f"{cell([r['dec'] for r in rs], 1e3, _ms_format(rs))} | "
+                     f"{cell([r['wall'] for r in rs], 1 / 60, '.1f')} | "
                      f"{cell([r['steps'] for r in rs], 1, ',.0f')} |")
     return "\n".join(lines)
 

@@ -35,10 +35,11 @@ def test_ray_backend_gives_the_local_backends_per_step_errors():
     assert not ray.is_initialized()  # the local Ray started for the run is shut down
 
 
-def test_rllib_training_resumes_and_evaluates_through_the_harness(tmp_path, tiny_toml):
+def test_rllib_training_resumes_and_evaluates_through_the_harness(tmp_path, tiny_toml, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # a relative --out, as users give it (RLlib takes relative paths for URIs)
     out = tmp_path / "runs"
     common = ["train", "--backend", "rllib", "--algo", "ppo", "--env", "parallel", "--n-steps", "10", "--n-copies",
-              "10", "--batch-size", "50", "--epochs", "2", "--out", str(out)]
+              "10", "--batch-size", "50", "--epochs", "2", "--out", "runs"]
     assert main(common + ["--timesteps", "4000", "--scenario", str(tiny_toml)]) == 0
     run = out / "ppo-rllib-parallel-relative-seed0"
     assert (run / "checkpoints" / "latest.txt").read_text() == "step_4000"
@@ -48,9 +49,12 @@ def test_rllib_training_resumes_and_evaluates_through_the_harness(tmp_path, tiny
     assert any((run / "tb").iterdir())
     meta = json.loads((run / "model.tdoa.json").read_text())
     assert meta["backend"] == "rllib" and meta["timesteps"] == 8000
+    assert [p.name for p in run.glob("model-step_*")] == ["model-step_8000"] == [meta["module"]]
+    assert main(common + ["--timesteps", "10000", "--resume", "--num-env-runners", "1"]) == 2  # the run's own only
+    assert "num_env_runners" in capsys.readouterr().err
     res = tmp_path / "eval"
-    assert main(["evaluate", "--model", str(run), "--runs", "2", "--out", str(res), "--with", "greedy-gradient",
-                 "--quiet"]) == 0
+    assert main(["evaluate", "--model", "runs/ppo-rllib-parallel-relative-seed0", "--runs", "2", "--out", str(res),
+                 "--with", "greedy-gradient", "--quiet"]) == 0
     data = json.loads((res / "results.json").read_text())
     assert set(data["methods"]) == {meta["name"], "greedy-gradient"}
     # the relative model flies another swarm size too
@@ -58,6 +62,15 @@ def test_rllib_training_resumes_and_evaluates_through_the_harness(tmp_path, tiny
     ScenarioConfig(duration=600.0, n_uavs=8).to_toml(small)
     assert main(["evaluate", "--model", str(run), "--scenario", str(small), "--runs", "1", "--out",
                  str(tmp_path / "eval8"), "--quiet"]) == 0
+    # a broken module is refused before any episode
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(run, broken)
+    (broken / meta["module"] / "class_and_ctor_args.pkl").write_bytes(b"garbage")
+    capsys.readouterr()
+    assert main(["evaluate", "--model", str(broken), "--runs", "1", "--out", str(tmp_path / "never")]) == 2
+    assert "cannot load the RLlib module" in capsys.readouterr().err and not (tmp_path / "never").exists()
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -67,13 +80,27 @@ def test_rllib_training_resumes_and_evaluates_through_the_harness(tmp_path, tiny
      "cannot reach"),
     (["compare", "--backend", "ray", "--address", "127.0.0.1:1", "--runs", "1", "--methods", "fixed"], "cannot reach"),
     (["compare", "--address", "127.0.0.1:1", "--runs", "1", "--methods", "fixed"], "needs --backend ray"),
+    (["train", "--backend", "rllib", "--algo", "ppo", "--env", "parallel", "--eval-every", "10"], "SB3 backend"),
+    (["train", "--backend", "rllib", "--algo", "ppo", "--env", "parallel", "--address", "auto"], "cannot start"),
 ])
 def test_bad_distributed_input_exits_2_with_nothing_written(tmp_path, capsys, argv, message):
     out = tmp_path / "out"
     assert main(argv + ["--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert message in err and len(err.strip().splitlines()) == 1
+    assert message in err and len(err.strip().splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_a_silent_listener_is_not_taken_for_a_ray_cluster(tmp_path, capsys):
+    import socket
+
+    with socket.socket() as listener:  # accepts connections, never answers
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        address = f"127.0.0.1:{listener.getsockname()[1]}"
+        assert main(["compare", "--backend", "ray", "--address", address, "--runs", "1", "--methods", "fixed",
+                     "--out", str(tmp_path / "out")]) == 2
+    assert "cannot reach" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 def test_torchrl_env_checkers_pass_on_both_envs():
