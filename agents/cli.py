@@ -83,7 +83,11 @@ def _backend_flags(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots")
+    methods = "\n".join(f"  {name:<17} {harness.METHOD_DESCRIPTIONS[name]}" for name in harness.METHODS)
+    p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=f"methods (--methods, default: {','.join(harness.DEFAULT_METHODS)}):\n{methods}\n"
+                              "  model:PATH        a trained model (tdoa-swarm train), as any method")
     p.add_argument("--scenario", default="paper", help=f"a preset ({_PRESETS}; default paper) or a TOML file")
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (the paper: 50)")
     p.add_argument("--methods", default=None,

@@ -37,8 +37,8 @@ from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
 from .policy import Policy
 
-__all__ = ["METHODS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args", "compare", "summarise",
-           "write_outputs", "worker_pool"]
+__all__ = ["METHODS", "METHOD_DESCRIPTIONS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args",
+           "compare", "summarise", "write_outputs", "worker_pool"]
 
 LOWER_BOUND = "lower-bound"
 VIOLATION_KEYS = ("violations_comm", "violations_separation", "violations_no_fly")
@@ -86,6 +86,23 @@ METHODS: dict[str, Callable[[], Any] | None] = {
 }
 """Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
 loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entry point."""
+
+METHOD_DESCRIPTIONS: dict[str, str] = {
+    "screening": "the paper's planner: screening of the sets + improved PSO of the members' motion (real-time preset)",
+    "screening+": "screening, and the non-members fly as ready substitutes (the substitute rule)",
+    "fixed": "the best set at the start, kept all mission; nobody moves (the paper's 'selected UAVs')",
+    "fixed-optimised": "the start's set kept all mission, its trajectory optimised by the improved PSO",
+    "reselect": "the best set at the estimate every step; nobody moves",
+    "classic-pso": "screening with the classic PSO instead of the improved one",
+    "greedy-gradient": "the set's members step down the GDOP gradient at full speed; non-members hold",
+    "substitute": "greedy-gradient, and every non-member steps down the GDOP of the best set it could join",
+    "random": "uniform random motion commands, the best set every step",
+    LOWER_BOUND: "not a policy: the best GDOP of any 4 UAVs in the sets they can reach (a bound on GDOP)",
+    "altitude-spread": "every UAV flies at the estimate; the set's members spread their altitudes over [z_min, z_max]",
+    "fixed-altitude": "the start's set kept, only its members' climb commands optimised by the improved PSO",
+    "screening-paper": "screening with the paper's own PSO settings (~110 min per decision here)",
+}
+"""One line per method of :data:`METHODS` (``tdoa-swarm compare --help`` lists them)."""
 
 # Relative cost of one episode on the paper scenario (measured: classic-pso 23 s, lower-bound
 # 21 s, screening 13 s, fixed-optimised 1.7 s, the rest under 0.3 s): the order tasks start in.

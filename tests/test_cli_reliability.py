@@ -502,3 +502,15 @@ def test_ray_backend_without_ray_exits_2_naming_the_extra(tmp_path, capsys):
         err = capsys.readouterr().err
         assert "distributed" in err and len(err.strip().splitlines()) == 1
         assert not (tmp_path / "out").exists()
+
+
+def test_compare_help_names_and_describes_every_method(capsys):
+    from agents.cli import main
+    from baselines import harness
+
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    out = capsys.readouterr().out
+    assert set(harness.METHOD_DESCRIPTIONS) == set(harness.METHODS)
+    for name, text in harness.METHOD_DESCRIPTIONS.items():
+        assert f"  {name} " in out and text[:40] in " ".join(out.split())
