@@ -99,12 +99,17 @@ def check_selection(selection: str) -> str:
     return selection
 
 
-def check_config(config: ScenarioConfig | None) -> ScenarioConfig:
-    """The paper scenario for None, the config itself, or ``ValueError``."""
+def check_config(config: ScenarioConfig | str | None) -> ScenarioConfig:
+    """The paper scenario for None, the config itself, a preset name or TOML path
+    (:meth:`~tdoa_env.core.config.ScenarioConfig.from_spec`: what the versioned ids pass), or
+    ``ValueError``."""
     if config is None:
         return ScenarioConfig()
+    if isinstance(config, str):
+        return ScenarioConfig.from_spec(config)
     if not isinstance(config, ScenarioConfig):
-        raise ValueError(f"config must be a ScenarioConfig, got {type(config).__name__}")
+        raise ValueError(f"config must be a ScenarioConfig, a preset name or a TOML path, got "
+                         f"{type(config).__name__}")
     return config
 
 
