@@ -53,20 +53,22 @@ EXPERT_SELECTIONS = ("best", "action")
 def check_expert(name: Any, cfg: ScenarioConfig | None = None) -> str:
     """``name`` if it names a harness method that can label states of the learner's env (see the
     module doc), else ``ValueError`` saying which can."""
-    usable = [m for m, f in harness.METHODS.items() if f is not None and f().selection in EXPERT_SELECTIONS]
+    def usable() -> str:  # only for the messages: building every method is not free
+        return ", ".join(m for m, f in harness.METHODS.items() if f is not None and f().selection in EXPERT_SELECTIONS)
+
     if not isinstance(name, str) or not name:
-        raise ValueError(f"--expert must name a method: one of {', '.join(usable)} or model:PATH")
+        raise ValueError(f"--expert must name a method: one of {usable()} or model:PATH")
     try:
         harness.check_methods([name], cfg)
     except ValueError as exc:
         raise ValueError(f"--expert {name!r}: {exc}") from None
     if name == harness.LOWER_BOUND:
-        raise ValueError(f"--expert {name!r} is a bound, not a policy; experts: {', '.join(usable)} or model:PATH")
+        raise ValueError(f"--expert {name!r} is a bound, not a policy; experts: {usable()} or model:PATH")
     policy = harness.make_policy(name)
     if policy.selection not in EXPERT_SELECTIONS:
         raise ValueError(f"--expert {name!r} keeps its set (selection {policy.selection!r}); the learner's env "
                          f"re-selects the best set every step, so it cannot be imitated there. Experts: "
-                         f"{', '.join(usable)} or model:PATH")
+                         f"{usable()} or model:PATH")
     return name
 
 
@@ -112,14 +114,14 @@ def collect(
 ) -> tuple[Demonstrations, int]:
     """Fly ``waves`` waves of ``n_copies`` whole episodes (episode j of the call: env seed
     ``seed + j``) and label every state with the expert's action (``expert``: a harness method
-    name or a :class:`~baselines.policy.Policy`, reset at every wave). Each copy's step is flown by
+    name or a :class:`~baselines.policy.Policy`, made once and reset at every wave). Each copy's step is flown by
     the expert with probability ``beta``, else by ``learner`` (obs rows -> action rows). Returns
     the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
     layout = api.observation_layout(observation, per_agent)
     n, m = cfg.n_steps, cfg.n_uavs
     obs_rows, act_rows, ret_rows = [], [], []
+    policy = harness.make_policy(expert)  # once (a model:PATH expert loads once); reset every wave
     for w in range(waves):
-        policy = harness.make_policy(expert)
         batch = api.EpisodeBatch(cfg, n_copies, "best")
         for i in range(n_copies):
             batch.seed(i, seed + w * n_copies + i)

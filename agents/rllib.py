@@ -37,6 +37,7 @@ from typing import Any
 
 from baselines.fileio import atomic_write, move_aside
 from tdoa_env import ScenarioConfig
+from tdoa_env.envs.interface import observation_space_of
 
 __all__ = ["check", "algorithm_config", "train", "latest", "RLlibModel"]
 
@@ -115,7 +116,7 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
     from ray.rllib.algorithms.algorithm import Algorithm
     from torch.utils.tensorboard import SummaryWriter
 
-    from .train import model_meta
+    from .train import PROGRESS_HEADER, model_meta, truncate_log
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -128,7 +129,7 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
             stem = latest(run / "checkpoints")
             algo = Algorithm.from_checkpoint(str(stem))
             done = int(json.loads((stem / "tdoa_progress.json").read_text())["timesteps"])
-            _truncate(run / "progress.csv", done)
+            truncate_log(run / "progress.csv", done)
         else:
             algo = algorithm_config(cfg, scen, num_env_runners).build_algo()
             done = 0
@@ -139,7 +140,7 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
         run.mkdir(parents=True, exist_ok=True)
         config = dataclasses.asdict(cfg) | {"scenario_config": scen.to_dict()}
         atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
-        atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+        atomic_write(run / "progress.csv", PROGRESS_HEADER.encode())
     writer = SummaryWriter(str(run / "tb"))
     last_ckpt = done
     try:
@@ -148,8 +149,8 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
             done = _agent_steps(result)  # lifetime counters: restored with the algorithm
             ret = result.get("env_runners", {}).get("episode_return_mean")
             ret = None if ret is None else float(ret) / scen.n_uavs  # per agent, as SB3's parallel runs log it
-            with open(run / "progress.csv", "a") as fh:
-                if ret is not None:
+            if ret is not None:
+                with open(run / "progress.csv", "a") as fh:
                     fh.write(f"{done},{ret:.6f}\n")
             for key, value in (("episode_return_mean_per_agent", ret), ("iteration_s", result.get("time_this_iter_s"))):
                 if value is not None:
@@ -164,11 +165,9 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
     tmp = run / f".{name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     algo.get_module(MODULE).save_to_path(str(tmp))
-    if (run / name).exists():
-        shutil.rmtree(run / name)
-    os.replace(tmp, run / name)
-    obs_shape = [int(v) for v in _obs_shape(scen, cfg.observation)]
-    meta = model_meta(cfg, _Spaces(obs_shape, [3], scen), done) | {"backend": "rllib", "module": name}
+    _replace_folder(tmp, run / name)
+    obs_shape = observation_space_of(scen, cfg.observation, per_agent=True).shape
+    meta = model_meta(cfg, scen, obs_shape, (3,), done) | {"backend": "rllib", "module": name}
     atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
     for old in run.glob("model-step_*"):
         if old.name != name:
@@ -205,21 +204,11 @@ def latest(directory: Path) -> Path:
     return stem
 
 
-class _Spaces:
-    """The bits of a VecEnv that :func:`agents.train.model_meta` reads."""
-
-    def __init__(self, obs: list[int], act: list[int], scen: ScenarioConfig) -> None:
-        from types import SimpleNamespace
-
-        self.observation_space = SimpleNamespace(shape=tuple(obs))
-        self.action_space = SimpleNamespace(shape=tuple(act))
-        self.config = scen
-
-
-def _obs_shape(scen: ScenarioConfig, observation: str) -> tuple[int, ...]:
-    from tdoa_env.envs.interface import observation_space_of
-
-    return tuple(observation_space_of(scen, observation, per_agent=True).shape)
+def _replace_folder(tmp: Path, final: Path) -> None:
+    """``tmp`` (a complete folder) renamed onto ``final``, a previous ``final`` removed first."""
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
 
 
 def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
@@ -232,17 +221,9 @@ def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     algo.save_to_path(str(tmp))
     atomic_write(tmp / "tdoa_progress.json", json.dumps({"timesteps": timesteps}).encode())
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
+    _replace_folder(tmp, final)
     atomic_write(directory / "latest.txt", final.name.encode())
     return final
-
-
-def _truncate(path: Path, timesteps: int) -> None:
-    from .train import _truncate_progress
-
-    _truncate_progress(path, timesteps)
 
 
 def _zeros(shape: Any) -> Any:

@@ -489,20 +489,27 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-def _truncate_progress(path: Path, timesteps: int) -> None:
-    """Keep the rows of ``progress.csv`` up to ``timesteps`` (a killed run logged past its last
-    checkpoint; the resumed run logs those steps again). Partial lines go too."""
-    header = "timesteps,episode_return\n"
-    rows = path.read_text().splitlines()[1:] if path.is_file() else []
-    keep = []
-    for line in rows:
+PROGRESS_HEADER = "timesteps,episode_return\n"
+
+
+def truncate_log(path: Path, timesteps: int, header: str = PROGRESS_HEADER, column: int = 0) -> list[list[float]]:
+    """Keep the rows of a CSV log (``progress.csv``, ``eval.csv``) whose ``column`` is at most
+    ``timesteps`` (a killed run logged past its last checkpoint; the resumed run logs those steps
+    again), rewritten under ``header`` (written alone when the file is missing). Partial lines,
+    and lines of another width than the header's, go too. Returns the kept rows, parsed."""
+    width = header.count(",") + 1
+    lines = path.read_text().splitlines()[1:] if path.is_file() else []
+    keep, rows = [], []
+    for line in lines:
         try:
-            t, _ = (float(v) for v in line.split(","))
+            row = [float(v) for v in line.split(",")]
         except ValueError:
             continue
-        if t <= timesteps:
+        if len(row) == width and row[column] <= timesteps:
             keep.append(line + "\n")
+            rows.append(row)
     atomic_write(path, (header + "".join(keep)).encode())
+    return rows
 
 
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, address: str | None = None) -> Path:
@@ -560,11 +567,16 @@ def _exclusive(run: Path) -> Iterator[None]:
         lock.unlink(missing_ok=True)
 
 
-def model_meta(cfg: TrainConfig, venv: Any, timesteps: int) -> dict[str, Any]:
+def model_meta(cfg: TrainConfig, scen: ScenarioConfig, observation_shape: tuple[int, ...],
+               action_shape: tuple[int, ...], timesteps: int) -> dict[str, Any]:
     """``model.tdoa.json``: what ``evaluate`` needs to rebuild the model's observation."""
     return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "expert": cfg.expert,
-            "name": cfg.run_name, "scenario": venv.config.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
-            "observation_shape": list(venv.observation_space.shape), "action_shape": list(venv.action_space.shape)}
+            "name": cfg.run_name, "scenario": scen.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
+            "observation_shape": [int(v) for v in observation_shape], "action_shape": [int(v) for v in action_shape]}
+
+
+def _venv_meta(cfg: TrainConfig, venv: Any, timesteps: int) -> dict[str, Any]:
+    return model_meta(cfg, venv.config, venv.observation_space.shape, venv.action_space.shape, timesteps)
 
 
 class EvalLog:
@@ -584,15 +596,8 @@ class EvalLog:
         self.cfg, self.venv, self.path = cfg, venv, cfg.run_dir / "eval.csv"
         self.offset = 0.0
         self.best = math.inf
-        rows: list[list[float]] = []
-        if resume and self.path.is_file():  # a killed run's rows past the checkpoint go (as progress.csv's)
-            for line in self.path.read_text().splitlines()[1:]:
-                with contextlib.suppress(ValueError):
-                    row = [float(v) for v in line.split(",")]
-                    if len(row) == 4 and row[1] <= timesteps:
-                        rows.append(row)
-        atomic_write(self.path, (self.header + "".join(
-            f"{r[0]:.2f},{int(r[1])},{r[2]:.3f},{r[3]:.3f}\n" for r in rows)).encode())
+        # a killed run's rows past the checkpoint go (as progress.csv's); a new run starts empty
+        rows = truncate_log(self.path, timesteps if resume else -1, self.header, column=1)
         if rows:
             self.offset = rows[-1][0]
             finite = [r[2] for r in rows if math.isfinite(r[2])]
@@ -613,17 +618,17 @@ class EvalLog:
         """Evaluate ``model`` now and append a row; the evaluation's own time is not counted."""
         import time
 
-        from baselines.harness import run_episode
+        from baselines.harness import run_episode, summarise
 
         from .policy import ModelPolicy
 
         t0 = time.perf_counter()
         wall = self.offset + t0 - self.start
-        policy = ModelPolicy.from_model(model, model_meta(self.cfg, self.venv, timesteps))
-        eps = [run_episode(policy, self.venv.config, VALIDATION_SEED + r) for r in range(self.cfg.eval_runs)]
-        err = float(np.nanmean([e["error"] for e in eps]))
-        gd = np.array([e["gdop"][1:] for e in eps])
-        gdop = float(np.mean(gd[np.isfinite(gd)])) if np.isfinite(gd).any() else float("nan")
+        policy = ModelPolicy.from_model(model, _venv_meta(self.cfg, self.venv, timesteps))
+        scen, runs = self.venv.config, self.cfg.eval_runs
+        eps = {VALIDATION_SEED + r: run_episode(policy, scen, VALIDATION_SEED + r) for r in range(runs)}
+        entry = summarise({"eval": eps}, scen, VALIDATION_SEED, runs)["methods"]["eval"]  # the harness's figures
+        err, gdop = (math.nan if entry[k] is None else entry[k] for k in ("mean_error_m", "mean_gdop_after_first_m"))
         with open(self.path, "a") as fh:
             fh.write(f"{wall:.2f},{timesteps},{err:.3f},{gdop:.3f}\n")
         if math.isfinite(err) and err < self.best:  # the validation-best policy, as SB3's EvalCallback keeps it
@@ -631,7 +636,7 @@ class EvalLog:
             best = self.cfg.run_dir / "best_model.zip"
             with atomic_path(best) as tmp:
                 model.save(tmp)
-            meta = model_meta(self.cfg, self.venv, timesteps) | {"name": self.cfg.run_name + "-best"}
+            meta = _venv_meta(self.cfg, self.venv, timesteps) | {"name": self.cfg.run_name + "-best"}
             atomic_write(self.cfg.run_dir / "best_model.tdoa.json", json.dumps(meta, indent=1).encode())
         self.start += time.perf_counter() - t0
         return err
@@ -645,7 +650,7 @@ def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
     replaced = None
     if resume:
         model = load_checkpoint(cfg, run / "checkpoints", venv)
-        _truncate_progress(run / "progress.csv", model.num_timesteps)
+        truncate_log(run / "progress.csv", model.num_timesteps)
     else:
         model = make_model(cfg, venv, plan.source)
         if plan.replace_existing:  # --overwrite: only now, and kept until the new run ends
@@ -654,7 +659,7 @@ def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
         run.mkdir(parents=True, exist_ok=True)
         config = dataclasses.asdict(cfg) | {"scenario_config": plan.scenario.to_dict()}
         atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
-        atomic_write(run / "progress.csv", b"timesteps,episode_return\n")
+        atomic_write(run / "progress.csv", PROGRESS_HEADER.encode())
     evals = EvalLog(cfg, venv, resume, model.num_timesteps) if cfg.eval_every or cfg.imitation else None
     if cfg.imitation:
         from .imitation import imitate
@@ -666,7 +671,7 @@ def _train(cfg: TrainConfig, plan: _Plan, resume: bool, torch: Any) -> Path:
     path = run / "model.zip"
     with atomic_path(path) as tmp:
         model.save(tmp)
-    atomic_write(run / "model.tdoa.json", json.dumps(model_meta(cfg, venv, timesteps), indent=1).encode())
+    atomic_write(run / "model.tdoa.json", json.dumps(_venv_meta(cfg, venv, timesteps), indent=1).encode())
     plot_training_curve(run)
     if replaced is not None:
         shutil.rmtree(replaced, ignore_errors=True)
