@@ -499,8 +499,8 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "mean_gdop_2n_km": km(e.get("mean_gdop_after_first_m")),
             "median_gdop_2n_km": km(e.get("median_gdop_after_first_m")),
             "median_decision_s": e["median_decision_s"],
-            "error_vs_fixed": (e["mean_error_m"] / fixed) if (fixed and e["mean_error_m"] is not None) else None,
-            "gdop_vs_lower_bound": (e["mean_gdop_m"] / bound) if (bound and e["mean_gdop_m"] is not None) else None,
+            "error_vs_fixed": _ratio(e["mean_error_m"], fixed),
+            "gdop_vs_lower_bound": _ratio(e["mean_gdop_m"], bound),
             "gdop_2n_vs_lower_bound": _ratio(e.get("mean_gdop_after_first_m"), bound_2n),
             **{f"{key}_violations_per_run": e.get("violations_per_run", {}).get(key)
                for key in ("comm", "separation", "no_fly")},
@@ -509,6 +509,7 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
+    """a / b, None where either is missing (or b is 0)."""
     return a / b if (a is not None and b) else None
 
 
