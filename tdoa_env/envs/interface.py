@@ -48,7 +48,7 @@ from ..core._util import real_array
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
     "RELATIVE_NEIGHBOURS", "SELECTION_MODES", "check_observation", "relative_dim", "relative_length",
-    "relative_features", "observation_space_of", "observation_layout", "symlog",
+    "relative_features", "observation_space_of", "observation_layout", "central_action_space", "symlog",
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "rewards", "infos", "info_row",
@@ -453,6 +453,19 @@ def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool,
         r = relative_dim(cfg, privileged)
         shape = (r,) if per_agent else (cfg.n_uavs, r)
     return spaces.Box(-OBS_BOUND, OBS_BOUND, shape, dtype=np.float32)
+
+
+def central_action_space(cfg: ScenarioConfig, selection: str, flat_action: bool):
+    """The central envs' action Box: (M, 3), or (M, 4) with ``selection="action"``; flattened to
+    (M * width,) with ``flat_action`` (``ValueError`` unless it is a bool)."""
+    from gymnasium import spaces
+
+    if not isinstance(flat_action, bool):
+        raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
+    shape: tuple[int, ...] = (cfg.n_uavs, action_width(selection))
+    if flat_action:
+        shape = (shape[0] * shape[1],)
+    return spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
 
 
 def observation_layout(observation: str, per_agent: bool) -> str:

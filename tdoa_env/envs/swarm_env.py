@@ -6,7 +6,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from ..core import ScenarioConfig, SwarmView, check_action
 from . import interface as api
@@ -128,12 +127,8 @@ class TdoaSwarmEnv(gym.Env):
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.observation = api.check_observation(observation)
-        if not isinstance(flat_action, bool):
-            raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
-        m = self.config.n_uavs
-        self._action_shape = (m, api.action_width(self.selection))
-        shape = (m * self._action_shape[1],) if flat_action else self._action_shape
-        self.action_space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
+        self.action_space = api.central_action_space(self.config, self.selection, flat_action)
+        self._action_shape = (self.config.n_uavs, api.action_width(self.selection))
         self.observation_space = api.observation_space_of(self.config, self.observation, False, self.privileged)
         self._layout = api.observation_layout(self.observation, per_agent=False)
         self._batch = api.EpisodeBatch(self.config, 1, self.selection)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
@@ -69,13 +68,10 @@ class TdoaSwarmVectorEnv(VectorEnv):
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         self.observation = api.check_observation(observation)
-        if not isinstance(flat_action, bool):
-            raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
         self._layout = api.observation_layout(self.observation, per_agent=False)
         m = self.config.n_uavs
         self._action_shape = (m, api.action_width(self.selection))
-        shape = (m * self._action_shape[1],) if flat_action else self._action_shape
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape, dtype=np.float32)
+        self.single_action_space = api.central_action_space(self.config, self.selection, flat_action)
         self.single_observation_space = api.observation_space_of(self.config, self.observation, False,
                                                                  self.privileged)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
