@@ -5,10 +5,12 @@ needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (import
 
     tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
                        [--backend local|ray [--address ADDR]]
-    tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative]
+    tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative|local]
                      [--expert METHOD] [--init-from MODEL] --timesteps N --seed S --out DIR [--resume|--overwrite]
                      [--backend sb3|rllib [--address ADDR] [--num-env-runners N]]
     tdoa-swarm evaluate --model PATH|RLLIB_RUN_FOLDER [--scenario ...] [--runs N] [--out DIR] [--backend ...]
+    tdoa-swarm benchmark [--variants paper,small,...] [--methods ...] [--learned ppo|none] [--seeds 3]
+                         [--timesteps N] [--runs N] --out DIR
 
 ``--backend ray`` and ``--backend rllib`` need the ``distributed`` extra (its own venv:
 ``make test-distributed`` builds ``.venv-ray``).
@@ -62,6 +64,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return main_train(args)
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from .benchmark import BenchmarkConfig, markdown_scores, run_benchmark
+
+    cfg = BenchmarkConfig(variants=tuple(parse_names(args.variants, "--variants", ())),
+                          methods=tuple(parse_names(args.methods, "--methods", ())),
+                          learned=tuple(n for n in parse_names(args.learned, "--learned", ()) if n != "none"),
+                          seeds=args.seeds, timesteps=args.timesteps, runs=args.runs, seed=args.seed,
+                          workers=args.workers, out=args.out)
+    if cfg.learned:
+        import importlib.util
+
+        if importlib.util.find_spec("stable_baselines3") is None:
+            raise UsageError("--learned needs the rl extra (pip install -e '.[rl]'), or --learned none")
+    result = run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
+    print(markdown_scores(result["rows"]))
+    print(f"\nwrote {Path(args.out) / 'scores.md'}, scores.csv, scores.json")
+    return 0
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from .evaluate import main_evaluate  # needs the rl extra
 
@@ -105,9 +126,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ppo, sac, or bc / dagger: imitation of --expert (behaviour cloning; DAgger's rounds)")
     p.add_argument("--env", choices=["central", "parallel"], default="central",
                    help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
-    p.add_argument("--observation", choices=["slots", "relative"], default=None,
+    p.add_argument("--observation", choices=["slots", "relative", "local"], default=None,
                    help="slots: 8 M + 11 fixed-slot features (default); relative: size-agnostic ego-centric "
-                        "features per UAV (with --env parallel the model flies any swarm size)")
+                        "features per UAV (with --env parallel the model flies any swarm size); local: the same "
+                        "for the partially observed task, only neighbours within comm_range")
+    p.add_argument("--selection", choices=["best", "screened", "action"], default=None,
+                   help="the env's set choice: best (default), screened (large swarms) or action (every UAV also "
+                        "bids for the set: the partially observed task's); ppo/sac on the sb3 backend")
     p.add_argument("--expert", default=None,
                    help="bc/dagger: the method imitated, a harness method that flies with the env's best set ("
                         + ", ".join(m for m in harness.METHODS if m not in ("fixed", "fixed-optimised",
@@ -143,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "up to whole waves of episodes (default: 200000; bc/dagger 12800, the README's learning runs)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
     p.add_argument("--out", default="runs",
-                   help="parent folder of the run folder ALGO[-rllib|-init][-EXPERT]-ENV[-relative]-seedSEED")
+                   help="parent folder of the run folder "
+                        "ALGO[-rllib|-init][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedSEED")
     p.add_argument("--scenario", default=None,
                    help=f"a preset ({_PRESETS}) or a TOML file (default: paper; on --resume the run's own)")
     mode = p.add_mutually_exclusive_group()
@@ -169,6 +195,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     _backend_flags(p)
     p.set_defaults(func=_cmd_evaluate)
+
+    from .benchmark import DEFAULT_METHODS, DEFAULT_VARIANTS, LEARNED, VARIANT_NAMES
+
+    p = sub.add_parser("benchmark", help="the score table: methods and learned baselines on task variants, "
+                                         "one resumable cell each",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="variants:\n" + "\n".join(f"  {k:<12} {v}" for k, v in VARIANT_NAMES.items()))
+    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
+                   help="comma-separated variant names (default: %(default)s)")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help="comma-separated harness methods (see compare --help; default: %(default)s)")
+    p.add_argument("--learned", default="ppo",
+                   help=f"learned rows ({', '.join(LEARNED)}: parameter-sharing PPO on the local observation), "
+                        "or none (default: %(default)s; needs the rl extra)")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds per learned row (default 3)")
+    p.add_argument("--timesteps", type=int, default=1_000_000,
+                   help="agent steps per training (default 1000000)")
+    p.add_argument("--runs", type=int, default=10, help="evaluation episodes per cell (default 10)")
+    p.add_argument("--seed", type=int, default=10_000, help="evaluation episodes use env seeds SEED.. (default 10000)")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="worker processes")
+    p.add_argument("--out", default="benchmark", help="the benchmark folder; a rerun continues it (default: benchmark)")
+    p.set_defaults(func=_cmd_benchmark)
     return parser
 
 

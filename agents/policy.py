@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
-from tdoa_env.envs.interface import OBSERVATIONS, observation_layout, observation_space_of, observe
+from tdoa_env.envs.interface import OBSERVATIONS, action_width, observation_layout, observation_space_of, observe
 
 MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
 """The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
@@ -34,12 +34,13 @@ class ModelPolicy:
     the observation the model was trained on from what the swarm knows
     (:func:`tdoa_env.envs.interface.observe`) and acts with ``model.predict(obs,
     deterministic=True)``. Central models see the central layout; parameter-sharing models are
-    queried for every UAV at once with its own agent-layout observation. The env's set is the
-    best one (``selection="best"``), as in training.
+    queried for every UAV at once with its own agent-layout observation. The env's set is chosen
+    as in training (``selection`` of the model's metadata: ``"best"``, ``"screened"`` or
+    ``"action"``, the model's own bids).
 
-    A parameter-sharing model on the relative observation (``--env parallel --observation
-    relative``) flies a swarm of any size with the same ``n_select``; every other layout fixes M,
-    and :meth:`check` refuses another scenario's with the reason."""
+    A parameter-sharing model on the relative or local observation (``--env parallel
+    --observation relative|local``) flies a swarm of any size with the same ``n_select``; every
+    other layout fixes M, and :meth:`check` refuses another scenario's with the reason."""
 
     selection = "best"
 
@@ -49,6 +50,7 @@ class ModelPolicy:
         self = cls.__new__(cls)
         self.meta, self.model = dict(meta), model
         self.kind, self.observation = self.meta["env"], self.meta.get("observation", "slots")
+        self.selection = self.meta.get("selection", "best")
         self.scenario = ScenarioConfig.from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
         self.name = str(self.meta.get("name", "model"))
         return self
@@ -79,6 +81,9 @@ class ModelPolicy:
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"unknown observation {self.observation!r} in {meta_file} (expected one of "
                              f"{', '.join(OBSERVATIONS)})")
+        self.selection = self.meta.get("selection", "best")
+        if self.selection not in ("best", "screened", "action"):
+            raise ValueError(f"unknown selection {self.selection!r} in {meta_file} (expected best, screened or action)")
         self.scenario = self._scenario(meta_file)
         if rllib or self.meta.get("backend") == "rllib":
             from .rllib import RLlibModel
@@ -112,21 +117,23 @@ class ModelPolicy:
         have = tuple(self.model.observation_space.shape)
         if have != want:
             trained = self.scenario.n_uavs if self.scenario is not None else "?"
-            any_size = ("" if self.kind == "parallel" and self.observation == "relative" else
+            any_size = ("" if self.kind == "parallel" and self.observation in ("relative", "local") else
                         "; its layout fixes the swarm size: a model for any size is trained with --env parallel "
-                        "--observation relative")
+                        "--observation relative (or local)")
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
                              f"(n_uavs = {cfg.n_uavs}, n_select = {cfg.n_select}; trained with n_uavs = {trained})"
                              + any_size)
-        if self.observation == "relative" and self.scenario is not None:
+        if self.observation in ("relative", "local") and self.scenario is not None:
             scales = ("v_max", "dt", "z_min", "z_max", "vz_max", "sigma_toa", "sigma_pos", "emitter_speed", "duration")
+            scales += ("comm_range",) if self.observation == "local" else ()
             moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in scales
                      if getattr(self.scenario, k) != getattr(cfg, k)]
             if moved:
                 warnings.warn(f"{self.name}: this scenario scales the relative features otherwise than the one it "
                               f"was trained on ({', '.join(moved)})", UserWarning, stacklevel=2)
         act = tuple(self.model.action_space.shape)
-        expect = (cfg.n_uavs, 3) if self.kind == "central" else (3,)
+        width = action_width(self.selection)
+        expect = (cfg.n_uavs, width) if self.kind == "central" else (width,)
         if act != expect:
             raise ValueError(f"incompatible model: its action space has shape {act}, expected {expect}")
 
@@ -135,13 +142,13 @@ class ModelPolicy:
         self.cfg = cfg
 
     def act(self, view: SwarmView) -> np.ndarray:
-        """(B, M, 3) actions for B episodes."""
+        """(B, M, 3) actions for B episodes ((B, M, 4) with ``selection="action"``: the bids last)."""
         b, m = view.batch_size, self.cfg.n_uavs
         obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"))
         # central: (B, D) or (B, M, R); parallel: (B M, D or R), one row per UAV
         obs = obs.reshape(b * m, -1) if self.kind == "parallel" else obs
         action, _ = self.model.predict(obs, deterministic=True)
-        return np.asarray(action, dtype=np.float64).reshape(b, m, 3)
+        return np.asarray(action, dtype=np.float64).reshape(b, m, action_width(self.selection))
 
 
 def load_model_policy(path: str | Path) -> ModelPolicy:

@@ -42,6 +42,8 @@ from tdoa_env.envs.interface import OBSERVATIONS
 ALGOS = ("ppo", "sac", "bc", "dagger")
 IMITATION = ("bc", "dagger")
 ENVS = ("central", "parallel")
+TRAIN_SELECTIONS = ("best", "screened", "action")
+"""The env selections a run trains with (``"action"``: the policy bids for the set too)."""
 VALIDATION_SEED = 20_000
 """Episodes of the in-training evaluations (``eval.csv``) start here: apart from the training
 episodes (seed, seed + 1, ...) and from the evaluation seeds 10000-10049 of the README's tables."""
@@ -77,7 +79,9 @@ class TrainConfig:
         mostly clipped noise over 60 action dimensions; SB3's initialisation of SAC's
         state-dependent log-std head; -1 for bc/dagger; an ``init_from`` run keeps its
         source's unless given; for SAC a given value is the head's bias, its weights zeroed).
-        progress_bar: SB3's (tqdm + rich).
+        progress_bar: SB3's (tqdm + rich). selection: the env's set choice, "best" (default),
+        "screened" (the large-swarm one) or "action" (every UAV's action has a fourth entry, its
+        bid; the k highest bids form the set: the partially observed task's decentralised choice).
     """
 
     algo: str = "ppo"
@@ -106,6 +110,7 @@ class TrainConfig:
     eval_runs: int = 5
     backend: str = "sb3"
     num_env_runners: int = 0
+    selection: str = "best"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -136,6 +141,11 @@ class TrainConfig:
         if self.backend not in ("sb3", "rllib"):
             raise ValueError(f"backend must be 'sb3' or 'rllib', got {self.backend!r}")
         check_int("num_env_runners", self.num_env_runners, 0)
+        if self.selection not in TRAIN_SELECTIONS:
+            raise ValueError(f"selection must be one of {TRAIN_SELECTIONS}, got {self.selection!r}")
+        if self.selection != "best" and (self.imitation or self.backend == "rllib"):
+            raise ValueError(f"--selection {self.selection} trains with ppo or sac on the sb3 backend (the imitation "
+                             "experts and the RLlib runner fly with the best set)")
         if not isinstance(self.normalize_obs, bool):
             raise ValueError(f"normalize_obs must be a bool, got {self.normalize_obs!r}")
         if not isinstance(self.net_arch, (tuple, list)):
@@ -151,12 +161,14 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        """``ALGO[-rllib][-init][-EXPERT]-ENV[-relative]-seedS`` (an expert's ``model:PATH`` as
-        ``model``; ``-init`` for a run started ``--init-from`` a model)."""
+        """``ALGO[-rllib][-init][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedS`` (an expert's
+        ``model:PATH`` as ``model``; ``-init`` for a run started ``--init-from`` a model; the
+        observation unless ``slots``, the selection unless ``best``)."""
         expert = f"-{self.expert.partition(':')[0]}" if self.expert else ""
         backend = "-rllib" if self.backend == "rllib" else "-init" if self.init_from else ""
         obs = "" if self.observation == "slots" else f"-{self.observation}"
-        return f"{self.algo}{backend}{expert}-{self.env}{obs}-seed{self.seed}"
+        sel = "" if self.selection == "best" else f"-{self.selection}"
+        return f"{self.algo}{backend}{expert}-{self.env}{obs}{sel}-seed{self.seed}"
 
     @property
     def imitation(self) -> bool:
@@ -204,7 +216,7 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None):
 
     scen = cfg.scenario_config() if scen is None else scen
     cls = CentralVecEnv if cfg.env == "central" else ParallelVecEnv
-    venv = cls(cfg.n_copies, scen, observation=cfg.observation)
+    venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection)
     venv.seed(cfg.seed)
     return venv
 
@@ -570,7 +582,8 @@ def _exclusive(run: Path) -> Iterator[None]:
 def model_meta(cfg: TrainConfig, scen: ScenarioConfig, observation_shape: tuple[int, ...],
                action_shape: tuple[int, ...], timesteps: int) -> dict[str, Any]:
     """``model.tdoa.json``: what ``evaluate`` needs to rebuild the model's observation."""
-    return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "expert": cfg.expert,
+    return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "selection": cfg.selection,
+            "expert": cfg.expert,
             "name": cfg.run_name, "scenario": scen.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
             "observation_shape": [int(v) for v in observation_shape], "action_shape": [int(v) for v in action_shape]}
 
@@ -718,7 +731,8 @@ def plot_training_curve(run: Path) -> Path | None:
 
 
 OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds", "epochs", "init_from",
-                  "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate", "num_env_runners")
+                  "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate", "num_env_runners",
+                  "selection")
 """TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
 
 

@@ -1,14 +1,17 @@
 """stable-baselines3 VecEnvs over the batched simulation (no SuperSuit).
 
 - :class:`CentralVecEnv`: ``n_envs`` copies of the centralised env (obs ``8 M + 11``, or
-  ``(M, R)`` with ``observation="relative"``; action ``(M, 3)``) in one batched simulation.
+  ``(M, R)`` / ``(M, L)`` with ``observation="relative"`` / ``"local"``; action ``(M, 3)``, or
+  ``(M, 4)`` with ``selection="action"``) in one batched simulation.
 - :class:`ParallelVecEnv`: parameter sharing over the PettingZoo env: each agent of each of
   ``n_copies`` copies is one sub-env (``num_envs = n_copies * M``), obs per agent (own features
-  first, or the ``(R,)`` relative features), action ``(3,)``, reward the team term minus the
-  agent's own penalties.
+  first, or the ``(R,)`` relative or ``(L,)`` local features), action ``(3,)`` (``(4,)`` with
+  ``selection="action"``: the last entry the agent's bid for the set), reward the team term
+  minus the agent's own penalties.
 
 The observations are the envs' own (:func:`tdoa_env.envs.interface.observe`, the layout named
-by ``observation``: ``"slots"`` or ``"relative"``).
+by ``observation``: ``"slots"``, ``"relative"`` or ``"local"``); ``selection`` is the envs'
+(``"best"`` by default, ``"screened"``, or ``"action"``; ``"fixed"`` too).
 
 Both follow SB3's conventions: ``reset()`` returns observations only; ``step`` returns
 ``(obs, rewards, dones, infos)``; a copy whose mission ends is reset at once, every one of its
@@ -39,14 +42,15 @@ __all__ = ["CentralVecEnv", "ParallelVecEnv"]
 class _BatchVecEnv(VecEnv):
     """Shared machinery: a batch of episode copies, SB3 autoreset and seeding."""
 
-    selection = "best"
     per_agent = False
 
     def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
-                 observation: str = "slots") -> None:
+                 observation: str = "slots", selection: str = "best") -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.config = api.check_config(config)
+        self.selection = api.check_selection(selection)
+        self._width = api.action_width(self.selection)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, self.per_agent)
         observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
@@ -88,9 +92,9 @@ class _BatchVecEnv(VecEnv):
         if self._batch.state is None:
             raise RuntimeError("call reset() before step()")
         assert self._actions is not None
-        motion = self._motion(self._actions)
+        motion, scores = api.split_action(self._motion(self._actions), self.selection)
         everyone = np.arange(self.n_copies)
-        out = self._batch.step(everyone, motion, None)
+        out = self._batch.step(everyone, motion, scores)
         rewards = self._rewards(out)
         state = self._batch.state
         done_copy = state.step >= self.config.n_steps
@@ -175,12 +179,13 @@ class _BatchVecEnv(VecEnv):
 
 
 class CentralVecEnv(_BatchVecEnv):
-    """``n_envs`` centralised envs (selection "best") as one SB3 VecEnv; see the module doc."""
+    """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc."""
 
-    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots") -> None:
+    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots",
+                 selection: str = "best") -> None:
         cfg = api.check_config(config)
-        act = spaces.Box(-1.0, 1.0, (cfg.n_uavs, 3), dtype=np.float32)
-        super().__init__(n_envs, cfg, n_envs, act, observation)
+        act = api.central_action_space(cfg, api.check_selection(selection), False)
+        super().__init__(n_envs, cfg, n_envs, act, observation, selection)
 
     def _copy_of(self, i: int) -> int:
         return i
@@ -189,7 +194,7 @@ class CentralVecEnv(_BatchVecEnv):
         return self._batch.observe(self._layout)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
-        return check_action(actions, (self.n_copies, self.config.n_uavs, 3), name="actions")
+        return check_action(actions, (self.n_copies, self.config.n_uavs, self._width), name="actions")
 
     def _rewards(self, out: Any) -> np.ndarray:
         return api.rewards(self.config, out).team
@@ -204,11 +209,12 @@ class ParallelVecEnv(_BatchVecEnv):
 
     per_agent = True
 
-    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots") -> None:
+    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots",
+                 selection: str = "best") -> None:
         cfg = api.check_config(config)
-        act = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+        act = spaces.Box(-1.0, 1.0, (api.action_width(api.check_selection(selection)),), dtype=np.float32)
         self.n_agents = cfg.n_uavs
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation)
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents
@@ -217,8 +223,8 @@ class ParallelVecEnv(_BatchVecEnv):
         return self._batch.observe(self._layout).reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
-        a = check_action(actions, (self.num_envs, 3), name="actions")
-        return a.reshape(self.n_copies, self.n_agents, 3)
+        a = check_action(actions, (self.num_envs, self._width), name="actions")
+        return a.reshape(self.n_copies, self.n_agents, self._width)
 
     def _rewards(self, out: Any) -> np.ndarray:
         return api.rewards(self.config, out).agents.reshape(-1)

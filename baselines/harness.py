@@ -180,7 +180,8 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
     ``gdop`` (m), ``decision_s``, the fix error's horizontal and vertical parts ``h_error`` and
-    ``v_error`` (m; NaN where no fix), and the UAVs violating each constraint after the step,
+    ``v_error`` (m; NaN where no fix), ``reward`` (the Gymnasium env's team reward,
+    :func:`tdoa_env.envs.interface.rewards`), and the UAVs violating each constraint after the step,
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
@@ -190,14 +191,15 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     obs, info = env.reset(seed=seed)
     policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
     n = cfg.n_steps
-    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error")
+    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward")
            + VIOLATION_KEYS}
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
         action = policy.act(env.swarm_view())[0]
         out["decision_s"][t] = time.perf_counter() - t0
-        obs, _, _, _, info = env.step(action)
+        obs, reward, _, _, info = env.step(action)
+        out["reward"][t] = reward
         err = info["fix_error_m"]
         out["error"][t] = err if math.isfinite(err) else np.nan
         miss = info["fix"] - info["emitter_true"]
@@ -229,8 +231,8 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 2])
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
     nan = np.full(cfg.n_steps, np.nan)
-    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan, "h_error": nan, "v_error": nan} | {
-        key: nan for key in VIOLATION_KEYS}
+    return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan, "h_error": nan, "v_error": nan,
+            "reward": nan} | {key: nan for key in VIOLATION_KEYS}
 
 
 def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
@@ -398,7 +400,9 @@ def summarise(
     the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,
     ``cep50_m`` and ``cep90_m`` (radii holding 50% and 90% of the horizontal errors, over all
     steps and runs with a fix: like the fix error's mean and median, they leave out the steps
-    counted in ``missing_fixes``), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
+    counted in ``missing_fixes``), ``mean_return`` and ``run_return`` (the episode's summed team
+    reward, the Gymnasium env's return: its mean over runs and one per run; null for the lower
+    bound), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
     communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
@@ -415,6 +419,7 @@ def summarise(
         nan = np.full(err.shape[-1:], np.nan)
         herr = np.array([eps[s].get("h_error", nan) for s in order])
         verr = np.array([eps[s].get("v_error", nan) for s in order])
+        ret = np.array([np.sum(eps[s].get("reward", nan)) for s in order])
         with warnings.catch_warnings():  # nanmean of an all-NaN step (the lower bound's errors)
             warnings.simplefilter("ignore", RuntimeWarning)
             gd_finite = np.where(np.isfinite(gd), gd, np.nan)
@@ -441,6 +446,8 @@ def summarise(
                 "per_step_track_error_m": _listing(np.nanmean(trk, 0)),
                 "per_step_gdop_m": _listing(np.nanmean(gd_finite, 0)),
                 "run_mean_error_m": _listing(np.nanmean(err, 1)),
+                "mean_return": _mean(ret),
+                "run_return": _listing(ret),
                 "violations_per_run": {key.removeprefix("violations_"): _mean(
                     np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }
@@ -499,6 +506,7 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "mean_gdop_2n_km": km(e.get("mean_gdop_after_first_m")),
             "median_gdop_2n_km": km(e.get("median_gdop_after_first_m")),
             "median_decision_s": e["median_decision_s"],
+            "mean_return": e.get("mean_return"),
             "error_vs_fixed": _ratio(e["mean_error_m"], fixed),
             "gdop_vs_lower_bound": _ratio(e["mean_gdop_m"], bound),
             "gdop_2n_vs_lower_bound": _ratio(e.get("mean_gdop_after_first_m"), bound_2n),
@@ -516,13 +524,13 @@ def _ratio(a: float | None, b: float | None) -> float | None:
 def markdown_table(results: dict[str, Any]) -> str:
     cols = ["method", "mean_error_km", "median_error_km", "mean_track_error_km", "mean_h_error_km", "cep50_km",
             "cep90_km", "mean_v_error_km", "mean_gdop_km", "median_gdop_km", "mean_gdop_2n_km", "median_gdop_2n_km",
-            "median_decision_s", "error_vs_fixed", "gdop_vs_lower_bound", "gdop_2n_vs_lower_bound",
+            "median_decision_s", "mean_return", "error_vs_fixed", "gdop_vs_lower_bound", "gdop_2n_vs_lower_bound",
             "comm_violations_per_run", "separation_violations_per_run", "no_fly_violations_per_run"]
     heads = ["method", "mean fix error (km)", "median fix error (km)", "mean track error (km)",
              "mean horizontal error (km)", "CEP50 (km)", "CEP90 (km)", "mean vertical error (km)", "mean GDOP (km)",
              "median GDOP (km)", "mean GDOP 2..N (km)", "median GDOP 2..N (km)", "median decision (s)",
-             "error / fixed", "GDOP / lower bound", "GDOP 2..N / bound", "comm viol. / run", "sep. viol. / run",
-             "no-fly viol. / run"]
+             "mean return", "error / fixed", "GDOP / lower bound", "GDOP 2..N / bound", "comm viol. / run",
+             "sep. viol. / run", "no-fly viol. / run"]
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []
@@ -534,7 +542,7 @@ def markdown_table(results: dict[str, Any]) -> str:
                 cells.append(v)
             elif c == "median_decision_s":
                 cells.append(f"{v:.2g}")
-            elif c.endswith("_per_run"):
+            elif c.endswith("_per_run") or c == "mean_return":
                 cells.append(f"{v:.1f}")
             else:
                 cells.append(f"{v:.3f}" if c.endswith("km") else f"{v:.2f}")

@@ -22,9 +22,12 @@ VARIANTS: dict[str, dict] = {
     "tdoa_env/TdoaSwarmManoeuvring-v0": {"config": "manoeuvring"},
     "tdoa_env/TdoaSwarmRangeNoise-v0": {"config": "range-noise"},
     "tdoa_env/TdoaSwarmNoFly-v0": {"config": "no-fly"},
+    "tdoa_env/TdoaSwarmPartial-v0": {"config": "partial", "observation": "local", "selection": "action"},
 }
 """The task variants, id -> the env arguments behind it (a preset of ``tdoa_env/scenarios/``
-and, for the 100-UAV task, the screened selection: a full ranking every 10 steps). Each id is
+and, for the 100-UAV task, the screened selection: a full ranking every 10 steps; for the
+partially observed task, the local observation, nothing beyond ``comm_range``, and the set
+chosen by the agents' bids, ``selection="action"``). Each id is
 registered with Gymnasium (``gymnasium.make``, ``make_vec``) and PettingZoo (``pettingzoo.make``);
 its episode length is its preset's ``n_steps``. CHANGELOG.md's version policy: any change to an
 id's task bumps its version. ``TdoaSwarm-v0`` is the paper's task, unchanged."""

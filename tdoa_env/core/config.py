@@ -465,7 +465,7 @@ def _preset(name: str) -> Any:
 
 SCENARIO_PRESETS: dict[str, Any] = {
     name: _preset(name) for name in ("paper", "paper-ground", "swarm8", "swarm12", "swarm40", "swarm100",
-                                     "manoeuvring", "range-noise", "no-fly")}
+                                     "manoeuvring", "range-noise", "no-fly", "partial")}
 """Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
 function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
 paper's scenario, every field at its default), ``paper-ground`` (the same with the
@@ -473,7 +473,8 @@ altitude-constrained estimator: the emitter known to be on flat ground, z = 0 +-
 ``swarm8``, ``swarm12``, ``swarm40`` (the paper's mission flown by 8, 12, 40 UAVs, all else
 the paper's), ``swarm100`` (100 UAVs from a 50 x 120 km start box), ``manoeuvring`` (the
 emitter's heading a random walk), ``range-noise`` (timing noise growing with range) and
-``no-fly`` (two no-fly cylinders between the swarm and the emitter)."""
+``no-fly`` (two no-fly cylinders between the swarm and the emitter), ``partial`` (the paper's
+mission, the scenario of the partially observed task, its 50 km ``comm_range`` written out)."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

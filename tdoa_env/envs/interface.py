@@ -37,6 +37,7 @@ from ..core import (
     SwarmView,
     draw_reset,
     draw_step,
+    pairwise_distances,
     reset_state,
     stack_draws,
     step_state,
@@ -47,8 +48,9 @@ from ..core._util import real_array
 
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
-    "RELATIVE_NEIGHBOURS", "SELECTION_MODES", "check_observation", "relative_dim", "relative_length",
-    "relative_features", "observation_space_of", "observation_layout", "central_action_space", "symlog",
+    "RELATIVE_NEIGHBOURS", "LOCAL_NEIGHBOURS", "SELECTION_MODES", "check_observation", "relative_dim",
+    "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim", "observation_space_of",
+    "observation_layout", "central_action_space", "symlog",
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "rewards", "infos", "info_row",
@@ -58,11 +60,16 @@ OBS_BOUND = 10.0
 UAV_FEATURES = 8
 GLOBAL_FEATURES = 11
 PRIVILEGED_FEATURES = 3
-LAYOUTS = ("central", "agent", "relative")
-OBSERVATIONS = ("slots", "relative")
+LAYOUTS = ("central", "agent", "relative", "local")
+OBSERVATIONS = ("slots", "relative", "local")
 """The envs' ``observation`` choices: ``"slots"`` (the fixed-slot layout, 8 M + 11 features:
-the default of the v0 ids) and ``"relative"`` (R features per UAV, independent of M)."""
+the default of the v0 ids), ``"relative"`` (R features per UAV, independent of M) and
+``"local"`` (L features per UAV, independent of M, of nothing beyond ``comm_range``: the
+partially observed task)."""
 RELATIVE_NEIGHBOURS = 4
+LOCAL_NEIGHBOURS = 6
+"""Nearest other UAVs within ``comm_range`` in each UAV's local observation (``observation="local"``;
+rows padded, ``valid`` = 0, where fewer are in range)."""
 """Nearest other UAVs in each UAV's relative observation (rows padded, ``valid`` = 0, where the
 swarm has fewer)."""
 SELECTION_MODES = ("best", "screened", "action", "fixed")
@@ -265,8 +272,7 @@ def uav_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     est = view.track_mean[:, None, :3]
     rel = (view.uav_pos[..., :2] - est[..., :2]) / cfg.length_scale
     z = (2.0 * (view.uav_pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
-    sel = np.zeros(view.uav_speed.shape)
-    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
+    sel = _membership(view)
     return np.concatenate(
         [rel, z[..., None], (view.uav_speed / cfg.v_max)[..., None], np.cos(view.uav_heading)[..., None],
          np.sin(view.uav_heading)[..., None], (view.uav_climb / cfg.vz_max)[..., None], sel[..., None]],
@@ -315,6 +321,40 @@ def _body(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1], v[..., 2]], -1)
 
 
+def _ego_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M, 16) indices 0..15 of :func:`relative_features` (and of :func:`local_features`): the
+    UAV's own state and the shared emitter estimate with its uncertainty, in the UAV's frame."""
+    b, m = view.uav_speed.shape
+    pos = view.uav_pos
+    c, s = np.cos(view.uav_heading), np.sin(view.uav_heading)  # (B, M)
+    ell = relative_length(cfg)
+    sel = _membership(view)
+    z = (2.0 * (pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
+    own = np.stack([z, view.uav_speed / cfg.v_max, view.uav_climb / cfg.vz_max, sel], -1)  # (B, M, 4)
+
+    to_est = _body(view.track_mean[:, None, :3] - pos, c, s)  # (B, M, 3)
+    dist = np.linalg.norm(to_est, axis=-1, keepdims=True)
+    unit = np.divide(to_est, dist, out=np.zeros_like(to_est), where=dist > 0)
+    vel = view.track_mean[:, None, 3:] / max(cfg.emitter_speed, cfg.v_max)
+    vel = _body(np.broadcast_to(vel, (b, m, 3)), c, s)
+    cov = view.track_cov[:, :3, :3]
+    a, d, c2 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 0, 1]
+    major = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + c2 ** 2)  # the horizontal ellipse's major axis
+    var = np.maximum(np.stack([0.5 * (a + d), major, cov[:, 2, 2]], -1), 1e-12)
+    with np.errstate(divide="ignore"):
+        logstd = np.log10(np.sqrt(var) / cfg.sigma_eff) / 4.0
+    glob = np.concatenate([logstd, global_features(cfg, view)[:, 9:]], -1)  # (B, 5): log stds, time, log GDOP
+    target = np.concatenate([unit, np.log1p(dist / ell), vel, np.broadcast_to(glob[:, None], (b, m, 5))], -1)
+    return np.concatenate([own, target], -1)
+
+
+def _membership(view: SwarmView) -> np.ndarray:
+    """(B, M) 1.0 for the members of the current set."""
+    sel = np.zeros(view.uav_speed.shape)
+    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
+    return sel
+
+
 def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     """(B, M, R) every UAV's ego-centric, size-agnostic features (R = :func:`relative_dim`).
 
@@ -358,24 +398,8 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     pos = view.uav_pos
     c, s = np.cos(view.uav_heading), np.sin(view.uav_heading)  # (B, M)
     ell = relative_length(cfg)
-    sel = np.zeros((b, m))
-    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
-    z = (2.0 * (pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
-    own = np.stack([z, view.uav_speed / cfg.v_max, view.uav_climb / cfg.vz_max, sel], -1)  # (B, M, 4)
-
-    to_est = _body(view.track_mean[:, None, :3] - pos, c, s)  # (B, M, 3)
-    dist = np.linalg.norm(to_est, axis=-1, keepdims=True)
-    unit = np.divide(to_est, dist, out=np.zeros_like(to_est), where=dist > 0)
-    vel = view.track_mean[:, None, 3:] / max(cfg.emitter_speed, cfg.v_max)
-    vel = _body(np.broadcast_to(vel, (b, m, 3)), c, s)
-    cov = view.track_cov[:, :3, :3]
-    a, d, c2 = cov[:, 0, 0], cov[:, 1, 1], cov[:, 0, 1]
-    major = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + c2 ** 2)  # the horizontal ellipse's major axis
-    var = np.maximum(np.stack([0.5 * (a + d), major, cov[:, 2, 2]], -1), 1e-12)
-    with np.errstate(divide="ignore"):
-        logstd = np.log10(np.sqrt(var) / cfg.sigma_eff) / 4.0
-    glob = np.concatenate([logstd, global_features(cfg, view)[:, 9:]], -1)  # (B, 5): log stds, time, log GDOP
-    target = np.concatenate([unit, np.log1p(dist / ell), vel, np.broadcast_to(glob[:, None], (b, m, 5))], -1)
+    sel = _membership(view)
+    ego = _ego_features(cfg, view)
 
     rows = np.arange(b)[:, None, None]
     members = pos[rows[..., 0], view.selected]  # (B, k, 3)
@@ -397,7 +421,52 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     nb = np.zeros((b, m, n, 5))
     nb[:, :, :have] = np.concatenate([symlog(rel_n, ell), sel[rows, near][..., None], np.ones((b, m, have, 1))],
                                      -1)
-    return np.concatenate([own, target, mem, nb.reshape(b, m, 5 * n)], -1)
+    return np.concatenate([ego, mem, nb.reshape(b, m, 5 * n)], -1)
+
+
+def local_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
+    """L = 16 + 7 :data:`LOCAL_NEIGHBOURS` (+ 3 with ``privileged``): 58, at any M and k."""
+    return 16 + 7 * LOCAL_NEIGHBOURS + (PRIVILEGED_FEATURES if privileged else 0)
+
+
+def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M, L) every UAV's partial view (L = :func:`local_dim`): what it knows itself and hears
+    over the swarm's network, nothing of a UAV beyond ``comm_range``.
+
+    Indices 0..15 are :func:`relative_features`' (own altitude, speed, climb rate and membership
+    flag; the shared emitter estimate, its velocity and uncertainty, the mission time and the
+    set's GDOP at the estimate, all in the UAV's frame): the fusion centre's broadcast. Then the
+    :data:`LOCAL_NEIGHBOURS` nearest other UAVs within ``comm_range`` (3-D distance <=
+    ``comm_range``, the communication constraint's own test), nearest first; rows past the last
+    such neighbour are zero with ``valid`` = 0, so the size depends on neither M nor the range:
+
+    | index | content |
+    |---|---|
+    | 16 + 7 n + 0..2 | n-th nearest neighbour minus own position, own frame, symlog with L = :func:`relative_length` |
+    | 16 + 7 n + 3 | 1 if that neighbour is in the localisation set |
+    | 16 + 7 n + 4, 5 | cos and sin of its heading relative to own |
+    | 16 + 7 n + 6 | valid: 1 for a neighbour, 0 for padding (none within range) |
+
+    Unlike :func:`relative_features` it holds no positions of the set's members: a UAV knows
+    where its neighbours are, not where the far side of the swarm is.
+    """
+    b, m = view.uav_speed.shape
+    pos = view.uav_pos
+    c, s = np.cos(view.uav_heading), np.sin(view.uav_heading)
+    sel = _membership(view)
+    d = pairwise_distances(pos)  # (B, M, M), diagonal +inf
+    n = LOCAL_NEIGHBOURS
+    have = min(n, m - 1)
+    near = np.argsort(d, axis=-1, kind="stable")[..., :have]  # (B, M, have)
+    rows = np.arange(b)[:, None, None]
+    heard = np.take_along_axis(d, near, -1) <= cfg.comm_range  # (B, M, have)
+    rel = symlog(_body(pos[rows, near] - pos[:, :, None], c[..., None], s[..., None]), relative_length(cfg))
+    dh = view.uav_heading[rows, near] - view.uav_heading[:, :, None]
+    block = np.concatenate([rel, sel[rows, near][..., None], np.cos(dh)[..., None], np.sin(dh)[..., None],
+                            np.ones((b, m, have, 1))], -1) * heard[..., None]
+    nb = np.zeros((b, m, n, 7))
+    nb[:, :, :have] = block
+    return np.concatenate([_ego_features(cfg, view), nb.reshape(b, m, 7 * n)], -1)
 
 
 def _finish(x: np.ndarray) -> np.ndarray:
@@ -415,19 +484,20 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
             ones; ``"agent"``: (B, M, D), for agent i its own features first, then the other UAVs
             in index order, then the global features (one layout for every agent: parameter
             sharing); ``"relative"``: (B, M, R), :func:`relative_features` (any M, one layout for
-            every agent and for the central env's set observation).
+            every agent and for the central env's set observation); ``"local"``: (B, M, L),
+            :func:`local_features` (any M; nothing beyond ``comm_range``).
         truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
             (truth - estimate) / (100 sigma_eff) (to every row of the per-UAV layouts).
     """
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     b = view.batch_size
-    if layout == "relative":
-        rel = relative_features(cfg, view)
+    if layout in ("relative", "local"):
+        rows = relative_features(cfg, view) if layout == "relative" else local_features(cfg, view)
         if truth is not None:
             err = (np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)
-            rel = np.concatenate([rel, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
-        return _finish(rel)
+            rows = np.concatenate([rows, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
+        return _finish(rows)
     u = uav_features(cfg, view)  # (B, M, F)
     g = global_features(cfg, view)
     extra = [] if truth is None else [(np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)]
@@ -440,18 +510,20 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
     return _finish(np.concatenate(parts, -1))
 
 
+def per_agent_dim(cfg: ScenarioConfig, observation: str, privileged: bool = False) -> int:
+    """One agent's observation size: D (``"slots"``), R (``"relative"``) or L (``"local"``)."""
+    sizes = {"slots": observation_dim, "relative": relative_dim, "local": local_dim}
+    return sizes[check_observation(observation)](cfg, privileged)
+
+
 def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False):
     """The Box an env declares: ``per_agent`` (the PettingZoo envs, one agent's) gives (D,) for
-    ``"slots"`` and (R,) for ``"relative"``; central gives (D,) and (M, R), the set of every UAV's
-    relative rows (a shared per-UAV network consumes it row by row)."""
+    ``"slots"``, (R,) for ``"relative"`` and (L,) for ``"local"``; central gives (D,), (M, R)
+    and (M, L): the set of every UAV's rows (a shared per-UAV network consumes it row by row)."""
     from gymnasium import spaces
 
-    check_observation(observation)
-    if observation == "slots":
-        shape: tuple[int, ...] = (observation_dim(cfg, privileged),)
-    else:
-        r = relative_dim(cfg, privileged)
-        shape = (r,) if per_agent else (cfg.n_uavs, r)
+    size = per_agent_dim(cfg, observation, privileged)
+    shape: tuple[int, ...] = (size,) if per_agent or observation == "slots" else (cfg.n_uavs, size)
     return spaces.Box(-OBS_BOUND, OBS_BOUND, shape, dtype=np.float32)
 
 
@@ -470,8 +542,8 @@ def central_action_space(cfg: ScenarioConfig, selection: str, flat_action: bool)
 
 def observation_layout(observation: str, per_agent: bool) -> str:
     """The :func:`observe` layout behind an env's ``observation`` choice."""
-    if check_observation(observation) == "relative":
-        return "relative"
+    if check_observation(observation) != "slots":
+        return observation
     return "agent" if per_agent else "central"
 
 

@@ -25,7 +25,9 @@ class TdoaSwarmParallelEnv(ParallelEnv):
 
     ``Box(-1, 1, (3,), float32)``: (speed change, heading change, climb-rate change) as fractions
     of the limits; ``(4,)`` with ``selection="action"``, the last entry the agent's bid to be in
-    the localisation set. Clipped to the box; wrong shape or NaN/inf raises ``ValueError``.
+    the localisation set (the k highest bids form it, ties to the lower index: the
+    decentralised set choice of the partially observed task). Clipped to the box; wrong shape
+    or NaN/inf raises ``ValueError``.
 
     ## Observation space (per agent)
 
@@ -36,8 +38,14 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     agent's own state, the emitter estimate and its uncertainty, the localisation set's members
     and its 4 nearest UAVs, all in its own frame and scaled so that km-scale geometry is O(1)
     (the table is ``tdoa_env.envs.interface.relative_features``'s): one network flies every
-    agent of a swarm of any size. ``state()`` returns the centralised slot observation of the
-    single env (for centralised critics), whichever ``observation``.
+    agent of a swarm of any size. ``observation="local"`` (the partially observed task,
+    ``TdoaSwarmPartial-v0``): ``Box(-10, 10, (L,))``, L = 58 at any swarm size: the agent's own
+    state, the shared emitter estimate and its uncertainty, its membership, and its 6 nearest
+    neighbours within ``comm_range`` (relative position, membership, relative heading; padded
+    with zeros and a 0 in the row's ``valid`` entry where fewer are in range); nothing of a UAV
+    beyond ``comm_range`` (``tdoa_env.envs.interface.local_features``). ``state()`` returns the
+    centralised slot observation of the single env (for centralised critics), whichever
+    ``observation``.
 
     ## Rewards
 

@@ -38,7 +38,9 @@ class TdoaSwarmEnv(gym.Env):
     ``observation="slots"`` (default): ``Box(-10, 10, (8 M + 11,), float32)``, all normalised,
     nothing the swarm cannot know (``observation="relative"``: ``Box(-10, 10, (M, R))``, row i
     UAV i's ego-centric features, R = 68 for k = 4 at any M; the table is
-    ``tdoa_env.envs.interface.relative_features``'s):
+    ``tdoa_env.envs.interface.relative_features``'s; ``observation="local"``: ``Box(-10, 10,
+    (M, L))``, L = 58 at any M, row i what UAV i sees of the swarm within ``comm_range``,
+    ``tdoa_env.envs.interface.local_features``):
 
     | index | content |
     |---|---|
@@ -105,7 +107,8 @@ class TdoaSwarmEnv(gym.Env):
       only its ``config.screen_pool`` best sets, the current set and its single-member swaps),
       ``"action"`` (scored by the action) or ``"fixed"`` (the first set, all mission).
     - ``privileged``: append the estimate's true error to the observation (for studies only).
-    - ``observation``: ``"slots"`` (the table above) or ``"relative"`` (size-agnostic rows).
+    - ``observation``: ``"slots"`` (the table above), ``"relative"`` (size-agnostic rows) or
+      ``"local"`` (size-agnostic rows of the partially observed task).
     - ``flat_action``: declare the action space flat, ``(M * 3,)`` (or ``(M * 4,)``).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
 

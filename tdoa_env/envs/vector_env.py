@@ -23,7 +23,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
     |---|---|
     | action | ``Box(-1, 1, (N, M, 3 or 4), float32)``: the single env's per copy (a flat ``(N, M * 3)`` is accepted) |
     | observation | ``Box(-10, 10, (N, 8 M + 11 [+ 3]), float32)``: the single env's table per copy |
-    | | ``(N, M, R)`` with ``observation="relative"`` |
+    | | ``(N, M, R)`` with ``observation="relative"``, ``(N, M, L)`` with ``"local"`` |
 
     ## Rewards, episode end, info
 

@@ -1,0 +1,104 @@
+"""The score table: variant names, cells resumed and refused, confidence intervals and the
+normalised score."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import tdoa_env
+from agents import cli
+from agents.benchmark import VARIANT_NAMES, BenchmarkConfig, run_benchmark, score_table, t_quantile, variant_name
+from baselines.checks import UsageError
+
+
+def test_every_variant_has_a_short_name():
+    assert variant_name("tdoa_env/TdoaSwarm-v0") == "paper"
+    assert variant_name("tdoa_env/TdoaSwarmRangeNoise-v0") == "range-noise"
+    assert variant_name("tdoa_env/TdoaSwarmNoFly-v0") == "no-fly"
+    assert sorted(VARIANT_NAMES.values()) == sorted(tdoa_env.VARIANTS)
+    assert BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v0",), learned=()).variants == ("small",)
+    with pytest.raises(UsageError, match="unknown variant"):
+        BenchmarkConfig(variants=("tiny",))
+    with pytest.raises(ValueError, match="unknown method"):
+        BenchmarkConfig(methods=("best-ever",))
+    with pytest.raises(UsageError, match="learned"):
+        BenchmarkConfig(learned=("a3c",))
+
+
+def test_t_quantiles_and_intervals():
+    assert t_quantile(2) == 4.303 and t_quantile(1000) == 1.96
+    cells = [{"variant": "small", "row": "ppo-shared-local", "kind": "learned", "wall_s": 1.0,
+              "mean_return": r, "mean_error_m": e} for r, e in ((-100.0, 500.0), (-110.0, 700.0), (-120.0, 600.0))]
+    cells += [{"variant": "small", "row": name, "kind": "method", "wall_s": 2.0, "run_return": ret,
+               "run_mean_error_m": [1e3, 1e3], "mean_return": float(np.mean(ret)), "mean_error_m": 1e3}
+              for name, ret in (("random", [-130.0, -150.0]), ("screening", [-90.0, -110.0]))]
+    rows = {r["row"]: r for r in score_table(cells)}
+    ppo = rows["ppo-shared-local"]
+    assert ppo["n"] == 3 and ppo["mean_return"] == pytest.approx(-110.0)
+    assert ppo["return_ci95"] == pytest.approx(4.303 * 10.0 / math.sqrt(3))  # sd 10 over 3 seeds
+    assert ppo["mean_error_km"] == pytest.approx(0.6)
+    assert rows["random"]["normalised_score"] == 0.0 and rows["screening"]["normalised_score"] == 1.0
+    assert ppo["normalised_score"] == pytest.approx((-110.0 + 140.0) / 40.0)
+    assert rows["random"]["return_ci95"] == pytest.approx(12.706 * math.sqrt(200.0) / math.sqrt(2))
+    # without the screening reference there is no normalised score
+    alone = score_table([c for c in cells if c["row"] != "screening"])
+    assert all(r["normalised_score"] is None for r in alone)
+
+
+def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, capsys):
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--variants", "small,partial", "--methods", "random,fixed", "--learned", "none",
+            "--runs", "2", "--workers", "1", "--out", str(out)]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr()
+    assert "| small | random | 2 episodes |" in printed.out and "made cells/partial/fixed.json" in printed.err
+    table = json.loads((out / "scores.json").read_text())
+    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": 1_000_000}
+    assert {(r["variant"], r["row"]) for r in table["rows"]} == {(v, m) for v in ("small", "partial")
+                                                                 for m in ("random", "fixed")}
+    cell = out / "cells" / "small" / "fixed.json"
+    before = cell.read_bytes()
+    lost = out / "cells" / "partial" / "random.json"
+    first = json.loads(lost.read_text())
+    lost.unlink()
+    assert cli.main(argv) == 0
+    err = capsys.readouterr().err
+    assert "have cells/small/fixed.json" in err and "made cells/partial/random.json" in err
+    assert cell.read_bytes() == before  # a finished cell is never redone
+    # the same episodes give the same cell
+    again = json.loads(lost.read_text())
+    assert again["run_return"] == first["run_return"] and again["run_mean_error_m"] == first["run_mean_error_m"]
+    assert cli.main(argv[:-2] + ["--runs", "3", "--out", str(out)]) == 2
+    assert "other settings (runs 2 -> 3)" in capsys.readouterr().err
+
+
+def test_benchmark_cells_are_the_harness_results(tmp_path):
+    from baselines import harness
+
+    res = run_benchmark(BenchmarkConfig(variants=("small",), methods=("random",), learned=(), runs=2,
+                                        out=str(tmp_path / "b")), log=lambda line: None)
+    direct = harness.compare(["random"], tdoa_env.ScenarioConfig.from_spec("swarm8"), 2, seed=10_000, progress=False)
+    row = res["rows"][0]
+    assert row["mean_return"] == pytest.approx(direct["methods"]["random"]["mean_return"])
+    assert row["mean_error_km"] == pytest.approx(np.mean(direct["methods"]["random"]["run_mean_error_m"]) / 1e3)
+
+
+def test_benchmark_trains_evaluates_and_reuses_a_learned_row(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "2",
+            "--timesteps", "500", "--runs", "2", "--workers", "1", "--out", str(out)]
+    assert cli.main(argv) == 0
+    rows = {r["row"]: r for r in json.loads((out / "scores.json").read_text())["rows"]}
+    assert rows["ppo-shared-local"]["n"] == 2 and rows["ppo-shared-local"]["return_ci95"] is not None
+    meta = json.loads((out / "runs" / "small" / "ppo-parallel-local-seed1" / "model.tdoa.json").read_text())
+    assert meta["observation"] == "local" and meta["selection"] == "best"
+    # a lost cell whose model is there is evaluated again, not retrained
+    (out / "cells" / "small" / "ppo-shared-local-seed1.json").unlink()
+    capsys.readouterr()
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr()
+    assert "training to" not in printed.out + printed.err
+    assert "made cells/small/ppo-shared-local-seed1.json" in printed.err
