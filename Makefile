@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 # make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo near 2 minutes here: 2 min 2 s)
 RUNS ?= 3
 
-.PHONY: install demo test test-slow test-fuzz test-distributed bench lint clean
+.PHONY: install demo tutorial test test-slow test-fuzz test-distributed bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ $(VENV)/.bench-installed: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper --workers 2
+
+# train -> evaluate -> GIF (examples/tutorial.py; ~5 min here); the suite runs its --quick form
+tutorial: $(STAMP)
+	$(BIN)/python examples/tutorial.py --out tutorial
 
 # Hypothesis profiles (tests/conftest.py): "ci" is derandomized, so every clean clone draws the
 # same examples; "fuzz" is a longer randomized search with new examples every run.

@@ -10,7 +10,7 @@ import gymnasium as _gym
 
 from .core import *  # noqa: F403
 from .core import __all__ as _core_all
-from .envs import TdoaSwarmEnv, TdoaSwarmParallelEnv, TdoaSwarmVectorEnv, env, parallel_env
+from .envs import TdoaSwarmEnv, TdoaSwarmParallelEnv, TdoaSwarmVectorEnv, env, parallel_env, record_episode_gif
 
 __version__ = "0.1.0"
 ENV_ID = "tdoa_env/TdoaSwarm-v0"
@@ -69,4 +69,4 @@ def _register_pettingzoo() -> None:
 _register_pettingzoo()
 
 __all__ = list(_core_all) + ["ENV_ID", "VARIANTS", "TdoaSwarmEnv", "TdoaSwarmVectorEnv", "TdoaSwarmParallelEnv", "env",
-                             "parallel_env"]
+                             "parallel_env", "record_episode_gif"]

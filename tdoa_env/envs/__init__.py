@@ -2,6 +2,8 @@
 
 from .parallel_env import TdoaSwarmParallelEnv, env, parallel_env, raw_env
 from .swarm_env import TdoaSwarmEnv
+from .render import record_episode_gif, save_gif
 from .vector_env import TdoaSwarmVectorEnv
 
-__all__ = ["TdoaSwarmEnv", "TdoaSwarmVectorEnv", "TdoaSwarmParallelEnv", "parallel_env", "env", "raw_env"]
+__all__ = ["TdoaSwarmEnv", "TdoaSwarmVectorEnv", "TdoaSwarmParallelEnv", "parallel_env", "env", "raw_env",
+           "record_episode_gif", "save_gif"]

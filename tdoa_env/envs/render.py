@@ -8,6 +8,9 @@ the fix error.
 
 from __future__ import annotations
 
+import math
+import os
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -92,33 +95,72 @@ class SwarmRenderer:
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -> Path:
-    """Write (H, W, 3) uint8 frames to an animated GIF (Pillow, a matplotlib dependency)."""
+    """Write (H, W, 3) uint8 frames to an animated GIF at ``fps`` frames per second (Pillow, a
+    matplotlib dependency), looping. The file is written under a temporary name beside ``path``
+    and renamed into place: an interrupted call leaves the old file or the new one, never half
+    a GIF. Returns ``path``."""
     from PIL import Image
 
     if not frames:
         raise ValueError("no frames to write")
+    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a finite number > 0, got {fps!r}")
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     path = Path(path)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
     return path
 
 
 def record_episode_gif(
     env: Any,
-    policy: Callable[[np.ndarray, dict[str, Any]], np.ndarray],
+    policy: Any,
     path: str | Path,
     seed: int | None = None,
     max_steps: int | None = None,
     fps: float = 4.0,
 ) -> Path:
-    """Run one episode of an ``rgb_array`` env with ``policy(obs, info) -> action`` and write a GIF."""
+    """Fly one episode of an env made with ``render_mode="rgb_array"`` and write it as a GIF.
+
+    Args:
+        env: a :class:`~tdoa_env.envs.swarm_env.TdoaSwarmEnv` (or ``gymnasium.make`` of an id:
+            its wrappers are kept) with ``render_mode="rgb_array"``.
+        policy: ``policy(obs, info) -> action``, or an object with the harness's policy
+            interface (``reset(cfg, table, rng)`` and ``act(view) -> (1, M, width)``, as
+            ``baselines.harness.make_policy`` gives): it is reset after the env, with a
+            generator seeded from ``(seed, 1)`` as the harness does, and acts on what the swarm
+            knows (``env.unwrapped.swarm_view()``).
+        path: the GIF file. seed: the episode's env seed. max_steps: stop after this many
+            steps (None: at the episode's end). fps: frames per second (the env's
+            ``render_fps``, 4, by default).
+
+    Returns the path. One frame per step plus the start: 101 frames of 800 x 360 pixels for
+    the paper's mission.
+    """
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError("record_episode_gif needs an env made with render_mode='rgb_array'")
+    if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
+        raise ValueError(f"max_steps must be an int >= 1 or None, got {max_steps!r}")
     obs, info = env.reset(seed=seed)
+    if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)):
+        base = env.unwrapped
+        policy.reset(base.config, base.subset_table, np.random.default_rng([0 if seed is None else seed, 1]))
+        act: Callable[[Any, Any], Any] = lambda o, i: policy.act(base.swarm_view())[0]  # noqa: E731
+    elif callable(policy):
+        act = policy
+    else:
+        raise ValueError("policy must be a callable (obs, info) -> action or have reset() and act(view)")
     frames = [env.render()]
     steps = 0
     while max_steps is None or steps < max_steps:
-        obs, _, terminated, truncated, info = env.step(policy(obs, info))
+        obs, _, terminated, truncated, info = env.step(act(obs, info))
         frames.append(env.render())
         steps += 1
         if terminated or truncated:
