@@ -63,7 +63,7 @@ bench: $(VENV)/.bench-installed
 	$(BIN)/python benchmarks/bench_pso.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check tdoa_env baselines agents tests benchmarks
+	$(BIN)/ruff check tdoa_env baselines agents tests benchmarks examples
 	$(BIN)/mypy
 
 clean:

@@ -1,8 +1,8 @@
 """Front-ends over the core: Gymnasium, native vector and PettingZoo environments."""
 
 from .parallel_env import TdoaSwarmParallelEnv, env, parallel_env, raw_env
-from .swarm_env import TdoaSwarmEnv
 from .render import record_episode_gif, save_gif
+from .swarm_env import TdoaSwarmEnv
 from .vector_env import TdoaSwarmVectorEnv
 
 __all__ = ["TdoaSwarmEnv", "TdoaSwarmVectorEnv", "TdoaSwarmParallelEnv", "parallel_env", "env", "raw_env",
