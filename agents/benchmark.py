@@ -10,8 +10,12 @@ cell there is:
   methods are centralised, they see the whole swarm and (but ``fixed``) re-select the best set;
 - a learned row (``--learned``; ``ppo``: parameter-sharing PPO on the local observation,
   ``observation="local"``, with the variant's selection, so that on the partially observed
-  task it bids for the set) trains ``--seeds`` models (training seeds 0 ..; ``--timesteps``
-  agent steps each, PPO's defaults otherwise) and evaluates each on the same episodes.
+  task it bids for the set; ``mappo``: the same with a centralised critic, MAPPO-style, the
+  critic also reading the swarm's state, :class:`agents.nets.CentralCriticPolicy`) trains
+  ``--seeds`` models (training seeds 0 ..; ``--timesteps`` agent steps each, PPO's defaults
+  otherwise) and evaluates each on the same episodes. RLlib 2.61's new API stack ships no
+  centralised-critic algorithm (its example is in ``rllib/examples/_old_api_stack``), so the
+  centralised critic is built on SB3's ``ActorCriticPolicy``.
 
 Each cell is ``DIR/cells/VARIANT/ROW.json`` (a learned cell per training seed,
 ``ROW-seedS.json``), written atomically when it is complete; a rerun skips the cells that exist
@@ -54,6 +58,8 @@ DEFAULT_METHODS = ("random", "fixed", "greedy-gradient", "screening")
 DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "partial")
 LEARNED: dict[str, dict[str, Any]] = {
     "ppo": {"row": "ppo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local"},
+    "mappo": {"row": "mappo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local",
+              "central_critic": True},
 }
 """Learned rows: ``--learned`` name -> its row label and the TrainConfig fields it fixes."""
 
@@ -85,9 +91,9 @@ class BenchmarkConfig:
 
     variants: tuple[str, ...] = DEFAULT_VARIANTS
     methods: tuple[str, ...] = DEFAULT_METHODS
-    learned: tuple[str, ...] = ("ppo",)
+    learned: tuple[str, ...] = ("ppo", "mappo")
     seeds: int = 3
-    timesteps: int = 1_000_000
+    timesteps: int = 800_000
     runs: int = 10
     seed: int = 10_000
     workers: int = 1

@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--selection", choices=["best", "screened", "action"], default=None,
                    help="the env's set choice: best (default), screened (large swarms) or action (every UAV also "
                         "bids for the set: the partially observed task's); ppo/sac on the sb3 backend")
+    p.add_argument("--central-critic", action="store_const", const=True, default=None,
+                   help="ppo --env parallel: a centralised critic (MAPPO-style: the critic also sees the swarm's "
+                        "state, the shared actor only each UAV's own observation)")
     p.add_argument("--expert", default=None,
                    help="bc/dagger: the method imitated, a harness method that flies with the env's best set ("
                         + ", ".join(m for m in harness.METHODS if m not in ("fixed", "fixed-optimised",
@@ -206,12 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated variant names (default: %(default)s)")
     p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
                    help="comma-separated harness methods (see compare --help; default: %(default)s)")
-    p.add_argument("--learned", default="ppo",
-                   help=f"learned rows ({', '.join(LEARNED)}: parameter-sharing PPO on the local observation), "
-                        "or none (default: %(default)s; needs the rl extra)")
+    p.add_argument("--learned", default="ppo,mappo",
+                   help=f"learned rows ({', '.join(LEARNED)}: parameter-sharing PPO on the local observation, "
+                        "mappo with a centralised critic), or none (default: %(default)s; needs the rl extra)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per learned row (default 3)")
-    p.add_argument("--timesteps", type=int, default=1_000_000,
-                   help="agent steps per training (default 1000000)")
+    p.add_argument("--timesteps", type=int, default=800_000,
+                   help="agent steps per training (default 800000)")
     p.add_argument("--runs", type=int, default=10, help="evaluation episodes per cell (default 10)")
     p.add_argument("--seed", type=int, default=10_000, help="evaluation episodes use env seeds SEED.. (default 10000)")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="worker processes")

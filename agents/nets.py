@@ -17,10 +17,12 @@ from typing import Any
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights", "set_log_std"]
+__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights", "set_log_std",
+           "SplitMlp", "CentralCriticPolicy"]
 
 
 class Standardize(BaseFeaturesExtractor):
@@ -134,3 +136,59 @@ def set_log_std(policy: Any, log_std: float | torch.Tensor) -> None:
             head.bias.copy_(torch.as_tensor(log_std, dtype=head.bias.dtype).expand_as(head.bias))
         else:
             policy.log_std.copy_(torch.as_tensor(log_std, dtype=policy.log_std.dtype).expand_as(policy.log_std))
+
+
+class SplitMlp(nn.Module):
+    """SB3's ``mlp_extractor`` for :class:`CentralCriticPolicy`: the actor's MLP reads the first
+    ``actor_dim`` features only, the critic's all ``features_dim`` of them (the same hidden
+    widths, ``net_arch`` a list or ``{"pi": [...], "vf": [...]}``)."""
+
+    def __init__(self, actor_dim: int, features_dim: int, net_arch: Any, activation_fn: type[nn.Module]) -> None:
+        super().__init__()
+        if not 0 < actor_dim <= features_dim:
+            raise ValueError(f"actor_dim must be in [1, {features_dim}], got {actor_dim}")
+        pi = list(net_arch.get("pi", [])) if isinstance(net_arch, dict) else list(net_arch)
+        vf = list(net_arch.get("vf", [])) if isinstance(net_arch, dict) else list(net_arch)
+
+        def mlp(width_in: int, widths: list[int]) -> nn.Sequential:
+            layers: list[nn.Module] = []
+            for w in widths:
+                layers += [nn.Linear(width_in, w), activation_fn()]
+                width_in = w
+            return nn.Sequential(*layers)
+
+        self.actor_dim = actor_dim
+        self.policy_net, self.value_net = mlp(actor_dim, pi), mlp(features_dim, vf)
+        self.latent_dim_pi = pi[-1] if pi else actor_dim
+        self.latent_dim_vf = vf[-1] if vf else features_dim
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.forward_actor(features), self.forward_critic(features)
+
+    def forward_actor(self, features: torch.Tensor) -> torch.Tensor:
+        return self.policy_net(features[:, : self.actor_dim])
+
+    def forward_critic(self, features: torch.Tensor) -> torch.Tensor:
+        return self.value_net(features)
+
+
+class CentralCriticPolicy(ActorCriticPolicy):
+    """PPO's actor-critic with a centralised critic, MAPPO-style (Yu et al. 2022, "The
+    Surprising Effectiveness of PPO in Cooperative Multi-Agent Games"): each agent's input is
+    its own observation (the first ``actor_dim`` features) followed by the centralised state
+    (:func:`tdoa_env.envs.interface.observe_with_state`); the critic reads both, the actor
+    only its own observation, so execution stays decentralised (the actions do not depend on
+    the state part: ``tests/test_benchmark.py`` checks it). One network for every agent
+    (parameter sharing). Built on SB3's own class (its ``_build_mlp_extractor`` hook), so SB3
+    saves, loads and trains it as any ``ActorCriticPolicy``; the features extractor must be
+    the flattening default."""
+
+    def __init__(self, *args: Any, actor_dim: int, **kwargs: Any) -> None:
+        self.actor_dim = int(actor_dim)
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = SplitMlp(self.actor_dim, self.features_dim, self.net_arch, self.activation_fn)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "actor_dim": self.actor_dim}

@@ -10,7 +10,15 @@ from typing import Any
 import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
-from tdoa_env.envs.interface import OBSERVATIONS, action_width, observation_layout, observation_space_of, observe
+from tdoa_env.envs.interface import (
+    OBSERVATIONS,
+    action_width,
+    observation_dim,
+    observation_layout,
+    observation_space_of,
+    observe,
+    observe_with_state,
+)
 
 MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
 """The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
@@ -51,6 +59,7 @@ class ModelPolicy:
         self.meta, self.model = dict(meta), model
         self.kind, self.observation = self.meta["env"], self.meta.get("observation", "slots")
         self.selection = self.meta.get("selection", "best")
+        self.central_critic = self.meta.get("central_critic", False) is True
         self.scenario = ScenarioConfig.from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
         self.name = str(self.meta.get("name", "model"))
         return self
@@ -82,6 +91,7 @@ class ModelPolicy:
             raise ValueError(f"unknown observation {self.observation!r} in {meta_file} (expected one of "
                              f"{', '.join(OBSERVATIONS)})")
         self.selection = self.meta.get("selection", "best")
+        self.central_critic = self.meta.get("central_critic", False) is True
         if self.selection not in ("best", "screened", "action"):
             raise ValueError(f"unknown selection {self.selection!r} in {meta_file} (expected best, screened or action)")
         self.scenario = self._scenario(meta_file)
@@ -114,10 +124,15 @@ class ModelPolicy:
     def check(self, cfg: ScenarioConfig) -> None:
         """Raise ``ValueError`` when the scenario's observation differs from the model's."""
         want = tuple(observation_space_of(cfg, self.observation, self.kind == "parallel").shape)
+        if self.central_critic:  # own observation, then the centralised state
+            want = (want[0] + observation_dim(cfg),)
         have = tuple(self.model.observation_space.shape)
         if have != want:
             trained = self.scenario.n_uavs if self.scenario is not None else "?"
-            any_size = ("" if self.kind == "parallel" and self.observation in ("relative", "local") else
+            any_size = ("" if self.kind == "parallel" and self.observation in ("relative", "local")
+                        and not self.central_critic else
+                        "; its critic's input holds the state of every UAV: it fixes the swarm size" if
+                        self.central_critic else
                         "; its layout fixes the swarm size: a model for any size is trained with --env parallel "
                         "--observation relative (or local)")
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
@@ -144,7 +159,10 @@ class ModelPolicy:
     def act(self, view: SwarmView) -> np.ndarray:
         """(B, M, 3) actions for B episodes ((B, M, 4) with ``selection="action"``: the bids last)."""
         b, m = view.batch_size, self.cfg.n_uavs
-        obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"))
+        if self.central_critic:  # the critic's state part is read by the critic only, not by the actor
+            obs = observe_with_state(self.cfg, view, self.observation)
+        else:
+            obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"))
         # central: (B, D) or (B, M, R); parallel: (B M, D or R), one row per UAV
         obs = obs.reshape(b * m, -1) if self.kind == "parallel" else obs
         action, _ = self.model.predict(obs, deterministic=True)

@@ -82,6 +82,9 @@ class TrainConfig:
         progress_bar: SB3's (tqdm + rich). selection: the env's set choice, "best" (default),
         "screened" (the large-swarm one) or "action" (every UAV's action has a fourth entry, its
         bid; the k highest bids form the set: the partially observed task's decentralised choice).
+        central_critic: PPO with a centralised critic (``env="parallel"``; MAPPO-style,
+        :class:`agents.nets.CentralCriticPolicy`): the critic also sees the centralised state,
+        the shared actor only each agent's own observation.
     """
 
     algo: str = "ppo"
@@ -111,6 +114,7 @@ class TrainConfig:
     backend: str = "sb3"
     num_env_runners: int = 0
     selection: str = "best"
+    central_critic: bool = False
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -141,6 +145,12 @@ class TrainConfig:
         if self.backend not in ("sb3", "rllib"):
             raise ValueError(f"backend must be 'sb3' or 'rllib', got {self.backend!r}")
         check_int("num_env_runners", self.num_env_runners, 0)
+        if not isinstance(self.central_critic, bool):
+            raise ValueError(f"central_critic must be a bool, got {self.central_critic!r}")
+        if self.central_critic and (self.algo != "ppo" or self.env != "parallel" or self.backend != "sb3"
+                                    or self.init_from is not None or self.normalize_obs):
+            raise ValueError("--central-critic trains PPO with --env parallel on the sb3 backend, from scratch "
+                             "(no --init-from or --normalize-obs)")
         if self.selection not in TRAIN_SELECTIONS:
             raise ValueError(f"selection must be one of {TRAIN_SELECTIONS}, got {self.selection!r}")
         if self.selection != "best" and (self.imitation or self.backend == "rllib"):
@@ -161,11 +171,13 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        """``ALGO[-rllib][-init][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedS`` (an expert's
-        ``model:PATH`` as ``model``; ``-init`` for a run started ``--init-from`` a model; the
+        """``ALGO[-rllib][-init][-cc][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedS`` (an expert's
+        ``model:PATH`` as ``model``; ``-init`` for a run started ``--init-from`` a model; ``-cc``
+        with a centralised critic; the
         observation unless ``slots``, the selection unless ``best``)."""
         expert = f"-{self.expert.partition(':')[0]}" if self.expert else ""
         backend = "-rllib" if self.backend == "rllib" else "-init" if self.init_from else ""
+        backend += "-cc" if self.central_critic else ""
         obs = "" if self.observation == "slots" else f"-{self.observation}"
         sel = "" if self.selection == "best" else f"-{self.selection}"
         return f"{self.algo}{backend}{expert}-{self.env}{obs}{sel}-seed{self.seed}"
@@ -216,7 +228,8 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None):
 
     scen = cfg.scenario_config() if scen is None else scen
     cls = CentralVecEnv if cfg.env == "central" else ParallelVecEnv
-    venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection)
+    extra = {"central_critic": True} if cfg.central_critic else {}
+    venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection, **extra)
     venv.seed(cfg.seed)
     return venv
 
@@ -258,7 +271,15 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None):
             arch = skw.get("net_arch", [64, 64])
             pi = list(arch.get("pi", [])) if isinstance(arch, dict) else list(arch)
             policy_kwargs["net_arch"] = {"pi": pi, "qf": pi}  # the critics start afresh, as wide
-    kwargs = dict(policy="MlpPolicy", env=venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
+    policy: Any = "MlpPolicy"
+    if cfg.central_critic:
+        from tdoa_env.envs.interface import per_agent_dim
+
+        from .nets import CentralCriticPolicy
+
+        policy = CentralCriticPolicy
+        policy_kwargs["actor_dim"] = per_agent_dim(venv.config, cfg.observation)
+    kwargs = dict(policy=policy, env=venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
                   device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"), policy_kwargs=policy_kwargs)
     std = cfg.std_init()
     model: Any
@@ -583,7 +604,7 @@ def model_meta(cfg: TrainConfig, scen: ScenarioConfig, observation_shape: tuple[
                action_shape: tuple[int, ...], timesteps: int) -> dict[str, Any]:
     """``model.tdoa.json``: what ``evaluate`` needs to rebuild the model's observation."""
     return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "selection": cfg.selection,
-            "expert": cfg.expert,
+            "central_critic": cfg.central_critic, "expert": cfg.expert,
             "name": cfg.run_name, "scenario": scen.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
             "observation_shape": [int(v) for v in observation_shape], "action_shape": [int(v) for v in action_shape]}
 
@@ -732,7 +753,7 @@ def plot_training_curve(run: Path) -> Path | None:
 
 OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds", "epochs", "init_from",
                   "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate", "num_env_runners",
-                  "selection")
+                  "selection", "central_critic")
 """TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
 
 

@@ -7,7 +7,9 @@
   ``n_copies`` copies is one sub-env (``num_envs = n_copies * M``), obs per agent (own features
   first, or the ``(R,)`` relative or ``(L,)`` local features), action ``(3,)`` (``(4,)`` with
   ``selection="action"``: the last entry the agent's bid for the set), reward the team term
-  minus the agent's own penalties.
+  minus the agent's own penalties; with ``central_critic=True`` each agent's observation is
+  followed by the centralised state (:func:`tdoa_env.envs.interface.observe_with_state`, for
+  :class:`agents.nets.CentralCriticPolicy`).
 
 The observations are the envs' own (:func:`tdoa_env.envs.interface.observe`, the layout named
 by ``observation``: ``"slots"``, ``"relative"`` or ``"local"``); ``selection`` is the envs'
@@ -45,7 +47,8 @@ class _BatchVecEnv(VecEnv):
     per_agent = False
 
     def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
-                 observation: str = "slots", selection: str = "best") -> None:
+                 observation: str = "slots", selection: str = "best",
+                 observation_space: spaces.Box | None = None) -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.config = api.check_config(config)
@@ -53,7 +56,8 @@ class _BatchVecEnv(VecEnv):
         self._width = api.action_width(self.selection)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, self.per_agent)
-        observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
+        if observation_space is None:
+            observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
         self.n_copies = n_copies
         self._batch = api.EpisodeBatch(self.config, n_copies, self.selection)
         self._pending_seeds: list[int | None] = [None] * n_copies
@@ -210,16 +214,25 @@ class ParallelVecEnv(_BatchVecEnv):
     per_agent = True
 
     def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots",
-                 selection: str = "best") -> None:
+                 selection: str = "best", central_critic: bool = False) -> None:
         cfg = api.check_config(config)
         act = spaces.Box(-1.0, 1.0, (api.action_width(api.check_selection(selection)),), dtype=np.float32)
         self.n_agents = cfg.n_uavs
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection)
+        if not isinstance(central_critic, bool):
+            raise ValueError(f"central_critic must be a bool, got {central_critic!r}")
+        self.central_critic = central_critic
+        space = None
+        if central_critic:  # own observation, then the centralised state (observe_with_state)
+            size = api.per_agent_dim(cfg, observation) + api.observation_dim(cfg)
+            space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (size,), dtype=np.float32)
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents
 
     def _observe(self) -> np.ndarray:
+        if self.central_critic:
+            return api.observe_with_state(self.config, self._batch.view(), self.observation).reshape(self.num_envs, -1)
         return self._batch.observe(self._layout).reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:

@@ -55,7 +55,7 @@ def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, caps
     printed = capsys.readouterr()
     assert "| small | random | 2 episodes |" in printed.out and "made cells/partial/fixed.json" in printed.err
     table = json.loads((out / "scores.json").read_text())
-    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": 1_000_000}
+    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": 800_000}
     assert {(r["variant"], r["row"]) for r in table["rows"]} == {(v, m) for v in ("small", "partial")
                                                                  for m in ("random", "fixed")}
     cell = out / "cells" / "small" / "fixed.json"
@@ -102,3 +102,42 @@ def test_benchmark_trains_evaluates_and_reuses_a_learned_row(tmp_path, capsys):
     printed = capsys.readouterr()
     assert "training to" not in printed.out + printed.err
     assert "made cells/small/ppo-shared-local-seed1.json" in printed.err
+
+
+def test_a_central_critic_policy_acts_on_its_own_observation_only(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import torch
+
+    from agents.policy import ModelPolicy
+    from agents.train import TrainConfig, train
+    from tdoa_env.envs import interface as api
+
+    tiny = tdoa_env.ScenarioConfig(duration=300.0)
+    scen = tmp_path / "tiny.toml"
+    tiny.to_toml(scen)
+    cfg = TrainConfig(algo="ppo", env="parallel", observation="local", selection="action", central_critic=True,
+                      timesteps=2000, n_copies=1, n_steps=20, batch_size=100, scenario=str(scen), out=str(tmp_path),
+                      progress_bar=False, checkpoint_every=10_000)
+    assert cfg.run_name == "ppo-cc-parallel-local-action-seed0"
+    policy = ModelPolicy(train(cfg))
+    assert policy.central_critic and type(policy.model.policy).__name__ == "CentralCriticPolicy"
+    p, d = api.local_dim(tiny), api.observation_dim(tiny)
+    assert policy.model.observation_space.shape == (p + d,)
+    net = policy.model.policy
+    obs = torch.as_tensor(np.random.default_rng(0).uniform(-2, 2, (16, p + d)), dtype=torch.float32)
+    blind = obs.clone()
+    blind[:, p:] = torch.as_tensor(np.random.default_rng(1).uniform(-2, 2, (16, d)), dtype=torch.float32)
+    with torch.no_grad():
+        a, _ = net.predict(obs.numpy(), deterministic=True)
+        b, _ = net.predict(blind.numpy(), deterministic=True)
+        v1, v2 = net.predict_values(obs), net.predict_values(blind)
+    np.testing.assert_array_equal(a, b)  # the actor never reads the state: decentralised execution
+    assert not torch.allclose(v1, v2)  # the critic does
+    from baselines import harness
+
+    ep = harness.run_episode(policy, tiny, seed=2)
+    assert np.isfinite(ep["reward"]).all()
+    with pytest.raises(ValueError, match="central-critic"):
+        TrainConfig(algo="sac", env="parallel", central_critic=True)
+    with pytest.raises(ValueError, match="fixes the swarm size"):
+        policy.check(tdoa_env.ScenarioConfig(n_uavs=8))

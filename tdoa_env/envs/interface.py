@@ -49,7 +49,8 @@ from ..core._util import real_array
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
     "RELATIVE_NEIGHBOURS", "LOCAL_NEIGHBOURS", "SELECTION_MODES", "check_observation", "relative_dim",
-    "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim", "observation_space_of",
+    "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim", "observe_with_state",
+    "observation_space_of",
     "observation_layout", "central_action_space", "symlog",
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
@@ -514,6 +515,16 @@ def per_agent_dim(cfg: ScenarioConfig, observation: str, privileged: bool = Fals
     """One agent's observation size: D (``"slots"``), R (``"relative"``) or L (``"local"``)."""
     sizes = {"slots": observation_dim, "relative": relative_dim, "local": local_dim}
     return sizes[check_observation(observation)](cfg, privileged)
+
+
+def observe_with_state(cfg: ScenarioConfig, view: SwarmView, observation: str) -> np.ndarray:
+    """(B, M, P + D): each agent's observation (P = :func:`per_agent_dim`, the layout of
+    ``observation``) followed by the centralised state (the central slot observation, D = 8 M +
+    11, what the PettingZoo env's ``state()`` returns): the input of a centralised critic that
+    shares the network's rows with a decentralised actor, which reads the first P only."""
+    own = observe(cfg, view, observation_layout(observation, per_agent=True))
+    state = observe(cfg, view, "central")
+    return np.concatenate([own, np.broadcast_to(state[:, None], own.shape[:2] + state.shape[-1:])], -1)
 
 
 def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False):
