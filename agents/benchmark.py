@@ -261,9 +261,10 @@ def score_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:
                      "wall_s": float(sum(c["wall_s"] for c in cs))})
     ref = {(r["variant"], r["row"]): r["mean_return"] for r in rows}
     for r in rows:
-        lo, hi = ref.get((r["variant"], "random")), ref.get((r["variant"], "screening"))
-        ok = lo is not None and hi is not None and r["mean_return"] is not None and hi != lo
-        r["normalised_score"] = (r["mean_return"] - lo) / (hi - lo) if ok else None
+        lo, hi, x = ref.get((r["variant"], "random")), ref.get((r["variant"], "screening")), r["mean_return"]
+        r["normalised_score"] = None
+        if lo is not None and hi is not None and x is not None and hi != lo:
+            r["normalised_score"] = (x - lo) / (hi - lo)
     order = {v: i for i, v in enumerate(VARIANT_NAMES)}
     rows.sort(key=lambda r: (order.get(r["variant"], 99), r["kind"] != "method", r["row"]))
     return rows

@@ -188,7 +188,8 @@ class CentralCriticPolicy(ActorCriticPolicy):
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = SplitMlp(self.actor_dim, self.features_dim, self.net_arch, self.activation_fn)
+        self.mlp_extractor = SplitMlp(  # type: ignore[assignment]  # SB3 duck-types it (latent dims, forward_*)
+            self.actor_dim, self.features_dim, self.net_arch, self.activation_fn)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "actor_dim": self.actor_dim}

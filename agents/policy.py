@@ -139,7 +139,8 @@ class ModelPolicy:
                              f"(n_uavs = {cfg.n_uavs}, n_select = {cfg.n_select}; trained with n_uavs = {trained})"
                              + any_size)
         if self.observation in ("relative", "local") and self.scenario is not None:
-            scales = ("v_max", "dt", "z_min", "z_max", "vz_max", "sigma_toa", "sigma_pos", "emitter_speed", "duration")
+            scales: tuple[str, ...] = ("v_max", "dt", "z_min", "z_max", "vz_max", "sigma_toa", "sigma_pos",
+                                       "emitter_speed", "duration")
             scales += ("comm_range",) if self.observation == "local" else ()
             moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in scales
                      if getattr(self.scenario, k) != getattr(cfg, k)]
