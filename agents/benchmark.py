@@ -52,7 +52,7 @@ from baselines.fileio import atomic_write
 from tdoa_env import ScenarioConfig
 
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "BenchmarkConfig", "variant_name", "run_benchmark",
-           "score_table", "markdown_scores", "t_quantile"]
+           "score_table", "markdown_scores", "t_quantile", "trained_model"]
 
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient", "screening")
 DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "partial")
@@ -118,13 +118,17 @@ class BenchmarkConfig:
 
 def t_quantile(df: int) -> float:
     """The 0.975 quantile of Student's t with ``df`` degrees of freedom (two-sided 95%): the
-    standard table for df 1..30, the normal 1.96 beyond."""
+    standard table (3 decimals) for df 1..30, beyond it the Cornish-Fisher expansion about the
+    normal quantile to 1/df^2 (within 2e-4 of the exact value there: 2.0096 at df = 49)."""
     table = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
              2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
              2.045, 2.042)
     if df < 1:
         raise ValueError(f"df must be >= 1, got {df}")
-    return table[df - 1] if df <= len(table) else 1.96
+    if df <= len(table):
+        return table[df - 1]
+    z = 1.959963984540054
+    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
 
 
 def _interval(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -170,22 +174,44 @@ def train_config(cfg: BenchmarkConfig, variant: str, name: str, seed: int):
                        seed=seed, out=str(Path(cfg.out) / "runs" / variant), progress_bar=False)
 
 
-def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> dict[str, Any]:
-    from .train import train
+def trained_model(tc: Any, budget: int) -> Path:
+    """The model of training run ``tc`` at ``budget`` timesteps: trained if its folder is empty,
+    taken as it is if complete, continued from its last checkpoint if a run was cut short, and
+    started again if it was killed before its first checkpoint (nothing to keep). A folder
+    trained with other settings (a field that differs, or more timesteps than ``budget``) is
+    refused with ``ValueError`` naming what differs, never relabelled."""
+    from .train import prepare, train
 
+    run = tc.run_dir
+    if not (run.is_dir() and any(run.iterdir())):
+        return Path(train(tc))
+    latest = run / "checkpoints" / "latest.txt"
+    if not latest.is_file():
+        return Path(train(tc, overwrite=True))
+    prepare(tc, resume=True)  # the settings must match (timesteps aside)
+    step = latest.read_text().strip().removeprefix("step_")
+    done = int(step) if step.isdigit() else -1
+    if done > budget:
+        raise UsageError(f"{run} was trained to {done} timesteps, more than this benchmark's {budget}: use its "
+                         "--timesteps or another --out")
+    model, meta = run / "model.zip", run / "model.tdoa.json"
+    if done == budget and model.is_file() and meta.is_file() and json.loads(meta.read_text()).get("timesteps") == done:
+        return model
+    return Path(train(tc, resume=True))
+
+
+def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> dict[str, Any]:
     tc = train_config(cfg, variant, name, seed)
-    model = tc.run_dir / "model.zip"
-    t0 = time.perf_counter()
-    if not (model.is_file() and (tc.run_dir / "model.tdoa.json").is_file()):
-        resume = (tc.run_dir / "checkpoints").is_dir() and any((tc.run_dir / "checkpoints").iterdir())
-        model = Path(train(tc, resume=resume, overwrite=tc.run_dir.exists() and not resume))
-    train_s = time.perf_counter() - t0
     scen, _ = _scenario(variant)
+    t0 = time.perf_counter()
+    model = trained_model(tc, tc.budget(scen.n_uavs, scen.n_steps))
+    train_s = time.perf_counter() - t0
+    trained = json.loads((model.parent / "model.tdoa.json").read_text())["timesteps"]
     method = f"model:{model}"
     res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
     e = res["methods"][method]
     return {"variant": variant, "row": LEARNED[name]["row"], "kind": "learned", "training_seed": seed,
-            "model": str(model), "timesteps": cfg.timesteps, "train_s": train_s, "wall_s": time.perf_counter() - t0,
+            "model": str(model), "timesteps": int(trained), "train_s": train_s, "wall_s": time.perf_counter() - t0,
             "run_return": e["run_return"], "run_mean_error_m": e["run_mean_error_m"],
             "mean_return": e["mean_return"], "mean_error_m": e["mean_error_m"],
             "mean_gdop_after_first_m": e["mean_gdop_after_first_m"], "violations_per_run": e["violations_per_run"]}
@@ -202,8 +228,9 @@ def _check_settings(cfg: BenchmarkConfig) -> None:
         if moved:
             raise UsageError(f"{cfg.out} holds cells made with other settings ({', '.join(moved)}): use another --out, "
                              "or the same settings to continue it")
-    elif (Path(cfg.out) / "cells").exists():
-        raise UsageError(f"{cfg.out} has cells but no benchmark.json: not a benchmark folder of this version")
+    elif (Path(cfg.out) / "cells").exists() or (Path(cfg.out) / "runs").exists():
+        raise UsageError(f"{cfg.out} has cells or runs but no benchmark.json: not a benchmark folder of this "
+                         "version (use another --out)")
 
 
 def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:

@@ -47,26 +47,28 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:  # the paper's mission cut to 5 steps
         scenario = out / "short.toml"
         tdoa_env.ScenarioConfig(duration=300.0).to_toml(scenario)
-        spec, timesteps, rounds, runs = str(scenario), 80, 2, 2
+        spec, timesteps, rounds, episodes = str(scenario), 80, 2, 2
     else:
-        spec, timesteps, rounds, runs = "paper", 12_800, 8, 10
+        spec, timesteps, rounds, episodes = "paper", 12_800, 8, 10
     cfg = tdoa_env.ScenarioConfig.from_spec(spec)
 
     # 1. train (or reuse the model a previous run of this tutorial left in --out)
+    runs = out / ("runs-quick" if args.quick else "runs")  # the quick model never stands in for the full one
     run = TrainConfig(algo="dagger", expert="substitute", env="parallel", observation="relative",
-                      timesteps=timesteps, rounds=rounds, scenario=spec, out=str(out / "runs"), progress_bar=False)
+                      timesteps=timesteps, rounds=rounds, scenario=spec, out=str(runs), progress_bar=False)
     model = run.run_dir / "model.zip"
-    if model.is_file():
+    if model.is_file() and (run.run_dir / "model.tdoa.json").is_file():
         print(f"1. reusing {model}")
     else:
+        # a run folder without its model is a killed run of this tutorial: DAgger starts it again
         print(f"1. training {run.run_name}: {timesteps} expert-labelled steps in {rounds} rounds")
-        model = Path(train(run))
+        model = Path(train(run, overwrite=run.run_dir.exists()))
         print(f"   model: {model}")
 
     # 2. evaluate on the same seeded episodes as the baselines
     methods = [f"model:{model}", "substitute", "greedy-gradient", "random"]
-    res = harness.compare(methods, cfg, runs=runs, seed=10_000, progress=False)
-    print(f"2. {runs} episodes each (env seeds 10000..):")
+    res = harness.compare(methods, cfg, runs=episodes, seed=10_000, progress=False)
+    print(f"2. {episodes} episodes each (env seeds 10000..):")
     for name, m in res["methods"].items():
         label = "dagger (ours)" if name.startswith("model:") else name
         print(f"   {label:<16} return {m['mean_return']:8.1f}   mean fix error {m['mean_error_m'] / 1e3:6.3f} km")

@@ -28,7 +28,8 @@ def test_every_variant_has_a_short_name():
 
 
 def test_t_quantiles_and_intervals():
-    assert t_quantile(2) == 4.303 and t_quantile(1000) == 1.96
+    assert t_quantile(2) == 4.303 and t_quantile(49) == pytest.approx(2.0096, abs=2e-4)
+    assert t_quantile(1000) == pytest.approx(1.9623, abs=1e-4) and t_quantile(31) == pytest.approx(2.0395, abs=2e-4)
     cells = [{"variant": "small", "row": "ppo-shared-local", "kind": "learned", "wall_s": 1.0,
               "mean_return": r, "mean_error_m": e} for r, e in ((-100.0, 500.0), (-110.0, 700.0), (-120.0, 600.0))]
     cells += [{"variant": "small", "row": name, "kind": "method", "wall_s": 2.0, "run_return": ret,
@@ -141,3 +142,40 @@ def test_a_central_critic_policy_acts_on_its_own_observation_only(tmp_path):
         TrainConfig(algo="sac", env="parallel", central_critic=True)
     with pytest.raises(ValueError, match="fixes the swarm size"):
         policy.check(tdoa_env.ScenarioConfig(n_uavs=8))
+
+
+def test_benchmark_never_relabels_a_model_and_recovers_a_killed_training(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import shutil
+
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "1",
+            "--timesteps", "500", "--runs", "1", "--workers", "1", "--out", str(out)]
+    assert cli.main(argv) == 0
+    run = out / "runs" / "small" / "ppo-parallel-local-seed0"
+    cell = out / "cells" / "small" / "ppo-shared-local-seed0.json"
+    assert json.loads(cell.read_text())["timesteps"] == 6400  # what was trained: 500 rounded up to a rollout
+    # a folder whose cells went but whose runs stayed is not a fresh benchmark of other settings
+    other = tmp_path / "other"
+    shutil.copytree(out, other)
+    shutil.rmtree(other / "cells")
+    (other / "benchmark.json").unlink()
+    capsys.readouterr()
+    longer = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "1",
+              "--timesteps", "100000", "--runs", "1", "--workers", "1", "--out", str(other)]
+    assert cli.main(longer) == 2
+    assert "no benchmark.json" in capsys.readouterr().err
+    # killed before its first checkpoint (no latest.txt, no model): trained again from scratch
+    cell.unlink()
+    for p in (run / "model.zip", run / "model.tdoa.json", run / "checkpoints" / "latest.txt"):
+        p.unlink()
+    assert cli.main(argv) == 0
+    assert cell.is_file() and (run / "model.zip").is_file()
+    # a run folder trained with other settings is refused by name, never evaluated under this row
+    cell.unlink()
+    config = json.loads((run / "config.json").read_text())
+    config["gamma"] = 0.5
+    (run / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+    assert cli.main(argv) == 2
+    assert "gamma" in capsys.readouterr().err and not cell.exists()

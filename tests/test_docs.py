@@ -93,8 +93,17 @@ def test_record_episode_gif_flies_a_harness_policy_and_writes_atomically(tmp_pat
         tdoa_env.record_episode_gif(env, object(), tmp_path / "x.gif", seed=3)
     with pytest.raises(ValueError, match="rgb_array"):
         tdoa_env.record_episode_gif(TdoaSwarmEnv(), make_policy("random"), tmp_path / "y.gif")
-    with pytest.raises(ValueError, match="fps"):
-        tdoa_env.envs.save_gif([np.zeros((2, 2, 3), np.uint8)], tmp_path / "z.gif", fps=0)
+    for fps in (0, 0.001, 5000, True, float("nan")):
+        with pytest.raises(ValueError, match="fps"):
+            tdoa_env.envs.save_gif([np.zeros((2, 2, 3), np.uint8)], tmp_path / "z.gif", fps=fps)
+    with pytest.raises(ValueError, match="max_steps"):
+        tdoa_env.record_episode_gif(env, make_policy("random"), tmp_path / "w.gif", max_steps=True)
+    # a policy that chooses its set otherwise than the env is refused, not drawn as another method
+    for name in ("fixed", "screening"):
+        with pytest.raises(ValueError, match="selection"):
+            tdoa_env.record_episode_gif(env, make_policy(name), tmp_path / "v.gif", seed=3)
+    fixed_env = TdoaSwarmEnv(ScenarioConfig(duration=240.0), selection="fixed", render_mode="rgb_array")
+    assert tdoa_env.record_episode_gif(fixed_env, make_policy("fixed"), tmp_path / "u.gif", seed=3).is_file()
 
 
 def test_the_tutorial_runs_and_a_rerun_reuses_its_model(tmp_path):
@@ -106,7 +115,11 @@ def test_the_tutorial_runs_and_a_rerun_reuses_its_model(tmp_path):
     assert "1. training dagger-substitute-parallel-relative-seed0" in first.stdout
     assert re.search(r"dagger \(ours\)\s+return\s+-?\d+\.\d\s+mean fix error\s+\d+\.\d{3} km", first.stdout)
     assert (tmp_path / "t" / "episode.gif").stat().st_size > 10_000
-    model = tmp_path / "t" / "runs" / "dagger-substitute-parallel-relative-seed0" / "model.zip"
+    model = tmp_path / "t" / "runs-quick" / "dagger-substitute-parallel-relative-seed0" / "model.zip"
     before = model.stat().st_mtime_ns
     again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert again.returncode == 0 and "1. reusing" in again.stdout and model.stat().st_mtime_ns == before
+    # a run killed before its model was written is trained again, not a traceback
+    model.unlink()
+    third = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert third.returncode == 0 and "1. training" in third.stdout and model.is_file(), third.stderr[-2000:]

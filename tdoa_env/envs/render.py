@@ -8,7 +8,6 @@ the fix error.
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 from collections.abc import Callable, Sequence
@@ -103,8 +102,9 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -
 
     if not frames:
         raise ValueError("no frames to write")
-    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be a finite number > 0, got {fps!r}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0.1 <= fps <= 50.0:
+        raise ValueError(f"fps must be a number in [0.1, 50] (GIF frame delays are whole 10 ms, viewers slow "
+                         f"anything under 20 ms), got {fps!r}")
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
@@ -136,27 +136,34 @@ def record_episode_gif(
             interface (``reset(cfg, table, rng)`` and ``act(view) -> (1, M, width)``, as
             ``baselines.harness.make_policy`` gives): it is reset after the env, with a
             generator seeded from ``(seed, 1)`` as the harness does, and acts on what the swarm
-            knows (``env.unwrapped.swarm_view()``).
+            knows (``env.unwrapped.swarm_view()``); its ``selection`` must be the env's
+            (``ValueError`` otherwise: a ``fixed`` or ``screening`` policy needs the env made
+            with ``selection="fixed"`` or ``"action"``, as the harness makes it).
         path: the GIF file. seed: the episode's env seed. max_steps: stop after this many
-            steps (None: at the episode's end). fps: frames per second (the env's
-            ``render_fps``, 4, by default).
+            steps (None: at the episode's end). fps: frames per second, in [0.1, 50] (the
+            env's ``render_fps``, 4, by default).
 
     Returns the path. One frame per step plus the start: 101 frames of 800 x 360 pixels for
     the paper's mission.
     """
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError("record_episode_gif needs an env made with render_mode='rgb_array'")
-    if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
+    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"max_steps must be an int >= 1 or None, got {max_steps!r}")
+    harness_policy = callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None))
+    if not harness_policy and not callable(policy):
+        raise ValueError("policy must be a callable (obs, info) -> action or have reset() and act(view)")
+    base = env.unwrapped
+    wanted = getattr(policy, "selection", None) if harness_policy else None
+    if wanted is not None and wanted != getattr(base, "selection", wanted):
+        raise ValueError(f"the policy chooses its set with selection={wanted!r}, the env with "
+                         f"selection={base.selection!r}: make the env with selection={wanted!r} (the harness does)")
     obs, info = env.reset(seed=seed)
-    if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)):
-        base = env.unwrapped
+    if harness_policy:
         policy.reset(base.config, base.subset_table, np.random.default_rng([0 if seed is None else seed, 1]))
         act: Callable[[Any, Any], Any] = lambda o, i: policy.act(base.swarm_view())[0]  # noqa: E731
-    elif callable(policy):
-        act = policy
     else:
-        raise ValueError("policy must be a callable (obs, info) -> action or have reset() and act(view)")
+        act = policy
     frames = [env.render()]
     steps = 0
     while max_steps is None or steps < max_steps:
