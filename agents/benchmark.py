@@ -156,11 +156,17 @@ def _method_cell(cfg: BenchmarkConfig, variant: str, method: str) -> dict[str, A
     scen, _ = _scenario(variant)
     t0 = time.perf_counter()
     res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
-    e = res["methods"][method]
     return {"variant": variant, "row": method, "kind": "method", "wall_s": time.perf_counter() - t0,
-            "run_return": e["run_return"], "run_mean_error_m": e["run_mean_error_m"],
-            "mean_return": e["mean_return"], "mean_error_m": e["mean_error_m"],
-            "mean_gdop_after_first_m": e["mean_gdop_after_first_m"], "violations_per_run": e["violations_per_run"]}
+            **_figures(res["methods"][method])}
+
+
+_FIGURES = ("run_return", "run_mean_error_m", "mean_return", "mean_error_m", "mean_gdop_after_first_m",
+            "violations_per_run")
+"""What a cell keeps of the harness's summary of its row."""
+
+
+def _figures(entry: dict[str, Any]) -> dict[str, Any]:
+    return {key: entry[key] for key in _FIGURES}
 
 
 def train_config(cfg: BenchmarkConfig, variant: str, name: str, seed: int):
@@ -209,12 +215,9 @@ def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> d
     trained = json.loads((model.parent / "model.tdoa.json").read_text())["timesteps"]
     method = f"model:{model}"
     res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
-    e = res["methods"][method]
     return {"variant": variant, "row": LEARNED[name]["row"], "kind": "learned", "training_seed": seed,
             "model": str(model), "timesteps": int(trained), "train_s": train_s, "wall_s": time.perf_counter() - t0,
-            "run_return": e["run_return"], "run_mean_error_m": e["run_mean_error_m"],
-            "mean_return": e["mean_return"], "mean_error_m": e["mean_error_m"],
-            "mean_gdop_after_first_m": e["mean_gdop_after_first_m"], "violations_per_run": e["violations_per_run"]}
+            **_figures(res["methods"][method])}
 
 
 def _check_settings(cfg: BenchmarkConfig) -> None:
