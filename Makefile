@@ -26,7 +26,7 @@ $(VENV)/.bench-installed: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/tdoa-swarm compare --scenario paper --runs $(RUNS) --out results/paper --workers 2
 
-# train -> evaluate -> GIF (examples/tutorial.py; ~5 min here); the suite runs its --quick form
+# train -> evaluate -> GIF (examples/tutorial.py; 4 min 21 s here); the suite runs its --quick form
 tutorial: $(STAMP)
 	$(BIN)/python examples/tutorial.py --out tutorial
 

@@ -55,7 +55,7 @@ __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "BenchmarkConfig", "va
            "score_table", "markdown_scores", "t_quantile", "trained_model"]
 
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient", "screening")
-DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "partial")
+DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "no-fly", "partial")
 LEARNED: dict[str, dict[str, Any]] = {
     "ppo": {"row": "ppo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local"},
     "mappo": {"row": "mappo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local",

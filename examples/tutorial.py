@@ -1,6 +1,6 @@
 """Tutorial: train a swarm policy, evaluate it against the baselines, watch it fly.
 
-    python examples/tutorial.py --out tutorial          # the full run, ~5 min on 2 cores (make tutorial)
+    python examples/tutorial.py --out tutorial          # the full run, 4 min 21 s here (make tutorial)
     python examples/tutorial.py --out /tmp/t --quick    # the same steps in seconds (the test suite runs it)
 
 1. **Train.** DAgger imitates the ``substitute`` rule: the set's members step down the GDOP
