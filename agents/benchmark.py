@@ -20,9 +20,12 @@ cell there is:
 Each cell is ``DIR/cells/VARIANT/ROW.json`` (a learned cell per training seed,
 ``ROW-seedS.json``), written atomically when it is complete; a rerun skips the cells that exist
 and continues a killed training from its last checkpoint, so a long table can be built over
-several runs (and widened: another run may add variants, methods or seeds). The settings that
-make cells comparable (runs, seed, timesteps) are kept in ``DIR/benchmark.json``; a rerun with
-other settings is refused (exit 2) rather than mixing cells.
+several runs (and widened: another run may add variants, methods or seeds). A damaged cell (a
+file that is not a complete cell) is made again. The settings that make cells comparable (runs,
+seed, and the training timesteps once a learned row is asked for) are kept in
+``DIR/benchmark.json``; a rerun with other settings is refused (exit 2) rather than mixing
+cells, and so is a training folder of other settings. The tables are rebuilt from every cell
+after each one, each file written atomically.
 
 Columns: mean return (the Gymnasium env's summed team reward per episode) and mean fix error
 (km), each with a 95% confidence interval: over the episodes for a method row (Student t on the
@@ -52,7 +55,7 @@ from baselines.fileio import atomic_write
 from tdoa_env import ScenarioConfig
 
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "BenchmarkConfig", "variant_name", "run_benchmark",
-           "score_table", "markdown_scores", "t_quantile", "trained_model"]
+           "score_table", "markdown_scores", "t_quantile", "trained_model", "read_cell"]
 
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient", "screening")
 DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "no-fly", "partial")
@@ -111,9 +114,10 @@ class BenchmarkConfig:
         check_int("--timesteps", self.timesteps, 1)
 
     @property
-    def settings(self) -> dict[str, int]:
-        """What makes two cells comparable: kept in ``benchmark.json``."""
-        return {"runs": self.runs, "seed": self.seed, "timesteps": self.timesteps}
+    def settings(self) -> dict[str, int | None]:
+        """What makes two cells comparable, kept in ``benchmark.json``: the evaluation episodes,
+        and the training budget once a learned row is asked for (None before)."""
+        return {"runs": self.runs, "seed": self.seed, "timesteps": self.timesteps if self.learned else None}
 
 
 def t_quantile(df: int) -> float:
@@ -180,30 +184,56 @@ def train_config(cfg: BenchmarkConfig, variant: str, name: str, seed: int):
                        seed=seed, out=str(Path(cfg.out) / "runs" / variant), progress_bar=False)
 
 
+def _model_timesteps(run: Path) -> int | None:
+    """The timesteps ``model.tdoa.json`` records beside a complete ``model.zip`` (None: no
+    model); ``ValueError`` naming the file if it is unreadable."""
+    model, meta = run / "model.zip", run / "model.tdoa.json"
+    if not (model.is_file() and meta.is_file()):
+        return None
+    try:
+        data = json.loads(meta.read_text())
+        steps = data["timesteps"] if isinstance(data, dict) else None
+        if not isinstance(steps, int):
+            raise ValueError("no integer 'timesteps'")
+    except (ValueError, KeyError, UnicodeDecodeError) as exc:
+        raise UsageError(f"unreadable {meta} ({exc}): delete that run folder to train it again") from None
+    return steps
+
+
 def trained_model(tc: Any, budget: int) -> Path:
-    """The model of training run ``tc`` at ``budget`` timesteps: trained if its folder is empty,
-    taken as it is if complete, continued from its last checkpoint if a run was cut short, and
-    started again if it was killed before its first checkpoint (nothing to keep). A folder
-    trained with other settings (a field that differs, or more timesteps than ``budget``) is
-    refused with ``ValueError`` naming what differs, never relabelled."""
-    from .train import prepare, train
+    """The model of training run ``tc`` at ``budget`` timesteps: trained if its folder is empty;
+    taken as it is if complete (``model.zip`` at ``budget``, with or without its checkpoints);
+    continued from its last checkpoint if a run was cut short; started again if it was killed
+    before its first checkpoint and left no model (nothing to keep). A folder trained with other
+    settings (a field that differs, or more timesteps than ``budget``) is refused with
+    ``ValueError`` naming what differs, never relabelled."""
+    from .train import config_diff, prepare, train
 
     run = tc.run_dir
     if not (run.is_dir() and any(run.iterdir())):
         return Path(train(tc))
+    has_config = (run / "config.json").is_file()
+    diff = config_diff(tc) if has_config else []
+    if diff:
+        raise UsageError(f"{run} was trained with {'; '.join(diff)}: use another --out, or delete that run folder")
+    steps = _model_timesteps(run) if has_config else None
     latest = run / "checkpoints" / "latest.txt"
-    if not latest.is_file():
-        return Path(train(tc, overwrite=True))
-    prepare(tc, resume=True)  # the settings must match (timesteps aside)
-    step = latest.read_text().strip().removeprefix("step_")
-    done = int(step) if step.isdigit() else -1
-    if done > budget:
+    done = steps
+    if latest.is_file():
+        name = latest.read_text().strip().removeprefix("step_")
+        done = int(name) if name.isdigit() else -1
+    if done is not None and done > budget:
         raise UsageError(f"{run} was trained to {done} timesteps, more than this benchmark's {budget}: use its "
                          "--timesteps or another --out")
-    model, meta = run / "model.zip", run / "model.tdoa.json"
-    if done == budget and model.is_file() and meta.is_file() and json.loads(meta.read_text()).get("timesteps") == done:
-        return model
-    return Path(train(tc, resume=True))
+    if steps == budget:
+        return run / "model.zip"
+    if latest.is_file():
+        prepare(tc, resume=True)  # a complete checkpoint, or ValueError naming what is broken
+        return Path(train(tc, resume=True))
+    if steps is not None:  # a model short of the budget and no checkpoint to continue it from
+        raise UsageError(f"{run} holds a model of {steps} timesteps and no checkpoint to continue it to {budget}: "
+                         "delete that run folder to train it again")
+    return Path(train(tc, overwrite=True))
 
 
 def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> dict[str, Any]:
@@ -220,29 +250,55 @@ def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> d
             **_figures(res["methods"][method])}
 
 
-def _check_settings(cfg: BenchmarkConfig) -> None:
-    path = Path(cfg.out) / "benchmark.json"
-    if path.is_file():
-        try:
-            saved = json.loads(path.read_text())
-        except ValueError as exc:
-            raise UsageError(f"unreadable {path}: {exc}") from None
-        moved = [f"{k} {saved.get(k)} -> {v}" for k, v in cfg.settings.items() if saved.get(k) != v]
-        if moved:
-            raise UsageError(f"{cfg.out} holds cells made with other settings ({', '.join(moved)}): use another --out, "
-                             "or the same settings to continue it")
-    elif (Path(cfg.out) / "cells").exists() or (Path(cfg.out) / "runs").exists():
-        raise UsageError(f"{cfg.out} has cells or runs but no benchmark.json: not a benchmark folder of this "
-                         "version (use another --out)")
+def _settings(cfg: BenchmarkConfig) -> dict[str, int | None]:
+    """The settings ``benchmark.json`` is to hold after this run: ``cfg``'s, refused (exit 2)
+    where they differ from those of the cells already there; a budget recorded by an earlier
+    run is kept by one without learned rows."""
+    out = Path(cfg.out)
+    path = out / "benchmark.json"
+    now = cfg.settings
+    if not path.is_file():
+        if (out / "cells").exists() or (out / "runs").exists():
+            raise UsageError(f"{cfg.out} has cells or runs but no benchmark.json: not a benchmark folder of this "
+                             "version (use another --out)")
+        return now
+    try:
+        saved = json.loads(path.read_text())
+        if not isinstance(saved, dict) or set(saved) != set(now):
+            raise ValueError(f"expected an object with {', '.join(now)}")
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UsageError(f"unreadable {path} ({exc})") from None
+    moved = [f"{k} {saved[k]} -> {v}" for k, v in now.items() if v is not None and saved[k] is not None
+             and saved[k] != v]
+    if moved:
+        raise UsageError(f"{cfg.out} holds cells made with other settings ({', '.join(moved)}): use another --out, "
+                         "or the same settings to continue it")
+    return {k: saved[k] if v is None else v for k, v in now.items()}
+
+
+CELL_KEYS = ("variant", "row", "kind", "wall_s") + _FIGURES
+"""Every cell holds these (a learned one also its training seed, model and timesteps)."""
+
+
+def read_cell(path: Path) -> dict[str, Any] | None:
+    """The cell at ``path``, or None if it is damaged (not JSON, not an object, a key missing):
+    a damaged cell is made again, never read as a result."""
+    try:
+        cell = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(cell, dict) or any(k not in cell for k in CELL_KEYS):
+        return None
+    return cell
 
 
 def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
     """Fill every missing cell of ``cfg`` (method cells first: minutes; then the trainings) and
     write the tables; returns :func:`score_table`'s result. Each cell is written when complete."""
     out = check_out_dir(cfg.out)
-    _check_settings(cfg)
+    settings = _settings(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "benchmark.json", json.dumps(cfg.settings, indent=1).encode())
+    atomic_write(out / "benchmark.json", json.dumps(settings, indent=1).encode())
     todo: list[tuple[Path, Any]] = []
     for v in cfg.variants:
         for m in cfg.methods:
@@ -254,8 +310,10 @@ def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
                              lambda v=v, n=name, s=s: _learned_cell(cfg, v, n, s)))
     for path, make in todo:
         if path.is_file():
-            log(f"have {path.relative_to(out)}")
-            continue
+            if read_cell(path) is not None:
+                log(f"have {path.relative_to(out)}")
+                continue
+            log(f"damaged {path.relative_to(out)}: made again")
         cell = make()
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, json.dumps(cell, indent=1, allow_nan=False).encode())
@@ -266,7 +324,14 @@ def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------- the table
 def _cells(out: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted((out / "cells").glob("*/*.json"))]
+    cells = []
+    for path in sorted((out / "cells").glob("*/*.json")):
+        cell = read_cell(path)
+        if cell is None:
+            raise UsageError(f"damaged cell {path}: rerun the benchmark with its variant and row to make it again, "
+                             "or delete it")
+        cells.append(cell)
+    return cells
 
 
 def score_table(cells: list[dict[str, Any]]) -> list[dict[str, Any]]:

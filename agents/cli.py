@@ -6,10 +6,11 @@ needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (import
     tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
                        [--backend local|ray [--address ADDR]]
     tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative|local]
+                     [--selection best|screened|action] [--central-critic]
                      [--expert METHOD] [--init-from MODEL] --timesteps N --seed S --out DIR [--resume|--overwrite]
                      [--backend sb3|rllib [--address ADDR] [--num-env-runners N]]
     tdoa-swarm evaluate --model PATH|RLLIB_RUN_FOLDER [--scenario ...] [--runs N] [--out DIR] [--backend ...]
-    tdoa-swarm benchmark [--variants paper,small,...] [--methods ...] [--learned ppo|none] [--seeds 3]
+    tdoa-swarm benchmark [--variants paper,small,...] [--methods ...] [--learned ppo,mappo|none] [--seeds 3]
                          [--timesteps N] [--runs N] --out DIR
 
 ``--backend ray`` and ``--backend rllib`` need the ``distributed`` extra (its own venv:

@@ -471,6 +471,23 @@ def resume_config(cfg: TrainConfig, explicit: dict[str, Any] | None = None) -> T
         raise ValueError(f"cannot resume {run}: unreadable config.json ({exc})") from exc
 
 
+def config_diff(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> list[str]:
+    """What differs between ``cfg`` and the config.json of its run folder (the fields a resume
+    may not change, and the scenario's values), one ``field=saved (not now)`` per difference;
+    ``ValueError`` for an unreadable config.json."""
+    scen = cfg.scenario_config() if scen is None else scen
+    saved = _read_config(cfg.run_dir)
+    now = dataclasses.asdict(cfg)
+    diff = [f"{k}={saved[k]!r} (not {now[k]!r})" for k in now
+            if k in saved and k not in RESUMABLE and k != "scenario" and _jsonable(saved[k]) != _jsonable(now[k])]
+    if "scenario_config" in saved:
+        if _jsonable(saved["scenario_config"]) != _jsonable(scen.to_dict()):
+            diff.append(f"scenario {saved.get('scenario')!r} with other values than {cfg.scenario!r}")
+    elif saved.get("scenario") != cfg.scenario:
+        diff.append(f"scenario={saved.get('scenario')!r} (not {cfg.scenario!r})")
+    return diff
+
+
 def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> _Plan:
     """Every check of a training run, before anything is created: the run folder's place, the
     scenario, and the folder's state (a new run refuses one that holds a run unless
@@ -497,15 +514,7 @@ def prepare(cfg: TrainConfig, resume: bool = False, overwrite: bool = False) -> 
     if resume:
         if not holds_run or not (run / "config.json").is_file():
             raise _no_run(cfg)
-        saved = _read_config(run)
-        now = dataclasses.asdict(cfg)
-        diff = [f"{k}={saved[k]!r} (not {now[k]!r})" for k in now
-                if k in saved and k not in RESUMABLE and k != "scenario" and _jsonable(saved[k]) != _jsonable(now[k])]
-        if "scenario_config" in saved:
-            if _jsonable(saved["scenario_config"]) != _jsonable(scen.to_dict()):
-                diff.append(f"scenario {saved.get('scenario')!r} with other values than {cfg.scenario!r}")
-        elif saved.get("scenario") != cfg.scenario:
-            diff.append(f"scenario={saved.get('scenario')!r} (not {cfg.scenario!r})")
+        diff = config_diff(cfg, scen)
         if diff:
             raise ValueError(f"cannot resume {run}: it was trained with {'; '.join(diff)}")
         if cfg.backend == "rllib":

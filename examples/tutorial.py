@@ -13,8 +13,9 @@
    (``tdoa-swarm evaluate --model ... --with ...``).
 3. **Watch.** ``tdoa_env.record_episode_gif`` renders one episode of the model as a GIF.
 
-Needs the ``rl`` extra. A rerun with the same ``--out`` reuses the model it trained; nothing
-is overwritten.
+Needs the ``rl`` extra. A rerun with the same ``--out`` reuses the model it trained (the quick
+form keeps its own in ``runs-quick/``) and writes ``episode.gif`` (and the quick form's
+``short.toml``) again.
 """
 
 from __future__ import annotations

@@ -56,7 +56,7 @@ def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, caps
     printed = capsys.readouterr()
     assert "| small | random | 2 episodes |" in printed.out and "made cells/partial/fixed.json" in printed.err
     table = json.loads((out / "scores.json").read_text())
-    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": 800_000}
+    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": None}  # no learned row asked for
     assert {(r["variant"], r["row"]) for r in table["rows"]} == {(v, m) for v in ("small", "partial")
                                                                  for m in ("random", "fixed")}
     cell = out / "cells" / "small" / "fixed.json"
@@ -179,3 +179,71 @@ def test_benchmark_never_relabels_a_model_and_recovers_a_killed_training(tmp_pat
     capsys.readouterr()
     assert cli.main(argv) == 2
     assert "gamma" in capsys.readouterr().err and not cell.exists()
+
+
+def test_benchmark_remakes_damaged_cells_and_keeps_settings_honest(tmp_path, capsys):
+    out = tmp_path / "bench"
+    base = ["benchmark", "--variants", "small", "--methods", "random", "--runs", "1", "--workers", "1",
+            "--out", str(out)]
+    assert cli.main([*base, "--learned", "none"]) == 0
+    assert json.loads((out / "benchmark.json").read_text())["timesteps"] is None  # no learned row yet
+    cell = out / "cells" / "small" / "random.json"
+    good = json.loads(cell.read_text())
+    for damage in (cell.read_text()[:50], "[]", "{}"):
+        cell.write_text(damage)
+        capsys.readouterr()
+        assert cli.main([*base, "--learned", "none"]) == 0
+        assert "damaged cells/small/random.json: made again" in capsys.readouterr().err
+        assert json.loads(cell.read_text())["run_return"] == good["run_return"]
+    # a damaged cell outside this run's rows is named, never read as a result
+    other = out / "cells" / "paper" / "random.json"
+    other.parent.mkdir()
+    other.write_text("{")
+    assert cli.main([*base, "--learned", "none"]) == 2
+    assert f"damaged cell {other}" in capsys.readouterr().err
+    other.unlink()
+    (out / "benchmark.json").write_text("[1]")
+    assert cli.main([*base, "--learned", "none"]) == 2
+    assert "unreadable" in capsys.readouterr().err
+
+
+def test_benchmark_takes_a_complete_model_without_its_checkpoints(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import shutil
+
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "1",
+            "--timesteps", "500", "--runs", "1", "--workers", "1", "--out", str(out)]
+    assert cli.main(argv) == 0
+    run = out / "runs" / "small" / "ppo-parallel-local-seed0"
+    cell = out / "cells" / "small" / "ppo-shared-local-seed0.json"
+    first = json.loads(cell.read_text())
+    shutil.rmtree(run / "checkpoints")  # users prune checkpoints
+    cell.unlink()
+    capsys.readouterr()
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr()
+    assert "training to" not in printed.out + printed.err and "moved the previous run" not in printed.out + printed.err
+    assert json.loads(cell.read_text())["run_return"] == first["run_return"]
+    # a model short of the budget, with nothing to continue it from, is refused by name
+    cell.unlink()
+    (out / "benchmark.json").unlink()  # a fresh benchmark.json of a larger budget
+    shutil.rmtree(out / "cells")
+    longer = [a if a != "500" else "12800" for a in argv]
+    assert cli.main(longer) == 2 and "no benchmark.json" in capsys.readouterr().err
+    (out / "benchmark.json").write_text(json.dumps({"runs": 1, "seed": 10000, "timesteps": 12800}))
+    assert cli.main(longer) == 2
+    assert "no checkpoint to continue it" in capsys.readouterr().err
+
+
+def test_a_methods_only_benchmark_does_not_fix_the_training_budget(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "bench"
+    base = ["benchmark", "--variants", "small", "--methods", "random", "--runs", "1", "--workers", "1",
+            "--out", str(out)]
+    assert cli.main([*base, "--learned", "none"]) == 0
+    assert cli.main([*base, "--learned", "ppo", "--seeds", "1", "--timesteps", "500"]) == 0
+    assert json.loads((out / "benchmark.json").read_text())["timesteps"] == 500
+    assert cli.main([*base, "--learned", "none", "--timesteps", "900"]) == 0  # no learned row: the budget stays
+    assert json.loads((out / "benchmark.json").read_text())["timesteps"] == 500
+    assert cli.main([*base, "--learned", "ppo", "--seeds", "1", "--timesteps", "900"]) == 2

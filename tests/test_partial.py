@@ -50,7 +50,9 @@ def test_local_observation_holds_no_uav_beyond_comm_range():
     np.fill_diagonal(d, np.inf)
     for i in range(cfg.n_uavs):
         assert x[i, VALID].sum() == min(api.LOCAL_NEIGHBOURS, int((d[i] <= cfg.comm_range).sum()))
-    # moving the far UAVs anywhere else beyond range leaves UAV 0's observation as it was
+    # moving the far UAVs anywhere else beyond range leaves UAV 0's observation as it was: the
+    # function reads no state of theirs (the broadcast part, the estimate and the set's GDOP, is
+    # the view's own and is held fixed here; through it a far set member does count, by design)
     far = pos.copy()
     far[4:, :2] = [[40e3, -40e3], [-80e3, 10e3], [25e3, 5e3], [0, 150e3]]
     moved = replace(view, uav_pos=np.asarray(far)[None])

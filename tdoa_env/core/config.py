@@ -161,8 +161,9 @@ class ScenarioConfig:
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
 
     Ranges (wide enough for any physical scenario, narrow enough that the arithmetic stays
-    finite; anything outside raises ``ValueError`` naming the field): coordinates, altitudes,
-    radii and ranges within +-1e8 m; speeds and per-step changes of speed and climb rate in
+    finite; anything outside raises ``ValueError`` naming the field): coordinates and
+    ``ground_altitude`` within +-1e8 m, the UAVs' altitudes, radii, separations and ranges in
+    [0, 1e8] m; speeds and per-step changes of speed and climb rate in
     (0, 1e5] m/s (``v_min`` from 0); ``dt`` in (0, 1e6] s with at most 1e6 steps;
     ``dtheta_max`` in (0, 2 pi]; ``sigma_toa`` and ``sigma_pos`` in [0, 1e6] m with
     ``sigma_eff`` >= 1e-3 m; ``noise_range_exponent`` in [0, 4]; penalties in [0, 1e6];

@@ -65,14 +65,14 @@ LAYOUTS = ("central", "agent", "relative", "local")
 OBSERVATIONS = ("slots", "relative", "local")
 """The envs' ``observation`` choices: ``"slots"`` (the fixed-slot layout, 8 M + 11 features:
 the default of the v0 ids), ``"relative"`` (R features per UAV, independent of M) and
-``"local"`` (L features per UAV, independent of M, of nothing beyond ``comm_range``: the
-partially observed task)."""
+``"local"`` (L features per UAV, independent of M, no UAV beyond ``comm_range`` observed
+directly: the partially observed task)."""
 RELATIVE_NEIGHBOURS = 4
+"""Nearest other UAVs in each UAV's relative observation (rows padded, ``valid`` = 0, where the
+swarm has fewer)."""
 LOCAL_NEIGHBOURS = 6
 """Nearest other UAVs within ``comm_range`` in each UAV's local observation (``observation="local"``;
 rows padded, ``valid`` = 0, where fewer are in range)."""
-"""Nearest other UAVs in each UAV's relative observation (rows padded, ``valid`` = 0, where the
-swarm has fewer)."""
 SELECTION_MODES = ("best", "screened", "action", "fixed")
 _CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
 RESET_OPTIONS = ("uav_positions",)
@@ -431,8 +431,10 @@ def local_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
 
 
 def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
-    """(B, M, L) every UAV's partial view (L = :func:`local_dim`): what it knows itself and hears
-    over the swarm's network, nothing of a UAV beyond ``comm_range``.
+    """(B, M, L) every UAV's partial view (L = :func:`local_dim`): what it knows itself, what the
+    fusion centre broadcasts, and its neighbours within ``comm_range``; no state of a UAV beyond
+    it enters directly (through the broadcast it does: the estimate, its uncertainty and the
+    set's GDOP come from the set's measurements, wherever its members are).
 
     Indices 0..15 are :func:`relative_features`' (own altitude, speed, climb rate and membership
     flag; the shared emitter estimate, its velocity and uncertainty, the mission time and the
@@ -486,7 +488,7 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
             in index order, then the global features (one layout for every agent: parameter
             sharing); ``"relative"``: (B, M, R), :func:`relative_features` (any M, one layout for
             every agent and for the central env's set observation); ``"local"``: (B, M, L),
-            :func:`local_features` (any M; nothing beyond ``comm_range``).
+            :func:`local_features` (any M; no UAV beyond ``comm_range`` directly).
         truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
             (truth - estimate) / (100 sigma_eff) (to every row of the per-UAV layouts).
     """

@@ -42,8 +42,9 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     ``TdoaSwarmPartial-v0``): ``Box(-10, 10, (L,))``, L = 58 at any swarm size: the agent's own
     state, the shared emitter estimate and its uncertainty, its membership, and its 6 nearest
     neighbours within ``comm_range`` (relative position, membership, relative heading; padded
-    with zeros and a 0 in the row's ``valid`` entry where fewer are in range); nothing of a UAV
-    beyond ``comm_range`` (``tdoa_env.envs.interface.local_features``). ``state()`` returns the
+    with zeros and a 0 in the row's ``valid`` entry where fewer are in range); no state of a
+    UAV beyond ``comm_range`` but through the fusion centre's broadcast (the estimate, its
+    uncertainty and the set's GDOP, ``tdoa_env.envs.interface.local_features``). ``state()`` returns the
     centralised slot observation of the single env (for centralised critics), whichever
     ``observation``.
 
