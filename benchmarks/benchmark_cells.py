@@ -1,0 +1,41 @@
+"""Every cell of a ``tdoa-swarm benchmark`` folder as one Markdown row: per training seed for the
+learned rows, with the GDOP over steps 2..N, the constraint violations and the times.
+
+    python benchmarks/benchmark_cells.py results/benchmark   # the table of docs/benchmark.md
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from agents.benchmark import VARIANT_NAMES, read_cell
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", help="the benchmark folder (its --out)")
+    args = parser.parse_args()
+    cells = []
+    for path in sorted((Path(args.folder) / "cells").glob("*/*.json")):
+        cell = read_cell(path)
+        if cell is None:
+            raise SystemExit(f"damaged cell {path}")
+        cells.append(cell)
+    order = list(VARIANT_NAMES)
+    cells.sort(key=lambda c: (order.index(c["variant"]) if c["variant"] in order else 99, c["kind"] != "method",
+                              c["row"], c.get("training_seed", -1)))
+    print("| variant | row | training seed | mean return | mean fix error (km) | mean GDOP 2..N (km) | "
+          "comm / sep. / no-fly viol. per run | train (s) | wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for c in cells:
+        v = c["violations_per_run"]
+        train = f"{c['train_s']:.0f}" if "train_s" in c else ""
+        gdop = c["mean_gdop_after_first_m"]
+        print(f"| {c['variant']} | {c['row']} | {c.get('training_seed', '')} | {c['mean_return']:.1f} | "
+              f"{c['mean_error_m'] / 1e3:.3f} | {'n/a' if gdop is None else f'{gdop / 1e3:.3f}'} | "
+              f"{v['comm']:.1f} / {v['separation']:.1f} / {v['no_fly']:.1f} | {train} | {c['wall_s']:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
