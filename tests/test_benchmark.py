@@ -144,16 +144,22 @@ def test_a_central_critic_policy_acts_on_its_own_observation_only(tmp_path):
         policy.check(tdoa_env.ScenarioConfig(n_uavs=8))
 
 
-def test_benchmark_never_relabels_a_model_and_recovers_a_killed_training(tmp_path, capsys):
+def _one_training(tmp_path):
+    """A benchmark folder of one small-swarm PPO cell (500 timesteps): (out, argv, run, cell)."""
     pytest.importorskip("stable_baselines3")
-    import shutil
-
     out = tmp_path / "bench"
     argv = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "1",
             "--timesteps", "500", "--runs", "1", "--workers", "1", "--out", str(out)]
     assert cli.main(argv) == 0
-    run = out / "runs" / "small" / "ppo-parallel-local-seed0"
-    cell = out / "cells" / "small" / "ppo-shared-local-seed0.json"
+    return out, argv, out / "runs" / "small" / "ppo-parallel-local-seed0", out / "cells" / "small" / \
+        "ppo-shared-local-seed0.json"
+
+
+def test_benchmark_never_relabels_a_model_and_recovers_a_killed_training(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    import shutil
+
+    out, argv, run, cell = _one_training(tmp_path)
     assert json.loads(cell.read_text())["timesteps"] == 6400  # what was trained: 500 rounded up to a rollout
     # a folder whose cells went but whose runs stayed is not a fresh benchmark of other settings
     other = tmp_path / "other"
@@ -211,12 +217,7 @@ def test_benchmark_takes_a_complete_model_without_its_checkpoints(tmp_path, caps
     pytest.importorskip("stable_baselines3")
     import shutil
 
-    out = tmp_path / "bench"
-    argv = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "ppo", "--seeds", "1",
-            "--timesteps", "500", "--runs", "1", "--workers", "1", "--out", str(out)]
-    assert cli.main(argv) == 0
-    run = out / "runs" / "small" / "ppo-parallel-local-seed0"
-    cell = out / "cells" / "small" / "ppo-shared-local-seed0.json"
+    out, argv, run, cell = _one_training(tmp_path)
     first = json.loads(cell.read_text())
     shutil.rmtree(run / "checkpoints")  # users prune checkpoints
     cell.unlink()
