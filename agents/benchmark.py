@@ -159,9 +159,8 @@ def _scenario(variant: str) -> tuple[ScenarioConfig, dict[str, Any]]:
 def _method_cell(cfg: BenchmarkConfig, variant: str, method: str) -> dict[str, Any]:
     scen, _ = _scenario(variant)
     t0 = time.perf_counter()
-    res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
-    return {"variant": variant, "row": method, "kind": "method", "wall_s": time.perf_counter() - t0,
-            **_figures(res["methods"][method])}
+    figures = _evaluate(cfg, scen, method)
+    return {"variant": variant, "row": method, "kind": "method", "wall_s": time.perf_counter() - t0, **figures}
 
 
 _FIGURES = ("run_return", "run_mean_error_m", "mean_return", "mean_error_m", "mean_gdop_after_first_m",
@@ -169,8 +168,10 @@ _FIGURES = ("run_return", "run_mean_error_m", "mean_return", "mean_error_m", "me
 """What a cell keeps of the harness's summary of its row."""
 
 
-def _figures(entry: dict[str, Any]) -> dict[str, Any]:
-    return {key: entry[key] for key in _FIGURES}
+def _evaluate(cfg: BenchmarkConfig, scen: ScenarioConfig, method: str) -> dict[str, Any]:
+    """The :data:`_FIGURES` of ``method`` on the benchmark's evaluation episodes."""
+    res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
+    return {key: res["methods"][method][key] for key in _FIGURES}
 
 
 def train_config(cfg: BenchmarkConfig, variant: str, name: str, seed: int):
@@ -243,11 +244,10 @@ def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> d
     model = trained_model(tc, tc.budget(scen.n_uavs, scen.n_steps))
     train_s = time.perf_counter() - t0
     trained = json.loads((model.parent / "model.tdoa.json").read_text())["timesteps"]
-    method = f"model:{model}"
-    res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
+    figures = _evaluate(cfg, scen, f"model:{model}")
     return {"variant": variant, "row": LEARNED[name]["row"], "kind": "learned", "training_seed": seed,
             "model": str(model), "timesteps": int(trained), "train_s": train_s, "wall_s": time.perf_counter() - t0,
-            **_figures(res["methods"][method])}
+            **figures}
 
 
 def _settings(cfg: BenchmarkConfig) -> dict[str, int | None]:

@@ -13,13 +13,14 @@ from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import (
     OBSERVATIONS,
     action_width,
-    observation_dim,
     observation_layout,
     observation_space_of,
     observe,
     observe_with_state,
 )
 
+MODEL_SELECTIONS = ("best", "screened", "action")
+"""The env selections a model flies with (its training's; ``"action"``: it bids for the set too)."""
 MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
 """The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
 
@@ -57,9 +58,7 @@ class ModelPolicy:
         """A policy over an SB3 model in memory (a training run's evaluations)."""
         self = cls.__new__(cls)
         self.meta, self.model = dict(meta), model
-        self.kind, self.observation = self.meta["env"], self.meta.get("observation", "slots")
-        self.selection = self.meta.get("selection", "best")
-        self.central_critic = self.meta.get("central_critic", False) is True
+        self._take_layout("the model's metadata")
         self.scenario = ScenarioConfig.from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
         self.name = str(self.meta.get("name", "model"))
         return self
@@ -79,21 +78,11 @@ class ModelPolicy:
         if not isinstance(self.meta, dict):
             raise ValueError(f"unreadable model metadata {meta_file}: expected a JSON object, got "
                              f"{type(self.meta).__name__}")
-        algo, self.kind = self.meta.get("algo"), self.meta.get("env")
         try:
-            cls = model_class(algo)
+            cls = model_class(self.meta.get("algo"))
         except ValueError as exc:
             raise ValueError(f"{exc} in {meta_file}") from None
-        if self.kind not in ("central", "parallel"):
-            raise ValueError(f"unknown env {self.kind!r} in {meta_file} (expected 'central' or 'parallel')")
-        self.observation = self.meta.get("observation", "slots")
-        if self.observation not in OBSERVATIONS:
-            raise ValueError(f"unknown observation {self.observation!r} in {meta_file} (expected one of "
-                             f"{', '.join(OBSERVATIONS)})")
-        self.selection = self.meta.get("selection", "best")
-        self.central_critic = self.meta.get("central_critic", False) is True
-        if self.selection not in ("best", "screened", "action"):
-            raise ValueError(f"unknown selection {self.selection!r} in {meta_file} (expected best, screened or action)")
+        self._take_layout(str(meta_file))
         self.scenario = self._scenario(meta_file)
         if rllib or self.meta.get("backend") == "rllib":
             from .rllib import RLlibModel
@@ -111,6 +100,23 @@ class ModelPolicy:
         name = self.meta.get("name")
         self.name = name if isinstance(name, str) and name else path.stem
 
+    def _take_layout(self, where: str) -> None:
+        """``kind``, ``observation``, ``selection`` and ``central_critic`` from the metadata
+        (older metadata has neither of the last two: "best", False), each checked
+        (``ValueError`` naming ``where``)."""
+        self.kind = self.meta.get("env")
+        if self.kind not in ("central", "parallel"):
+            raise ValueError(f"unknown env {self.kind!r} in {where} (expected 'central' or 'parallel')")
+        self.observation = self.meta.get("observation", "slots")
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"unknown observation {self.observation!r} in {where} (expected one of "
+                             f"{', '.join(OBSERVATIONS)})")
+        self.selection = self.meta.get("selection", "best")
+        if self.selection not in MODEL_SELECTIONS:
+            raise ValueError(f"unknown selection {self.selection!r} in {where} (expected one of "
+                             f"{', '.join(MODEL_SELECTIONS)})")
+        self.central_critic = self.meta.get("central_critic", False) is True
+
     def _scenario(self, meta_file: Path) -> ScenarioConfig | None:
         """The scenario the model was trained on (None for metadata without one)."""
         data = self.meta.get("scenario")
@@ -123,9 +129,8 @@ class ModelPolicy:
 
     def check(self, cfg: ScenarioConfig) -> None:
         """Raise ``ValueError`` when the scenario's observation differs from the model's."""
-        want = tuple(observation_space_of(cfg, self.observation, self.kind == "parallel").shape)
-        if self.central_critic:  # own observation, then the centralised state
-            want = (want[0] + observation_dim(cfg),)
+        want = tuple(observation_space_of(cfg, self.observation, self.kind == "parallel",
+                                          with_state=self.central_critic).shape)
         have = tuple(self.model.observation_space.shape)
         if have != want:
             trained = self.scenario.n_uavs if self.scenario is not None else "?"

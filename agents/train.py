@@ -39,11 +39,13 @@ from baselines.fileio import atomic_path, atomic_write, move_aside
 from tdoa_env import ScenarioConfig
 from tdoa_env.envs.interface import OBSERVATIONS
 
+from .policy import MODEL_SELECTIONS
+
 ALGOS = ("ppo", "sac", "bc", "dagger")
 IMITATION = ("bc", "dagger")
 ENVS = ("central", "parallel")
-TRAIN_SELECTIONS = ("best", "screened", "action")
-"""The env selections a run trains with (``"action"``: the policy bids for the set too)."""
+TRAIN_SELECTIONS = MODEL_SELECTIONS
+"""The env selections a run trains with: those a model may fly with (``agents.policy``)."""
 VALIDATION_SEED = 20_000
 """Episodes of the in-training evaluations (``eval.csv``) start here: apart from the training
 episodes (seed, seed + 1, ...) and from the evaluation seeds 10000-10049 of the README's tables."""

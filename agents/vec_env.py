@@ -221,10 +221,8 @@ class ParallelVecEnv(_BatchVecEnv):
         if not isinstance(central_critic, bool):
             raise ValueError(f"central_critic must be a bool, got {central_critic!r}")
         self.central_critic = central_critic
-        space = None
-        if central_critic:  # own observation, then the centralised state (observe_with_state)
-            size = api.per_agent_dim(cfg, observation) + api.observation_dim(cfg)
-            space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (size,), dtype=np.float32)
+        # own observation, then the centralised state (observe_with_state)
+        space = api.observation_space_of(cfg, observation, True, with_state=True) if central_critic else None
         super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space)
 
     def _copy_of(self, i: int) -> int:

@@ -349,6 +349,14 @@ def _ego_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     return np.concatenate([own, target], -1)
 
 
+def _nearest(view: SwarmView, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every UAV's ``min(n, M - 1)`` nearest other UAVs, nearest first (3-D distance, ties to the
+    lower index): their indices and distances, each (B, M, min(n, M - 1))."""
+    d = pairwise_distances(view.uav_pos)  # (B, M, M), diagonal +inf
+    near = np.argsort(d, axis=-1, kind="stable")[..., : min(n, d.shape[-1] - 1)]
+    return near, np.take_along_axis(d, near, -1)
+
+
 def _membership(view: SwarmView) -> np.ndarray:
     """(B, M) 1.0 for the members of the current set."""
     sel = np.zeros(view.uav_speed.shape)
@@ -414,10 +422,8 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
                           np.broadcast_to(np.log1p(rng_m / ell)[:, None], (b, m, k, 1))], -1).reshape(b, m, 8 * k)
 
     n = RELATIVE_NEIGHBOURS
-    d2 = ((pos[:, :, None] - pos[:, None]) ** 2).sum(-1)  # (B, M, M)
-    d2[:, np.arange(m), np.arange(m)] = np.inf
-    have = min(n, m - 1)
-    near = np.argsort(d2, axis=-1, kind="stable")[..., :have]  # (B, M, have)
+    near, _ = _nearest(view, n)  # (B, M, have)
+    have = near.shape[-1]
     rel_n = _body(pos[rows, near] - pos[:, :, None], c[..., None], s[..., None])
     nb = np.zeros((b, m, n, 5))
     nb[:, :, :have] = np.concatenate([symlog(rel_n, ell), sel[rows, near][..., None], np.ones((b, m, have, 1))],
@@ -457,12 +463,11 @@ def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     pos = view.uav_pos
     c, s = np.cos(view.uav_heading), np.sin(view.uav_heading)
     sel = _membership(view)
-    d = pairwise_distances(pos)  # (B, M, M), diagonal +inf
     n = LOCAL_NEIGHBOURS
-    have = min(n, m - 1)
-    near = np.argsort(d, axis=-1, kind="stable")[..., :have]  # (B, M, have)
+    near, dist = _nearest(view, n)  # (B, M, have)
+    have = near.shape[-1]
     rows = np.arange(b)[:, None, None]
-    heard = np.take_along_axis(d, near, -1) <= cfg.comm_range  # (B, M, have)
+    heard = dist <= cfg.comm_range  # (B, M, have)
     rel = symlog(_body(pos[rows, near] - pos[:, :, None], c[..., None], s[..., None]), relative_length(cfg))
     dh = view.uav_heading[rows, near] - view.uav_heading[:, :, None]
     block = np.concatenate([rel, sel[rows, near][..., None], np.cos(dh)[..., None], np.sin(dh)[..., None],
@@ -529,13 +534,15 @@ def observe_with_state(cfg: ScenarioConfig, view: SwarmView, observation: str) -
     return np.concatenate([own, np.broadcast_to(state[:, None], own.shape[:2] + state.shape[-1:])], -1)
 
 
-def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False):
+def observation_space_of(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False,
+                         with_state: bool = False):
     """The Box an env declares: ``per_agent`` (the PettingZoo envs, one agent's) gives (D,) for
     ``"slots"``, (R,) for ``"relative"`` and (L,) for ``"local"``; central gives (D,), (M, R)
-    and (M, L): the set of every UAV's rows (a shared per-UAV network consumes it row by row)."""
+    and (M, L): the set of every UAV's rows (a shared per-UAV network consumes it row by row).
+    ``with_state`` (per agent): one agent's rows of :func:`observe_with_state`, (P + D,)."""
     from gymnasium import spaces
 
-    size = per_agent_dim(cfg, observation, privileged)
+    size = per_agent_dim(cfg, observation, privileged) + (observation_dim(cfg) if with_state else 0)
     shape: tuple[int, ...] = (size,) if per_agent or observation == "slots" else (cfg.n_uavs, size)
     return spaces.Box(-OBS_BOUND, OBS_BOUND, shape, dtype=np.float32)
 
