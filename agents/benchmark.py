@@ -55,7 +55,7 @@ from baselines.fileio import atomic_write
 from tdoa_env import ScenarioConfig
 
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "BenchmarkConfig", "variant_name", "run_benchmark",
-           "score_table", "markdown_scores", "t_quantile", "trained_model", "read_cell"]
+           "score_table", "markdown_scores", "t_quantile", "trained_model", "read_cell", "read_cells"]
 
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient", "screening")
 DEFAULT_VARIANTS = ("paper", "small", "manoeuvring", "no-fly", "partial")
@@ -243,10 +243,10 @@ def _learned_cell(cfg: BenchmarkConfig, variant: str, name: str, seed: int) -> d
     t0 = time.perf_counter()
     model = trained_model(tc, tc.budget(scen.n_uavs, scen.n_steps))
     train_s = time.perf_counter() - t0
-    trained = json.loads((model.parent / "model.tdoa.json").read_text())["timesteps"]
+    trained = _model_timesteps(model.parent)
     figures = _evaluate(cfg, scen, f"model:{model}")
     return {"variant": variant, "row": LEARNED[name]["row"], "kind": "learned", "training_seed": seed,
-            "model": str(model), "timesteps": int(trained), "train_s": train_s, "wall_s": time.perf_counter() - t0,
+            "model": str(model), "timesteps": trained, "train_s": train_s, "wall_s": time.perf_counter() - t0,
             **figures}
 
 
@@ -323,9 +323,10 @@ def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- the table
-def _cells(out: Path) -> list[dict[str, Any]]:
+def read_cells(out: str | Path) -> list[dict[str, Any]]:
+    """Every cell of the benchmark folder ``out`` (``UsageError`` naming a damaged one)."""
     cells = []
-    for path in sorted((out / "cells").glob("*/*.json")):
+    for path in sorted((Path(out) / "cells").glob("*/*.json")):
         cell = read_cell(path)
         if cell is None:
             raise UsageError(f"damaged cell {path}: rerun the benchmark with its variant and row to make it again, "
@@ -386,7 +387,7 @@ def markdown_scores(rows: list[dict[str, Any]]) -> str:
 def write_tables(out: str | Path) -> dict[str, Any]:
     """``scores.md``, ``scores.csv``, ``scores.json`` from the cells in ``out`` (each atomic)."""
     out = Path(out)
-    rows = score_table(_cells(out))
+    rows = score_table(read_cells(out))
     cols = ["variant", "row", "kind", "n", "mean_return", "return_ci95", "mean_error_km", "error_ci95_km",
             "normalised_score", "wall_s"]
     csv = ",".join(cols) + "\n" + "".join(

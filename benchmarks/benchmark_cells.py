@@ -7,21 +7,15 @@ learned rows, with the GDOP over steps 2..N, the constraint violations and the t
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from agents.benchmark import VARIANT_NAMES, read_cell
+from agents.benchmark import VARIANT_NAMES, read_cells
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", help="the benchmark folder (its --out)")
     args = parser.parse_args()
-    cells = []
-    for path in sorted((Path(args.folder) / "cells").glob("*/*.json")):
-        cell = read_cell(path)
-        if cell is None:
-            raise SystemExit(f"damaged cell {path}")
-        cells.append(cell)
+    cells = read_cells(args.folder)
     order = list(VARIANT_NAMES)
     cells.sort(key=lambda c: (order.index(c["variant"]) if c["variant"] in order else 99, c["kind"] != "method",
                               c["row"], c.get("training_seed", -1)))
