@@ -33,6 +33,9 @@ from baselines import harness
 from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 from tdoa_env import SCENARIO_PRESETS
+from tdoa_env.envs.interface import OBSERVATIONS
+
+from .policy import MODEL_SELECTIONS
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -127,11 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ppo, sac, or bc / dagger: imitation of --expert (behaviour cloning; DAgger's rounds)")
     p.add_argument("--env", choices=["central", "parallel"], default="central",
                    help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
-    p.add_argument("--observation", choices=["slots", "relative", "local"], default=None,
+    p.add_argument("--observation", choices=list(OBSERVATIONS), default=None,
                    help="slots: 8 M + 11 fixed-slot features (default); relative: size-agnostic ego-centric "
                         "features per UAV (with --env parallel the model flies any swarm size); local: the same "
                         "for the partially observed task, only neighbours within comm_range")
-    p.add_argument("--selection", choices=["best", "screened", "action"], default=None,
+    p.add_argument("--selection", choices=list(MODEL_SELECTIONS), default=None,
                    help="the env's set choice: best (default), screened (large swarms) or action (every UAV also "
                         "bids for the set: the partially observed task's); ppo/sac on the sb3 backend")
     p.add_argument("--central-critic", action="store_const", const=True, default=None,
