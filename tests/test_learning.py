@@ -79,11 +79,16 @@ def test_relative_observation_follows_the_uavs_under_a_permutation():
 def test_relative_observation_mixed_batch_gives_each_row_what_it_gives_alone():
     cfg = TINY
     views = [_view(cfg, s) for s in (1, 2, 3)] + [_view(ScenarioConfig(duration=300.0, n_uavs=20), 9, steps=0)]
+    assert_rows_as_alone(api.relative_features, cfg, views)
+
+
+def assert_rows_as_alone(features, cfg, views):
+    """``features(cfg, view)`` of the views stacked into one batch gives row i what view i gives alone."""
     batch = type(views[0])(**{f: np.concatenate([getattr(v, f) for v in views])
                               for f in views[0].__dataclass_fields__})
-    together = api.relative_features(cfg, batch)
+    together = features(cfg, batch)
     for i, v in enumerate(views):
-        np.testing.assert_array_equal(together[i], api.relative_features(cfg, v)[0])
+        np.testing.assert_array_equal(together[i], features(cfg, v)[0])
 
 
 def test_relative_observation_scales_km_geometry_to_order_one():

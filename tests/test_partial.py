@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test
-from test_learning import _moved, _view
+from test_learning import _moved, _view, assert_rows_as_alone
 
 import tdoa_env
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv, TdoaSwarmParallelEnv
@@ -78,12 +78,7 @@ def test_local_observation_is_invariant_under_rotation_and_translation(angle, dx
 
 
 def test_local_observation_mixed_batch_gives_each_row_what_it_gives_alone():
-    views = [_view(TINY, s) for s in (1, 2, 3)] + [_view(TINY, 9, steps=0)]
-    batch = type(views[0])(**{f: np.concatenate([getattr(v, f) for v in views])
-                              for f in views[0].__dataclass_fields__})
-    together = api.local_features(TINY, batch)
-    for i, v in enumerate(views):
-        np.testing.assert_array_equal(together[i], api.local_features(TINY, v)[0])
+    assert_rows_as_alone(api.local_features, TINY, [_view(TINY, s) for s in (1, 2, 3)] + [_view(TINY, 9, steps=0)])
 
 
 def test_local_observation_shares_the_relative_ego_block():
