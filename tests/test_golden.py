@@ -29,3 +29,14 @@ def test_paper_comparison_per_step_errors_unchanged(method):
             want = np.array([np.nan if v is None else v for v in expected[key]])
             np.testing.assert_allclose(episode[key], want, rtol=1e-6, atol=0, equal_nan=True,
                                        err_msg=f"{method}, seed {seed}, {key}")
+
+
+# ---------------------------------------------------------------------------- the v0 ids
+def test_v0_ids_replay_their_recorded_episodes():
+    """Every v0 id's episode (Gymnasium and PettingZoo) equals the one recorded before v1 existed."""
+    from golden_v0 import PATH, episode, v0_ids
+
+    recorded = json.loads(PATH.read_text())
+    assert sorted(recorded) == v0_ids()
+    for env_id in v0_ids():
+        assert episode(env_id) == recorded[env_id], env_id
