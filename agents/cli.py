@@ -6,7 +6,7 @@ needs only the core install, ``train`` and ``evaluate`` the ``rl`` extra (import
     tdoa-swarm compare [--scenario PRESET|FILE.toml] [--runs N] [--methods a,b,...] [--out DIR] [--workers J]
                        [--backend local|ray [--address ADDR]]
     tdoa-swarm train --algo ppo|sac|bc|dagger --env central|parallel [--observation slots|relative|local]
-                     [--selection best|screened|action] [--central-critic]
+                     [--selection best|screened|action] [--reward penalised|accuracy] [--central-critic]
                      [--expert METHOD] [--init-from MODEL] --timesteps N --seed S --out DIR [--resume|--overwrite]
                      [--backend sb3|rllib [--address ADDR] [--num-env-runners N]]
     tdoa-swarm evaluate --model PATH|RLLIB_RUN_FOLDER [--scenario ...] [--runs N] [--out DIR] [--backend ...]
@@ -33,7 +33,7 @@ from baselines import harness
 from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 from tdoa_env import SCENARIO_PRESETS
-from tdoa_env.envs.interface import OBSERVATIONS
+from tdoa_env.envs.interface import OBSERVATIONS, REWARDS
 
 from .policy import MODEL_SELECTIONS
 
@@ -69,13 +69,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from .benchmark import BenchmarkConfig, markdown_scores, run_benchmark
+    from .benchmark import BenchmarkConfig, markdown_scores, parse_policy, run_benchmark
 
-    cfg = BenchmarkConfig(variants=tuple(parse_names(args.variants, "--variants", ())),
-                          methods=tuple(parse_names(args.methods, "--methods", ())),
+    methods = () if args.methods == "none" else tuple(parse_names(args.methods, "--methods", ()))
+    if args.policy and os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())  # --policy modules of the working directory, as uvicorn's --app-dir "."
+    cfg = BenchmarkConfig(variants=tuple(parse_names(args.variants, "--variants", ())), methods=methods,
                           learned=tuple(n for n in parse_names(args.learned, "--learned", ()) if n != "none"),
                           seeds=args.seeds, timesteps=args.timesteps, runs=args.runs, seed=args.seed,
-                          workers=args.workers, out=args.out)
+                          workers=args.workers, out=args.out,
+                          policies=tuple(parse_policy(text) for text in args.policy or ()))
     if cfg.learned:
         import importlib.util
 
@@ -83,7 +86,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             raise UsageError("--learned needs the rl extra (pip install -e '.[rl]'), or --learned none")
     result = run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
     print(markdown_scores(result["rows"]))
-    print(f"\nwrote {Path(args.out) / 'scores.md'}, scores.csv, scores.json")
+    print(f"\nwrote {Path(args.out) / 'scores.md'} (the variants, the rows and the aggregate), scores.csv, "
+          "scores.json, profiles.png")
     return 0
 
 
@@ -137,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--selection", choices=list(MODEL_SELECTIONS), default=None,
                    help="the env's set choice: best (default), screened (large swarms) or action (every UAV also "
                         "bids for the set: the partially observed task's); ppo/sac on the sb3 backend")
+    p.add_argument("--reward", choices=list(REWARDS), default=None,
+                   help="penalised: the accuracy term minus the constraint costs (default; for algorithms that "
+                        "cannot use costs); accuracy: the accuracy term alone, the v1 ids' reward")
     p.add_argument("--central-critic", action="store_const", const=True, default=None,
                    help="ppo --env parallel: a centralised critic (MAPPO-style: the critic also sees the swarm's "
                         "state, the shared actor only each UAV's own observation)")
@@ -208,18 +215,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("benchmark", help="the score table: methods and learned baselines on task variants, "
                                          "one resumable cell each",
                        formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="variants:\n" + "\n".join(f"  {k:<12} {v}" for k, v in VARIANT_NAMES.items()))
+                       epilog="variants (the v1 tasks):\n" + "\n".join(f"  {k:<12} {v}"
+                                                                         for k, v in VARIANT_NAMES.items()))
     p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
                    help="comma-separated variant names (default: %(default)s)")
     p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                   help="comma-separated harness methods (see compare --help; default: %(default)s)")
-    p.add_argument("--learned", default="ppo,mappo",
+                   help="comma-separated harness methods (see compare --help), or none (default: %(default)s)")
+    p.add_argument("--policy", action="append", metavar="NAME=module:factory",
+                   help="a row of your own: module.factory() returns a Policy (e.g. baselines.ObservationPolicy "
+                        "over per-agent observations), flown on the same episodes under the label NAME; "
+                        "repeatable (examples/rule_policy.py)")
+    p.add_argument("--learned", default="ppo",
                    help=f"learned rows ({', '.join(LEARNED)}: parameter-sharing PPO on the local observation, "
                         "mappo with a centralised critic), or none (default: %(default)s; needs the rl extra)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per learned row (default 3)")
     p.add_argument("--timesteps", type=int, default=800_000,
                    help="agent steps per training (default 800000)")
-    p.add_argument("--runs", type=int, default=10, help="evaluation episodes per cell (default 10)")
+    p.add_argument("--runs", type=int, default=50,
+                   help="evaluation episodes per cell (default 50: the reference constants' own episodes)")
     p.add_argument("--seed", type=int, default=10_000, help="evaluation episodes use env seeds SEED.. (default 10000)")
     p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)), help="worker processes")
     p.add_argument("--out", default="benchmark", help="the benchmark folder; a rerun continues it (default: benchmark)")

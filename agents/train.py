@@ -37,7 +37,7 @@ import numpy as np
 from baselines.checks import check_int, check_out_dir, check_real, load_scenario
 from baselines.fileio import atomic_path, atomic_write, move_aside
 from tdoa_env import ScenarioConfig
-from tdoa_env.envs.interface import OBSERVATIONS
+from tdoa_env.envs.interface import OBSERVATIONS, check_reward
 
 from .policy import MODEL_SELECTIONS
 
@@ -87,6 +87,9 @@ class TrainConfig:
         central_critic: PPO with a centralised critic (``env="parallel"``; MAPPO-style,
         :class:`agents.nets.CentralCriticPolicy`): the critic also sees the centralised state,
         the shared actor only each agent's own observation.
+        reward: the reward trained on, ``"penalised"`` (default: the accuracy term minus the
+        constraint costs, for algorithms that cannot use costs; the v0 ids' reward) or
+        ``"accuracy"`` (the v1 ids' reward, the costs only in the infos).
     """
 
     algo: str = "ppo"
@@ -117,6 +120,7 @@ class TrainConfig:
     num_env_runners: int = 0
     selection: str = "best"
     central_critic: bool = False
+    reward: str = "penalised"
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -153,6 +157,7 @@ class TrainConfig:
                                     or self.init_from is not None or self.normalize_obs):
             raise ValueError("--central-critic trains PPO with --env parallel on the sb3 backend, from scratch "
                              "(no --init-from or --normalize-obs)")
+        check_reward(self.reward)
         if self.selection not in TRAIN_SELECTIONS:
             raise ValueError(f"selection must be one of {TRAIN_SELECTIONS}, got {self.selection!r}")
         if self.selection != "best" and (self.imitation or self.backend == "rllib"):
@@ -173,7 +178,7 @@ class TrainConfig:
 
     @property
     def run_name(self) -> str:
-        """``ALGO[-rllib][-init][-cc][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedS`` (an expert's
+        """``ALGO[-rllib][-init][-cc][-EXPERT]-ENV[-OBSERVATION][-SELECTION][-accuracy]-seedS`` (an expert's
         ``model:PATH`` as ``model``; ``-init`` for a run started ``--init-from`` a model; ``-cc``
         with a centralised critic; the
         observation unless ``slots``, the selection unless ``best``)."""
@@ -182,6 +187,7 @@ class TrainConfig:
         backend += "-cc" if self.central_critic else ""
         obs = "" if self.observation == "slots" else f"-{self.observation}"
         sel = "" if self.selection == "best" else f"-{self.selection}"
+        sel += "" if self.reward == "penalised" else f"-{self.reward}"
         return f"{self.algo}{backend}{expert}-{self.env}{obs}{sel}-seed{self.seed}"
 
     @property
@@ -231,7 +237,7 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None):
     scen = cfg.scenario_config() if scen is None else scen
     cls = CentralVecEnv if cfg.env == "central" else ParallelVecEnv
     extra = {"central_critic": True} if cfg.central_critic else {}
-    venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection, **extra)
+    venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection, reward=cfg.reward, **extra)
     venv.seed(cfg.seed)
     return venv
 
@@ -764,7 +770,7 @@ def plot_training_curve(run: Path) -> Path | None:
 
 OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds", "epochs", "init_from",
                   "eval_every", "eval_runs", "n_copies", "n_steps", "batch_size", "learning_rate", "num_env_runners",
-                  "selection", "central_critic")
+                  "selection", "central_critic", "reward")
 """TrainConfig fields the command line sets only when given (on --resume the run's own otherwise)."""
 
 

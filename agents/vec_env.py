@@ -7,8 +7,9 @@
   ``n_copies`` copies is one sub-env (``num_envs = n_copies * M``), obs per agent (own features
   first, or the ``(R,)`` relative or ``(L,)`` local features), action ``(3,)`` (``(4,)`` with
   ``selection="action"``: the last entry the agent's bid for the set), reward the team term
-  minus the agent's own penalties; with ``central_critic=True`` each agent's observation is
-  followed by the centralised state (:func:`tdoa_env.envs.interface.observe_with_state`, for
+  minus the agent's own cost (``reward="penalised"``, the default) or the team term alone
+  (``reward="accuracy"``), and the agent's own ``cost`` in its info; with ``central_critic=True``
+  each agent's observation is followed by the centralised state (:func:`tdoa_env.envs.interface.observe_with_state`, for
   :class:`agents.nets.CentralCriticPolicy`).
 
 The observations are the envs' own (:func:`tdoa_env.envs.interface.observe`, the layout named
@@ -48,11 +49,12 @@ class _BatchVecEnv(VecEnv):
 
     def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
                  observation: str = "slots", selection: str = "best",
-                 observation_space: spaces.Box | None = None) -> None:
+                 observation_space: spaces.Box | None = None, reward: str = "penalised") -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.config = api.check_config(config)
         self.selection = api.check_selection(selection)
+        self.reward = api.check_reward(reward)
         self._width = api.action_width(self.selection)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, self.per_agent)
@@ -99,17 +101,19 @@ class _BatchVecEnv(VecEnv):
         motion, scores = api.split_action(self._motion(self._actions), self.selection)
         everyone = np.arange(self.n_copies)
         out = self._batch.step(everyone, motion, scores)
-        rewards = self._rewards(out)
+        step_rewards = api.rewards(self.config, out, self.reward)
+        rewards, step_costs = self._rewards(step_rewards)
         state = self._batch.state
         done_copy = state.step >= self.config.n_steps
         self._episode_return += self._copy_reward(rewards)
         self._episode_length += 1
         obs = self._observe()
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        batched = api.infos(state, out)
+        batched = api.infos(self.config, state, out)
         for i in range(self.num_envs):
             c = self._copy_of(i)
-            infos[i].update(gdop=float(batched["gdop"][c]), fix_error_m=float(batched["fix_error_m"][c]))
+            infos[i].update(gdop=float(batched["gdop"][c]), fix_error_m=float(batched["fix_error_m"][c]),
+                            cost=float(step_costs[i]))
         dones = np.repeat(done_copy, self.num_envs // self.n_copies)
         if done_copy.any():
             finished = np.flatnonzero(done_copy)
@@ -175,7 +179,8 @@ class _BatchVecEnv(VecEnv):
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def _rewards(self, out: Any) -> np.ndarray:
+    def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
+        """(rewards, costs) per sub-env."""
         raise NotImplementedError
 
     def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
@@ -186,10 +191,10 @@ class CentralVecEnv(_BatchVecEnv):
     """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc."""
 
     def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots",
-                 selection: str = "best") -> None:
+                 selection: str = "best", reward: str = "penalised") -> None:
         cfg = api.check_config(config)
         act = api.central_action_space(cfg, api.check_selection(selection), False)
-        super().__init__(n_envs, cfg, n_envs, act, observation, selection)
+        super().__init__(n_envs, cfg, n_envs, act, observation, selection, reward=reward)
 
     def _copy_of(self, i: int) -> int:
         return i
@@ -200,8 +205,8 @@ class CentralVecEnv(_BatchVecEnv):
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         return check_action(actions, (self.n_copies, self.config.n_uavs, self._width), name="actions")
 
-    def _rewards(self, out: Any) -> np.ndarray:
-        return api.rewards(self.config, out).team
+    def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
+        return r.team, r.cost
 
     def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
         return rewards
@@ -214,7 +219,7 @@ class ParallelVecEnv(_BatchVecEnv):
     per_agent = True
 
     def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots",
-                 selection: str = "best", central_critic: bool = False) -> None:
+                 selection: str = "best", central_critic: bool = False, reward: str = "penalised") -> None:
         cfg = api.check_config(config)
         act = spaces.Box(-1.0, 1.0, (api.action_width(api.check_selection(selection)),), dtype=np.float32)
         self.n_agents = cfg.n_uavs
@@ -223,7 +228,7 @@ class ParallelVecEnv(_BatchVecEnv):
         self.central_critic = central_critic
         # own observation, then the centralised state (observe_with_state)
         space = api.observation_space_of(cfg, observation, True, with_state=True) if central_critic else None
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space)
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space, reward)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents
@@ -237,8 +242,8 @@ class ParallelVecEnv(_BatchVecEnv):
         a = check_action(actions, (self.num_envs, self._width), name="actions")
         return a.reshape(self.n_copies, self.n_agents, self._width)
 
-    def _rewards(self, out: Any) -> np.ndarray:
-        return api.rewards(self.config, out).agents.reshape(-1)
+    def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
+        return r.agents.reshape(-1), r.agent_costs.reshape(-1)
 
     def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
         return rewards.reshape(self.n_copies, self.n_agents).mean(1)

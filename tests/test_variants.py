@@ -1,6 +1,8 @@
 """The task variants: every versioned id constructs through Gymnasium and PettingZoo and passes
 their checkers; every preset loads and runs."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pettingzoo
@@ -14,14 +16,22 @@ from tdoa_env import SCENARIO_PRESETS, ScenarioConfig, TdoaSwarmEnv
 
 @pytest.mark.parametrize("env_id", sorted(tdoa_env.VARIANTS))
 def test_every_variant_constructs_and_passes_the_checkers(env_id):
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
     env = gym.make(env_id)
-    spec_kwargs = tdoa_env.VARIANTS[env_id]
-    want = ScenarioConfig.from_spec(spec_kwargs.get("config", "paper"))
+    spec = tdoa_env.TASKS[env_id]
+    want = ScenarioConfig.from_spec(spec.preset)
     assert env.unwrapped.config == want and env.spec.max_episode_steps == want.n_steps
-    assert env.unwrapped.selection == spec_kwargs.get("selection", "best")
+    assert env.unwrapped.selection == spec.selection and env.unwrapped.reward == spec.reward
+    assert env.unwrapped.observation == spec.observation
+    width = 4 if spec.selection == "action" else 3
+    assert env.action_space.shape == ((want.n_uavs * width,) if spec.version == 1 else (want.n_uavs, width))
     check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():  # SB3's advice on 2-D observation boxes (the partial task's set)
+        warnings.simplefilter("ignore", UserWarning)
+        sb3_check_env(env.unwrapped, warn=False, skip_render_check=True)
     par = pettingzoo.make("parallel", env_id)
-    assert len(par.possible_agents) == want.n_uavs
+    assert len(par.possible_agents) == want.n_uavs and par.reward == spec.reward
     parallel_api_test(par, num_cycles=3)
     aec = pettingzoo.make("aec", env_id)
     aec.reset(seed=0)
@@ -55,3 +65,22 @@ def test_the_variants_differ_where_their_presets_say():
     assert len(zones) == 2 and all(r > 0 for *_, r in zones)
     with pytest.raises(ValueError, match="preset"):
         TdoaSwarmEnv("no-such-preset")
+
+
+def test_every_v0_id_has_its_v1_and_v1_adds_the_binding_tasks():
+    v0 = {s.name for s in tdoa_env.TASKS.values() if s.version == 0}
+    v1 = {s.name for s in tdoa_env.TASKS.values() if s.version == 1}
+    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall"}
+    for spec in tdoa_env.TASKS.values():
+        assert (spec.reward, spec.flat_action) == (("accuracy", True) if spec.version == 1 else ("penalised", False))
+    assert ScenarioConfig.from_spec("relay").comm_range == 20_000.0
+    assert tdoa_env.task("paper").id == "tdoa_env/TdoaSwarm-v1" and tdoa_env.task("paper", 0).id == tdoa_env.ENV_ID
+    with pytest.raises(ValueError, match="unknown task 'papr'"):
+        tdoa_env.task("papr")
+
+
+def test_a_toml_file_in_the_scenario_folder_is_a_preset():
+    from importlib import resources
+
+    files = sorted(f.name[:-5] for f in resources.files("tdoa_env.scenarios").iterdir() if f.name.endswith(".toml"))
+    assert sorted(SCENARIO_PRESETS) == files and next(iter(SCENARIO_PRESETS)) == "paper"

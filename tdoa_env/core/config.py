@@ -464,9 +464,13 @@ def _preset(name: str) -> Any:
     return load
 
 
-SCENARIO_PRESETS: dict[str, Any] = {
-    name: _preset(name) for name in ("paper", "paper-ground", "swarm8", "swarm12", "swarm40", "swarm100",
-                                     "manoeuvring", "range-noise", "no-fly", "partial")}
+def _preset_names() -> list[str]:
+    """The stems of the TOML files in ``tdoa_env/scenarios/``, ``paper`` first."""
+    names = sorted(f.name[:-5] for f in resources.files("tdoa_env.scenarios").iterdir() if f.name.endswith(".toml"))
+    return sorted(names, key=lambda n: n != "paper")
+
+
+SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in _preset_names()}
 """Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
 function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
 paper's scenario, every field at its default), ``paper-ground`` (the same with the
@@ -475,7 +479,11 @@ altitude-constrained estimator: the emitter known to be on flat ground, z = 0 +-
 the paper's), ``swarm100`` (100 UAVs from a 50 x 120 km start box), ``manoeuvring`` (the
 emitter's heading a random walk), ``range-noise`` (timing noise growing with range) and
 ``no-fly`` (two no-fly cylinders between the swarm and the emitter), ``partial`` (the paper's
-mission, the scenario of the partially observed task, its 50 km ``comm_range`` written out)."""
+mission, the scenario of the partially observed task, its 50 km ``comm_range`` written out),
+``relay`` (the paper's mission with a 20 km ``comm_range``: the set's members need relays) and
+``no-fly-wall`` (a row of no-fly cylinders across the whole way from the start box to the
+emitter, with gaps). The names are the files found there: a TOML file added to the folder is a
+preset."""
 
 
 def _tracker_from_dict(value: Any) -> TrackerConfig:

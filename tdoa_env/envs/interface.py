@@ -10,7 +10,9 @@ its own observation, reward or info. Shapes: B episodes, M UAVs, k = ``n_select`
   observation, ``observation="slots"`` of the envs), or ``"relative"`` (B, M, R), R =
   :func:`relative_dim`: every UAV's size-agnostic ego-centric features (``observation="relative"``),
   :func:`relative_features`. :func:`observation_space_of` gives the env's space for each choice.
-- :func:`rewards`: the team reward (B,) and each agent's reward (B, M), from one formula.
+- :func:`rewards`: the team reward (B,) and each agent's reward (B, M), from one formula, and
+  the costs beside them (a constrained MDP, :func:`costs`): ``reward="accuracy"`` (the v1 ids)
+  is the accuracy term alone, ``reward="penalised"`` (the v0 ids) subtracts the costs.
 - :func:`infos`: the info entries, flat and numeric, batched; :func:`info_row` one episode's.
 
 Where to add things: a reward term goes into :func:`rewards` (with its weight in
@@ -54,7 +56,8 @@ __all__ = [
     "observation_layout", "central_action_space", "symlog",
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
-    "global_features", "gdop_reward", "penalties", "rewards", "infos", "info_row",
+    "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
+    "COST_KEYS",
 ]
 
 OBS_BOUND = 10.0
@@ -76,6 +79,15 @@ rows padded, ``valid`` = 0, where fewer are in range)."""
 SELECTION_MODES = ("best", "screened", "action", "fixed")
 _CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
 RESET_OPTIONS = ("uav_positions",)
+REWARDS = ("penalised", "accuracy")
+"""The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
+:func:`gdop_reward` alone and the constraints are costs beside it, ``info["cost"]`` (a
+constrained MDP, in the convention of Safety-Gymnasium's Gymnasium bridge). ``"penalised"``
+(the v0 ids, and the classes' default): the accuracy term minus the same costs, one reward for
+algorithms that cannot use costs; the weights are the scenario's ``penalty_*`` fields."""
+COST_KEYS = ("separation", "comm", "no_fly")
+"""The constraints that cost, in the order of :func:`costs`' weights (``penalty_separation``,
+``penalty_comm``, ``penalty_no_fly``) and of the ``violations_*`` infos."""
 REWARD_FLOOR = -6.0
 """Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
 
@@ -93,6 +105,8 @@ INFO_KEYS: dict[str, str] = {
     "violations_separation": "(,) int: UAVs closer than min_separation to another",
     "violations_comm": "(,) int: UAVs whose nearest neighbour is beyond comm_range",
     "violations_no_fly": "(,) int: UAVs inside a no-fly zone",
+    "cost": "(,) float: the step's cost, sum over the constraints of weight x violating UAVs (penalty_separation, "
+            "penalty_comm, penalty_no_fly); in the PettingZoo envs each agent's own (Safety-Gymnasium's info['cost'])",
     "step": "(,) int: steps taken",
     "emitter_true": "(3,) m: the true emitter, for scoring only (never observed unless privileged)",
 }
@@ -100,6 +114,13 @@ INFO_KEYS: dict[str, str] = {
 
 
 # ---------------------------------------------------------------------------- arguments
+def check_reward(reward: str) -> str:
+    """``reward`` if it is one of :data:`REWARDS`, else ``ValueError``."""
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+    return reward
+
+
 def check_selection(selection: str) -> str:
     """``selection`` if it is one of :data:`SELECTION_MODES`, else ``ValueError``."""
     if selection not in SELECTION_MODES:
@@ -570,10 +591,13 @@ def observation_layout(observation: str, per_agent: bool) -> str:
 # ---------------------------------------------------------------------------- rewards
 @dataclass(frozen=True)
 class Rewards:
-    """team: (B,) the centralised reward; agents: (B, M) each agent's (PettingZoo, SB3 sharing)."""
+    """team: (B,) the centralised reward; agents: (B, M) each agent's (PettingZoo, SB3 sharing);
+    cost: (B,) the step's team cost; agent_costs: (B, M) each agent's own cost (:func:`costs`)."""
 
     team: np.ndarray
     agents: np.ndarray
+    cost: np.ndarray
+    agent_costs: np.ndarray
 
 
 def gdop_reward(cfg: ScenarioConfig, gdop_m: np.ndarray) -> np.ndarray:
@@ -589,24 +613,37 @@ def gdop_reward(cfg: ScenarioConfig, gdop_m: np.ndarray) -> np.ndarray:
     return np.maximum(np.where(np.isfinite(r), r, REWARD_FLOOR), REWARD_FLOOR)
 
 
-def penalties(cfg: ScenarioConfig, out: StepOutput) -> np.ndarray:
-    """(B, M) each UAV's constraint penalty: the configured weight per violated constraint."""
+def costs(cfg: ScenarioConfig, out: StepOutput) -> np.ndarray:
+    """(B, M) each UAV's cost of a step: the scenario's weight (``penalty_separation``,
+    ``penalty_comm``, ``penalty_no_fly``; 1 each by default, so that a cost counts UAV-steps) for
+    every constraint of :data:`COST_KEYS` it violates after the step."""
     v = out.violations
     return (cfg.penalty_separation * v["separation"] + cfg.penalty_comm * v["comm"]
             + cfg.penalty_no_fly * v["no_fly"])
 
 
-def rewards(cfg: ScenarioConfig, out: StepOutput) -> Rewards:
-    """The rewards of a step: ``team`` = accuracy term minus every UAV's penalties (the central
-    env's reward), ``agents`` = accuracy term minus the agent's own penalties."""
+penalties = costs
+"""The same per-UAV weights: what ``reward="penalised"`` subtracts (the name of the v0 docs)."""
+
+
+def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised") -> Rewards:
+    """The rewards and costs of a step. ``reward="penalised"``: ``team`` = accuracy term minus
+    every UAV's cost (the v0 central env's reward), ``agents`` = accuracy term minus the agent's
+    own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
+    ``agent_costs`` are the same in both."""
     shared = gdop_reward(cfg, out.gdop)
-    pen = penalties(cfg, out)
-    return Rewards(team=shared - pen.sum(-1), agents=shared[:, None] - pen)
+    per_uav = costs(cfg, out)
+    team_cost = per_uav.sum(-1)
+    if check_reward(reward) == "accuracy":
+        return Rewards(team=shared, agents=np.repeat(shared[:, None], per_uav.shape[-1], -1), cost=team_cost,
+                       agent_costs=per_uav)
+    return Rewards(team=shared - team_cost, agents=shared[:, None] - per_uav, cost=team_cost, agent_costs=per_uav)
 
 
 # ---------------------------------------------------------------------------- infos
-def infos(state: SwarmState, out: StepOutput) -> dict[str, np.ndarray]:
-    """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies)."""
+def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, np.ndarray]:
+    """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies);
+    ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info)."""
     v = out.violations
     mask = np.zeros(state.uav_speed.shape, dtype=np.int8)
     np.put_along_axis(mask, out.selected, 1, axis=-1)
@@ -623,6 +660,7 @@ def infos(state: SwarmState, out: StepOutput) -> dict[str, np.ndarray]:
         "violations_separation": v["separation"].sum(-1),
         "violations_comm": v["comm"].sum(-1),
         "violations_no_fly": v["no_fly"].sum(-1),
+        "cost": costs(cfg, out).sum(-1).astype(float),
         "step": np.array(state.step),
         "emitter_true": np.array(state.emitter_pos),
     }

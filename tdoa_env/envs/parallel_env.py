@@ -48,15 +48,21 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     centralised slot observation of the single env (for centralised critics), whichever
     ``observation``.
 
-    ## Rewards
+    ## Rewards and costs
 
-    Each agent gets the shared team reward ``-log10(GDOP / sigma_eff)`` minus its own
-    constraint penalties (separation, communication range, no-fly).
+    ``reward="penalised"`` (default, the v0 ids): each agent gets the shared accuracy term
+    ``-log10(GDOP / sigma_eff)`` minus its own cost (separation, communication range, no-fly;
+    the single env's weights). ``reward="accuracy"`` (the v1 ids): each agent gets the shared
+    accuracy term alone, the constrained-MDP form. In both, each agent's ``info["cost"]`` is its
+    own cost, and the agents' costs sum to the single env's ``info["cost"]``. The return the
+    benchmark scores is the single env's: the sum over steps of the accuracy term (any agent's
+    return with ``reward="accuracy"``) with the team cost (the sum of the agents') beside it.
 
     ## Info (per agent)
 
     The single env's info entries (flat and numeric, fixed shapes; see its table and
-    ``tdoa_env.envs.interface.INFO_KEYS``), the same dict for every agent.
+    ``tdoa_env.envs.interface.INFO_KEYS``), the same dict for every agent but ``cost``, the
+    agent's own.
 
     ## Episode end
 
@@ -65,8 +71,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation`` as for the single env; ``reset``
-    accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
+    ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation``, ``reward`` as for the single env;
+    ``reset`` accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
     the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
     ``options={"options": 1}``.
     """
@@ -81,9 +87,11 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         privileged: bool = False,
         render_mode: str | None = None,
         observation: str = "slots",
+        reward: str = "penalised",
     ) -> None:
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.reward = api.check_reward(reward)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, per_agent=True)
         m = self.config.n_uavs
@@ -114,8 +122,10 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         self._recorder.clear()
         self._recorder.record(self._batch.state)
         obs = self._observe(self._layout)
-        info = api.info_row(api.infos(self._batch.state, out), 0)
-        return ({a: obs[i] for i, a in enumerate(self.agents)}, {a: dict(info) for a in self.agents})
+        info = api.info_row(api.infos(self.config, self._batch.state, out), 0)
+        own = api.costs(self.config, out)[0]
+        return ({a: obs[i] for i, a in enumerate(self.agents)},
+                {a: dict(info, cost=float(own[i])) for i, a in enumerate(self.agents)})
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -133,15 +143,16 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         assert state is not None
         self._recorder.record(state)
         obs = self._observe(self._layout)
-        per_agent = api.rewards(self.config, out).agents[0]
+        step_rewards = api.rewards(self.config, out, self.reward)
+        per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
-        info = api.info_row(api.infos(state, out), 0)
+        info = api.info_row(api.infos(self.config, state, out), 0)
         agents = self.agents
         observations = {ag: obs[self._index[ag]] for ag in agents}
         rewards = {ag: float(per_agent[self._index[ag]]) for ag in agents}
         terminations = {ag: False for ag in agents}
         truncations = {ag: done for ag in agents}
-        infos = {ag: dict(info) for ag in agents}
+        infos = {ag: dict(info, cost=float(own[self._index[ag]])) for ag in agents}
         if done:
             self.agents = []
         if self.render_mode == "human":

@@ -57,14 +57,22 @@ class TdoaSwarmEnv(gym.Env):
     | 8 M + 10 | log10(GDOP of the set at the estimate / sigma_eff) / 4 |
     | 8 M + 11..13 | only with ``privileged=True``: (true emitter - estimate) / (100 sigma_eff) |
 
-    ## Rewards
+    ## Rewards and costs
 
-    ``-log10(GDOP / sigma_eff)`` of the set at the true emitter (minus decades of unitless GDOP:
-    -1.85 at the paper's start, -0.18 at the free-placement optimum, -6 for a degenerate set),
-    minus for every UAV ``penalty_separation`` if another UAV is closer than ``min_separation``,
-    ``penalty_comm`` if its nearest neighbour is beyond ``comm_range`` and ``penalty_no_fly``
-    inside a no-fly cylinder. Its discounted sum is the scale-free (log) form of the paper's
-    objective sum_k gamma^k GDOP(t + k) (eq 32).
+    The accuracy term ``-log10(GDOP / sigma_eff)`` of the set at the true emitter (minus decades
+    of unitless GDOP: -1.85 at the paper's start, -0.18 at the free-placement optimum, -6 for a
+    degenerate set); its discounted sum is the scale-free (log) form of the paper's objective
+    sum_k gamma^k GDOP(t + k) (eq 32). The constraints are costs: every UAV closer than
+    ``min_separation`` to another costs ``penalty_separation``, every UAV whose nearest neighbour
+    is beyond ``comm_range`` ``penalty_comm``, every UAV inside a no-fly cylinder
+    ``penalty_no_fly`` (1 each by default: the cost counts UAV-steps), reported as
+    ``info["cost"]``, the convention of Safety-Gymnasium's Gymnasium bridge, beside the counts
+    ``violations_*``.
+
+    | ``reward`` | step reward | ids |
+    |---|---|---|
+    | ``"penalised"`` (default) | accuracy term minus ``info["cost"]`` | every ``-v0`` id |
+    | ``"accuracy"`` | accuracy term alone (a constrained MDP: costs in ``info["cost"]``) | every ``-v1`` id |
 
     ## Starting state
 
@@ -95,6 +103,7 @@ class TdoaSwarmEnv(gym.Env):
     | ``track`` | (6,) m, m/s | the tracker's state |
     | ``fix_accepted`` | bool | the tracker took the fix |
     | ``violations_separation``, ``violations_comm``, ``violations_no_fly`` | int | UAVs violating each constraint |
+    | ``cost`` | float | the step's cost: weight x violating UAVs, summed over the constraints |
     | ``step`` | int | steps taken |
     | ``emitter_true`` | (3,) m | the truth, for scoring only (observed only with ``privileged``) |
 
@@ -109,7 +118,10 @@ class TdoaSwarmEnv(gym.Env):
     - ``privileged``: append the estimate's true error to the observation (for studies only).
     - ``observation``: ``"slots"`` (the table above), ``"relative"`` (size-agnostic rows) or
       ``"local"`` (size-agnostic rows of the partially observed task).
-    - ``flat_action``: declare the action space flat, ``(M * 3,)`` (or ``(M * 4,)``).
+    - ``flat_action``: declare the action space flat, ``(M * 3,)`` (or ``(M * 4,)``); the v1 ids'
+      default.
+    - ``reward``: ``"penalised"`` (default, the v0 ids) or ``"accuracy"`` (the v1 ids; see
+      Rewards and costs).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
@@ -126,9 +138,11 @@ class TdoaSwarmEnv(gym.Env):
         render_mode: str | None = None,
         observation: str = "slots",
         flat_action: bool = False,
+        reward: str = "penalised",
     ) -> None:
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.reward = api.check_reward(reward)
         self.observation = api.check_observation(observation)
         self.action_space = api.central_action_space(self.config, self.selection, flat_action)
         self._action_shape = (self.config.n_uavs, api.action_width(self.selection))
@@ -146,7 +160,7 @@ class TdoaSwarmEnv(gym.Env):
         self._recorder.record(self._batch.state)
         if self.render_mode == "human":
             self.render()
-        return self._observe(), api.info_row(api.infos(self._batch.state, out), 0)
+        return self._observe(), api.info_row(api.infos(self.config, self._batch.state, out), 0)
 
     def step(self, action):
         if self._batch.state is None:
@@ -156,11 +170,11 @@ class TdoaSwarmEnv(gym.Env):
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
         self._recorder.record(state)
-        reward = float(api.rewards(self.config, out).team[0])
+        reward = float(api.rewards(self.config, out, self.reward).team[0])
         truncated = bool(state.step[0] >= self.config.n_steps)
         if self.render_mode == "human":
             self.render()
-        return self._observe(), reward, False, truncated, api.info_row(api.infos(state, out), 0)
+        return self._observe(), reward, False, truncated, api.info_row(api.infos(self.config, state, out), 0)
 
     def _observe(self) -> np.ndarray:
         return self._batch.observe(self._layout, self.privileged)[0]

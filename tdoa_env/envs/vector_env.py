@@ -27,7 +27,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
 
     ## Rewards, episode end, info
 
-    The single env's reward per copy, ``(N,)``. Copies never terminate; each truncates at
+    The single env's reward per copy, ``(N,)`` (``reward`` chooses it, as there), and its
+    ``info["cost"]`` per copy. Copies never terminate; each truncates at
     ``max_episode_steps`` or at the mission's end. Autoreset is ``NEXT_STEP``: the step after a
     copy ends resets it, ignores its action and returns reward 0. Infos are the single env's
     entries batched (arrays with leading axis N) with a ``_key`` mask each (the Gymnasium
@@ -40,7 +41,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ## Arguments
 
     - ``num_envs``: N >= 1.
-    - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``: as for the single env.
+    - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``, ``reward``: as for the
+      single env.
     - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
       default ``config.n_steps``). Copies also truncate when the mission ends.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
@@ -58,11 +60,13 @@ class TdoaSwarmVectorEnv(VectorEnv):
         render_mode: str | None = None,
         observation: str = "slots",
         flat_action: bool = False,
+        reward: str = "penalised",
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.reward = api.check_reward(reward)
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
         if self.max_episode_steps < 1:
@@ -116,7 +120,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
             act = check_action(a[stepping], (len(stepping),) + self._action_shape, name="actions")
             motion, scores = api.split_action(act, self.selection)
             out = self._batch.step(stepping, motion, scores)
-            rewards[stepping] = api.rewards(self.config, out).team
+            rewards[stepping] = api.rewards(self.config, out, self.reward).team
             self._elapsed[stepping] += 1
         if len(resetting):
             self._batch.reset(resetting)
@@ -135,7 +139,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
 
     def _infos(self, indices: np.ndarray) -> dict[str, Any]:
         """The single env's infos batched, each with its ``_key`` mask (Gymnasium's convention)."""
-        info: dict[str, Any] = api.infos(self._batch.state, self._batch.last)
+        info: dict[str, Any] = api.infos(self.config, self._batch.state, self._batch.last)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[indices] = True
         for key in list(info):

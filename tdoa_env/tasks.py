@@ -1,0 +1,123 @@
+"""The task registry: every versioned env id as one frozen :class:`TaskSpec`.
+
+Gymnasium and PettingZoo registration (``tdoa_env/__init__.py``), :data:`tdoa_env.VARIANTS`,
+the benchmark's variants and its reference constants all read :data:`TASKS`. CHANGELOG.md's
+version policy: any change to what an id's task is bumps its version, and the old id keeps its
+behaviour.
+
+- **v0** (the first two waves): the reward is the accuracy term minus the constraint
+  penalties (``reward="penalised"``), the central env's action ``(M, 3)``.
+- **v1**: the reward is the accuracy term alone and the constraints are costs beside it,
+  ``info["cost"]`` (a constrained MDP, ``reward="accuracy"``); the central env's action is
+  flat, ``(M * 3,)`` (``flat_action=True``), the shape single-agent libraries allocate; each
+  task states its cost budget (:attr:`TaskSpec.cost_budget`). The v1 tasks add ``relay`` (a
+  20 km communication range) and ``no-fly-wall`` (a row of no-fly cylinders across the way),
+  where the constraints bind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["TaskSpec", "TASKS", "task", "task_ids", "TASK_NAMES"]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One versioned task.
+
+    Attributes:
+        name: the short name (``paper``, ``no-fly``, ...): the benchmark's ``--variants``.
+        stem: the id's CamelCase part (``""`` for the paper's task, ``"NoFly"``).
+        version: the id's version (0 or 1).
+        preset: the scenario preset (``tdoa_env/scenarios/PRESET.toml``).
+        observation, selection: the envs' arguments of the same names.
+        reward: ``"penalised"`` (v0) or ``"accuracy"`` (v1).
+        flat_action: the central env's flat action (v1).
+        cost_budget: the mean cost per episode (``info["cost"]`` summed over an episode,
+            averaged over the benchmark's episodes) up to which a method is feasible on the task;
+            0: a constraint is a constraint (the shielded references keep every one).
+        summary: one line for tables and docs.
+    """
+
+    name: str
+    stem: str
+    version: int
+    preset: str = "paper"
+    observation: str = "slots"
+    selection: str = "best"
+    reward: str = "penalised"
+    flat_action: bool = False
+    cost_budget: float = 0.0
+    summary: str = ""
+
+    @property
+    def id(self) -> str:
+        """``tdoa_env/TdoaSwarm{stem}-v{version}``."""
+        return f"tdoa_env/TdoaSwarm{self.stem}-v{self.version}"
+
+    def env_kwargs(self, per_agent: bool = False) -> dict[str, Any]:
+        """The env arguments behind the id, those that differ from the classes' defaults only
+        (``per_agent``: the PettingZoo envs', which have no ``flat_action``)."""
+        kw: dict[str, Any] = {}
+        if self.preset != "paper":
+            kw["config"] = self.preset
+        if self.selection != "best":
+            kw["selection"] = self.selection
+        if self.observation != "slots":
+            kw["observation"] = self.observation
+        if self.reward != "penalised":
+            kw["reward"] = self.reward
+        if self.flat_action and not per_agent:
+            kw["flat_action"] = True
+        return kw
+
+
+_BASE = (
+    # name, stem, preset, observation, selection, summary
+    ("paper", "", "paper", "slots", "best", "the paper's scenario: 20 UAVs, a 4-UAV set, an emitter on waypoints"),
+    ("small", "Small", "swarm8", "slots", "best", "the paper's mission flown by 8 UAVs"),
+    ("large", "Large", "swarm100", "slots", "screened", "100 UAVs, the screened set choice"),
+    ("manoeuvring", "Manoeuvring", "manoeuvring", "slots", "best", "the emitter's heading a random walk"),
+    ("range-noise", "RangeNoise", "range-noise", "slots", "best", "timing noise growing with range"),
+    ("no-fly", "NoFly", "no-fly", "slots", "best", "two no-fly cylinders between the swarm and the emitter"),
+    ("partial", "Partial", "partial", "local", "action",
+     "partially observed: neighbours within comm_range only, the set chosen by the agents' bids"),
+)
+_NEW_IN_V1 = (
+    ("relay", "Relay", "relay", "slots", "best", "a 20 km communication range: the set's members need relays"),
+    ("no-fly-wall", "NoFlyWall", "no-fly-wall", "slots", "best",
+     "a row of no-fly cylinders across the whole way, 4 km gaps"),
+)
+
+
+def _specs() -> list[TaskSpec]:
+    out = [TaskSpec(n, s, 0, p, o, sel, summary=d) for n, s, p, o, sel, d in _BASE]
+    out += [TaskSpec(n, s, 1, p, o, sel, reward="accuracy", flat_action=True, summary=d)
+            for n, s, p, o, sel, d in _BASE + _NEW_IN_V1]
+    return out
+
+
+TASKS: dict[str, TaskSpec] = {spec.id: spec for spec in _specs()}
+"""Every registered id -> its :class:`TaskSpec`."""
+
+TASK_NAMES = tuple(dict.fromkeys(spec.name for spec in TASKS.values()))
+"""The short names, in the registry's order."""
+
+
+def task_ids(version: int | None = None) -> list[str]:
+    """The registered ids (of one ``version``, or all), in the registry's order."""
+    return [i for i, s in TASKS.items() if version is None or s.version == version]
+
+
+def task(name: str, version: int = 1) -> TaskSpec:
+    """The spec of a short name (``paper``) at ``version``, or of a full id; ``ValueError``
+    naming the known ones otherwise."""
+    if name in TASKS:
+        return TASKS[name]
+    for spec in TASKS.values():
+        if spec.name == name and spec.version == version:
+            return spec
+    known = sorted({s.name for s in TASKS.values() if s.version == version})
+    raise ValueError(f"unknown task {name!r} at v{version}; known: {', '.join(known)} (or a full id)")
