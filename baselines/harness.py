@@ -36,6 +36,7 @@ from .fileio import replaced_folder
 from .heuristics import AltitudeSpreadHeuristic, HoldPolicy, RandomPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
 from .policy import Policy
+from .shield import Shielded
 
 __all__ = ["METHODS", "METHOD_DESCRIPTIONS", "make_policy", "run_episode", "lower_bound_episode", "check_compare_args",
            "compare", "summarise", "write_outputs", "worker_pool"]
@@ -69,6 +70,10 @@ def _classic() -> ScreeningPlanner:
     return ScreeningPlanner(config=replace(PRESETS["default"], optimizer="pso"))
 
 
+def _safe(factory: Callable[[], Any]) -> Callable[[], Shielded]:
+    return lambda: Shielded(factory())
+
+
 METHODS: dict[str, Callable[[], Any] | None] = {
     "screening": _screening,
     "screening+": _screening_plus,
@@ -83,6 +88,9 @@ METHODS: dict[str, Callable[[], Any] | None] = {
     "altitude-spread": AltitudeSpreadHeuristic,
     "fixed-altitude": _fixed_altitude,
     "screening-paper": _screening_paper,
+    "greedy-gradient-safe": _safe(GreedyGradientPlanner),
+    "substitute-safe": _safe(SubstitutePlanner),
+    "screening+-safe": _safe(_screening_plus),
 }
 """Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
 loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entry point."""
@@ -101,12 +109,18 @@ METHOD_DESCRIPTIONS: dict[str, str] = {
     "altitude-spread": "every UAV flies at the estimate; the set's members spread their altitudes over [z_min, z_max]",
     "fixed-altitude": "the start's set kept, only its members' climb commands optimised by the improved PSO",
     "screening-paper": "screening with the paper's own PSO settings (~110 min per decision here)",
+    "greedy-gradient-safe": "greedy-gradient through the safety shield: relays keep the network, and no command "
+                            "leaves the separation or enters a no-fly zone (baselines.shield)",
+    "substitute-safe": "substitute through the safety shield (the benchmark's reference: feasible and the most "
+                       "accurate of the fast rules)",
+    "screening+-safe": "screening+ through the safety shield",
 }
 """One line per method of :data:`METHODS` (``tdoa-swarm compare --help`` lists them)."""
 
 # Relative cost of one episode on the paper scenario (measured: classic-pso 23 s, lower-bound
 # 21 s, screening 13 s, fixed-optimised 1.7 s, the rest under 0.3 s): the order tasks start in.
 _COST_HINT = {"screening-paper": 1000, "classic-pso": 23, LOWER_BOUND: 21, "screening": 13, "screening+": 13,
+              "screening+-safe": 13,
               "fixed-optimised": 2,
               "fixed-altitude": 2}
 
@@ -123,15 +137,41 @@ def _loaders() -> dict[str, Any]:
     return {ep.name: ep for ep in entry_points(group="tdoa_swarm.policies")}
 
 
+PY_PREFIX = "py"
+"""``py:module:factory`` names a policy of the user's own: ``module.factory()`` returns a
+:class:`~baselines.policy.Policy` (an :class:`~baselines.policy.ObservationPolicy`, a planner,
+anything with name, selection, reset and act); importable in every worker process."""
+
+
+def _py_policy(target: str) -> Policy:
+    """The policy ``module.factory()`` of ``py:module:factory`` (``ValueError`` naming what fails)."""
+    import importlib
+
+    module, sep, factory = target.partition(":")
+    if not sep or not module or not factory:
+        raise ValueError(f"py: policies are named py:module:factory, got py:{target}")
+    try:
+        fn = getattr(importlib.import_module(module), factory)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"cannot load py:{target}: {exc}") from None
+    policy = fn()
+    if not isinstance(policy, Policy):
+        raise ValueError(f"py:{target} returned {policy!r}, not a Policy (name, selection, reset, act)")
+    return policy
+
+
 def make_policy(method: str | Policy) -> Policy:
-    """A fresh policy for a method name (see :data:`METHODS`; ``PREFIX:ARGUMENT`` goes to the
-    loader registered for PREFIX, e.g. ``model:PATH``), or ``method`` itself if it is a
+    """A fresh policy for a method name (see :data:`METHODS`; ``py:module:factory`` a policy of
+    the user's own, :data:`PY_PREFIX`; ``PREFIX:ARGUMENT`` goes to the loader registered for
+    PREFIX, e.g. ``model:PATH``), or ``method`` itself if it is a
     :class:`~baselines.policy.Policy`."""
     if not isinstance(method, str):
         if not isinstance(method, Policy):
             raise ValueError(f"method must be a name or a Policy (name, selection, reset, act), got {method!r}")
         return method
     prefix, sep, argument = method.partition(":")
+    if sep and prefix == PY_PREFIX:
+        return _py_policy(argument)
     loaders = _loaders() if sep else {}
     if prefix in loaders:
         return loaders[prefix].load()(argument)
@@ -149,7 +189,9 @@ def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> 
     loaders = _loaders()
     for m in methods:
         prefix, sep, argument = m.partition(":")
-        if sep and m not in METHODS:
+        if sep and prefix == PY_PREFIX:
+            _py_policy(argument)  # importable, and a Policy
+        elif sep and m not in METHODS:
             if prefix not in loaders:
                 raise ValueError(f"no policy loader for {prefix + ':'!r} (entry point group tdoa_swarm.policies; "
                                  "reinstall the package, e.g. pip install -e '.[rl]')")
@@ -180,19 +222,20 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
     ``gdop`` (m), ``decision_s``, the fix error's horizontal and vertical parts ``h_error`` and
-    ``v_error`` (m; NaN where no fix), ``reward`` (the Gymnasium env's team reward,
-    :func:`tdoa_env.envs.interface.rewards`), and the UAVs violating each constraint after the step,
+    ``v_error`` (m; NaN where no fix), ``reward`` (the accuracy term, the v1 ids' team reward,
+    ``reward="accuracy"`` of :func:`tdoa_env.envs.interface.rewards`), ``cost`` (the step's
+    ``info["cost"]``), and the UAVs violating each constraint after the step,
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
     """
     policy = make_policy(method)
-    env = TdoaSwarmEnv(cfg, selection=policy.selection)
+    env = TdoaSwarmEnv(cfg, selection=policy.selection, reward="accuracy")
     obs, info = env.reset(seed=seed)
     policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
     n = cfg.n_steps
-    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward")
-           + VIOLATION_KEYS}
+    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward",
+                                        "cost") + VIOLATION_KEYS}
     pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
     for t in range(n):
         t0 = time.perf_counter()
@@ -200,6 +243,7 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
         out["decision_s"][t] = time.perf_counter() - t0
         obs, reward, _, _, info = env.step(action)
         out["reward"][t] = reward
+        out["cost"][t] = info["cost"]
         err = info["fix_error_m"]
         out["error"][t] = err if math.isfinite(err) else np.nan
         miss = info["fix"] - info["emitter_true"]
@@ -232,7 +276,7 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
     nan = np.full(cfg.n_steps, np.nan)
     return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan, "h_error": nan, "v_error": nan,
-            "reward": nan} | {key: nan for key in VIOLATION_KEYS}
+            "reward": nan, "cost": nan} | {key: nan for key in VIOLATION_KEYS}
 
 
 def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
@@ -400,9 +444,10 @@ def summarise(
     the horizontal and vertical parts of the fix error, ``mean_h_error_m``, ``median_h_error_m``,
     ``cep50_m`` and ``cep90_m`` (radii holding 50% and 90% of the horizontal errors, over all
     steps and runs with a fix: like the fix error's mean and median, they leave out the steps
-    counted in ``missing_fixes``), ``mean_return`` and ``run_return`` (the episode's summed team
-    reward, the Gymnasium env's return: its mean over runs and one per run; null for the lower
-    bound), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
+    counted in ``missing_fixes``), ``mean_return`` and ``run_return`` (the episode's summed
+    accuracy term, the return of the v1 ids (``reward="accuracy"``): its mean over runs and one
+    per run; null for the lower bound), ``mean_cost`` and ``run_cost`` (the episode's summed
+    ``info["cost"]``, the same way), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
     communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
@@ -420,6 +465,7 @@ def summarise(
         herr = np.array([eps[s].get("h_error", nan) for s in order])
         verr = np.array([eps[s].get("v_error", nan) for s in order])
         ret = np.array([np.sum(eps[s].get("reward", nan)) for s in order])
+        cost = np.array([np.sum(eps[s].get("cost", nan)) for s in order])
         with warnings.catch_warnings():  # nanmean of an all-NaN step (the lower bound's errors)
             warnings.simplefilter("ignore", RuntimeWarning)
             gd_finite = np.where(np.isfinite(gd), gd, np.nan)
@@ -448,6 +494,8 @@ def summarise(
                 "run_mean_error_m": _listing(np.nanmean(err, 1)),
                 "mean_return": _mean(ret),
                 "run_return": _listing(ret),
+                "mean_cost": _mean(cost),
+                "run_cost": _listing(cost),
                 "violations_per_run": {key.removeprefix("violations_"): _mean(
                     np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }

@@ -44,6 +44,7 @@ from tdoa_env.core import (
 
 from .policy import spread_altitudes
 from .pso import OptimizeResult, minimize_ipso, minimize_pso
+from .shield import relay_actions
 
 __all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "SubstitutePlanner", "substitute_actions",
            "PRESETS", "reachable_lower_bound"]
@@ -475,24 +476,15 @@ def _comm_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, other
                 member_actions: np.ndarray | None, b: int, margin: float = 0.8) -> np.ndarray:
     """Non-members' actions (O, 3) changed so that no UAV is left beyond ``margin * comm_range``
     of every other one after the step: a lonely UAV's nearest non-member (itself, if it is one)
-    turns towards it at full speed and holds its altitude, a relay instead of a substitute."""
-    nxt = _next_positions(cfg, view, members, others, act, member_actions, b)
-    d = np.sqrt(((nxt[:, None, :] - nxt[None, :, :]) ** 2).sum(-1))
-    np.fill_diagonal(d, np.inf)
-    act = act.copy()
-    relay_of: dict[int, int] = {}
-    for u in np.flatnonzero(d.min(1) > margin * cfg.comm_range):
-        pool = [o for o in others if o != u and o not in relay_of]
-        if not pool:
-            break
-        o = int(u) if u in others and u not in relay_of else int(pool[int(np.argmin(d[u, pool]))])
-        target = nxt[d[u].argmin()] if o == u else nxt[u]
-        relay_of[o] = int(u)
-        delta = target[:2] - view.uav_pos[b, o, :2]
-        heading = np.arctan2(delta[1], delta[0])
-        act[np.searchsorted(others, o)] = action_towards(cfg, view.uav_speed[b, o], view.uav_heading[b, o],
-                                                         view.uav_climb[b, o], cfg.v_max, heading, 0.0)
-    return act
+    turns towards it at full speed and holds its altitude, a relay instead of a substitute
+    (:func:`baselines.shield.relay_actions` with the non-members free)."""
+    everyone = np.zeros((view.uav_pos.shape[1], 3))
+    if member_actions is not None:
+        everyone[members] = member_actions
+    everyone[others] = act
+    free = np.zeros(view.uav_pos.shape[1], dtype=bool)
+    free[others] = True
+    return relay_actions(cfg, view, everyone, free, b, margin)[others]
 
 
 def _next_positions(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray,
