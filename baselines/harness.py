@@ -154,7 +154,12 @@ def _py_policy(target: str) -> Policy:
         fn = getattr(importlib.import_module(module), factory)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"cannot load py:{target}: {exc}") from None
-    policy = fn()
+    if not callable(fn):
+        raise ValueError(f"py:{target} is not callable")
+    try:
+        policy = fn()
+    except Exception as exc:  # the user's factory: its failure is named, not a traceback
+        raise ValueError(f"py:{target}() failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(policy, Policy):
         raise ValueError(f"py:{target} returned {policy!r}, not a Policy (name, selection, reset, act)")
     return policy

@@ -96,6 +96,9 @@ class ObservationPolicy:
         for b in range(obs.shape[0]):
             if self.dict_form:
                 acts = self.fn({f"uav_{i}": obs[b, i] for i in range(m)})
+                missing = [f"uav_{i}" for i in range(m) if not isinstance(acts, dict) or f"uav_{i}" not in acts]
+                if missing:
+                    raise ValueError(f"{self.name}: fn must return a dict with an action per agent, missing {missing}")
                 a = np.stack([np.asarray(acts[f"uav_{i}"], dtype=float) for i in range(m)])
             else:
                 a = np.asarray(self.fn(obs[b]), dtype=float)

@@ -50,7 +50,8 @@ def relay_actions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, free: n
     than ``margin * comm_range`` from every other one (all moved by ``act``), a free UAV (``free``
     (M,) bool; not one already relaying) turns towards it at full speed and holds its altitude:
     the lonely UAV itself if it is free (towards its nearest neighbour), else the free UAV
-    nearest to it. Returns a new array."""
+    nearest to it. Lonely UAVs are served in index order while free UAVs are left to relay
+    (the rule substitute's guard has always followed). Returns a new array."""
     nxt = _next(cfg, view, act, b)
     d = pairwise_distances(nxt)
     np.fill_diagonal(d, np.inf)
@@ -120,8 +121,8 @@ def members_of(policy_selection: str, action: np.ndarray, view: SwarmView, k: in
     decides it (its k highest bids with ``selection="action"``; else the current set)."""
     bn, m = view.uav_speed.shape
     mask = np.zeros((bn, m), dtype=bool)
-    if policy_selection == "action":
-        top = np.argsort(-action[..., 3], axis=-1, kind="stable")[..., :k]
+    if policy_selection == "action":  # the env clips the bids to [-1, 1], ties to the lower index
+        top = np.argsort(-np.clip(action[..., 3], -1.0, 1.0), axis=-1, kind="stable")[..., :k]
     else:
         top = view.selected
     np.put_along_axis(mask, top, True, axis=-1)

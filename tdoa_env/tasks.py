@@ -10,7 +10,7 @@ behaviour.
 - **v1**: the reward is the accuracy term alone and the constraints are costs beside it,
   ``info["cost"]`` (a constrained MDP, ``reward="accuracy"``); the central env's action is
   flat, ``(M * 3,)`` (``flat_action=True``), the shape single-agent libraries allocate; each
-  task states its cost budget (:attr:`TaskSpec.cost_budget`). The v1 tasks add ``relay`` (a
+  task states its cost budget (:attr:`TaskSpec.cost_budget`, 1 UAV-step per episode). The v1 tasks add ``relay`` (a
   20 km communication range) and ``no-fly-wall`` (a row of no-fly cylinders across the way),
   where the constraints bind.
 """
@@ -36,8 +36,14 @@ class TaskSpec:
         reward: ``"penalised"`` (v0) or ``"accuracy"`` (v1).
         flat_action: the central env's flat action (v1).
         cost_budget: the mean cost per episode (``info["cost"]`` summed over an episode,
-            averaged over the benchmark's episodes) up to which a method is feasible on the task;
-            0: a constraint is a constraint (the shielded references keep every one).
+            averaged over the benchmark's episodes) up to which a method is feasible on the task:
+            1.0 on every v1 task, one UAV-step per episode on average, of the 2,000 (20 UAVs x
+            100 steps) of the paper's mission. It is not 0 because the sampled start can itself
+            break a constraint that no command can mend at once: on ``small`` (8 UAVs in the
+            20 x 100 km box) env seed 10042 starts with a UAV 53.7 km from every other, beyond
+            the 50 km range, and the shielded reference needs 7 steps to reconnect it (its mean
+            cost there is 0.14 per episode over the 50 episodes; 0 on the tasks whose starts keep
+            the network).
         summary: one line for tables and docs.
     """
 
@@ -49,7 +55,7 @@ class TaskSpec:
     selection: str = "best"
     reward: str = "penalised"
     flat_action: bool = False
-    cost_budget: float = 0.0
+    cost_budget: float = 1.0
     summary: str = ""
 
     @property

@@ -14,11 +14,13 @@ from baselines.checks import UsageError
 
 
 def test_every_variant_has_a_short_name():
-    assert variant_name("tdoa_env/TdoaSwarm-v0") == "paper"
-    assert variant_name("tdoa_env/TdoaSwarmRangeNoise-v0") == "range-noise"
-    assert variant_name("tdoa_env/TdoaSwarmNoFly-v0") == "no-fly"
-    assert sorted(VARIANT_NAMES.values()) == sorted(tdoa_env.VARIANTS)
-    assert BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v0",), learned=()).variants == ("small",)
+    assert variant_name("tdoa_env/TdoaSwarm-v1") == "paper"
+    assert variant_name("tdoa_env/TdoaSwarmRangeNoise-v1") == "range-noise"
+    assert variant_name("tdoa_env/TdoaSwarmNoFlyWall-v1") == "no-fly-wall"
+    assert sorted(VARIANT_NAMES.values()) == sorted(tdoa_env.tasks.task_ids(1))
+    assert BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v1",), learned=()).variants == ("small",)
+    with pytest.raises(UsageError, match="scores the v1 ids"):
+        BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v0",))
     with pytest.raises(UsageError, match="unknown variant"):
         BenchmarkConfig(variants=("tiny",))
     with pytest.raises(ValueError, match="unknown method"):
@@ -27,25 +29,51 @@ def test_every_variant_has_a_short_name():
         BenchmarkConfig(learned=("a3c",))
 
 
-def test_t_quantiles_and_intervals():
+REFS = {"tdoa_env/TdoaSwarmSmall-v1": {"random": -140.0, "reference": -100.0, "runs": 50, "seed": 10_000,
+                                        "headroom": 1.5, "reference_method": "substitute-safe"}}
+
+
+def _method(name, ret, cost=0.0):
+    return {"variant": "small", "row": name, "kind": "method", "wall_s": 2.0, "run_return": ret,
+            "run_mean_error_m": [1e3] * len(ret), "run_cost": [cost] * len(ret), "mean_return": float(np.mean(ret)),
+            "mean_error_m": 1e3, "mean_cost": cost}
+
+
+def test_t_quantiles_intervals_and_the_score_against_fixed_constants():
     assert t_quantile(2) == 4.303 and t_quantile(49) == pytest.approx(2.0096, abs=2e-4)
     assert t_quantile(1000) == pytest.approx(1.9623, abs=1e-4) and t_quantile(31) == pytest.approx(2.0395, abs=2e-4)
-    cells = [{"variant": "small", "row": "ppo-shared-local", "kind": "learned", "wall_s": 1.0,
-              "mean_return": r, "mean_error_m": e} for r, e in ((-100.0, 500.0), (-110.0, 700.0), (-120.0, 600.0))]
-    cells += [{"variant": "small", "row": name, "kind": "method", "wall_s": 2.0, "run_return": ret,
-               "run_mean_error_m": [1e3, 1e3], "mean_return": float(np.mean(ret)), "mean_error_m": 1e3}
-              for name, ret in (("random", [-130.0, -150.0]), ("screening", [-90.0, -110.0]))]
-    rows = {r["row"]: r for r in score_table(cells)}
+    cells = [{"variant": "small", "row": "ppo-shared-local", "kind": "learned", "wall_s": 1.0, "mean_return": r,
+              "run_return": [r - 1.0, r + 1.0], "mean_error_m": e, "mean_cost": c, "training_seed": i}
+             for i, (r, e, c) in enumerate(((-100.0, 500.0, 0.0), (-110.0, 700.0, 0.0), (-120.0, 600.0, 0.0)))]
+    cells += [_method("random", [-130.0, -150.0]), _method("screening", [-90.0, -110.0], cost=3.0)]
+    assert score_table(cells, REFS)[-1]["groups"] == [0, 0, 1, 1, 2, 2]  # a learned row's episodes by seed
+    rows = {r["row"]: r for r in score_table(cells, REFS)}
     ppo = rows["ppo-shared-local"]
     assert ppo["n"] == 3 and ppo["mean_return"] == pytest.approx(-110.0)
     assert ppo["return_ci95"] == pytest.approx(4.303 * 10.0 / math.sqrt(3))  # sd 10 over 3 seeds
     assert ppo["mean_error_km"] == pytest.approx(0.6)
-    assert rows["random"]["normalised_score"] == 0.0 and rows["screening"]["normalised_score"] == 1.0
-    assert ppo["normalised_score"] == pytest.approx((-110.0 + 140.0) / 40.0)
+    assert ppo["normalised_score"] == pytest.approx((-110.0 + 140.0) / 40.0) and ppo["feasible"]
+    assert ppo["score_ci95"] == pytest.approx(4.303 * 0.25 / math.sqrt(3))
+    # the constants, not this run's random cell, anchor the score
+    assert rows["random"]["normalised_score"] == pytest.approx(0.0)
+    # an infeasible row's scores are capped at 0, however good its return
+    assert not rows["screening"]["feasible"] and rows["screening"]["normalised_score"] == 0.0
     assert rows["random"]["return_ci95"] == pytest.approx(12.706 * math.sqrt(200.0) / math.sqrt(2))
-    # without the screening reference there is no normalised score
-    alone = score_table([c for c in cells if c["row"] != "screening"])
-    assert all(r["normalised_score"] is None for r in alone)
+    # without constants for the task there is no normalised score
+    assert all(r["normalised_score"] is None for r in score_table(cells, {}))
+
+
+def test_the_aggregate_takes_the_tasks_with_headroom_and_compares_with_the_reference():
+    from agents.benchmark import aggregate_table
+
+    cells = [_method("substitute-safe", [-100.0, -101.0, -99.0]), _method("random", [-140.0, -141.0, -139.0])]
+    rows = score_table(cells, REFS)
+    variants = [{"variant": "small", "in_aggregate": True}]
+    agg = aggregate_table(rows, variants, reps=200)
+    by = {e["row"]: e for e in agg["rows"]}
+    assert agg["tasks"] == ["small"] and by["substitute-safe"]["iqm"][0] == pytest.approx(1.0)
+    assert by["random"]["p_improvement_over_reference"] == 0.0 and by["substitute-safe"]["n"] == 3
+    assert aggregate_table(rows, [{"variant": "small", "in_aggregate": False}])["rows"] == []
 
 
 def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, capsys):
@@ -56,7 +84,7 @@ def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, caps
     printed = capsys.readouterr()
     assert "| small | random | 2 episodes |" in printed.out and "made cells/partial/fixed.json" in printed.err
     table = json.loads((out / "scores.json").read_text())
-    assert table["settings"] == {"runs": 2, "seed": 10000, "timesteps": None}  # no learned row asked for
+    assert table["settings"] == {"version": 1, "runs": 2, "seed": 10000, "timesteps": None}  # no learned row
     assert {(r["variant"], r["row"]) for r in table["rows"]} == {(v, m) for v in ("small", "partial")
                                                                  for m in ("random", "fixed")}
     cell = out / "cells" / "small" / "fixed.json"
@@ -232,7 +260,7 @@ def test_benchmark_takes_a_complete_model_without_its_checkpoints(tmp_path, caps
     shutil.rmtree(out / "cells")
     longer = [a if a != "500" else "12800" for a in argv]
     assert cli.main(longer) == 2 and "no benchmark.json" in capsys.readouterr().err
-    (out / "benchmark.json").write_text(json.dumps({"runs": 1, "seed": 10000, "timesteps": 12800}))
+    (out / "benchmark.json").write_text(json.dumps({"version": 1, "runs": 1, "seed": 10000, "timesteps": 12800}))
     assert cli.main(longer) == 2
     assert "no checkpoint to continue it" in capsys.readouterr().err
 
@@ -248,3 +276,86 @@ def test_a_methods_only_benchmark_does_not_fix_the_training_budget(tmp_path):
     assert cli.main([*base, "--learned", "none", "--timesteps", "900"]) == 0  # no learned row: the budget stays
     assert json.loads((out / "benchmark.json").read_text())["timesteps"] == 500
     assert cli.main([*base, "--learned", "ppo", "--seeds", "1", "--timesteps", "900"]) == 2
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_a_policy_of_your_own_gets_a_row_and_a_rerun_reproduces_every_cell(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)  # the example is importable from the working directory, as the README runs it
+    tables = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        argv = ["benchmark", "--variants", "small,relay", "--methods", "random,substitute-safe", "--learned", "none",
+                "--policy", "rule-local=examples.rule_policy:make_policy", "--runs", "2", "--workers", "1",
+                "--out", str(out)]
+        assert cli.main(argv) == 0
+        tables.append(json.loads((out / "scores.json").read_text()))
+    printed = capsys.readouterr().out
+    assert "| small | rule-local | 2 episodes |" in printed and "Aggregate over" in printed
+    cells = [{(c["variant"], c["row"]): {k: v for k, v in c.items() if k != "wall_s"}
+              for c in __import__("agents.benchmark", fromlist=["read_cells"]).read_cells(tmp_path / n)}
+             for n in ("a", "b")]
+    assert cells[0] == cells[1] and ("relay", "rule-local") in cells[0]
+    for ra, rb in zip(tables[0]["rows"], tables[1]["rows"], strict=True):
+        assert ra["normalised_score"] == rb["normalised_score"] and ra["scores"] == rb["scores"]
+    assert tables[0]["aggregate"] == tables[1]["aggregate"]
+    rule = {(r["variant"], r["row"]): r for r in tables[0]["rows"]}[("relay", "rule-local")]
+    assert rule["kind"] == "policy" and not rule["feasible"]  # no relays: it leaves the network
+    assert cli.main(["benchmark", "--policy", "random=examples.rule_policy:make_policy", "--learned", "none",
+                     "--out", str(tmp_path / "c")]) == 2
+    assert "is a method or learned row already" in capsys.readouterr().err
+    assert cli.main(["benchmark", "--policy", "x=examples.no_such:make", "--learned", "none",
+                     "--out", str(tmp_path / "c")]) == 2
+    assert "cannot load py:examples.no_such:make" in capsys.readouterr().err
+
+
+def test_the_worked_example_scores_itself_through_the_python_api(monkeypatch, capsys):
+    monkeypatch.chdir(ROOT)
+    monkeypatch.syspath_prepend(str(ROOT))
+    from examples import rule_policy
+
+    assert rule_policy.main(["--task", "small", "--runs", "1"]) == 0
+    assert "small: return" in capsys.readouterr().out
+
+
+def test_cells_are_typed_keyed_without_collisions_and_temp_files_are_never_read(tmp_path, capsys):
+    import os
+
+    from agents.benchmark import _cell_path
+
+    out = tmp_path / "bench"
+    assert _cell_path(out, "small", "model:mdl/a/b.zip") != _cell_path(out, "small", "model:mdl/a_b.zip")
+    base = ["benchmark", "--variants", "small", "--methods", "random", "--learned", "none", "--runs", "1",
+            "--workers", "1", "--out", str(out)]
+    assert cli.main(base) == 0
+    cell = out / "cells" / "small" / "random.json"
+    good = json.loads(cell.read_text())
+    for key, bad in (("run_return", "abc"), ("run_return", None), ("wall_s", "3"), ("mean_cost", -1.0),
+                     ("run_cost", [True])):
+        cell.write_text(json.dumps({**good, key: bad}))
+        capsys.readouterr()
+        assert cli.main(base) == 0, (key, bad)
+        assert "damaged cells/small/random.json: made again" in capsys.readouterr().err
+    # a temporary file a killed write left is never read as a cell, and is swept once old
+    stale = out / "cells" / "small" / ".random.json.tmp-99999-k3j2.json"
+    stale.write_text("{")
+    assert cli.main(base) == 0
+    os.utime(stale, (0, 0))
+    assert cli.main(base) == 0 and not stale.exists()
+    # a cell that names another variant or row than its file is refused by name, never relabelled
+    cell.write_text(json.dumps({**json.loads(cell.read_text()), "variant": "paper"}))
+    capsys.readouterr()
+    assert cli.main(base) == 2
+    assert "random.json holds another row (variant 'paper'" in capsys.readouterr().err
+    # and the table builder refuses it too, whatever wrote it
+    with pytest.raises(UsageError, match="says it is variant 'paper'"):
+        __import__("agents.benchmark", fromlist=["read_cells"]).read_cells(out)
+
+
+def test_a_model_that_cannot_fly_a_variant_is_refused_before_any_cell(tmp_path, capsys):
+    out = tmp_path / "bench"
+    argv = ["benchmark", "--variants", "small,paper", "--methods", "random,model:" + str(tmp_path / "none.zip"),
+            "--learned", "none", "--runs", "1", "--out", str(out)]
+    assert cli.main(argv) == 2
+    assert "model file not found" in capsys.readouterr().err and not (out / "cells").exists()
