@@ -28,7 +28,9 @@ whose mean cost per episode exceeds the task's ``cost_budget`` (0 on every v1 ta
 infeasible and its scores are capped at 0. The aggregate over the tasks whose headroom (the
 reference's mean GDOP over the reachable lower bound's) is at least ``HEADROOM_MIN`` gives IQM,
 mean and optimality gap with stratified-bootstrap 95% intervals, and the probability of
-improvement over the reference; ``profiles.png`` the performance profiles.
+improvement over the reference; where some row lacks some of those tasks (the paper's planner
+made on three, say), a second aggregate over the tasks that every row has follows
+(:func:`common_tasks`); ``profiles.png`` the performance profiles of the last aggregate.
 
 Cells and resumption are as before: ``DIR/cells/VARIANT/ROW.json`` (a learned cell per training
 seed, ``ROW-seedS.json``), written atomically when complete; a rerun skips the cells that exist,
@@ -61,7 +63,7 @@ from tdoa_env.tasks import task_ids
 
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "DEFAULT_VARIANTS", "BENCHMARK_VERSION", "BenchmarkConfig",
            "variant_name", "run_benchmark", "score_table", "aggregate_table", "variant_table", "markdown_scores",
-           "t_quantile", "trained_model", "read_cell", "read_cells", "parse_policy"]
+           "t_quantile", "trained_model", "read_cell", "read_cells", "parse_policy", "common_tasks"]
 
 BENCHMARK_VERSION = 1
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient-safe", "substitute-safe", "screening")
@@ -517,8 +519,8 @@ def variant_table(cells: list[dict[str, Any]], settings: dict[str, Any], refs: d
     return out
 
 
-def aggregate_table(rows: list[dict[str, Any]], variants: list[dict[str, Any]], reps: int = 2000
-                    ) -> dict[str, Any]:
+def aggregate_table(rows: list[dict[str, Any]], variants: list[dict[str, Any]], reps: int = 2000,
+                    tasks: list[str] | None = None) -> dict[str, Any]:
     """The aggregate over the variants that enter it (``variants``' ``in_aggregate``): for every
     row label with scores on all of them, of one run count per task (episodes; a learned row's
     seeds x episodes), IQM, mean and optimality gap with stratified-bootstrap 95% intervals
@@ -526,8 +528,10 @@ def aggregate_table(rows: list[dict[str, Any]], variants: list[dict[str, Any]], 
     the probability of improvement over the reference (``substitute-safe``), and ``feasible_tasks``,
     the tasks on which every cell of the row kept the budget. Feasible rows (on every task) are
     listed first, each part by IQM: an infeasible row never ranks above a feasible one, and its
-    capped scores never exceed 0 where it broke a constraint."""
-    tasks = [v["variant"] for v in variants if v["in_aggregate"]]
+    capped scores never exceed 0 where it broke a constraint. ``tasks``: a subset of those
+    variants to aggregate over instead (:func:`common_tasks`)."""
+    eligible = [v["variant"] for v in variants if v["in_aggregate"]]
+    tasks = eligible if tasks is None else [t for t in eligible if t in tasks]
     per_label: dict[str, dict[str, dict[str, Any]]] = {}
     for r in rows:
         if r["variant"] in tasks and r["scores"] is not None:
@@ -550,6 +554,16 @@ def aggregate_table(rows: list[dict[str, Any]], variants: list[dict[str, Any]], 
         result.append(entry)
     result.sort(key=lambda e: (e["feasible_tasks"] != f"{len(tasks)}/{len(tasks)}", -e["iqm"][0]))
     return {"tasks": tasks, "rows": result, "matrices": matrices}
+
+
+def common_tasks(rows: list[dict[str, Any]], variants: list[dict[str, Any]]) -> list[str]:
+    """The aggregate's variants on which every row label of the table has scores: the task set
+    of a second aggregate in which every row takes part (a row made on fewer variants, the
+    paper's planner on three say, is left out of the first)."""
+    labels = {r["row"] for r in rows}
+    have = {(r["variant"], r["row"]) for r in rows if r["scores"] is not None}
+    return [v["variant"] for v in variants if v["in_aggregate"] and all((v["variant"], lab) in have
+                                                                          for lab in labels)]
 
 
 def _pm(v: float | None, ci: float | None, fmt: str) -> str:
@@ -637,15 +651,18 @@ def write_tables(out: str | Path) -> dict[str, Any]:
     rows = score_table(cells)
     variants = variant_table(cells, settings)
     agg = aggregate_table(rows, variants)
+    common = common_tasks(rows, variants)
+    aggs = [agg] + ([aggregate_table(rows, variants, tasks=common)] if common and common != agg["tasks"] else [])
     csv = ",".join(_CSV_COLUMNS) + "\n" + "".join(
         ",".join("" if r[c] is None else f"{r[c]:.6g}" if isinstance(r[c], float) else str(r[c])
                  for c in _CSV_COLUMNS) + "\n" for r in rows)
-    md = "\n\n".join([markdown_variants(variants), markdown_scores(rows), markdown_aggregate(agg)])
+    md = "\n\n".join([markdown_variants(variants), markdown_scores(rows)] + [markdown_aggregate(a) for a in aggs])
     atomic_write(out / "scores.md", (md + "\n").encode())
     atomic_write(out / "scores.csv", csv.encode())
-    public_agg = {"tasks": agg["tasks"], "rows": agg["rows"]}
-    result = {"settings": settings, "variants": variants, "rows": rows, "aggregate": public_agg}
+    public = [{"tasks": a["tasks"], "rows": a["rows"]} for a in aggs]
+    result = {"settings": settings, "variants": variants, "rows": rows, "aggregate": public[0],
+              "aggregate_common": public[1] if len(public) > 1 else None}
     atomic_write(out / "scores.json", json.dumps(result, indent=1, allow_nan=False).encode())
-    if agg["matrices"]:
-        plot_profiles(agg, out / "profiles.png")
+    if aggs[-1]["matrices"]:  # every row that has all the tasks of the last aggregate
+        plot_profiles(aggs[-1], out / "profiles.png")
     return result

@@ -69,7 +69,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from .benchmark import BenchmarkConfig, markdown_scores, parse_policy, run_benchmark
+    from .benchmark import BenchmarkConfig, parse_policy, run_benchmark
 
     methods = () if args.methods == "none" else tuple(parse_names(args.methods, "--methods", ()))
     if args.policy and os.getcwd() not in sys.path:
@@ -84,8 +84,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
         if importlib.util.find_spec("stable_baselines3") is None:
             raise UsageError("--learned needs the rl extra (pip install -e '.[rl]'), or --learned none")
-    result = run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
-    print(markdown_scores(result["rows"]))
+    run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
+    print((Path(args.out) / "scores.md").read_text(), end="")
     print(f"\nwrote {Path(args.out) / 'scores.md'} (the variants, the rows and the aggregate), scores.csv, "
           "scores.json, profiles.png")
     return 0

@@ -48,10 +48,16 @@ REFERENCE_METHOD = "substitute-safe"
 """The method whose mean return is score 1 on every task."""
 RANDOM_METHOD = "random"
 """The method whose mean return is score 0 on every task."""
-HEADROOM_MIN = 1.10
+HEADROOM_MIN = 1.05
 """A task enters the aggregate when its headroom (the reference's mean GDOP over steps 2..N
-divided by the reachable lower bound's, on the same episodes) is at least this: where the
-reference is within 10% of the bound, no method can be told apart from it."""
+divided by the reachable lower bound's, on the same episodes) is at least this. The score a
+method could gain over the reference is about ``(N - 1) log10(headroom) / (reference - random)``
+(a GDOP ``headroom`` times lower at every step after the first): 0.067 for 1.05 on the paper's
+task (N = 100, reference - random = 31.3), twice the 95% half-width of the reference's own
+score over the 50 episodes (0.03). Below it no method can be told apart from the reference on
+that task: the altitude-constrained ``paper-ground`` measured 1.02-1.03. It was set after the
+v1 tasks were measured (1.06-1.29); a first choice of 1.10 left four of them within 0.004 of
+the line, a split that 5-episode estimates cannot carry."""
 
 
 def reference_scores() -> dict[str, dict[str, Any]]:

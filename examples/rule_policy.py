@@ -14,12 +14,13 @@ return (the summed accuracy term, the v1 reward: what a PettingZoo agent's retur
 id) and its cost (``info["cost"]`` summed over the episode) and scores it against the shipped
 constants; a row whose mean cost exceeds the task's budget (0) is marked infeasible.
 
-The rule here reads the local observation (``tdoa_env.envs.interface.local_features``):
-members of the localisation set (index 3) turn towards the emitter estimate (the unit vector
-at 4..6, in the UAV's own frame) at full speed and spread in altitude (climbing if above the
-middle of the altitude band, index 0 > 0, descending below it); every other UAV slows down,
-and any UAV with a valid neighbour (16 + 7 n + 6) nearer than about 1.5 km turns away from it.
-It keeps no relays, so where the members leave the network (``relay``) it is infeasible.
+The rule here reads the local observation (``tdoa_env.envs.interface.local_features``): every
+UAV slows to a stop, and the members of the localisation set (index 3) spread in altitude, those
+that see the emitter estimate on their left (the unit vector at 4..6, in the UAV's own frame)
+climbing, the others descending (a set at one altitude is nearly coplanar: its vertical error
+is huge); a UAV with a valid neighbour (16 + 7 n + 6) nearer than about 1.5 km turns away from
+it at full speed. Ten lines, no training: it beats random on the paper's task (a score near
+0.2) and stays far below the reference, whose members fly down the GDOP gradient.
 """
 
 from __future__ import annotations
@@ -37,12 +38,10 @@ TURN = np.pi / 2  # the paper's dtheta_max: a heading command of 1 turns this fa
 def rule(obs: np.ndarray) -> np.ndarray:
     """(M, 58) local observations -> (M, 3) actions."""
     member = obs[:, 3] > 0.5
-    ux, uy = obs[:, 4], obs[:, 5]
-    to_estimate = np.arctan2(uy, ux)  # bearing of the estimate relative to the heading
+    left = obs[:, 5] >= 0  # the estimate lies to the UAV's left (its unit vector's y in the own frame)
     act = np.zeros((len(obs), 3))
-    act[:, 0] = np.where(member, 1.0, -1.0)
-    act[:, 1] = np.where(member, np.clip(to_estimate / TURN, -1.0, 1.0), 0.0)
-    act[:, 2] = np.where(member, np.where(obs[:, 0] > 0, 1.0, -1.0), 0.0)
+    act[:, 0] = -1.0  # slow down: the start box already surrounds the emitter's approach
+    act[:, 2] = np.where(member, np.where(left, 1.0, -1.0), 0.0)  # members spread in altitude
     for n in range(LOCAL_NEIGHBOURS):
         block = obs[:, 16 + 7 * n: 16 + 7 * n + 7]
         close = (block[:, 6] > 0.5) & (np.abs(block[:, 0]) + np.abs(block[:, 1]) < 0.3)  # symlog units: ~1.5 km

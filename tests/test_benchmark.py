@@ -74,6 +74,15 @@ def test_the_aggregate_takes_the_tasks_with_headroom_and_compares_with_the_refer
     assert agg["tasks"] == ["small"] and by["substitute-safe"]["iqm"][0] == pytest.approx(1.0)
     assert by["random"]["p_improvement_over_reference"] == 0.0 and by["substitute-safe"]["n"] == 3
     assert aggregate_table(rows, [{"variant": "small", "in_aggregate": False}])["rows"] == []
+    from agents.benchmark import common_tasks
+
+    refs = {**REFS, "tdoa_env/TdoaSwarm-v1": REFS["tdoa_env/TdoaSwarmSmall-v1"]}
+    both = cells + [{**c, "variant": "paper"} for c in cells if c["row"] == "random"]  # random alone on paper
+    rows = score_table(both, refs)
+    two = [{"variant": "small", "in_aggregate": True}, {"variant": "paper", "in_aggregate": True}]
+    assert common_tasks(rows, two) == ["small"]  # the reference has no paper cell: only small has every row
+    assert {e["row"] for e in aggregate_table(rows, two)["rows"]} == {"random"}
+    assert {e["row"] for e in aggregate_table(rows, two, tasks=["small"])["rows"]} == {"random", "substitute-safe"}
 
 
 def test_benchmark_fills_cells_resumes_and_refuses_other_settings(tmp_path, capsys):
@@ -301,7 +310,7 @@ def test_a_policy_of_your_own_gets_a_row_and_a_rerun_reproduces_every_cell(tmp_p
         assert ra["normalised_score"] == rb["normalised_score"] and ra["scores"] == rb["scores"]
     assert tables[0]["aggregate"] == tables[1]["aggregate"]
     rule = {(r["variant"], r["row"]): r for r in tables[0]["rows"]}[("relay", "rule-local")]
-    assert rule["kind"] == "policy" and not rule["feasible"]  # no relays: it leaves the network
+    assert rule["kind"] == "policy" and rule["feasible"] == (rule["mean_cost"] <= 1.0)
     assert cli.main(["benchmark", "--policy", "random=examples.rule_policy:make_policy", "--learned", "none",
                      "--out", str(tmp_path / "c")]) == 2
     assert "is a method or learned row already" in capsys.readouterr().err
