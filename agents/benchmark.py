@@ -24,7 +24,8 @@ PettingZoo agent's return is on a v1 id) and its cost (the episode's summed ``in
 The normalised score is :mod:`baselines.scoring`'s: ``(return - random) / (reference - random)``
 with constants shipped in the package (``tdoa_env/reference_scores.json``: the random policy
 and ``substitute-safe`` on env seeds 10000-10049), so it does not move between runs; a cell
-whose mean cost per episode exceeds the task's ``cost_budget`` (0 on every v1 task) is marked
+whose mean cost per episode exceeds the task's ``cost_budget`` (1 UAV-step per episode on every
+v1 task) is marked
 infeasible and its scores are capped at 0. The aggregate over the tasks whose headroom (the
 reference's mean GDOP over the reachable lower bound's) is at least ``HEADROOM_MIN`` gives IQM,
 mean and optimality gap with stratified-bootstrap 95% intervals, and the probability of
@@ -45,6 +46,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import re
 import time
 from collections.abc import Sequence
@@ -101,12 +103,20 @@ def parse_policy(text: str) -> tuple[str, str]:
     """``NAME=module:factory`` -> (row label, harness method ``py:module:factory``), checked:
     the label a plain name that is no harness method, the factory importable."""
     label, sep, target = text.partition("=")
-    if not sep or not _ROW_LABEL.fullmatch(label) or ":" not in target or re.search(r"-seed\d+$", label):
-        raise UsageError(f"--policy must be NAME=module:factory (NAME of letters, digits, . _ + -, not ending in "
-                         f"-seedN), got {text!r}")
+    if not sep or ":" not in target:
+        raise UsageError(f"--policy must be NAME=module:factory, got {text!r}")
+    _check_label(label)
+    return label, f"py:{target}"
+
+
+def _check_label(label: str) -> None:
+    """A policy row's label: a plain name (letters, digits, ``. _ + -``, not starting with a dot
+    or ending in ``-seedN``) that is no harness method or learned row."""
+    if not isinstance(label, str) or not _ROW_LABEL.fullmatch(label) or re.search(r"-seed\d+$", label):
+        raise UsageError(f"a --policy NAME is letters, digits, . _ + - (not first, not ending in -seedN), "
+                         f"got {label!r}")
     if label in harness.METHODS or any(label == spec["row"] for spec in LEARNED.values()):
         raise UsageError(f"--policy name {label!r} is a method or learned row already: choose another")
-    return label, f"py:{target}"
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,10 @@ class BenchmarkConfig:
         if not self.methods and not self.policies and not self.learned:
             raise UsageError("nothing to do: name --methods, --policy or --learned rows")
         harness.check_compare_args(self.methods or ("random",), self.runs, self.seed, self.workers, prefix="--")
+        for label, method in self.policies:
+            _check_label(label)
+            if not (isinstance(method, str) and method.startswith(harness.PY_PREFIX + ":")):
+                raise UsageError(f"a policy row's method must be py:module:factory, got {method!r}")
         if self.policies:
             harness.check_methods([m for _, m in self.policies])
         labels = [label for label, _ in self.policies]
@@ -321,7 +335,10 @@ CELL_KEYS = ("variant", "row", "kind", "wall_s") + _FIGURES
 def _number(x: Any, optional: bool = False) -> bool:
     if x is None:
         return optional
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    try:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _valid(cell: dict[str, Any]) -> bool:
@@ -351,7 +368,7 @@ def read_cell(path: Path) -> dict[str, Any] | None:
     figure of the wrong type or range): a damaged cell is made again, never read as a result."""
     try:
         cell = json.loads(path.read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
         return None
     if not isinstance(cell, dict) or any(k not in cell for k in CELL_KEYS) or not _valid(cell):
         return None
@@ -396,17 +413,24 @@ def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
                 row = LEARNED[name]["row"]
                 todo.append((_cell_path(out, v, row, s), lambda v=v, n=name, s=s: _learned_cell(cfg, v, n, s),
                              {"variant": v, "row": row, "kind": "learned", "training_seed": s}))
-    for path, make, want in todo:
-        if path.is_file():
-            have = read_cell(path)
-            if have is not None:
-                if {k: have.get(k) for k in want} != want:
-                    raise UsageError(f"{path} holds another row ({', '.join(f'{k} {have.get(k)!r}' for k in want)}), "
-                                     f"not {', '.join(f'{k} {v!r}' for k, v in want.items())}: delete it, or name the "
-                                     "row otherwise")
-                log(f"have {path.relative_to(out)}")
-                continue
-            log(f"damaged {path.relative_to(out)}: made again")
+    pending = []
+    for path, make, want in todo:  # every refusal before any work; damaged cells moved aside, to be made again
+        if not path.is_file():
+            pending.append((path, make))
+            continue
+        have = read_cell(path)
+        if have is None:
+            aside = path.with_name(path.name + ".damaged")
+            os.replace(path, aside)
+            log(f"damaged {path.relative_to(out)} (moved to {aside.name}): made again")
+            pending.append((path, make))
+        elif {k: have.get(k) for k in want} != want:
+            raise UsageError(f"{path} holds another row ({', '.join(f'{k} {have.get(k)!r}' for k in want)}), "
+                             f"not {', '.join(f'{k} {v!r}' for k, v in want.items())}: delete it, or name the row "
+                             "otherwise")
+        else:
+            log(f"have {path.relative_to(out)}")
+    for path, make in pending:
         cell = make()
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, json.dumps(cell, indent=1, allow_nan=False).encode())
@@ -508,8 +532,9 @@ def variant_table(cells: list[dict[str, Any]], settings: dict[str, Any], refs: d
                                  "headroom": None, "in_aggregate": False, "reproduced": None,
                                  "cost_budget": tdoa_env.TASKS[VARIANT_NAMES[variant]].cost_budget}
         if const is not None:
+            spec = tdoa_env.TASKS[VARIANT_NAMES[variant]]
             entry.update(random=const["random"], reference=const["reference"], headroom=const["headroom"],
-                         in_aggregate=const["headroom"] >= scoring.HEADROOM_MIN)
+                         in_aggregate=spec.aggregate and const["headroom"] >= scoring.HEADROOM_MIN)
             if (settings.get("runs"), settings.get("seed")) == (const["runs"], const["seed"]):
                 mine = {c["row"]: c["mean_return"] for c in cells if c["variant"] == variant and c["kind"] == "method"}
                 pairs = [(mine[m], const[k]) for m, k in ((scoring.RANDOM_METHOD, "random"),
@@ -553,7 +578,8 @@ def aggregate_table(rows: list[dict[str, Any]], variants: list[dict[str, Any]], 
         entry["p_improvement_over_reference"] = None if ref is None else scoring.probability_of_improvement(x, ref)
         result.append(entry)
     result.sort(key=lambda e: (e["feasible_tasks"] != f"{len(tasks)}/{len(tasks)}", -e["iqm"][0]))
-    return {"tasks": tasks, "rows": result, "matrices": matrices}
+    left_out = sorted({r["row"] for r in rows} - set(matrices))
+    return {"tasks": tasks, "rows": result, "matrices": matrices, "left_out": left_out}
 
 
 def common_tasks(rows: list[dict[str, Any]], variants: list[dict[str, Any]]) -> list[str]:
@@ -562,8 +588,13 @@ def common_tasks(rows: list[dict[str, Any]], variants: list[dict[str, Any]]) -> 
     paper's planner on three say, is left out of the first)."""
     labels = {r["row"] for r in rows}
     have = {(r["variant"], r["row"]) for r in rows if r["scores"] is not None}
-    return [v["variant"] for v in variants if v["in_aggregate"] and all((v["variant"], lab) in have
-                                                                          for lab in labels)]
+    tasks = [v["variant"] for v in variants if v["in_aggregate"] and all((v["variant"], lab) in have
+                                                                           for lab in labels)]
+    shape = {}
+    for r in rows:  # a row whose runs differ between these tasks cannot be aggregated: leave the task set empty
+        if r["variant"] in tasks and r["scores"] is not None:
+            shape.setdefault(r["row"], set()).add((len(r["scores"]), tuple(r["groups"] or ())))
+    return tasks if all(len(s) == 1 for s in shape.values()) else []
 
 
 def _pm(v: float | None, ci: float | None, fmt: str) -> str:
@@ -578,7 +609,7 @@ def markdown_scores(rows: list[dict[str, Any]]) -> str:
     lines = ["| variant | row | n | mean return | mean fix error (km) | cost per episode | feasible | "
              "normalised score | wall time (s) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        n = f"{r['n']} {'seeds' if r['kind'] == 'learned' else 'episodes'}"
+        n = f"{r['n']} {'seed' if r['kind'] == 'learned' else 'episode'}{'' if r['n'] == 1 else 's'}"
         cost = "n/a" if r["mean_cost"] is None else f"{r['mean_cost']:.2f}"
         ok = "yes" if r["feasible"] else f"**no** ({r['feasible_cells']} cells)"
         score = _pm(r["normalised_score"], r["score_ci95"], ".2f")
@@ -602,7 +633,8 @@ def markdown_variants(variants: list[dict[str, Any]]) -> str:
 
 def markdown_aggregate(agg: dict[str, Any]) -> str:
     """The aggregate table (point [95% stratified-bootstrap interval])."""
-    lines = [f"Aggregate over {', '.join(agg['tasks']) or 'no task'}:", "",
+    out = f"; not in it (a task missing, or runs unequal between tasks): {', '.join(agg['left_out'])}"
+    lines = [f"Aggregate over {', '.join(agg['tasks']) or 'no task'}{out if agg['left_out'] else ''}:", "",
              "| row | runs per task | feasible on | IQM | mean | optimality gap | P(improvement over reference) |",
              "|---|---|---|---|---|---|---|"]
     for e in agg["rows"]:
@@ -659,10 +691,13 @@ def write_tables(out: str | Path) -> dict[str, Any]:
     md = "\n\n".join([markdown_variants(variants), markdown_scores(rows)] + [markdown_aggregate(a) for a in aggs])
     atomic_write(out / "scores.md", (md + "\n").encode())
     atomic_write(out / "scores.csv", csv.encode())
-    public = [{"tasks": a["tasks"], "rows": a["rows"]} for a in aggs]
+    public = [{"tasks": a["tasks"], "rows": a["rows"], "left_out": a["left_out"]} for a in aggs]
     result = {"settings": settings, "variants": variants, "rows": rows, "aggregate": public[0],
               "aggregate_common": public[1] if len(public) > 1 else None}
     atomic_write(out / "scores.json", json.dumps(result, indent=1, allow_nan=False).encode())
     if aggs[-1]["matrices"]:  # every row that has all the tasks of the last aggregate
         plot_profiles(aggs[-1], out / "profiles.png")
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            (out / "profiles.png").unlink()  # no stale figure beside a table it does not show
     return result

@@ -152,8 +152,8 @@ def _py_policy(target: str) -> Policy:
         raise ValueError(f"py: policies are named py:module:factory, got py:{target}")
     try:
         fn = getattr(importlib.import_module(module), factory)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"cannot load py:{target}: {exc}") from None
+    except Exception as exc:  # the user's module: any failure to import it is named, not a traceback
+        raise ValueError(f"cannot load py:{target}: {type(exc).__name__}: {exc}") from None
     if not callable(fn):
         raise ValueError(f"py:{target} is not callable")
     try:

@@ -19,9 +19,9 @@ random (:func:`cell_scores`), and the aggregate lists every row feasible on all 
 before any that is not, so an infeasible row never ranks above a feasible one.
 
 **Aggregates** (Agarwal et al., *Deep RL at the Edge of the Statistical Precipice*, NeurIPS
-2021; the rliable library): a row's scores form an (n, T) matrix, n runs on each of T tasks
-(training seeds for a learned row, episodes for a method, each a cell's mean or an episode's
-score); :func:`iqm` (the interquartile mean over all n T scores), :func:`mean_score`,
+2021; the rliable library): a row's scores form an (n, T) matrix, n runs on each of T tasks,
+each run an episode's score (a learned row's seeds x episodes, resampled seed first, then
+episode); :func:`iqm` (the interquartile mean over all n T scores), :func:`mean_score`,
 :func:`optimality_gap` (the mean shortfall below 1, the reference), each with a 95% percentile
 interval from :func:`stratified_bootstrap` (runs resampled with replacement within each task,
 independently); :func:`probability_of_improvement` of one row over another (the
@@ -56,7 +56,7 @@ method could gain over the reference is about ``(N - 1) log10(headroom) / (refer
 task (N = 100, reference - random = 31.3), twice the 95% half-width of the reference's own
 score over the 50 episodes (0.03). Below it no method can be told apart from the reference on
 that task: the altitude-constrained ``paper-ground`` measured 1.02-1.03. It was set after the
-v1 tasks were measured (1.06-1.29); a first choice of 1.10 left four of them within 0.004 of
+v1 tasks were measured (1.06-1.29); a first choice of 1.10 left four of them within 0.005 of
 the line, a split that 5-episode estimates cannot carry."""
 
 
@@ -72,8 +72,8 @@ def reference_scores() -> dict[str, dict[str, Any]]:
 
 
 def normalised_score(returns: Any, random: float, reference: float) -> np.ndarray:
-    """``(returns - random) / (reference - random)`` elementwise (``ValueError`` if the two
-    constants are equal or not finite)."""
+    """``(returns - random) / (reference - random)`` elementwise (``ValueError`` unless both
+    constants are finite and the reference's is above the random one's)."""
     if not (np.isfinite(random) and np.isfinite(reference)) or reference <= random:
         raise ValueError(f"the reference return must be finite and above the random one, got {reference!r}, "
                          f"{random!r}")

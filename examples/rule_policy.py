@@ -12,15 +12,17 @@ array: speed, heading and climb-rate changes in [-1, 1]); ``dict_form=True`` tak
 PettingZoo's dicts instead. The benchmark flies it on the tasks' fixed episodes, reports its
 return (the summed accuracy term, the v1 reward: what a PettingZoo agent's return is on a v1
 id) and its cost (``info["cost"]`` summed over the episode) and scores it against the shipped
-constants; a row whose mean cost exceeds the task's budget (0) is marked infeasible.
+constants; a row whose mean cost exceeds the task's budget (1 UAV-step per episode) is marked
+infeasible.
 
 The rule here reads the local observation (``tdoa_env.envs.interface.local_features``): every
 UAV slows to a stop, and the members of the localisation set (index 3) spread in altitude, those
 that see the emitter estimate on their left (the unit vector at 4..6, in the UAV's own frame)
 climbing, the others descending (a set at one altitude is nearly coplanar: its vertical error
 is huge); a UAV with a valid neighbour (16 + 7 n + 6) nearer than about 1.5 km turns away from
-it at full speed. Ten lines, no training: it beats random on the paper's task (a score near
-0.2) and stays far below the reference, whose members fly down the GDOP gradient.
+it at full speed. Ten lines, no training: it beats random on the paper's task (0.15 +- 0.03
+over the benchmark's 50 episodes) and stays far below the reference, whose members fly down
+the GDOP gradient.
 """
 
 from __future__ import annotations

@@ -44,6 +44,10 @@ class TaskSpec:
             the 50 km range, and the shielded reference needs 7 steps to reconnect it (its mean
             cost there is 0.14 per episode over the 50 episodes; 0 on the tasks whose starts keep
             the network).
+        aggregate: whether the benchmark's aggregate may count the task (with headroom enough).
+            False for ``partial``: every method and policy row flies it with its own set choice
+            from the central view, so for them it is the paper's task again, episode for
+            episode; only a learned row meets its observation and its bids.
         summary: one line for tables and docs.
     """
 
@@ -57,6 +61,7 @@ class TaskSpec:
     flat_action: bool = False
     cost_budget: float = 1.0
     summary: str = ""
+    aggregate: bool = True
 
     @property
     def id(self) -> str:
@@ -100,7 +105,7 @@ _NEW_IN_V1 = (
 
 def _specs() -> list[TaskSpec]:
     out = [TaskSpec(n, s, 0, p, o, sel, summary=d) for n, s, p, o, sel, d in _BASE]
-    out += [TaskSpec(n, s, 1, p, o, sel, reward="accuracy", flat_action=True, summary=d)
+    out += [TaskSpec(n, s, 1, p, o, sel, reward="accuracy", flat_action=True, summary=d, aggregate=n != "partial")
             for n, s, p, o, sel, d in _BASE + _NEW_IN_V1]
     return out
 

@@ -236,7 +236,7 @@ def test_benchmark_remakes_damaged_cells_and_keeps_settings_honest(tmp_path, cap
         cell.write_text(damage)
         capsys.readouterr()
         assert cli.main([*base, "--learned", "none"]) == 0
-        assert "damaged cells/small/random.json: made again" in capsys.readouterr().err
+        assert "damaged cells/small/random.json (moved to random.json.damaged): made again" in capsys.readouterr().err
         assert json.loads(cell.read_text())["run_return"] == good["run_return"]
     # a damaged cell outside this run's rows is named, never read as a result
     other = out / "cells" / "paper" / "random.json"
@@ -345,7 +345,7 @@ def test_cells_are_typed_keyed_without_collisions_and_temp_files_are_never_read(
         cell.write_text(json.dumps({**good, key: bad}))
         capsys.readouterr()
         assert cli.main(base) == 0, (key, bad)
-        assert "damaged cells/small/random.json: made again" in capsys.readouterr().err
+        assert "damaged cells/small/random.json (moved to random.json.damaged): made again" in capsys.readouterr().err
     # a temporary file a killed write left is never read as a cell, and is swept once old
     stale = out / "cells" / "small" / ".random.json.tmp-99999-k3j2.json"
     stale.write_text("{")
@@ -368,3 +368,37 @@ def test_a_model_that_cannot_fly_a_variant_is_refused_before_any_cell(tmp_path, 
             "--learned", "none", "--runs", "1", "--out", str(out)]
     assert cli.main(argv) == 2
     assert "model file not found" in capsys.readouterr().err and not (out / "cells").exists()
+
+
+def test_one_rerun_remakes_every_damaged_cell_and_refuses_before_any_work(tmp_path, capsys):
+    out = tmp_path / "bench"
+    base = ["benchmark", "--variants", "small", "--methods", "random,fixed", "--learned", "none", "--runs", "1",
+            "--workers", "1", "--out", str(out)]
+    assert cli.main(base) == 0
+    (out / "cells" / "small" / "random.json").unlink()
+    (out / "cells" / "small" / "fixed.json").write_text("{truncated")
+    capsys.readouterr()
+    assert cli.main(base) == 0  # the damaged cell later in the list does not stop the first one's table
+    err = capsys.readouterr().err
+    assert "made cells/small/random.json" in err and "made cells/small/fixed.json" in err
+    fixed = out / "cells" / "small" / "fixed.json"
+    fixed.write_text(json.dumps({**json.loads(fixed.read_text()), "wall_s": 10**400}))  # no float holds it
+    assert cli.main(base) == 0 and "damaged cells/small/fixed.json" in capsys.readouterr().err
+
+
+def test_policy_rows_are_checked_by_the_config_and_their_import_errors_named(tmp_path):
+    with pytest.raises(UsageError, match="NAME is letters"):
+        BenchmarkConfig(policies=((".hidden", "py:examples.rule_policy:make_policy"),), learned=())
+    with pytest.raises(UsageError, match="already"):
+        BenchmarkConfig(policies=(("ppo-shared-local", "py:examples.rule_policy:make_policy"),), learned=())
+    from baselines import harness
+
+    (tmp_path / "boom.py").write_text("raise RuntimeError('boom at import')\n")
+    import sys
+
+    sys.path.insert(0, str(tmp_path))
+    try:
+        with pytest.raises(ValueError, match="cannot load py:boom:f: RuntimeError: boom at import"):
+            harness.make_policy("py:boom:f")
+    finally:
+        sys.path.remove(str(tmp_path))

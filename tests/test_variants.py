@@ -74,6 +74,8 @@ def test_every_v0_id_has_its_v1_and_v1_adds_the_binding_tasks():
     for spec in tdoa_env.TASKS.values():
         assert (spec.reward, spec.flat_action) == (("accuracy", True) if spec.version == 1 else ("penalised", False))
     assert ScenarioConfig.from_spec("relay").comm_range == 20_000.0
+    # the method rows fly the partial task as the paper's (their own set choice): not aggregated twice
+    assert [s.name for s in tdoa_env.TASKS.values() if s.version == 1 and not s.aggregate] == ["partial"]
     assert tdoa_env.task("paper").id == "tdoa_env/TdoaSwarm-v1" and tdoa_env.task("paper", 0).id == tdoa_env.ENV_ID
     with pytest.raises(ValueError, match="unknown task 'papr'"):
         tdoa_env.task("papr")
