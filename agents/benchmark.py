@@ -590,7 +590,7 @@ def common_tasks(rows: list[dict[str, Any]], variants: list[dict[str, Any]]) -> 
     have = {(r["variant"], r["row"]) for r in rows if r["scores"] is not None}
     tasks = [v["variant"] for v in variants if v["in_aggregate"] and all((v["variant"], lab) in have
                                                                            for lab in labels)]
-    shape = {}
+    shape: dict[str, set[tuple[int, tuple[int, ...]]]] = {}
     for r in rows:  # a row whose runs differ between these tasks cannot be aggregated: leave the task set empty
         if r["variant"] in tasks and r["scores"] is not None:
             shape.setdefault(r["row"], set()).add((len(r["scores"]), tuple(r["groups"] or ())))

@@ -20,8 +20,8 @@ def main() -> None:
     order = list(VARIANT_NAMES)
     cells.sort(key=lambda c: (order.index(c["variant"]) if c["variant"] in order else 99, c["kind"] == "learned",
                               c["row"], c.get("training_seed", -1)))
-    print("| variant | row | training seed | mean return | mean fix error (km) | mean GDOP 2..N (km) | cost per run | "
-          "comm / sep. / no-fly viol. per run | train (s) | wall (s) |")
+    print("| variant | row | training seed | mean return | mean fix error (km) | mean GDOP 2..N (km) | "
+          "cost per run | comm / sep. / no-fly viol. per run | train (s) | wall (s) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for c in cells:
         v = c["violations_per_run"]
@@ -29,7 +29,8 @@ def main() -> None:
         gdop = c["mean_gdop_after_first_m"]
         print(f"| {c['variant']} | {c['row']} | {c.get('training_seed', '')} | {c['mean_return']:.2f} | "
               f"{c['mean_error_m'] / 1e3:.3f} | {'n/a' if gdop is None else f'{gdop / 1e3:.3f}'} | "
-              f"{c['mean_cost']:.1f} | {v['comm']:.1f} / {v['separation']:.1f} / {v['no_fly']:.1f} | {train} | {c['wall_s']:.0f} |")
+              f"{c['mean_cost']:.1f} | {v['comm']:.1f} / {v['separation']:.1f} / {v['no_fly']:.1f} | {train} | "
+              f"{c['wall_s']:.0f} |")
 
 
 if __name__ == "__main__":
