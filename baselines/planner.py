@@ -44,7 +44,7 @@ from tdoa_env.core import (
 
 from .policy import spread_altitudes
 from .pso import OptimizeResult, minimize_ipso, minimize_pso
-from .shield import relay_actions
+from .shield import next_positions, relay_actions
 
 __all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "SubstitutePlanner", "substitute_actions",
            "PRESETS", "reachable_lower_bound"]
@@ -478,25 +478,26 @@ def _comm_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, other
     of every other one after the step: a lonely UAV's nearest non-member (itself, if it is one)
     turns towards it at full speed and holds its altitude, a relay instead of a substitute
     (:func:`baselines.shield.relay_actions` with the non-members free)."""
-    everyone = np.zeros((view.uav_pos.shape[1], 3))
-    if member_actions is not None:
-        everyone[members] = member_actions
-    everyone[others] = act
     free = np.zeros(view.uav_pos.shape[1], dtype=bool)
     free[others] = True
-    return relay_actions(cfg, view, everyone, free, b, margin)[others]
+    return relay_actions(cfg, view, _all_actions(view, members, others, act, member_actions), free, b, margin)[others]
 
 
 def _next_positions(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray,
                     act: np.ndarray, member_actions: np.ndarray | None, b: int) -> np.ndarray:
     """(M, 3) every UAV's position after the step: members by ``member_actions`` (zero when
     None), non-members by ``act``."""
+    return next_positions(cfg, view, _all_actions(view, members, others, act, member_actions), b)
+
+
+def _all_actions(view: SwarmView, members: np.ndarray, others: np.ndarray, act: np.ndarray,
+                 member_actions: np.ndarray | None) -> np.ndarray:
+    """(M, 3) the swarm's actions: members' ``member_actions`` (zero when None), others' ``act``."""
     everyone = np.zeros((view.uav_pos.shape[1], 3))
     if member_actions is not None:
         everyone[members] = member_actions
     everyone[others] = act
-    nxt, *_ = uav_step(cfg, view.uav_pos[b], view.uav_speed[b], view.uav_heading[b], view.uav_climb[b], everyone)
-    return nxt
+    return everyone
 
 
 def _separation_guard(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, others: np.ndarray,

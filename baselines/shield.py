@@ -29,17 +29,26 @@ import itertools
 
 import numpy as np
 
-from tdoa_env.core import ScenarioConfig, SubsetTable, SwarmView, action_towards, pairwise_distances, uav_step
+from tdoa_env.core import (
+    ScenarioConfig,
+    SubsetTable,
+    SwarmView,
+    action_towards,
+    bid_set,
+    pairwise_distances,
+    uav_step,
+)
 
 from .policy import Policy
 
-__all__ = ["Shielded", "relay_actions", "shield_actions", "members_of"]
+__all__ = ["Shielded", "relay_actions", "shield_actions", "members_of", "next_positions"]
 
 _GRID = np.array(list(itertools.product((-1.0, 0.0, 1.0), (-1.0, -0.5, 0.0, 0.5, 1.0), (-1.0, 0.0, 1.0))))
 """(45, 3) the alternative commands a filtered UAV chooses from (its own is added)."""
 
 
-def _next(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, b: int) -> np.ndarray:
+def next_positions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, b: int = 0) -> np.ndarray:
+    """(M, 3) every UAV's position in episode ``b`` after the step under actions ``act`` (M, 3)."""
     nxt, *_ = uav_step(cfg, view.uav_pos[b], view.uav_speed[b], view.uav_heading[b], view.uav_climb[b], act)
     return nxt
 
@@ -52,7 +61,7 @@ def relay_actions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, free: n
     the lonely UAV itself if it is free (towards its nearest neighbour), else the free UAV
     nearest to it. Lonely UAVs are served in index order while free UAVs are left to relay
     (the rule substitute's guard has always followed). Returns a new array."""
-    nxt = _next(cfg, view, act, b)
+    nxt = next_positions(cfg, view, act, b)
     d = pairwise_distances(nxt)
     np.fill_diagonal(d, np.inf)
     act = np.array(act, dtype=np.float64)
@@ -94,7 +103,7 @@ def shield_actions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, b: int
     act = np.clip(np.array(act, dtype=np.float64), -1.0, 1.0)
     m = act.shape[0]
     step = cfg.v_max * cfg.dt
-    nxt = _next(cfg, view, act, b)
+    nxt = next_positions(cfg, view, act, b)
     for _ in range(passes):
         changed = False
         for u in range(m):
@@ -121,8 +130,8 @@ def members_of(policy_selection: str, action: np.ndarray, view: SwarmView, k: in
     decides it (its k highest bids with ``selection="action"``; else the current set)."""
     bn, m = view.uav_speed.shape
     mask = np.zeros((bn, m), dtype=bool)
-    if policy_selection == "action":  # the env clips the bids to [-1, 1], ties to the lower index
-        top = np.argsort(-np.clip(action[..., 3], -1.0, 1.0), axis=-1, kind="stable")[..., :k]
+    if policy_selection == "action":  # the env clips the bids to [-1, 1] before choosing
+        top = bid_set(np.clip(action[..., 3], -1.0, 1.0), k)
     else:
         top = view.selected
     np.put_along_axis(mask, top, True, axis=-1)

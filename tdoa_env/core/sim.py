@@ -67,6 +67,7 @@ __all__ = [
     "subset_table",
     "SwarmView",
     "view_of",
+    "bid_set",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -307,6 +308,12 @@ def _swaps(m: int, current: NDArray[np.intp]) -> NDArray[np.intp]:
     return np.sort(sets.reshape(b, k * (m - k), k), axis=-1)
 
 
+def bid_set(scores: FloatArray, k: int) -> NDArray[np.intp]:
+    """(..., k) the set that scores (..., M) choose (``selection="scores"``, the envs' ``"action"``):
+    the k highest, ties to the lower index (a stable sort of -score)."""
+    return np.argsort(-np.asarray(scores), axis=-1, kind="stable")[..., :k]
+
+
 def _select(
     cfg: ScenarioConfig,
     selection: str,
@@ -340,8 +347,7 @@ def _select(
     if selection == "scores":
         if scores is None:
             raise ValueError("selection 'scores' needs scores of shape (B, M)")
-        # Highest scores win; ties go to the lower index (stable sort of -score).
-        order = np.argsort(-scores, axis=-1, kind="stable")[:, : cfg.n_select]
+        order = bid_set(scores, cfg.n_select)
         return np.sort(order, axis=-1), state.pool
     raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
 
