@@ -343,7 +343,7 @@ def _number(x: Any, optional: bool = False) -> bool:
 
 def _valid(cell: dict[str, Any]) -> bool:
     """Every figure of the cell of the type and range the table reads (numbers finite, lists of
-    numbers or null of one length, costs and times >= 0)."""
+    numbers or null of one length, costs and times >= 0, each mean the mean of its runs)."""
     lists = [cell[k] for k in ("run_return", "run_mean_error_m", "run_cost")]
     if not all(isinstance(v, list) and v and all(_number(x, optional=True) for x in v) for v in lists):
         return False
@@ -354,6 +354,15 @@ def _valid(cell: dict[str, Any]) -> bool:
         return False
     if cell["mean_cost"] is not None and cell["mean_cost"] < 0:
         return False
+    for mean, runs in (("mean_return", "run_return"), ("mean_cost", "run_cost")):  # the mean is its runs'
+        finite = [x for x in cell[runs] if x is not None]
+        if (cell[mean] is None) != (not finite):
+            return False
+        try:
+            if finite and not math.isclose(cell[mean], math.fsum(finite) / len(finite), rel_tol=1e-9, abs_tol=1e-12):
+                return False
+        except OverflowError:  # runs too large for their sum
+            return False
     if not (_number(cell["wall_s"]) and cell["wall_s"] >= 0 and isinstance(cell["violations_per_run"], dict)):
         return False
     if cell["kind"] not in ("method", "policy", "learned") or not all(isinstance(cell[k], str) for k in ("variant",

@@ -13,9 +13,16 @@ from tdoa_env import ScenarioConfig
 from .policy import ModelPolicy
 
 
+def model_label(name: str, key: str, others: list[str]) -> str:
+    """The model's row label: its metadata ``name``, or its ``model:PATH`` method when that name
+    is also one of the ``--with`` methods (one row each, neither overwriting the other)."""
+    return key if name in others else name
+
+
 def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfig, list[str]]:
     """Every check of ``evaluate`` (nothing runs, nothing is written): the policy, the scenario
-    (``--scenario``, else the model's own, else the paper's) and the methods to run."""
+    (``--scenario``, else the model's own, else the paper's) and the methods to run, the
+    model's ``model:PATH`` first."""
     explicit = load_scenario(args.scenario) if args.scenario is not None else None
     with_methods = parse_names(args.with_methods, "--with")
     key = f"model:{Path(args.model)}"
@@ -32,12 +39,13 @@ def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfi
 def main_evaluate(args: argparse.Namespace) -> int:
     policy, cfg, methods = check_evaluate(args)
     key = methods[0]
+    label = model_label(policy.name, key, methods[1:])
     results = harness.compare(methods, cfg, args.runs, seed=args.seed, workers=args.workers, progress=not args.quiet,
                               backend=args.backend, address=args.address)
-    results["methods"] = {(policy.name if k == key else k): v for k, v in results["methods"].items()}
+    results["methods"] = {(label if k == key else k): v for k, v in results["methods"].items()}
     traj = results.get("_trajectories", {})
     if key in traj:
-        traj[policy.name] = traj.pop(key)
+        traj[label] = traj.pop(key)
     written = harness.write_outputs(results, Path(args.out))
     print(harness.markdown_table(results))
     print("\nwrote " + ", ".join(str(p) for p in written))

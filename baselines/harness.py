@@ -205,7 +205,10 @@ def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> 
             if cfg is not None:
                 policy = loaders[prefix].load()(argument)
                 if callable(getattr(policy, "check", None)):
-                    policy.check(cfg)
+                    try:
+                        policy.check(cfg)
+                    except ValueError as exc:  # name the method: a benchmark checks several
+                        raise ValueError(f"{m}: {exc}") from None
         elif m not in METHODS:
             raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
 

@@ -402,3 +402,108 @@ def test_policy_rows_are_checked_by_the_config_and_their_import_errors_named(tmp
             harness.make_policy("py:boom:f")
     finally:
         sys.path.remove(str(tmp_path))
+
+
+def test_a_model_that_fits_one_variant_only_is_refused_by_variant_and_method_before_any_cell(tmp_path, capsys):
+    """A model trained on ``small`` (a global observation, sized by the swarm) asked to fly
+    ``small`` and ``paper``: refused before the first cell, naming the variant and the method."""
+    pytest.importorskip("stable_baselines3")
+    from agents.train import TrainConfig, train
+
+    model = train(TrainConfig(algo="ppo", env="central", timesteps=100, out=str(tmp_path / "runs"), scenario="swarm8",
+                              n_copies=2, n_steps=50, batch_size=50, checkpoint_every=10**9, progress_bar=False,
+                              net_arch=(16,)))
+    out = tmp_path / "bench"
+    method = f"model:{model}"
+    argv = ["benchmark", "--variants", "small,paper", "--methods", f"random,{method}", "--learned", "none",
+            "--runs", "1", "--workers", "1", "--out", str(out)]
+    capsys.readouterr()
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "variant paper" in err and method in err and "observation space" in err
+    assert not (out / "cells").exists()
+
+
+def _table_rows(out):
+    rows = json.loads((out / "scores.json").read_text())["rows"]
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def _mutate(rng, out):
+    """One random damage to the cell folder ``out/cells``: what a kill, a disk, an editor or a
+    careless copy can do. Returns a description."""
+    import os
+    import shutil
+
+    folder = out / "cells" / "small"
+    cells = sorted(p for p in folder.glob("*.json") if not p.name.startswith("."))
+    kind = rng.choice(["delete", "truncate", "type", "stray", "rename", "move"])
+    if not cells:
+        kind = "stray"
+    cell = cells[int(rng.integers(len(cells)))] if cells else None
+    if kind == "delete":
+        cell.unlink()
+    elif kind == "truncate":
+        data = cell.read_bytes()
+        cell.write_bytes(data[: int(rng.integers(len(data)))])
+    elif kind == "type":
+        try:
+            obj = json.loads(cell.read_text())
+        except ValueError:
+            return kind + " (skipped: not JSON)"
+        if not isinstance(obj, dict) or not obj:
+            return kind + " (skipped)"
+        key = sorted(obj)[int(rng.integers(len(obj)))]
+        bad = [None, "abc", "3", True, [], {}, [1, "x"], {"a": 1}, -1.0, [True], 10**400][int(rng.integers(11))]
+        obj[key] = bad
+        cell.write_text(json.dumps(obj))
+        return f"{kind} {cell.name}:{key}={bad!r}"[:120]
+    elif kind == "stray":
+        name = ["notes.txt", ".hidden.json", ".random.json.tmp-99999-k3j2.json", "garbage.json", "empty.json",
+                "README"][int(rng.integers(6))]
+        (folder / name).write_text(["{", "", "hello", "[1, 2]"][int(rng.integers(4))])
+        if name.endswith(".tmp-99999-k3j2.json"):
+            os.utime(folder / name, (0, 0))
+        return f"{kind} {name}"
+    elif kind == "rename":
+        others = [p for p in cells if p != cell]
+        target = others[0] if others and rng.random() < 0.5 else folder / f"copy-{cell.name}"
+        os.replace(cell, target)
+        return f"{kind} {cell.name} -> {target.name}"
+    else:
+        (out / "cells" / "paper").mkdir(exist_ok=True)
+        shutil.move(str(cell), out / "cells" / "paper" / cell.name)
+    return f"{kind} {cell.name}"
+
+
+@pytest.mark.slow
+def test_fuzz_of_the_cell_folder_ends_in_the_right_table_or_one_line_naming_the_file(tmp_path, capsys):
+    """Random deletions, truncations, type changes, stray files and renamed or moved cells: every
+    rerun ends with the clean run's table (every row, every figure but wall time) or exit 2 with
+    one line naming a file of the folder; never a traceback, never a wrong or missing row."""
+    import shutil
+
+    clean = tmp_path / "clean"
+    base = ["benchmark", "--variants", "small", "--methods", "random,fixed,greedy-gradient", "--learned", "none",
+            "--runs", "2", "--workers", "1"]
+    assert cli.main(base + ["--out", str(clean)]) == 0
+    want = _table_rows(clean)
+    assert {r["row"] for r in want} == {"random", "fixed", "greedy-gradient"}
+    rng = np.random.default_rng(2026)
+    outcomes = {0: 0, 2: 0}
+    for trial in range(30):
+        out = tmp_path / f"t{trial}"
+        shutil.copytree(clean, out)
+        done = [_mutate(rng, out) for _ in range(int(rng.integers(1, 4)))]
+        capsys.readouterr()
+        rc = cli.main(base + ["--out", str(out)])  # a traceback fails the test here
+        err = capsys.readouterr().err
+        assert rc in (0, 2), (done, rc, err)
+        outcomes[rc] += 1
+        if rc == 0:
+            assert _table_rows(out) == want, done
+        else:
+            lines = [ln for ln in err.splitlines() if "error" in ln]
+            assert len(lines) == 1 and lines[0].startswith("tdoa-swarm: error:"), (done, err)
+            assert str(out / "cells") in lines[0], (done, lines)
+    assert outcomes[0] and outcomes[2]  # both endings were exercised

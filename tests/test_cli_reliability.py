@@ -514,3 +514,22 @@ def test_compare_help_names_and_describes_every_method(capsys):
     assert set(harness.METHOD_DESCRIPTIONS) == set(harness.METHODS)
     for name, text in harness.METHOD_DESCRIPTIONS.items():
         assert f"  {name} " in out and text[:40] in " ".join(out.split())
+
+
+@needs_sb3
+def test_evaluate_keeps_a_model_named_like_a_with_method(tmp_path, capsys, small_toml):
+    """A model whose metadata name is also a --with method gets a row of its own (model:PATH)
+    instead of overwriting, or being overwritten by, the method's."""
+    from agents.train import train
+
+    path = train(_lib_cfg(tmp_path, small_toml, timesteps=100))
+    meta_path = path.with_name(path.name.removesuffix(".zip") + ".tdoa.json")
+    meta = json.loads(meta_path.read_text())
+    meta["name"] = "random"
+    meta_path.write_text(json.dumps(meta))
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--model", str(path), "--with", "random", "--runs", "1", "--quiet",
+                 "--out", str(out)]) == 0
+    rows = json.loads((out / "results.json").read_text())["methods"]
+    assert set(rows) == {"random", f"model:{path}"}
+    assert rows["random"] != rows[f"model:{path}"]

@@ -123,3 +123,27 @@ def test_the_tutorial_runs_and_a_rerun_reuses_its_model(tmp_path):
     model.unlink()
     third = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert third.returncode == 0 and "1. training" in third.stdout and model.is_file(), third.stderr[-2000:]
+
+
+def test_record_episode_gif_checks_its_arguments_before_flying(tmp_path):
+    import tdoa_env
+
+    env = TdoaSwarmEnv(ScenarioConfig(duration=240.0), render_mode="rgb_array")
+    flown = []
+
+    def policy(obs, info):
+        flown.append(1)
+        return np.zeros((20, 3))
+
+    with pytest.raises(ValueError, match="fps"):
+        tdoa_env.record_episode_gif(env, policy, tmp_path / "a.gif", seed=0, fps=0)
+    with pytest.raises(ValueError, match=r"folder .*nope.* does not exist"):
+        tdoa_env.record_episode_gif(env, policy, tmp_path / "nope" / "dir" / "g.gif", seed=0)
+    with pytest.raises(ValueError, match="is a directory"):
+        tdoa_env.record_episode_gif(env, policy, tmp_path, seed=0)
+    assert not flown and env.render_mode == "rgb_array"
+    # numpy's numbers are numbers
+    path = tdoa_env.record_episode_gif(env, policy, tmp_path / "b.gif", seed=0, max_steps=1, fps=np.int64(4))
+    assert path.is_file() and len(flown) == 1
+    with pytest.raises(ValueError, match="folder"):
+        tdoa_env.envs.save_gif([np.zeros((2, 2, 3), np.uint8)], tmp_path / "nope" / "z.gif", fps=np.float32(2))

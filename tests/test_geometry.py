@@ -254,3 +254,34 @@ def test_sigma_inputs_are_checked_and_named():
     with pytest.raises(ValueError, match="real"):
         gdop(s.astype(complex), x)
     assert gdop(s, x, sigma_toa=1e100) == pytest.approx(1e100 * gdop(s, x), rel=1e-12)
+
+
+def test_sigma_altitude_is_checked_as_locate_checks_it():
+    """One checker for every std: strings, bytes, booleans, objects and complex numbers are
+    refused with the argument's name in gdop, crlb, fisher_information, best_subsets and locate."""
+    from tdoa_env.core import best_subsets, crlb, fisher_information, locate
+
+    s = np.array([[0.0, 0, 1000], [5000, 0, 1200], [0, 5000, 900], [-5000, -5000, 1100], [3000, -4000, 1000]])
+    x = np.array([1000.0, 2000.0, 0.0])
+    calls = [lambda sa: gdop(s, x, 3.0, 0.0, sa), lambda sa: crlb(s, x, 3.0, 0.0, sa),
+             lambda sa: fisher_information(s, x, 3.0, 0.0, sa),
+             lambda sa: best_subsets(s, x, 4, sigma_toa=3.0, sigma_altitude=sa),
+             lambda sa: locate(s[:4], np.zeros(3), altitude=0.0, sigma_altitude=sa)]
+    for bad in ("10", b"10", True, np.bool_(True), np.array([1.0], dtype=object), "abc", 10 + 0j, 0.0, -1.0,
+                float("nan"), float("inf"), 1e101):
+        for call in calls:
+            with pytest.raises(ValueError, match="sigma_altitude"):
+                call(bad)
+    for call in calls:
+        call(np.float32(5.0))  # numpy's numbers are numbers
+
+
+def test_sigma_altitude_floor_is_a_tenth_of_the_least_precise_range_std():
+    s = np.array([[0.0, 0, 1000], [5000, 0, 1200], [0, 5000, 900], [-5000, -5000, 1100]])
+    x = np.array([1000.0, 2000.0, 0.0])
+    at_floor = gdop(s, x, 3.0, 0.0, 0.3)
+    assert gdop(s, x, 3.0, 0.0, 0.01) == at_floor  # below the floor: the floor
+    assert gdop(s, x, 3.0, 0.0, 1.0) > at_floor  # a 1 m terrain model is used as given
+    sig = np.array([1.0, 1.0, 1.0, 4.0])  # the least precise receiver sets the floor: 0.4 m
+    assert gdop(s, x, sig, 0.0, 0.1) == pytest.approx(gdop(s, x, sig, 0.0, 0.4), rel=1e-12)
+    assert gdop(s, x, sig, 0.0, 0.4) < gdop(s, x, sig, 0.0, 0.5)

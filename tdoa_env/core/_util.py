@@ -25,3 +25,22 @@ def real_array(name: str, x: ArrayLike) -> NDArray[np.float64]:
     if arr.dtype.kind not in "biuf":
         raise ValueError(f"{name} must hold real numbers, got dtype {arr.dtype}")
     return arr.astype(np.float64, copy=False)
+
+
+# Largest std accepted, m: its square and the CRLB built on it stay far from float overflow.
+MAX_SIGMA = 1e100
+
+
+def std_array(name: str, x: ArrayLike, *, positive: bool = False) -> NDArray[np.float64]:
+    """A standard deviation (scalar or array, m) as float64: real numbers (not booleans, strings,
+    bytes, complex or objects), finite, ``>= 0`` (``> 0`` with ``positive``) and at most
+    :data:`MAX_SIGMA`. The one checker of every std the core takes; ``ValueError`` naming
+    ``name`` otherwise."""
+    if isinstance(x, (bool, np.bool_)) or np.asarray(x).dtype.kind == "b":
+        raise ValueError(f"{name} must hold real numbers (a std in m), got a boolean {x!r}")
+    arr = real_array(name, x)
+    low = "> 0" if positive else ">= 0"
+    bad_low = (arr <= 0).any() if positive else (arr < 0).any()
+    if not np.isfinite(arr).all() or bad_low or (arr > MAX_SIGMA).any():
+        raise ValueError(f"{name} must be finite, {low} and <= {MAX_SIGMA:g} m")
+    return arr

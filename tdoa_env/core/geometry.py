@@ -22,7 +22,7 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm, real_array
+from ._util import MAX_SIGMA, norm, real_array, std_array
 
 __all__ = [
     "range_differences",
@@ -58,16 +58,6 @@ def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatA
     return arr
 
 
-# Largest std accepted, m: its square and the CRLB built on it stay far from float overflow.
-MAX_SIGMA = 1e100
-
-
-def _sigma(name: str, x: ArrayLike) -> FloatArray:
-    arr = real_array(name, x)
-    if not np.isfinite(arr).all() or (arr < 0).any() or (arr > MAX_SIGMA).any():
-        raise ValueError(f"{name} must be finite, >= 0 and <= {MAX_SIGMA:g} m")
-    return arr
-
 
 
 # The altitude pseudo-measurement's information is capped at this many times the least precise
@@ -83,9 +73,8 @@ def _altitude_info(sigma_altitude: ArrayLike | None, scale: FloatArray, check: b
     sets' shape), or None without one."""
     if sigma_altitude is None:
         return None
-    sa = np.asarray(sigma_altitude, dtype=np.float64)
-    if check and not (np.isfinite(sa).all() and (sa > 0).all() and (sa <= MAX_SIGMA).all()):
-        raise ValueError(f"sigma_altitude must be finite, > 0 and <= {MAX_SIGMA:g} m (None: no constraint)")
+    sa = (std_array("sigma_altitude", sigma_altitude, positive=True) if check
+          else np.asarray(sigma_altitude, dtype=np.float64))
     try:
         with np.errstate(over="ignore", divide="ignore"):  # sa * sa underflows to 0: capped below
             return np.broadcast_to(np.minimum(scale / (sa * sa), MAX_ALTITUDE_INFO), scale.shape)
@@ -163,8 +152,8 @@ def _weights(
 ) -> tuple[FloatArray, FloatArray]:
     """Relative weights (the least precise receiver of each set weighs 1, the others more) and the
     per-set variance scale, both broadcast to shape."""
-    st = _sigma("sigma_toa", sigma_toa) if check else np.asarray(sigma_toa, dtype=np.float64)
-    sp = _sigma("sigma_pos", sigma_pos) if check else np.asarray(sigma_pos, dtype=np.float64)
+    st = std_array("sigma_toa", sigma_toa) if check else np.asarray(sigma_toa, dtype=np.float64)
+    sp = std_array("sigma_pos", sigma_pos) if check else np.asarray(sigma_pos, dtype=np.float64)
     if st.ndim or sp.ndim:
         try:
             var = np.broadcast_to(st * st + sp * sp, shape)
@@ -265,9 +254,12 @@ def fisher_information(
         sigma_pos: std of each receiver's own position per axis, m: scalar or (..., n).
         sigma_altitude: the emitter's altitude known to this std, m (a ground emitter on a known
             surface: a pseudo-measurement of z, which adds 1 / sigma_altitude^2 to the zz
-            element); None (default): unconstrained 3-D. A std below a tenth of the least
-            precise receiver's range std is used as that tenth (:data:`MAX_ALTITUDE_INFO`):
-            beyond it the 3x3 information's degeneracy test loses its meaning.
+            element); None (default): unconstrained 3-D. Scalar or per set (...), > 0, m.
+            **Floor:** a std below a tenth of the set's least precise receiver's range std,
+            ``sqrt(max_i(sigma_toa_i^2 + sigma_pos_i^2)) / 10``, is used as that tenth
+            (:data:`MAX_ALTITUDE_INFO` = 100 caps the pseudo-measurement's weight): beyond it
+            the 3x3 information's degeneracy test loses its meaning. With receivers of 3 m
+            (10 ns) a 1 m terrain model is used as given; 0.01 m and 0.3 m give the same GDOP.
     """
     u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
     g = _with_altitude(_info_elements(u, w), _altitude_info(sigma_altitude, scale))
@@ -284,7 +276,8 @@ def crlb(
     """Cramer-Rao lower bound of the emitter position, (..., 3, 3), m^2.
 
     Same arguments as :func:`fisher_information` (with ``sigma_altitude`` the bound of the
-    altitude-constrained fix). For degenerate geometry (rank-deficient information, or the
+    altitude-constrained fix; a ``sigma_altitude`` below a tenth of the set's least precise
+    receiver's range std is used as that tenth, see there). For degenerate geometry (rank-deficient information, or the
     emitter on a receiver) the result has +inf on the diagonal and 0 off it.
     """
     u, w, scale, coincident = _prepare(sensors, emitter, sigma_toa, sigma_pos)
@@ -335,7 +328,9 @@ def gdop(
         sigma_toa: timing std as range, m, scalar or per sensor (..., n) (see :func:`toa_sigma`).
         sigma_pos: receiver position std per axis, m, scalar or per sensor.
         sigma_altitude: None (unconstrained 3-D, default), or the std of the emitter's known
-            altitude, m: the GDOP of the altitude-constrained fix (see :func:`fisher_information`).
+            altitude, m: the GDOP of the altitude-constrained fix. A std below a tenth of the
+            set's least precise receiver's range std is used as that tenth (the floor of
+            :func:`fisher_information`).
 
     Returns:
         (...) GDOP; +inf for degenerate geometry.
@@ -501,7 +496,9 @@ def best_subsets(
         subsets: optional ``combinations_index(M, k)`` (the default: every set), or any (C, k)
             index array or :class:`SubsetTable` (then only those sets are ranked).
         sigma_altitude: None, or rank by the altitude-constrained GDOP (see :func:`gdop`);
-            scalar or per swarm (...).
+            scalar or per swarm (...), > 0, m; below a tenth of a set's least precise
+            receiver's range std it is used as that tenth (the floor of
+            :func:`fisher_information`), so sets are ranked with the floored value.
 
     Returns:
         ``(indices, values)``: indices (..., top, k) into the M receivers, best first, each set in

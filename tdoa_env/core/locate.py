@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm, real_array
+from ._util import norm, real_array, std_array
 from .geometry import MAX_ALTITUDE_INFO, unchecked_gdop
 
 __all__ = ["locate", "unchecked_locate"]
@@ -433,19 +433,15 @@ def locate(
     if sigma is None:
         sig = np.ones(batch + (n,))
     else:
-        sig = _broadcast("sigma", real_array("sigma", sigma), batch + (n,))
-        if not (np.isfinite(sig).all() and (sig > 0).all()):
-            raise ValueError("sigma must be finite and > 0")
+        sig = _broadcast("sigma", std_array("sigma", sigma, positive=True), batch + (n,))
     if (altitude is None) != (sigma_altitude is None):
         raise ValueError("altitude and sigma_altitude must be given together (or neither)")
     if altitude is None:
         return unchecked_locate(s_abs, dr, pr, sig)
     alt = _broadcast("altitude", real_array("altitude", altitude), batch)
-    sa = _broadcast("sigma_altitude", real_array("sigma_altitude", sigma_altitude), batch)
+    sa = _broadcast("sigma_altitude", std_array("sigma_altitude", sigma_altitude, positive=True), batch)
     if not np.isfinite(alt).all() or np.abs(alt).max(initial=0.0) > _MAX_COORDINATE:
         raise ValueError(f"altitude must be finite and within +-{_MAX_COORDINATE:g} m")
-    if not (np.isfinite(sa).all() and (sa > 0).all()):
-        raise ValueError("sigma_altitude must be finite and > 0")
     return unchecked_locate(s_abs, dr, pr, sig, alt, sa)
 
 

@@ -8,6 +8,7 @@ the fix error.
 
 from __future__ import annotations
 
+import numbers
 import os
 import tempfile
 from collections.abc import Callable, Sequence
@@ -93,6 +94,25 @@ class SwarmRenderer:
             self._plt.close(self.fig)
 
 
+def check_gif_target(path: str | Path, fps: float) -> tuple[Path, float]:
+    """Check a GIF's path and frame rate before any work: ``fps`` a real number (Python's or
+    numpy's, not a bool) in [0.1, 50]; ``path``'s folder an existing directory and ``path`` not
+    a directory. Returns ``(Path(path), float(fps))``; ``ValueError`` naming the argument
+    otherwise."""
+    if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, numbers.Real) or not 0.1 <= float(fps) <= 50.0:
+        raise ValueError(f"fps must be a number in [0.1, 50] (GIF frame delays are whole 10 ms, viewers slow "
+                         f"anything under 20 ms), got {fps!r}")
+    if not isinstance(path, (str, os.PathLike)) or not str(path):
+        raise ValueError(f"path must be a file path, got {path!r}")
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"path {str(target)!r}: its folder {str(folder)!r} does not exist (make it first)")
+    if target.is_dir():
+        raise ValueError(f"path {str(target)!r} is a directory, not a GIF file")
+    return target, float(fps)
+
+
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -> Path:
     """Write (H, W, 3) uint8 frames to an animated GIF at ``fps`` frames per second (Pillow, a
     matplotlib dependency), looping. The file is written under a temporary name beside ``path``
@@ -100,13 +120,10 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4.0) -
     a GIF. Returns ``path``."""
     from PIL import Image
 
+    path, fps = check_gif_target(path, fps)
     if not frames:
         raise ValueError("no frames to write")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0.1 <= fps <= 50.0:
-        raise ValueError(f"fps must be a number in [0.1, 50] (GIF frame delays are whole 10 ms, viewers slow "
-                         f"anything under 20 ms), got {fps!r}")
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
     os.close(fd)
     try:
@@ -153,6 +170,7 @@ def record_episode_gif(
     harness_policy = callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None))
     if not harness_policy and not callable(policy):
         raise ValueError("policy must be a callable (obs, info) -> action or have reset() and act(view)")
+    path, fps = check_gif_target(path, fps)
     base = env.unwrapped
     wanted = getattr(policy, "selection", None) if harness_policy else None
     if wanted is not None and wanted != getattr(base, "selection", wanted):
