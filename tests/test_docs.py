@@ -32,7 +32,9 @@ def test_the_readme_has_snippets_with_their_output():
     assert len(SNIPPET.findall(README)) >= 4
 
 
-@pytest.mark.parametrize("index", range(len(SNIPPET.findall(README))))
+# a snippet that renders a whole episode's GIF (~40 s) runs in the slow suite; every other one here
+@pytest.mark.parametrize("index", [pytest.param(i, marks=pytest.mark.slow) if "record_episode_gif" in code else i
+                                   for i, (code, _) in enumerate(SNIPPET.findall(README))])
 def test_every_readme_snippet_prints_what_the_readme_says(index, tmp_path):
     code, expected = SNIPPET.findall(README)[index]
     assert _run(code, tmp_path) == expected
@@ -106,6 +108,7 @@ def test_record_episode_gif_flies_a_harness_policy_and_writes_atomically(tmp_pat
     assert tdoa_env.record_episode_gif(fixed_env, make_policy("fixed"), tmp_path / "u.gif", seed=3).is_file()
 
 
+@pytest.mark.slow  # ~45 s; its steps (train, evaluate, GIF) are each tested in the default suite
 def test_the_tutorial_runs_and_a_rerun_reuses_its_model(tmp_path):
     pytest.importorskip("stable_baselines3")
     cmd = [sys.executable, str(ROOT / "examples" / "tutorial.py"), "--quick", "--out", str(tmp_path / "t")]

@@ -21,7 +21,9 @@ from tdoa_env import ScenarioConfig
 GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_compare.json").read_text())
 
 
-@pytest.mark.parametrize("method", sorted(GOLDEN["methods"]))
+# screening's paper episodes take ~60 s: the slow suite replays them, the default suite the rest
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m == "screening" else m
+                                    for m in sorted(GOLDEN["methods"])])
 def test_paper_comparison_per_step_errors_unchanged(method):
     for seed, expected in GOLDEN["methods"][method].items():
         episode = harness.run_episode(method, ScenarioConfig(), int(seed))

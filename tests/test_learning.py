@@ -206,7 +206,7 @@ def _held_out_mse(policy, expert, seed):
     return float(((pred - data.actions) ** 2).mean()), float(data.actions.var())
 
 
-@pytest.mark.parametrize("algo, rounds", [("bc", 1), ("dagger", 3)])
+@pytest.mark.parametrize("algo, rounds", [("bc", 1), pytest.param("dagger", 3, marks=pytest.mark.slow)])
 def test_bc_and_dagger_recover_a_known_expert(tmp_path, algo, rounds):
     from agents.imitation import imitate
     from agents.train import make_model, make_vec_env
