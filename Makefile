@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 # make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo near 2 minutes here: 2 min 2 s)
 RUNS ?= 3
 
-.PHONY: install demo tutorial test test-slow test-fuzz test-distributed bench lint clean
+.PHONY: install demo tutorial test test-slow test-fuzz test-distributed test-install bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -50,6 +50,25 @@ $(RAY_STAMP): pyproject.toml
 test-distributed: $(RAY_STAMP)
 	OMP_NUM_THREADS=1 RAY_DEDUP_LOGS=0 HYPOTHESIS_PROFILE=ci $(RAY_VENV)/bin/python -m pytest -q -m distributed
 
+# The README's install lines, one after the other from a fresh venv (.venv-core, removed after):
+# pip install -e . (no torch, no matplotlib) runs the snippets and compare; then the plots, rl and
+# bench extras, each checked as it lands (the distributed line: make test-distributed).
+CORE_VENV := .venv-core
+test-install:
+	rm -rf $(CORE_VENV)
+	$(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/python -m pip install -q --upgrade pip
+	$(CORE_VENV)/bin/python -m pip install -q -e .
+	$(CORE_VENV)/bin/python tests/install_check.py core
+	$(CORE_VENV)/bin/python -m pip install -q -e '.[plots]'
+	$(CORE_VENV)/bin/python tests/install_check.py plots
+	$(CORE_VENV)/bin/python -m pip install -q torch==2.13.0
+	$(CORE_VENV)/bin/python -m pip install -q -e '.[rl]'
+	$(CORE_VENV)/bin/python tests/install_check.py rl
+	$(CORE_VENV)/bin/python -m pip install -q -e '.[bench]'
+	$(CORE_VENV)/bin/python tests/install_check.py bench
+	rm -rf $(CORE_VENV)
+
 test-slow: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q -m slow
 
@@ -67,4 +86,4 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) $(RAY_VENV) results runs .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) $(RAY_VENV) $(CORE_VENV) results runs .pytest_cache .ruff_cache .mypy_cache

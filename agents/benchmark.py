@@ -61,6 +61,7 @@ from baselines import harness, scoring
 from baselines.checks import UsageError, check_int, check_out_dir
 from baselines.fileio import atomic_path, atomic_write
 from tdoa_env import ScenarioConfig
+from tdoa_env.envs import has_matplotlib
 from tdoa_env.tasks import task_ids
 
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "DEFAULT_VARIANTS", "BENCHMARK_VERSION", "BenchmarkConfig",
@@ -85,7 +86,7 @@ _ROW_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,63}")
 def variant_name(env_id: str) -> str:
     """The short name of a registered id: ``tdoa_env/TdoaSwarmRangeNoise-v1`` -> ``range-noise``."""
     if env_id not in tdoa_env.TASKS:
-        raise UsageError(f"unknown task id {env_id!r}")
+        raise UsageError(tdoa_env.unknown_name("task id", env_id, tdoa_env.TASKS, listing=False))
     return tdoa_env.TASKS[env_id].name
 
 
@@ -96,7 +97,11 @@ def _variant(name: str) -> str:
         if tdoa_env.TASKS[name].version != BENCHMARK_VERSION:
             raise UsageError(f"benchmark v{BENCHMARK_VERSION} scores the v{BENCHMARK_VERSION} ids, not {name}")
         return tdoa_env.TASKS[name].name
-    raise UsageError(f"unknown variant {name!r}; known: {', '.join(VARIANT_NAMES)} (or their ids)")
+    if "/" in name:
+        near = tdoa_env.closest(name, task_ids(BENCHMARK_VERSION))
+        raise UsageError(f"unknown task id {name!r}" + (f"; did you mean {near!r}?" if near else "")
+                         + f" (benchmark v{BENCHMARK_VERSION} scores the v{BENCHMARK_VERSION} ids)")
+    raise UsageError(tdoa_env.unknown_name("variant", name, VARIANT_NAMES, " (or their ids)"))
 
 
 def parse_policy(text: str) -> tuple[str, str]:
@@ -657,13 +662,12 @@ def markdown_aggregate(agg: dict[str, Any]) -> str:
 def plot_profiles(agg: dict[str, Any], path: Path) -> Path | None:
     """Performance profiles (the fraction of runs scoring above tau, over the aggregate's
     tasks) as a PNG, written atomically; None (nothing written) without matplotlib."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:  # pragma: no cover - the core install
+    if not has_matplotlib():  # the core install
         return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     taus = np.linspace(-1.0, 2.0, 121)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for label, x in agg["matrices"].items():

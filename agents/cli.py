@@ -28,6 +28,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from baselines import harness
 from baselines.backends import BACKENDS, check_backend
@@ -42,6 +43,10 @@ __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
 class _Parser(argparse.ArgumentParser):
     """argparse with our error format: one line, exit code 2 (through :func:`main`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(f"{message} (see '{self.prog} --help')")
@@ -59,10 +64,25 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     written = harness.write_outputs(results, Path(args.out))
     print(harness.markdown_table(results))
     print("\nwrote " + ", ".join(str(p) for p in written))
+    if harness.plots_notice():
+        print(f"tdoa-swarm: {harness.plots_notice()}", file=sys.stderr)
     return 0
 
 
+RL_INSTALL = "pip install torch==2.13.0 && pip install -e '.[rl]'"
+"""The install line of the ``rl`` extra (torch's CPU wheel first)."""
+
+
+def _needs_rl(what: str) -> None:
+    """A one-line refusal naming the extra when stable-baselines3 is missing (the core install)."""
+    import importlib.util
+
+    if importlib.util.find_spec("stable_baselines3") is None or importlib.util.find_spec("torch") is None:
+        raise UsageError(f"{what} needs the rl extra (torch, stable-baselines3): {RL_INSTALL}")
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
+    _needs_rl("train")
     from .train import main_train  # needs the rl extra (torch, stable-baselines3)
 
     return main_train(args)
@@ -83,21 +103,47 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         import importlib.util
 
         if importlib.util.find_spec("stable_baselines3") is None:
-            raise UsageError("--learned needs the rl extra (pip install -e '.[rl]'), or --learned none")
+            raise UsageError(f"--learned needs the rl extra ({RL_INSTALL}), or --learned none")
     run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
     print((Path(args.out) / "scores.md").read_text(), end="")
     print(f"\nwrote {Path(args.out) / 'scores.md'} (the variants, the rows and the aggregate), scores.csv, "
-          "scores.json, profiles.png")
+          "scores.json" + (", profiles.png" if harness.plots_notice() is None else ""))
+    if harness.plots_notice():
+        print(f"tdoa-swarm: {harness.plots_notice()}", file=sys.stderr)
     return 0
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    _needs_rl("evaluate")
     from .evaluate import main_evaluate  # needs the rl extra
 
     return main_evaluate(args)
 
 
 _PRESETS = ", ".join(SCENARIO_PRESETS)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tdoa-swarm")
+    except PackageNotFoundError:  # a source tree on sys.path, not installed
+        import tdoa_env
+
+        return tdoa_env.__version__
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Epilogs as written, and every flag's default shown unless its help already states it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (action.default is not None and action.default is not False and action.default != argparse.SUPPRESS
+                and "default" not in text
+                and action.option_strings and not isinstance(action, argparse._VersionAction)):
+            text += " (default: %(default)s)"
+        return text
 
 
 def _backend_flags(p: argparse.ArgumentParser) -> None:
@@ -110,11 +156,13 @@ def _backend_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="tdoa-swarm", description=__doc__.splitlines()[0].replace("``", ""))
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}",
+                        help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     methods = "\n".join(f"  {name:<17} {harness.METHOD_DESCRIPTIONS[name]}" for name in harness.METHODS)
     p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       formatter_class=_Formatter,
                        epilog=f"methods (--methods, default: {','.join(harness.DEFAULT_METHODS)}):\n{methods}\n"
                               "  model:PATH        a trained model (tdoa-swarm train), as any method")
     p.add_argument("--scenario", default="paper", help=f"a preset ({_PRESETS}; default paper) or a TOML file")
@@ -139,8 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "features per UAV (with --env parallel the model flies any swarm size); local: the same "
                         "for the partially observed task, only neighbours within comm_range")
     p.add_argument("--selection", choices=list(MODEL_SELECTIONS), default=None,
-                   help="the env's set choice: best (default), screened (large swarms) or action (every UAV also "
-                        "bids for the set: the partially observed task's); ppo/sac on the sb3 backend")
+                   help="the env's set choice: best (default), screened (large swarms), action (every UAV also "
+                        "bids for the set: the partially observed task's) or fixed (the set chosen at reset); "
+                        "ppo/sac on the sb3 backend")
     p.add_argument("--reward", choices=list(REWARDS), default=None,
                    help="penalised: the accuracy term minus the constraint costs (default; for algorithms that "
                         "cannot use costs); accuracy: the accuracy term alone, the v1 ids' reward")
@@ -197,16 +246,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained model through the compare harness")
-    p.add_argument("--model", required=True)
+    p.add_argument("--model", required=True,
+                   help="a model.zip of tdoa-swarm train (its model.tdoa.json beside it), or an RLlib run folder")
     p.add_argument("--scenario", default=None,
                    help=f"a preset ({_PRESETS}) or a TOML file (default: the scenario the model was trained on)")
-    p.add_argument("--runs", type=int, default=50)
-    p.add_argument("--out", default="results/model")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--runs", type=int, default=50, help="evaluation episodes")
+    p.add_argument("--out", default="results/model", help="output folder: the compare outputs")
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--seed", type=int, default=10_000, help="evaluation seeds start here (unseen in training)")
     p.add_argument("--with", dest="with_methods", default=None,
                    help="also run these methods (comma-separated) on the same episodes")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_flags(p)
     p.set_defaults(func=_cmd_evaluate)
 
@@ -214,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("benchmark", help="the score table: methods and learned baselines on task variants, "
                                          "one resumable cell each",
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       formatter_class=_Formatter,
                        epilog="variants (the v1 tasks):\n" + "\n".join(f"  {k:<12} {v}"
                                                                          for k, v in VARIANT_NAMES.items()))
     p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),

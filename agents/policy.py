@@ -12,6 +12,7 @@ import numpy as np
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import (
     OBSERVATIONS,
+    SELECTION_MODES,
     action_width,
     observation_layout,
     observation_space_of,
@@ -19,8 +20,9 @@ from tdoa_env.envs.interface import (
     observe_with_state,
 )
 
-MODEL_SELECTIONS = ("best", "screened", "action")
-"""The env selections a model flies with (its training's; ``"action"``: it bids for the set too)."""
+MODEL_SELECTIONS = SELECTION_MODES
+"""The env selections a model flies with, every one the env accepts (its training's;
+``"action"``: it bids for the set too; ``"fixed"``: the set chosen at reset)."""
 MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
 """The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
 

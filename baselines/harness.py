@@ -28,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from tdoa_env import ScenarioConfig, TdoaSwarmEnv
+from tdoa_env import ScenarioConfig, TdoaSwarmEnv, unknown_name
+from tdoa_env.envs import PLOTS_INSTALL, has_matplotlib
 
 from .backends import check_backend, ray_map, ray_session
 from .checks import check_int
@@ -181,7 +182,7 @@ def make_policy(method: str | Policy) -> Policy:
     if prefix in loaders:
         return loaders[prefix].load()(argument)
     if method not in METHODS or METHODS[method] is None:
-        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)} or model:PATH")
+        raise ValueError(unknown_name("method", method, METHODS, " or model:PATH"))
     return METHODS[method]()  # type: ignore[misc]
 
 
@@ -210,7 +211,7 @@ def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> 
                     except ValueError as exc:  # name the method: a benchmark checks several
                         raise ValueError(f"{m}: {exc}") from None
         elif m not in METHODS:
-            raise ValueError(f"unknown method {m!r}; known: {', '.join(METHODS)} or model:PATH")
+            raise ValueError(unknown_name("method", m, METHODS, " or model:PATH"))
 
 
 def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: int, prefix: str = "",
@@ -606,11 +607,17 @@ def markdown_table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def plots_notice() -> str | None:
+    """The one line the CLI prints when the plots are left out (no matplotlib), else None."""
+    return None if has_matplotlib() else f"plots skipped: matplotlib is not installed ({PLOTS_INSTALL})"
+
+
 def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
     """results.json, results.csv, results.md and the PNG plots in ``out``, all written into a
     temporary sibling folder that then replaces ``out`` in one step (:func:`fileio.replaced_folder`):
     whatever happens, ``out`` holds the old outputs or the new ones, never a mix. Files in ``out``
-    that are not outputs (see :data:`OUTPUT_NAMES`) are kept."""
+    that are not outputs (see :data:`OUTPUT_NAMES`) are kept. Without matplotlib (the core
+    install) the plots are left out and the rest written (the CLI says so in one line)."""
     from . import plots
 
     trajectories = results.get("_trajectories", {})
@@ -626,8 +633,9 @@ def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
         "results.md": lambda: (markdown_table(results) + "\n").encode(),
     }
     cfg = ScenarioConfig.from_dict(results["scenario"])
-    for name, fig in plots.all_figures(results, trajectories, cfg).items():
-        files[name] = functools.partial(plots.png_bytes, fig)
+    if has_matplotlib():
+        for name, fig in plots.all_figures(results, trajectories, cfg).items():
+            files[name] = functools.partial(plots.png_bytes, fig)
     assert set(files) <= set(OUTPUT_NAMES), set(files) - set(OUTPUT_NAMES)
     with replaced_folder(out, OUTPUT_NAMES) as tmp:
         for name, data in files.items():

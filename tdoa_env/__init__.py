@@ -48,20 +48,23 @@ for _id, _kwargs in VARIANTS.items():
 
 
 def _register_pettingzoo() -> None:
-    """Register every variant with PettingZoo's registry where the installed PettingZoo has one
-    (1.27 does): ``pettingzoo.make("parallel" | "aec", "tdoa_env/TdoaSwarm-v0")``."""
+    """Register every variant with PettingZoo's registry (1.27 and later; the dependency's
+    floor): ``pettingzoo.make("parallel" | "aec", "tdoa_env/TdoaSwarm-v0")``. Each id's envs
+    carry its own ``metadata["name"]`` (:attr:`TaskSpec.pettingzoo_name`)."""
+    import functools
+
     import pettingzoo
 
-    register = getattr(pettingzoo, "register", None)
-    registries = (getattr(pettingzoo, "parallel_registry", {}), getattr(pettingzoo, "aec_registry", {}))
-    if not callable(register):  # pragma: no cover - older PettingZoo
-        return
+    from .envs.parallel_env import named_aec_env, named_parallel_env
+
     for env_id, spec in TASKS.items():
         kwargs = spec.env_kwargs(per_agent=True)
-        if env_id not in registries[0]:
-            register("parallel", env_id, entry_point="tdoa_env.envs:parallel_env", kwargs=dict(kwargs))
-        if env_id not in registries[1]:
-            register("aec", env_id, entry_point="tdoa_env.envs:env", kwargs=dict(kwargs))
+        if env_id not in pettingzoo.parallel_registry:
+            pettingzoo.register("parallel", env_id, entry_point=functools.partial(named_parallel_env,
+                                spec.pettingzoo_name), kwargs=dict(kwargs))
+        if env_id not in pettingzoo.aec_registry:
+            pettingzoo.register("aec", env_id, entry_point=functools.partial(named_aec_env, spec.pettingzoo_name),
+                                kwargs=dict(kwargs))
 
 
 _register_pettingzoo()

@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .core.names import closest, unknown_name
+
 __all__ = ["TaskSpec", "TASKS", "task", "task_ids", "TASK_NAMES"]
 
 
@@ -67,6 +69,13 @@ class TaskSpec:
     def id(self) -> str:
         """``tdoa_env/TdoaSwarm{stem}-v{version}``."""
         return f"tdoa_env/TdoaSwarm{self.stem}-v{self.version}"
+
+    @property
+    def pettingzoo_name(self) -> str:
+        """The PettingZoo ``metadata["name"]`` of the id's envs: ``tdoa_swarm_v1``,
+        ``tdoa_swarm_no_fly_wall_v1`` (the short name in snake case, then the version)."""
+        middle = "" if self.name == "paper" else "_" + self.name.replace("-", "_")
+        return f"tdoa_swarm{middle}_v{self.version}"
 
     def env_kwargs(self, per_agent: bool = False) -> dict[str, Any]:
         """The env arguments behind the id, those that differ from the classes' defaults only
@@ -130,5 +139,8 @@ def task(name: str, version: int = 1) -> TaskSpec:
     for spec in TASKS.values():
         if spec.name == name and spec.version == version:
             return spec
-    known = sorted({s.name for s in TASKS.values() if s.version == version})
-    raise ValueError(f"unknown task {name!r} at v{version}; known: {', '.join(known)} (or a full id)")
+    known = [s.name for s in TASKS.values() if s.version == version]
+    near = closest(str(name), list(TASKS)) if "/" in str(name) else None
+    if near is not None:
+        raise ValueError(f"unknown task id {name!r}; did you mean {near!r}?")
+    raise ValueError(unknown_name("task", name, known, " (or a full id)", where=f" at v{version}"))

@@ -4,6 +4,8 @@ Nothing here imports gymnasium; every function is batched over leading axes, tak
 draws randomness only from a ``np.random.Generator`` passed in.
 """
 
+from ._util import real_array, std_array
+from .accuracy import SPEED_OF_LIGHT, cep, chi2_quantile, empirical_cep, error_ellipse, m_to_ns, ns_to_m
 from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
@@ -34,15 +36,19 @@ from .motion import (
     waypoint_position,
     wrap_angle,
 )
+from .names import closest, unknown_name
 from .sim import (
     SELECTIONS,
+    Preview,
     StepOutput,
     SwarmState,
     SwarmView,
     bid_set,
     draw_reset,
     draw_step,
+    plan_state,
     pool_size,
+    preview_step,
     reset_state,
     scenario_best_subsets,
     scenario_crlb,
@@ -65,5 +71,8 @@ __all__ = [
     "StepOutput", "SwarmState", "SwarmView", "view_of", "bid_set", "draw_reset", "draw_step", "pool_size",
     "scenario_gdop", "scenario_crlb", "scenario_best_subsets",
     "reset_state", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
+    "Preview", "preview_step", "plan_state",
     "cv_process_noise", "kf_init", "kf_predict", "kf_update",
+    "SPEED_OF_LIGHT", "cep", "chi2_quantile", "empirical_cep", "error_ellipse", "m_to_ns", "ns_to_m",
+    "closest", "unknown_name", "real_array", "std_array",
 ]

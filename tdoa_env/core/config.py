@@ -17,6 +17,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .names import closest, unknown_name
+
 __all__ = ["ScenarioConfig", "TrackerConfig", "SCENARIO_PRESETS"]
 
 _KMH = 1000.0 / 3600.0
@@ -392,7 +394,8 @@ class ScenarioConfig:
         kwargs: dict[str, Any] = {}
         for key, value in data.items():
             if key not in known:
-                raise ValueError(f"unknown scenario key {key!r}")
+                raise ValueError(unknown_name("scenario key", key, known, " (every key: docs/scenarios.md)",
+                                              listing=False))
             typ = known[key].type
             if typ in ("int", int) and (not isinstance(value, int) or isinstance(value, bool)):
                 raise ValueError(f"{key} must be an int, got {value!r}")
@@ -420,7 +423,10 @@ class ScenarioConfig:
             return SCENARIO_PRESETS[spec]()
         path = Path(spec)
         if not path.is_file():
-            raise ValueError(f"scenario file not found: {spec} (nor is it a preset: {', '.join(SCENARIO_PRESETS)})")
+            near = closest(str(spec), SCENARIO_PRESETS)
+            hint = f"; did you mean the preset {near!r}?" if near is not None and path.suffix != ".toml" else ""
+            raise ValueError(f"scenario file not found: {spec} (nor is it a preset: "
+                             f"{', '.join(SCENARIO_PRESETS)}){hint}")
         return cls.from_toml(path)
 
     @classmethod
@@ -494,7 +500,7 @@ def _tracker_from_dict(value: Any) -> TrackerConfig:
     known = {f.name: f for f in fields(TrackerConfig)}
     for key, v in value.items():
         if key not in known:
-            raise ValueError(f"unknown tracker key {key!r}")
+            raise ValueError(unknown_name("tracker key", key, known))
         if key == "max_misses" and (not isinstance(v, int) or isinstance(v, bool)):
             raise ValueError(f"tracker.max_misses must be an int, got {v!r}")
     return TrackerConfig(**{k: (_as_float(f"tracker.{k}", v) if k != "max_misses" else v) for k, v in value.items()})

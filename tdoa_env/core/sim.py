@@ -63,6 +63,9 @@ __all__ = [
     "stack_draws",
     "reset_state",
     "step_state",
+    "Preview",
+    "preview_step",
+    "plan_state",
     "sigma_toa_for",
     "subset_table",
     "SwarmView",
@@ -397,30 +400,88 @@ def reset_state(
     big = (cfg.length_scale**2) * np.eye(3)
     mean, pcov = kf_init(np.where(ok[:, None], fix, fallback), np.where(ok[:, None, None], cov, big),
                          cfg.tracker.init_speed_std)
-    zeros = np.zeros((b, m))
-    state = SwarmState(
-        step=np.zeros(b, dtype=np.int64),
-        uav_pos=uav_pos,
-        uav_speed=zeros.copy(),
-        uav_heading=np.asarray(draws["uav_heading"], dtype=np.float64).copy(),
-        uav_climb=zeros.copy(),
-        emitter_pos=emitter,
-        emitter_heading=e_heading,
-        track_mean=mean,
-        track_cov=pcov,
-        track_misses=np.zeros(b, dtype=np.int64),
-        selected=np.zeros((b, cfg.n_select), dtype=np.intp),
-        fixed_set=np.zeros((b, cfg.n_select), dtype=np.intp),
-        fix=np.where(ok[:, None], fix, np.inf),
-        gdop_estimate=np.zeros(b),
-        pool=np.zeros((b, 0, cfg.n_select), dtype=np.intp),
-    )
-    # One full ranking: its best set is the first (and the fixed) set, its top P the pool.
-    pool = _rank(cfg, uav_pos, mean[:, :3], pool_size(cfg), table)
-    first = pool[:, 0].copy()
-    state = state.replace(selected=first, fixed_set=first.copy(), pool=pool)
+    # One full ranking at the track: its best set is the first (and the fixed) set, its top P the pool.
+    heading = np.asarray(draws["uav_heading"], dtype=np.float64).copy()
+    state = plan_state(cfg, uav_pos, mean, pcov, uav_heading=heading, table=table).replace(
+        emitter_pos=emitter, emitter_heading=e_heading, fix=np.where(ok[:, None], fix, np.inf))
     out = _outputs(cfg, state, mean[:, :3], ok)
     return state.replace(gdop_estimate=out.gdop_estimate), out
+
+
+@dataclass(frozen=True)
+class Preview:
+    """What the swarm decides in a step before it measures (:func:`preview_step`), batched over B.
+
+    Attributes:
+        step: (B,) the step's index. uav_pos: (B, M, 3) m, uav_speed, uav_heading, uav_climb
+        (B, M) m/s, rad, m/s: the UAVs after the action. track_mean (B, 6), track_cov (B, 6, 6):
+        the tracker predicted to the step's time (m, m/s). selected: (B, k) the set that
+        measures, ascending receiver indices. pool: (B, P, k) the screened selection's pool.
+    """
+
+    step: NDArray[np.int64]
+    uav_pos: FloatArray
+    uav_speed: FloatArray
+    uav_heading: FloatArray
+    uav_climb: FloatArray
+    track_mean: FloatArray
+    track_cov: FloatArray
+    selected: NDArray[np.intp]
+    pool: NDArray[np.intp]
+
+
+def preview_step(
+    cfg: ScenarioConfig,
+    state: SwarmState,
+    action: FloatArray,
+    selection: str = "best",
+    scores: FloatArray | None = None,
+    table: SubsetTable | None = None,
+) -> Preview:
+    """Steps 1, 3 and 4 of :func:`step_state` (the UAVs move, the tracker predicts, the set is
+    chosen), which need nothing of the true emitter: what a step will do, before it measures.
+    :func:`step_state` runs this and then moves the emitter and measures. Arguments as there."""
+    table = subset_table(cfg) if table is None else table
+    pos, speed, heading, climb = uav_step(cfg, state.uav_pos, state.uav_speed, state.uav_heading,
+                                          state.uav_climb, action)
+    step = state.step + 1
+    mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, cfg.tracker.accel_std)
+    selected, pool = _select(cfg, selection, state, pos, mean[:, :3], step, scores, table)
+    return Preview(step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb,
+                   track_mean=mean, track_cov=cov, selected=selected, pool=pool)
+
+
+def plan_state(
+    cfg: ScenarioConfig,
+    uav_pos: FloatArray,
+    track_mean: FloatArray,
+    track_cov: FloatArray,
+    uav_speed: FloatArray | None = None,
+    uav_heading: FloatArray | None = None,
+    uav_climb: FloatArray | None = None,
+    table: SubsetTable | None = None,
+) -> SwarmState:
+    """A state for a swarm you describe (validated arrays): B swarms of M UAVs at ``uav_pos``
+    (B, M, 3) m, flying at ``uav_speed``, ``uav_heading``, ``uav_climb`` (B, M) m/s, rad, m/s
+    (default: at rest, heading 0), with the tracker's estimate ``track_mean`` (B, 6) (m, m/s)
+    and its covariance ``track_cov`` (B, 6, 6). As :func:`reset_state` leaves it, less the
+    acquisition fix: the first set (and the fixed set) is the best one at the estimate, the pool
+    the full ranking's top P. The true emitter is unknown (NaN): a planner's input
+    (:func:`view_of`) and :func:`preview_step`'s, not :func:`step_state`'s."""
+    table = subset_table(cfg) if table is None else table
+    b, m = uav_pos.shape[:2]
+    zeros = np.zeros((b, m))
+    pool = _rank(cfg, uav_pos, track_mean[:, :3], pool_size(cfg), table)
+    first = pool[:, 0].copy()
+    g_est = scenario_gdop(cfg, gather_rows(uav_pos, first), track_mean[:, :3])
+    return SwarmState(
+        step=np.zeros(b, dtype=np.int64), uav_pos=uav_pos,
+        uav_speed=zeros.copy() if uav_speed is None else uav_speed,
+        uav_heading=zeros.copy() if uav_heading is None else uav_heading,
+        uav_climb=zeros.copy() if uav_climb is None else uav_climb,
+        emitter_pos=np.full((b, 3), np.nan), emitter_heading=np.full(b, np.nan),
+        track_mean=track_mean, track_cov=track_cov, track_misses=np.zeros(b, dtype=np.int64),
+        selected=first, fixed_set=first.copy(), fix=np.full((b, 3), np.inf), gdop_estimate=g_est, pool=pool)
 
 
 def step_state(
@@ -446,14 +507,12 @@ def step_state(
         the new state and its :class:`StepOutput`.
     """
     table = subset_table(cfg) if table is None else table
-    pos, speed, heading, climb = uav_step(cfg, state.uav_pos, state.uav_speed, state.uav_heading,
-                                          state.uav_climb, action)
-    step = state.step + 1
+    ahead = preview_step(cfg, state, action, selection, scores, table)
+    pos, speed, heading, climb = ahead.uav_pos, ahead.uav_speed, ahead.uav_heading, ahead.uav_climb
+    step, mean, cov, selected, pool = ahead.step, ahead.track_mean, ahead.track_cov, ahead.selected, ahead.pool
+    predicted = mean[:, :3]
     e_pos, e_heading = emitter_step(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
     t = cfg.tracker
-    mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, t.accel_std)
-    predicted = mean[:, :3]
-    selected, pool = _select(cfg, selection, state, pos, predicted, step, scores, table)  # type: ignore[arg-type]
     fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"],
                                draws.get("altitude"))
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)

@@ -37,6 +37,7 @@ from ..core import (
     SubsetTable,
     SwarmState,
     SwarmView,
+    check_action,
     draw_reset,
     draw_step,
     pairwise_distances,
@@ -57,7 +58,7 @@ __all__ = [
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
-    "COST_KEYS",
+    "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action",
 ]
 
 OBS_BOUND = 10.0
@@ -77,7 +78,9 @@ LOCAL_NEIGHBOURS = 6
 """Nearest other UAVs within ``comm_range`` in each UAV's local observation (``observation="local"``;
 rows padded, ``valid`` = 0, where fewer are in range)."""
 SELECTION_MODES = ("best", "screened", "action", "fixed")
-_CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
+CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
+"""The envs' selection mode -> the core's (:data:`tdoa_env.core.SELECTIONS`): ``"action"`` is the
+core's ``"scores"`` (the bids in the action's last column)."""
 RESET_OPTIONS = ("uav_positions",)
 REWARDS = ("penalised", "accuracy")
 """The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
@@ -161,6 +164,29 @@ def check_common(
 def action_width(selection: str) -> int:
     """Per-UAV action size: 3 motion commands, plus a selection score for ``selection="action"``."""
     return 4 if selection == "action" else 3
+
+
+def action_hint(shape: tuple[int, ...], selection: str) -> str:
+    """What to say beside a refused action of ``shape``: that a 4-wide action carries set bids
+    (``selection="action"``) or that this env's needs them; "" when the width is not the matter."""
+    width = action_width(selection)
+    if not shape or shape[-1] not in (3, 4) or shape[-1] == width:
+        return ""
+    if shape[-1] == 4:
+        return (" (a 4th entry per UAV is a set bid: make the env with selection='action', the selection of "
+                "a policy that bids for the set, such as the screening planner; policy.selection says)")
+    return " (this env has selection='action': each UAV's action has a 4th entry, its bid for the set)"
+
+
+def check_env_action(action: Any, shape: tuple[int, ...], selection: str, name: str = "action") -> np.ndarray:
+    """:func:`~tdoa_env.core.check_action` with :func:`action_hint` added to a shape error."""
+    try:
+        return check_action(action, shape, name)
+    except ValueError as exc:
+        hint = action_hint(tuple(np.shape(action)), selection) if "must have shape" in str(exc) else ""
+        if not hint:
+            raise
+        raise ValueError(f"{exc}{hint}") from None
 
 
 def split_action(action: np.ndarray, selection: str) -> tuple[np.ndarray, np.ndarray | None]:
@@ -252,7 +278,7 @@ class EpisodeBatch:
         draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
         whole = len(indices) == self.batch
         sub = self.state if whole else self.state.take(indices)
-        new, out = step_state(self.cfg, sub, motion, draws, _CORE_SELECTION[self.selection], scores, self.table)
+        new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table)
         if whole:
             self.state, self.last = new, out
         else:

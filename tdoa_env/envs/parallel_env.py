@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from ..core import ScenarioConfig, SwarmView, check_action
+from ..core import ScenarioConfig, SwarmView
 from . import interface as api
 from .render import Recorder
 
@@ -135,7 +135,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         if missing or extra:
             raise ValueError(f"actions must have one entry per live agent; missing {sorted(missing)}, "
                              f"unknown {sorted(extra)}")
-        a = np.stack([check_action(actions[ag], (self._width,), name=f"actions[{ag!r}]")
+        a = np.stack([api.check_env_action(actions[ag], (self._width,), self.selection, name=f"actions[{ag!r}]")
                       for ag in self.possible_agents])
         motion, scores = api.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
@@ -194,3 +194,16 @@ def env(**kwargs: Any):
 
 def raw_env(**kwargs: Any):
     return env(**kwargs)
+
+
+def named_parallel_env(name: str, **kwargs: Any) -> TdoaSwarmParallelEnv:
+    """:func:`parallel_env` with ``metadata["name"]`` set to ``name`` (a task's own, such as
+    ``tdoa_swarm_partial_v1``): the entry point ``pettingzoo.make`` calls for a registered id."""
+    par = TdoaSwarmParallelEnv(**kwargs)
+    par.metadata = {**par.metadata, "name": name}
+    return par
+
+
+def named_aec_env(name: str, **kwargs: Any):
+    """:func:`env` with ``metadata["name"]`` set to ``name`` (see :func:`named_parallel_env`)."""
+    return parallel_to_aec(named_parallel_env(name, **kwargs))

@@ -19,6 +19,23 @@ import numpy as np
 
 from ..core import ScenarioConfig, StepOutput, SwarmState
 
+PLOTS_INSTALL = "pip install 'tdoa-swarm[plots]'"
+"""The install line that brings matplotlib (the ``plots`` extra; ``rl`` and ``dev`` have it too)."""
+
+
+def has_matplotlib() -> bool:
+    """Whether matplotlib can be imported: the core install runs without it (no plots, no
+    rendering, no GIFs)."""
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
+def require_matplotlib(what: str) -> None:
+    """``ImportError`` naming ``what`` and the extra to install when matplotlib is missing."""
+    if not has_matplotlib():
+        raise ImportError(f"{what} needs matplotlib, which the core install leaves out: {PLOTS_INSTALL}")
+
 
 class SwarmRenderer:
     """Draws frames of one episode. ``human=True`` opens a window (interactive backend)."""
@@ -26,6 +43,7 @@ class SwarmRenderer:
     def __init__(
         self, cfg: ScenarioConfig, human: bool = False, size: tuple[float, float] = (10.0, 4.5), dpi: int = 80
     ) -> None:
+        require_matplotlib("rendering")
         from matplotlib.figure import Figure
 
         self.cfg = cfg
@@ -98,7 +116,8 @@ def check_gif_target(path: str | Path, fps: float) -> tuple[Path, float]:
     """Check a GIF's path and frame rate before any work: ``fps`` a real number (Python's or
     numpy's, not a bool) in [0.1, 50]; ``path``'s folder an existing directory and ``path`` not
     a directory. Returns ``(Path(path), float(fps))``; ``ValueError`` naming the argument
-    otherwise."""
+    otherwise (``ImportError`` without matplotlib, whose Pillow writes the GIF)."""
+    require_matplotlib("writing a GIF")
     if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, numbers.Real) or not 0.1 <= float(fps) <= 50.0:
         raise ValueError(f"fps must be a number in [0.1, 50] (GIF frame delays are whole 10 ms, viewers slow "
                          f"anything under 20 ms), got {fps!r}")

@@ -7,7 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..core import ScenarioConfig, SwarmView, check_action
+from ..core import ScenarioConfig, SwarmView
 from . import interface as api
 from .render import Recorder
 
@@ -165,7 +165,7 @@ class TdoaSwarmEnv(gym.Env):
     def step(self, action):
         if self._batch.state is None:
             raise RuntimeError("call reset() before step()")
-        a = check_action(action, self._action_shape)
+        a = api.check_env_action(action, self._action_shape, self.selection)
         motion, scores = api.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state

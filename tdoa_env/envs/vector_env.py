@@ -112,7 +112,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
             if a.shape == (self.num_envs, int(np.prod(self._action_shape))):
                 a = a.reshape(expect)
             else:
-                raise ValueError(f"actions must have shape {expect}, got {a.shape}")
+                raise ValueError(f"actions must have shape {expect}, got {a.shape}"
+                                 + api.action_hint(a.shape, self.selection))
         rewards = np.zeros(self.num_envs)
         stepping = np.flatnonzero(~self._autoreset)
         resetting = np.flatnonzero(self._autoreset)
