@@ -34,7 +34,7 @@ from baselines import harness
 from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 from tdoa_env import SCENARIO_PRESETS
-from tdoa_env.envs.interface import OBSERVATIONS, REWARDS
+from tdoa_env.envs.interface import OBSERVATION_SPECS, OBSERVATIONS, REWARDS
 
 from .policy import MODEL_SELECTIONS
 
@@ -183,9 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", choices=["central", "parallel"], default="central",
                    help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
     p.add_argument("--observation", choices=list(OBSERVATIONS), default=None,
-                   help="slots: 8 M + 11 fixed-slot features (default); relative: size-agnostic ego-centric "
-                        "features per UAV (with --env parallel the model flies any swarm size); local: the same "
-                        "for the partially observed task, only neighbours within comm_range")
+                   help="; ".join(f"{name}: {spec.summary}" for name, spec in OBSERVATION_SPECS.items())
+                        + " (default: slots; a size-agnostic one with --env parallel flies any swarm size)")
     p.add_argument("--selection", choices=list(MODEL_SELECTIONS), default=None,
                    help="the env's set choice: best (default), screened (large swarms), action (every UAV also "
                         "bids for the set: the partially observed task's) or fixed (the set chosen at reset); "

@@ -11,6 +11,7 @@ import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import (
+    OBSERVATION_SPECS,
     OBSERVATIONS,
     SELECTION_MODES,
     action_width,
@@ -136,7 +137,7 @@ class ModelPolicy:
         have = tuple(self.model.observation_space.shape)
         if have != want:
             trained = self.scenario.n_uavs if self.scenario is not None else "?"
-            any_size = ("" if self.kind == "parallel" and self.observation in ("relative", "local")
+            any_size = ("" if self.kind == "parallel" and OBSERVATION_SPECS[self.observation].size_agnostic
                         and not self.central_critic else
                         "; its critic's input holds the state of every UAV: it fixes the swarm size" if
                         self.central_critic else
@@ -145,11 +146,9 @@ class ModelPolicy:
             raise ValueError(f"incompatible model: its observation space has shape {have}, this scenario gives {want} "
                              f"(n_uavs = {cfg.n_uavs}, n_select = {cfg.n_select}; trained with n_uavs = {trained})"
                              + any_size)
-        if self.observation in ("relative", "local") and self.scenario is not None:
-            scales: tuple[str, ...] = ("v_max", "dt", "z_min", "z_max", "vz_max", "sigma_toa", "sigma_pos",
-                                       "emitter_speed", "duration")
-            scales += ("comm_range",) if self.observation == "local" else ()
-            moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in scales
+        spec = OBSERVATION_SPECS[self.observation]
+        if spec.size_agnostic and self.scenario is not None:  # a fixed-slot model's scenario is its shape's
+            moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in spec.scales
                      if getattr(self.scenario, k) != getattr(cfg, k)]
             if moved:
                 warnings.warn(f"{self.name}: this scenario scales the relative features otherwise than the one it "

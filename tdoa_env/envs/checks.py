@@ -1,0 +1,96 @@
+"""The arguments every front-end takes, checked in one place: the scenario, the selection mode,
+the action and its space."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..core import ScenarioConfig, check_action
+
+__all__ = ["SELECTION_MODES", "CORE_SELECTION", "check_selection", "check_config", "check_common", "action_width",
+           "action_hint", "check_env_action", "split_action", "central_action_space"]
+
+SELECTION_MODES = ("best", "screened", "action", "fixed")
+CORE_SELECTION = {"best": "best", "screened": "screened", "action": "scores", "fixed": "fixed"}
+"""The envs' selection mode -> the core's (:data:`tdoa_env.core.SELECTIONS`): ``"action"`` is the
+core's ``"scores"`` (the bids in the action's last column)."""
+
+
+def check_selection(selection: str) -> str:
+    """``selection`` if it is one of :data:`SELECTION_MODES`, else ``ValueError``."""
+    if selection not in SELECTION_MODES:
+        raise ValueError(f"selection must be one of {SELECTION_MODES}, got {selection!r}")
+    return selection
+
+
+def check_config(config: ScenarioConfig | str | None) -> ScenarioConfig:
+    """The paper scenario for None, the config itself, a preset name or TOML path
+    (:meth:`~tdoa_env.core.config.ScenarioConfig.from_spec`: what the versioned ids pass), or
+    ``ValueError``."""
+    if config is None:
+        return ScenarioConfig()
+    if isinstance(config, str):
+        return ScenarioConfig.from_spec(config)
+    if not isinstance(config, ScenarioConfig):
+        raise ValueError(f"config must be a ScenarioConfig, a preset name or a TOML path, got "
+                         f"{type(config).__name__}")
+    return config
+
+
+def check_common(
+    config: ScenarioConfig | None, selection: str, privileged: bool, render_mode: str | None, render_modes: list[str]
+) -> tuple[ScenarioConfig, str, bool, str | None]:
+    """The arguments every front-end takes, validated: (config, selection, privileged, render_mode)."""
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
+    return check_config(config), check_selection(selection), bool(privileged), render_mode
+
+
+def action_width(selection: str) -> int:
+    """Per-UAV action size: 3 motion commands, plus a selection score for ``selection="action"``."""
+    return 4 if selection == "action" else 3
+
+
+def action_hint(shape: tuple[int, ...], selection: str) -> str:
+    """What to say beside a refused action of ``shape``: that a 4-wide action carries set bids
+    (``selection="action"``) or that this env's needs them; "" when the width is not the matter."""
+    width = action_width(selection)
+    if not shape or shape[-1] not in (3, 4) or shape[-1] == width:
+        return ""
+    if shape[-1] == 4:
+        return (" (a 4th entry per UAV is a set bid: make the env with selection='action', the selection of "
+                "a policy that bids for the set, such as the screening planner; policy.selection says)")
+    return " (this env has selection='action': each UAV's action has a 4th entry, its bid for the set)"
+
+
+def check_env_action(action: Any, shape: tuple[int, ...], selection: str, name: str = "action") -> np.ndarray:
+    """:func:`~tdoa_env.core.check_action` with :func:`action_hint` added to a shape error."""
+    try:
+        return check_action(action, shape, name)
+    except ValueError as exc:
+        hint = action_hint(tuple(np.shape(action)), selection) if "must have shape" in str(exc) else ""
+        if not hint:
+            raise
+        raise ValueError(f"{exc}{hint}") from None
+
+
+def split_action(action: np.ndarray, selection: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """(..., M, 3 or 4) validated action -> motion (..., M, 3) and scores (..., M) or None."""
+    if selection == "action":
+        return action[..., :3], action[..., 3]
+    return action, None
+
+
+def central_action_space(cfg: ScenarioConfig, selection: str, flat_action: bool):
+    """The central envs' action Box: (M, 3), or (M, 4) with ``selection="action"``; flattened to
+    (M * width,) with ``flat_action`` (``ValueError`` unless it is a bool)."""
+    from gymnasium import spaces
+
+    if not isinstance(flat_action, bool):
+        raise ValueError(f"flat_action must be a bool, got {flat_action!r}")
+    shape: tuple[int, ...] = (cfg.n_uavs, action_width(selection))
+    if flat_action:
+        shape = (shape[0] * shape[1],)
+    return spaces.Box(-1.0, 1.0, shape, dtype=np.float32)

@@ -1,0 +1,142 @@
+"""B episodes of one scenario, each with its own generator: the batch every front-end runs."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+from ..core import (
+    ScenarioConfig,
+    StepOutput,
+    SubsetTable,
+    SwarmState,
+    SwarmView,
+    draw_reset,
+    draw_step,
+    reset_state,
+    stack_draws,
+    step_state,
+    subset_table,
+    view_of,
+)
+from ..core._util import real_array
+from .checks import CORE_SELECTION, check_selection
+from .observations import observe
+
+__all__ = ["RESET_OPTIONS", "EpisodeBatch"]
+
+RESET_OPTIONS = ("uav_positions",)
+
+
+class EpisodeBatch:
+    """B episodes of one scenario, each with its own ``np.random.Generator``.
+
+    ``reset(indices, options)`` and ``step(indices, motion, scores)`` draw each episode's
+    randomness from its own generator in a fixed order and run the batched core once, so B
+    episodes here equal B single-episode batches draw for draw. ``state`` and ``last`` hold the
+    current :class:`~tdoa_env.core.sim.SwarmState` and :class:`~tdoa_env.core.sim.StepOutput`.
+    """
+
+    def __init__(self, cfg: ScenarioConfig, batch: int, selection: str) -> None:
+        self.cfg = cfg
+        self.batch = batch
+        self.selection = check_selection(selection)
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
+        self.state: SwarmState | None = None
+        self.last: StepOutput | None = None
+
+    @property
+    def table(self) -> SubsetTable:
+        """All C(n_uavs, n_select) sets, built on first use and cached per (M, k)."""
+        return subset_table(self.cfg)
+
+    def view(self) -> SwarmView:
+        """What the swarm knows in every episode (the input of policies)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return view_of(self.state)
+
+    def observe(self, layout: str = "central", privileged: bool = False) -> np.ndarray:
+        """:func:`observe` of every episode (with the truth only when ``privileged``)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return observe(self.cfg, view_of(self.state), layout, self.state.emitter_pos if privileged else None)
+
+    def seed(self, index: int, seed: int | None) -> None:
+        """Reseed episode ``index`` (``None``: fresh entropy)."""
+        self.rngs[index], _ = seeding.np_random(seed)
+
+    def _reset_draws(
+        self, indices: NDArray[np.intp], options: dict[str, Any] | None, strict: bool
+    ) -> dict[str, np.ndarray]:
+        draws = stack_draws([draw_reset(self.cfg, self.rngs[i]) for i in indices])
+        if options:
+            unknown = set(options) - set(RESET_OPTIONS)
+            if unknown:
+                msg = f"unknown reset option(s) {sorted(unknown)}; known: {list(RESET_OPTIONS)}"
+                if strict:
+                    raise ValueError(msg)
+                warnings.warn(msg + " (ignored)", UserWarning, stacklevel=4)
+            if "uav_positions" in options:
+                pos = real_array("options['uav_positions']", options["uav_positions"])
+                m = self.cfg.n_uavs
+                if pos.shape != (m, 3) or not np.isfinite(pos).all():
+                    raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
+                if (pos[:, 2] < self.cfg.z_min).any() or (pos[:, 2] > self.cfg.z_max).any():
+                    raise ValueError("options['uav_positions'] altitudes must lie in [z_min, z_max]")
+                draws["uav_pos"] = np.broadcast_to(pos, draws["uav_pos"].shape).copy()
+        return draws
+
+    def reset(
+        self, indices: NDArray[np.intp], options: dict[str, Any] | None = None, strict: bool = True
+    ) -> StepOutput:
+        """Reset the episodes at ``indices`` (all on the first call). Unknown option keys raise
+        ``ValueError``, or only warn with ``strict=False`` (the PettingZoo front-ends: its API
+        tests reset with arbitrary options)."""
+        draws = self._reset_draws(indices, options, strict)
+        new, out = reset_state(self.cfg, draws, self.table)
+        if self.state is None or len(indices) == self.batch:
+            self.state = new
+            self.last = out
+        else:
+            self.state = _scatter(self.state, new, indices)
+            self.last = _scatter(self.last, out, indices)
+        return out
+
+    def step(self, indices: NDArray[np.intp], motion: np.ndarray, scores: np.ndarray | None) -> StepOutput:
+        """Step the episodes at ``indices`` with motion (len, M, 3) and scores (len, M) or None."""
+        assert self.state is not None
+        draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
+        whole = len(indices) == self.batch
+        sub = self.state if whole else self.state.take(indices)
+        new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table)
+        if whole:
+            self.state, self.last = new, out
+        else:
+            self.state = _scatter(self.state, new, indices)
+            self.last = _scatter(self.last, out, indices)
+        return out
+
+
+def _scatter(whole: Any, part: Any, indices: NDArray[np.intp]) -> Any:
+    """A copy of the dataclass ``whole`` (SwarmState or StepOutput) with rows ``indices`` of each
+    array field (and of each array in a dict field) replaced by ``part``'s."""
+    assert whole is not None
+    fields: dict[str, Any] = {}
+    for name in whole.__dataclass_fields__:
+        a, b = getattr(whole, name), getattr(part, name)
+        if isinstance(a, dict):
+            fields[name] = {key: _put(a[key], b[key], indices) for key in a}
+        else:
+            fields[name] = _put(a, b, indices)
+    return type(whole)(**fields)
+
+
+def _put(a: np.ndarray, b: np.ndarray, indices: NDArray[np.intp]) -> np.ndarray:
+    out = np.array(a)
+    out[indices] = b
+    return out

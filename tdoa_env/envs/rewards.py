@@ -1,0 +1,82 @@
+"""The reward and the costs: one formula for the team and for each agent, every front-end's."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core import ScenarioConfig, StepOutput
+
+__all__ = ["REWARDS", "COST_KEYS", "REWARD_FLOOR", "check_reward", "Rewards", "gdop_reward", "costs", "penalties",
+           "rewards"]
+
+REWARDS = ("penalised", "accuracy")
+"""The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
+:func:`gdop_reward` alone and the constraints are costs beside it, ``info["cost"]`` (a
+constrained MDP, in the convention of Safety-Gymnasium's Gymnasium bridge). ``"penalised"``
+(the v0 ids, and the classes' default): the accuracy term minus the same costs, one reward for
+algorithms that cannot use costs; the weights are the scenario's ``penalty_*`` fields."""
+COST_KEYS = ("separation", "comm", "no_fly")
+"""The constraints that cost, in the order of :func:`costs`' weights (``penalty_separation``,
+``penalty_comm``, ``penalty_no_fly``) and of the ``violations_*`` infos."""
+REWARD_FLOOR = -6.0
+"""Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
+
+
+def check_reward(reward: str) -> str:
+    """``reward`` if it is one of :data:`REWARDS`, else ``ValueError``."""
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+    return reward
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """team: (B,) the centralised reward; agents: (B, M) each agent's (PettingZoo, SB3 sharing);
+    cost: (B,) the step's team cost; agent_costs: (B, M) each agent's own cost (:func:`costs`)."""
+
+    team: np.ndarray
+    agents: np.ndarray
+    cost: np.ndarray
+    agent_costs: np.ndarray
+
+
+def gdop_reward(cfg: ScenarioConfig, gdop_m: np.ndarray) -> np.ndarray:
+    """The shared accuracy term: -log10(GDOP / sigma_eff), minus decades of unitless GDOP.
+
+    The free-placement optimum (GDOP 1.5 sigma) scores -0.18, the paper's start (~70) -1.85 (both
+    for the unconstrained 3-D GDOP; with the scenario's altitude_constraint the GDOP, and so the
+    score, is the constrained one, higher at the same geometry); a
+    degenerate set scores :data:`REWARD_FLOOR`. Maximising its discounted sum minimises the
+    discounted sum of log-GDOP, the scale-free form of the paper's objective (eq 32)."""
+    with np.errstate(divide="ignore"):
+        r = -np.log10(np.asarray(gdop_m) / cfg.sigma_eff)
+    return np.maximum(np.where(np.isfinite(r), r, REWARD_FLOOR), REWARD_FLOOR)
+
+
+def costs(cfg: ScenarioConfig, out: StepOutput) -> np.ndarray:
+    """(B, M) each UAV's cost of a step: the scenario's weight (``penalty_separation``,
+    ``penalty_comm``, ``penalty_no_fly``; 1 each by default, so that a cost counts UAV-steps) for
+    every constraint of :data:`COST_KEYS` it violates after the step."""
+    v = out.violations
+    return (cfg.penalty_separation * v["separation"] + cfg.penalty_comm * v["comm"]
+            + cfg.penalty_no_fly * v["no_fly"])
+
+
+penalties = costs
+"""The same per-UAV weights: what ``reward="penalised"`` subtracts (the name of the v0 docs)."""
+
+
+def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised") -> Rewards:
+    """The rewards and costs of a step. ``reward="penalised"``: ``team`` = accuracy term minus
+    every UAV's cost (the v0 central env's reward), ``agents`` = accuracy term minus the agent's
+    own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
+    ``agent_costs`` are the same in both."""
+    shared = gdop_reward(cfg, out.gdop)
+    per_uav = costs(cfg, out)
+    team_cost = per_uav.sum(-1)
+    if check_reward(reward) == "accuracy":
+        return Rewards(team=shared, agents=np.repeat(shared[:, None], per_uav.shape[-1], -1), cost=team_cost,
+                       agent_costs=per_uav)
+    return Rewards(team=shared - team_cost, agents=shared[:, None] - per_uav, cost=team_cost, agent_costs=per_uav)
