@@ -364,7 +364,9 @@ def _valid(cell: dict[str, Any]) -> bool:
         if (cell[mean] is None) != (not finite):
             return False
         try:
-            if finite and not math.isclose(cell[mean], math.fsum(finite) / len(finite), rel_tol=1e-9, abs_tol=1e-12):
+            scale = max(abs(x) for x in finite) if finite else 0.0  # a mean that cancels keeps its runs' rounding
+            if finite and not math.isclose(cell[mean], math.fsum(finite) / len(finite), rel_tol=1e-9,
+                                           abs_tol=1e-12 * max(scale, 1.0)):
                 return False
         except OverflowError:  # runs too large for their sum
             return False

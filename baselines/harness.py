@@ -181,6 +181,8 @@ def make_policy(method: str | Policy) -> Policy:
     loaders = _loaders() if sep else {}
     if prefix in loaders:
         return loaders[prefix].load()(argument)
+    if method == LOWER_BOUND:
+        raise ValueError("method 'lower-bound' is a bound, not a policy: compare runs it beside the policies")
     if method not in METHODS or METHODS[method] is None:
         raise ValueError(unknown_name("method", method, METHODS, " or model:PATH"))
     return METHODS[method]()  # type: ignore[misc]

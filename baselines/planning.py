@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from tdoa_env import (
     ScenarioConfig,
     check_action,
+    check_covariance,
     plan_state,
     preview_step,
     real_array,
@@ -33,6 +34,7 @@ from tdoa_env import (
 )
 from tdoa_env.envs.interface import CORE_SELECTION, action_width, check_selection, split_action
 
+from .checks import check_int
 from .harness import LOWER_BOUND, check_methods, make_policy
 from .policy import Policy
 
@@ -82,17 +84,11 @@ def _track(cfg: ScenarioConfig, emitter: ArrayLike, emitter_cov: ArrayLike | Non
     """The tracker's state (6,) and covariance (6, 6) from the user's estimate."""
     pos = _vector("emitter", emitter, (3,))
     vel = np.zeros(3) if emitter_velocity is None else _vector("emitter_velocity", emitter_velocity, (3,))
-    if emitter_cov is None:
-        cov = np.eye(3) * 1e6  # 1 km per axis
-    else:
-        cov = real_array("emitter_cov", emitter_cov)
-    if cov.shape not in ((3, 3), (6, 6)):
+    cov = np.eye(3) * 1e6 if emitter_cov is None else real_array("emitter_cov", emitter_cov)  # default 1 km per axis
+    if cov.ndim != 2:
         raise ValueError(f"emitter_cov must have shape (3, 3) (position) or (6, 6) (position, velocity), "
                          f"got {cov.shape}")
-    if not np.isfinite(cov).all() or not np.allclose(cov, cov.T, rtol=1e-9, atol=0.0):
-        raise ValueError("emitter_cov must be finite and symmetric")
-    if np.linalg.eigvalsh(cov).min() <= 0:
-        raise ValueError("emitter_cov must be positive definite")
+    cov = check_covariance("emitter_cov", cov, sizes=(3, 6), definite=True, degenerate=False)[0]
     full = np.zeros((6, 6))
     if cov.shape == (6, 6):
         full = cov.copy()
@@ -137,6 +133,7 @@ def plan(
     Returns:
         a :class:`Plan`. ``ValueError`` naming the argument for bad input.
     """
+    check_int("seed", seed, 0)
     if isinstance(method, str):
         if method == LOWER_BOUND:
             raise ValueError("method 'lower-bound' is a bound, not a policy: it chooses no commands")

@@ -111,3 +111,48 @@ def test_bad_input_names_the_argument():
         cep(np.eye(2), horizontal=True)
     with pytest.raises(ValueError, match="errors"):
         empirical_cep(np.full((3, 2), np.nan))
+
+
+@pytest.mark.parametrize("p", [1e-6, 1e-3, 0.01, 0.2])
+def test_small_probabilities_of_elongated_covariances_keep_their_closed_forms(p):
+    """Found in review: a midpoint rule over the angle missed the narrow peak at small p
+    (CEP 65% off at p = 0.001 for a single direction of error)."""
+    want = math.sqrt(2.0) * _erfinv(p)  # sigma Phi^-1((1 + p) / 2) for sigma = 1
+    for cov in (np.diag([1.0, 0.0]), np.diag([0.0, 0.0, 1.0]), np.diag([1.0, 1e-30]), np.diag([1e-30, 1e-30, 1.0])):
+        assert cep(cov, p) == pytest.approx(want, rel=1e-10), cov
+    # isotropic at small p: sigma sqrt(q_d(p)), q_2 = -2 ln(1 - p)
+    assert cep(np.eye(2), p) == pytest.approx(math.sqrt(-2.0 * math.log1p(-p)), rel=1e-12)
+    # eccentric 2-D: P(|e| <= CEP) = p, by the radius's defining integral in the other order
+    # (over the largest eigenvalue's coordinate numerically, a fine midpoint rule)
+    l1, l2 = 1e8, 1.0
+    r = float(cep(np.diag([l1, l2]), p))
+    z = (np.arange(400_000) + 0.5) * (r / math.sqrt(l1)) / 400_000  # z1 in [0, r / sqrt(l1)]
+    inner = np.array([math.erf(v) for v in np.sqrt(np.maximum(r * r - l1 * z * z, 0.0) / (2.0 * l2))])
+    got = 2.0 * float((np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi) * inner).sum()) * (r / math.sqrt(l1)) / 400_000
+    assert got == pytest.approx(p, rel=1e-6)
+
+
+def _erfinv(y):
+    lo, hi = 0.0, 10.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if math.erf(mid) < y else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def test_chi2_quantiles_near_one_keep_their_digits():
+    for q in (1e-6, 1e-10, 1e-14):
+        x1 = chi2_quantile(1.0 - q, 1)
+        assert math.erfc(math.sqrt(x1 / 2)) == pytest.approx(1.0 - (1.0 - q), rel=1e-9)
+        assert chi2_quantile(1.0 - q, 2) == pytest.approx(-2.0 * math.log(1.0 - (1.0 - q)), rel=1e-12)
+    with pytest.raises(ValueError, match="d must be"):
+        chi2_quantile(0.5, True)
+
+
+def test_degenerate_and_missing_samples():
+    with pytest.raises(ValueError, match="semi-definite"):
+        cep(np.diag([-np.inf, 1.0]))
+    semi, axes = error_ellipse(np.diag([np.inf, 1.0, 1.0]))
+    assert np.isinf(semi).all() and (axes == np.eye(3)).all()
+    # no fix is +inf in the project: left out, as the harness's cep50_m leaves it
+    assert empirical_cep(np.array([[np.inf, np.inf], [1.0, 0.0], [2.0, 0.0]])) == pytest.approx(1.5)

@@ -136,3 +136,29 @@ def test_an_action_of_the_other_selections_width_says_which_selection_takes_it()
         vec.step(np.zeros((2, 6, 4)))
     with pytest.raises(ValueError, match=r"must have shape \(6, 3\), got \(6, 2\)$"):  # no hint where none helps
         env.step(np.zeros((6, 2)))
+
+
+def test_the_width_hint_reads_the_v1_ids_flat_actions_too():
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make("tdoa_env/TdoaSwarm-v1")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"got \(80,\) \(a 4th entry per UAV is a set bid"):
+        env.step(np.zeros(80))
+    bids = gym.make("tdoa_env/TdoaSwarmPartial-v1")
+    bids.reset(seed=0)
+    with pytest.raises(ValueError, match="this env has selection='action'"):
+        bids.step(np.zeros(60))
+    vec = gym.make_vec("tdoa_env/TdoaSwarm-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="set bid"):
+        vec.step(np.zeros((2, 80)))
+
+
+def test_lower_bound_is_named_a_bound_not_misspelt():
+    from baselines import harness
+
+    with pytest.raises(ValueError, match="'lower-bound' is a bound, not a policy") as err:
+        harness.make_policy("lower-bound")
+    assert "did you mean" not in str(err.value)

@@ -53,6 +53,18 @@ def test_plan_takes_any_swarm_size_velocities_and_refuses_bad_input_by_name():
                                                                                          [0, 0, 1]]}, "symmetric"),
                          ({"uav_velocities": np.zeros((3, 3))}, "uav_velocities"),
                          ({"uav_headings": [np.nan] * 7}, "uav_headings"), ({"method": "screning"}, "did you mean"),
-                         ({"method": "lower-bound"}, "bound"), ({"scenario": "paperr"}, "preset 'paper'")]:
+                         ({"method": "lower-bound"}, "bound"), ({"scenario": "paperr"}, "preset 'paper'"),
+                         ({"seed": -1}, "seed"), ({"emitter_cov": np.diag([1.0, 1.0, 0.0])}, "positive definite")]:
         with pytest.raises(ValueError, match=name):
             plan(**{**base, **change})
+
+
+def test_a_rotated_covariance_is_taken_though_rounding_leaves_it_a_hair_off_symmetric():
+    """Found in review: an element-wise symmetry test refused R diag R^T (asymmetry 6e-13)."""
+    c, s_ = np.cos(0.3), np.sin(0.3)
+    rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    cov = rot @ np.diag([1e6, 1e6, 1e6]) @ rot.T
+    rng = np.random.default_rng(0)
+    uavs = np.c_[rng.uniform(0, 20e3, 6), rng.uniform(0, 100e3, 6), rng.uniform(500, 10e3, 6)]
+    p = plan("greedy-gradient", uavs, emitter=(80e3, 20e3, 0.0), emitter_cov=cov)
+    assert np.isfinite(p.gdop_m)

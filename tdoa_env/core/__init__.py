@@ -5,7 +5,16 @@ draws randomness only from a ``np.random.Generator`` passed in.
 """
 
 from ._util import real_array, std_array
-from .accuracy import SPEED_OF_LIGHT, cep, chi2_quantile, empirical_cep, error_ellipse, m_to_ns, ns_to_m
+from .accuracy import (
+    SPEED_OF_LIGHT,
+    cep,
+    check_covariance,
+    chi2_quantile,
+    empirical_cep,
+    error_ellipse,
+    m_to_ns,
+    ns_to_m,
+)
 from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
@@ -73,6 +82,7 @@ __all__ = [
     "reset_state", "sigma_toa_for", "stack_draws", "step_state", "subset_table",
     "Preview", "preview_step", "plan_state",
     "cv_process_noise", "kf_init", "kf_predict", "kf_update",
-    "SPEED_OF_LIGHT", "cep", "chi2_quantile", "empirical_cep", "error_ellipse", "m_to_ns", "ns_to_m",
+    "SPEED_OF_LIGHT", "cep", "check_covariance", "chi2_quantile", "empirical_cep", "error_ellipse", "m_to_ns",
+    "ns_to_m",
     "closest", "unknown_name", "real_array", "std_array",
 ]

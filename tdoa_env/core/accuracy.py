@@ -7,15 +7,15 @@ covariance) is summarised three ways:
   ``sqrt(lambda_i * q_d(p))`` along P's eigenvectors, with ``q_d(p)`` the chi-square quantile
   of d degrees of freedom (``-2 ln(1 - p)`` for d = 2);
 - the **CEP** (circular error probable, horizontal) or **SEP** (spherical, 3-D): the radius r
-  with ``P(|e| <= r) = p`` (CEP50, CEP90, ...). With e = L z (z standard normal) in P's
-  eigenbasis, ``|e|^2 = sum_i lambda_i z_i^2``. In 2-D, writing z in polar form (radius^2 a
-  chi-square of 2 degrees of freedom, the angle t uniform),
-  ``P(r) = E_t[1 - exp(-r^2 / (2 (lambda_1 cos^2 t + lambda_2 sin^2 t)))]``, a smooth periodic
-  mean that the midpoint rule on 256 angles gives to ~1e-15 for eigenvalue ratios up to 1e8;
-  in 3-D the smallest eigenvalue's z is integrated out by 32-point Gauss-Legendre over the
-  normal density and the other two by the 2-D rule on 128 angles (~1e-13). The radius is then found by Newton's
-  method (the derivative is the density of ``|e|``, from the same rules), kept by bisection
-  within the bounds ``sqrt(lambda_min q_d(p))`` and ``sqrt(lambda_max q_d(p))``;
+  with ``P(|e| <= r) = p`` (CEP50, CEP90, ...). In P's eigenbasis ``|e|^2 = sum_i lambda_i
+  z_i^2`` with z standard normal. The largest eigenvalue's coordinate is integrated in closed
+  form (``P(lambda_1 z_1^2 <= s) = erf(sqrt(s / (2 lambda_1)))``), the others by 32-point
+  Gauss-Legendre against the normal density (over ``z = z_end sin(theta)`` where the range
+  ``|z| <= z_end`` ends inside 9 sigma, which keeps the integrand smooth): ~1e-14 relative in
+  2-D and ~2e-13 in 3-D against adaptive quadrature, at every eccentricity and probability
+  tried (eigenvalue ratios to 1e12, radii from 1e-4 sigma). The radius is then found by the
+  Illinois method within the isotropic bounds ``sqrt(lambda_min q_d(p))`` and
+  ``sqrt(lambda_max q_d(p))``; ~0.15 ms a 2-D covariance, ~3 ms a 3-D one;
 - the **empirical CEP** of sampled errors (a Monte Carlo, the harness's ``cep50_m``): the
   p-quantile of the error norms.
 
@@ -36,17 +36,23 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._util import real_array
 
-__all__ = ["SPEED_OF_LIGHT", "ns_to_m", "m_to_ns", "chi2_quantile", "error_ellipse", "cep", "empirical_cep"]
+__all__ = ["SPEED_OF_LIGHT", "ns_to_m", "m_to_ns", "chi2_quantile", "check_covariance", "error_ellipse", "cep",
+           "empirical_cep"]
 
 FloatArray = NDArray[np.float64]
 
 SPEED_OF_LIGHT = 299_792_458.0
 """m/s (exact, SI)."""
 
-_ANGLES = 256  # midpoint rule over a quarter period of the 2-D mean (see the module doc)
-_ANGLES_3D = 128  # the same rule inside the 3-D integral, with 32 Gauss-Legendre nodes: ~1e-13 relative
 _NODES, _WEIGHTS = np.polynomial.legendre.leggauss(32)
 _Z_MAX = 9.0  # the normal density beyond 9 sigma holds ~1e-19
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+_erf_scalar = np.frompyfunc(math.erf, 1, 1)
+
+
+def _erf(x: FloatArray) -> FloatArray:
+    """math.erf elementwise (numpy has none): exact to double precision, ~0.1 us an element."""
+    return np.asarray(_erf_scalar(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
 
 def ns_to_m(t_ns: ArrayLike) -> FloatArray:
@@ -73,49 +79,76 @@ def _chi2_cdf(x: float, d: int) -> float:
     return math.erf(math.sqrt(x / 2)) - math.sqrt(2 * x / math.pi) * math.exp(-x / 2)
 
 
+def _chi2_sf(x: float, d: int) -> float:
+    """1 - CDF, without the cancellation near 1."""
+    if d == 1:
+        return math.erfc(math.sqrt(x / 2))
+    if d == 2:
+        return math.exp(-x / 2)
+    return math.erfc(math.sqrt(x / 2)) + math.sqrt(2 * x / math.pi) * math.exp(-x / 2)
+
+
 def chi2_quantile(p: float, d: int) -> float:
     """The chi-square quantile of ``d`` (1, 2 or 3) degrees of freedom at probability ``p``:
-    closed form for d = 2 (``-2 ln(1 - p)``), bisection on the closed-form CDF otherwise
-    (0.4549, 1.3863 and 2.3660 at p = 0.5)."""
+    closed form for d = 2 (``-2 ln(1 - p)``), bisection on the closed-form CDF otherwise (on
+    its complement for p >= 0.5, so that p near 1 keeps its digits): 0.4549, 1.3863 and
+    2.3660 at p = 0.5."""
     p = _check_p(p)
-    if d not in (1, 2, 3):
+    if isinstance(d, (bool, np.bool_)) or d not in (1, 2, 3):
         raise ValueError(f"d must be 1, 2 or 3, got {d!r}")
     if d == 2:
         return -2.0 * math.log1p(-p)
+    upper = p >= 0.5
+    q = 1.0 - p if upper else p
+
+    def below(x: float) -> bool:  # x is below the quantile
+        return _chi2_sf(x, d) > q if upper else _chi2_cdf(x, d) < q
+
     lo, hi = 0.0, 1.0
-    while _chi2_cdf(hi, d) < p:
+    while below(hi):
         hi *= 2.0
-    for _ in range(200):
+    for _ in range(2000):
         mid = 0.5 * (lo + hi)
         if mid in (lo, hi):
             break
-        lo, hi = (mid, hi) if _chi2_cdf(mid, d) < p else (lo, mid)
+        lo, hi = (mid, hi) if below(mid) else (lo, mid)
     return hi
 
 
-def _covariance(cov: ArrayLike, name: str = "cov") -> FloatArray:
-    """(..., d, d), d in {2, 3}: real, symmetric, positive semi-definite; +inf allowed on the
-    diagonal (a degenerate CRLB). NaN is refused."""
+def check_covariance(name: str, cov: ArrayLike, sizes: tuple[int, ...] = (2, 3), definite: bool = False,
+                     degenerate: bool = True) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+    """The one covariance checker: ``cov`` (..., d, d) with d in ``sizes``, real, no NaN,
+    symmetric within 1e-9 of its largest entry, positive semi-definite (``definite``: positive
+    definite) within the same tolerance; with ``degenerate`` a row holding +inf (an infinite
+    CRLB) is taken and flagged, else refused. ``ValueError`` naming ``name`` otherwise.
+
+    Returns ``(cov, eigenvalues (..., d) ascending, clipped at 0, eigenvectors (..., d, d),
+    degenerate rows (...))``; a degenerate row's eigenvalues are +inf and its vectors the
+    identity's, reversed (largest first once reversed)."""
     c = real_array(name, cov)
-    if c.ndim < 2 or c.shape[-1] != c.shape[-2] or c.shape[-1] not in (2, 3):
-        raise ValueError(f"{name} must have shape (..., 2, 2) or (..., 3, 3), got {c.shape}")
+    if c.ndim < 2 or c.shape[-1] != c.shape[-2] or c.shape[-1] not in sizes:
+        shapes = " or ".join(f"(..., {d}, {d})" for d in sizes)
+        raise ValueError(f"{name} must have shape {shapes}, got {c.shape}")
     if np.isnan(c).any():
         raise ValueError(f"{name} holds NaN")
-    return c
-
-
-def _eigen(c: FloatArray, name: str) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """Eigenvalues (..., d) ascending (clipped at 0), eigenvectors (..., d, d) and the rows
-    that are degenerate (a non-finite entry)."""
+    d = c.shape[-1]
+    if (np.diagonal(c, axis1=-2, axis2=-1) < 0).any() or np.isneginf(c).any():
+        raise ValueError(f"{name} must be positive semi-definite (a negative variance)")
     bad = ~np.isfinite(c).all((-1, -2))
-    safe = np.where(bad[..., None, None], np.eye(c.shape[-1]), c)
+    if bad.any() and not degenerate:
+        raise ValueError(f"{name} must be finite")
+    safe = np.where(bad[..., None, None], np.eye(d), c)
     scale = np.abs(safe).max((-1, -2), initial=0.0)
     if (np.abs(safe - np.swapaxes(safe, -1, -2)) > 1e-9 * scale[..., None, None]).any():
         raise ValueError(f"{name} must be symmetric")
-    lam, vec = np.linalg.eigh(safe)
+    lam, vec = np.linalg.eigh(0.5 * (safe + np.swapaxes(safe, -1, -2)))
     if (lam < -1e-9 * scale[..., None]).any():
         raise ValueError(f"{name} must be positive semi-definite (an eigenvalue is negative)")
-    return np.maximum(lam, 0.0), vec, bad
+    if definite and (lam <= 1e-12 * scale[..., None]).any():
+        raise ValueError(f"{name} must be positive definite")
+    vec = np.where(bad[..., None, None], np.eye(d)[::-1], vec)
+    lam = np.where(bad[..., None], np.inf, np.maximum(lam, 0.0))
+    return c, lam, vec, bad
 
 
 def error_ellipse(cov: ArrayLike, p: float = 0.95) -> tuple[FloatArray, FloatArray]:
@@ -131,43 +164,81 @@ def error_ellipse(cov: ArrayLike, p: float = 0.95) -> tuple[FloatArray, FloatArr
         direction of semi-axis i in column i. A degenerate covariance (inf entries) gives inf
         semi-axes and the identity's axes.
     """
-    c = _covariance(cov)
-    lam, vec, bad = _eigen(c, "cov")
+    c, lam, vec, bad = check_covariance("cov", cov)
     k = chi2_quantile(p, c.shape[-1])
-    semi = np.where(bad[..., None], np.inf, np.sqrt(lam * k))[..., ::-1]
+    semi = np.sqrt(lam * k)[..., ::-1]
     return np.ascontiguousarray(semi), np.ascontiguousarray(vec[..., ::-1])
 
 
-def _cdf2(r2: FloatArray, l1: FloatArray, l2: FloatArray, r: FloatArray, angles: int = _ANGLES
-          ) -> tuple[FloatArray, FloatArray]:
-    """P(l1 z1^2 + l2 z2^2 <= r2) and its derivative in r (r2 = r^2 - c for a constant c), all
-    (...) broadcast; r2 <= 0 gives 0 and 0."""
-    t = (np.arange(angles) + 0.5) * (np.pi / 2 / angles)
-    q = l1[..., None] * np.cos(t) ** 2 + l2[..., None] * np.sin(t) ** 2
-    s = np.maximum(r2, 0.0)[..., None]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        e = np.where(q > 0, np.exp(-s / (2.0 * q)), 0.0)  # q = 0: no error that way
-        d = np.where(q > 0, e / q, 0.0)
-    inside = r2 > 0
-    return np.where(inside, 1.0 - e.mean(-1), 0.0), np.where(inside, (r[..., None] * d).mean(-1), 0.0)
+def _gauss_legendre(top: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Nodes and weights (..., 32) of Gauss-Legendre on [0, top] (...)."""
+    return 0.5 * top[..., None] * (_NODES + 1.0), 0.5 * top[..., None] * _WEIGHTS
 
 
-def _cdf(r: FloatArray, lam: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """P(|e| <= r) and its derivative in r (the density of |e|) for e with covariance eigenvalues
-    lam (..., d) ascending, d in {2, 3}."""
-    r2 = r * r
+def _half_normal_rule(zend: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Nodes z and weights w (..., 32) for ``2 int_0^zend phi(z) f(z) dz ~ sum w f(z)``: over
+    ``z = zend sin(theta)`` where zend <= 9 (smooth where f vanishes like sqrt at zend), plainly
+    over [0, 9] beyond (inf allowed)."""
+    far = zend > _Z_MAX
+    finite = np.where(far, 0.0, zend)
+    theta, wt = _gauss_legendre(np.full(zend.shape, np.pi / 2))
+    zn, wn = finite[..., None] * np.sin(theta), finite[..., None] * np.cos(theta) * wt
+    zf, wf = _gauss_legendre(np.full(zend.shape, _Z_MAX))
+    z = np.where(far[..., None], zf, zn)
+    w = np.where(far[..., None], wf, wn)
+    return z, 2.0 * w * np.exp(-0.5 * z * z) / _SQRT_2PI
+
+
+def _cdf2(s: FloatArray, l1: FloatArray, l2: FloatArray) -> FloatArray:
+    """P(l1 z1^2 + l2 z2^2 <= s) for l1 >= l2 >= 0, all (...) broadcast; 0 where s <= 0."""
+    s, l1, l2 = np.broadcast_arrays(np.asarray(s, dtype=np.float64), l1, l2)
+    out = np.zeros(s.shape)
+    inside = s > 0
+    out[inside & (l1 <= 0)] = 1.0  # no error in any direction
+    one = inside & (l1 > 0) & (l2 <= 0)
+    out[one] = _erf(np.sqrt(s[one] / (2.0 * l1[one])))
+    two = inside & (l1 > 0) & (l2 > 0)
+    if two.any():
+        ss, a, b = s[two], l1[two], l2[two]
+        z, w = _half_normal_rule(np.sqrt(ss / b))
+        out[two] = (w * _erf(np.sqrt(np.maximum(ss[:, None] - b[:, None] * z * z, 0.0) / (2.0 * a[:, None])))).sum(-1)
+    return out
+
+
+def _cdf(r: FloatArray, lam: FloatArray) -> FloatArray:
+    """P(|e| <= r) for e with covariance eigenvalues lam (..., d) ascending, d in {2, 3}."""
     if lam.shape[-1] == 2:
-        return _cdf2(r2, lam[..., 1], lam[..., 0], r)
+        return _cdf2(r * r, lam[..., 1], lam[..., 0])
     l3, l2, l1 = lam[..., 0], lam[..., 1], lam[..., 2]
-    # z3 (the smallest eigenvalue's) over [0, min(r / sqrt(l3), 9)] by Gauss-Legendre, x2 by
-    # symmetry; the inner CDF is 0 at the upper end, so the limit's own motion adds nothing
     with np.errstate(divide="ignore", invalid="ignore"):
-        top = np.minimum(np.where(l3 > 0, r / np.sqrt(l3), np.inf), _Z_MAX)
-    u = 0.5 * top[..., None] * (_NODES + 1.0)
-    w = top[..., None] * _WEIGHTS * np.exp(-0.5 * u * u) / math.sqrt(2 * math.pi)
-    inner, dinner = _cdf2(r2[..., None] - l3[..., None] * u * u, l1[..., None], l2[..., None],
-                          np.broadcast_to(r[..., None], u.shape), _ANGLES_3D)
-    return (w * inner).sum(-1), (w * dinner).sum(-1)
+        zend = np.where(l3 > 0, r / np.sqrt(l3), np.inf)
+    z, w = _half_normal_rule(zend)
+    inner = _cdf2((r * r)[..., None] - l3[..., None] * z * z, l1[..., None], l2[..., None])
+    return (w * inner).sum(-1)
+
+
+def _radius(lam: FloatArray, p: float, k: float) -> FloatArray:
+    """The r with P(|e| <= r) = p, by the Illinois method within [sqrt(lam_min k), sqrt(lam_max k)]."""
+    a, b = np.sqrt(lam[..., 0] * k), np.sqrt(lam[..., -1] * k)
+    fa, fb = _cdf(a, lam) - p, _cdf(b, lam) - p
+    kept = np.zeros(a.shape)  # +1: the last step kept a, -1: kept b
+    for _ in range(200):
+        open_ = b - a > 1e-15 * b
+        if not open_.any():
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = b - fb * (b - a) / (fb - fa)
+        c = np.where(open_ & (c > a) & (c < b), c, 0.5 * (a + b))
+        fc = _cdf(c, lam) - p
+        up = fc >= 0  # c is above the root: it becomes b
+        fa = np.where(up & (kept == 1), 0.5 * fa, fa)  # the Illinois halving of a stale end
+        fb = np.where(~up & (kept == -1), 0.5 * fb, fb)
+        a, fa = np.where(open_ & ~up, c, a), np.where(open_ & ~up, fc, fa)
+        b, fb = np.where(open_ & up, c, b), np.where(open_ & up, fc, fb)
+        kept = np.where(up, 1, -1)
+        exact = open_ & (fc == 0)
+        a, b = np.where(exact, c, a), np.where(exact, c, b)
+    return 0.5 * (a + b)
 
 
 def cep(cov: ArrayLike, p: float = 0.5, horizontal: bool = False) -> FloatArray:
@@ -183,39 +254,24 @@ def cep(cov: ArrayLike, p: float = 0.5, horizontal: bool = False) -> FloatArray:
         (...) radius, m (inf for a degenerate covariance). Closed forms it meets: an isotropic
         sigma gives ``sigma sqrt(q_d(p))`` (CEP50 = 1.1774 sigma, SEP50 = 1.5382 sigma); one
         non-zero eigenvalue gives ``sigma Phi^-1((1 + p) / 2)`` (0.6745 sigma at p = 0.5).
-        Accurate to ~1e-12 relative (see the module doc for the quadrature).
+        Accurate to ~1e-13 relative (see the module doc for the quadrature).
     """
-    c = _covariance(cov)
+    c = check_covariance("cov", cov)[0]
     if horizontal:
         if c.shape[-1] != 3:
             raise ValueError(f"horizontal=True takes a (..., 3, 3) cov, got {c.shape}")
         c = c[..., :2, :2]
     p = _check_p(p)
-    lam, _, bad = _eigen(c, "cov")
+    _, lam, _, bad = check_covariance("cov", c)
+    lam = np.where(bad[..., None], 1.0, lam)  # a degenerate row's radius is inf, set below
     k = chi2_quantile(p, c.shape[-1])
-    # Newton's method on P(r) = p inside the bracket [sqrt(lam_min k), sqrt(lam_max k)] (the
-    # isotropic bounds), bisecting whenever a step would leave it: ~6 evaluations a radius
-    lo = np.sqrt(lam[..., 0] * k)
-    hi = np.sqrt(lam[..., -1] * k)
-    r = np.sqrt(lam.mean(-1) * k)
-    for _ in range(100):
-        f, df = _cdf(r, lam)
-        below = f < p
-        lo, hi = np.where(below, r, lo), np.where(below, hi, r)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = r - (f - p) / df
-        step = np.where((df > 0) & (step > lo) & (step < hi), step, 0.5 * (lo + hi))
-        done = np.abs(step - r) <= 1e-14 * np.maximum(r, 1e-300)
-        r = step
-        if done.all():
-            break
-    return np.where(bad, np.inf, r)
+    return np.where(bad, np.inf, _radius(lam, p, k))
 
 
 def empirical_cep(errors: ArrayLike, p: float = 0.5, horizontal: bool = False) -> FloatArray:
     """The p-quantile of the error norms of sampled errors (a Monte Carlo): errors (..., N, d),
-    m (d = 2 or 3; ``horizontal`` takes the first two components of d = 3). NaN samples (no
-    fix) are left out; a batch row without a finite sample is a ``ValueError``. Returns (...)."""
+    m (d = 2 or 3; ``horizontal`` takes the first two components of d = 3). Non-finite samples
+    (no fix: NaN or inf) are left out; a batch row without a finite sample is a ``ValueError``. Returns (...)."""
     e = real_array("errors", errors)
     if e.ndim < 2 or e.shape[-1] not in (2, 3):
         raise ValueError(f"errors must have shape (..., N, 2) or (..., N, 3), got {e.shape}")
@@ -225,6 +281,7 @@ def empirical_cep(errors: ArrayLike, p: float = 0.5, horizontal: bool = False) -
         e = e[..., :2]
     p = _check_p(p)
     dist = np.sqrt((e * e).sum(-1))
+    dist = np.where(np.isfinite(dist), dist, np.nan)  # no fix (NaN or inf): left out, as the harness does
     if np.isnan(dist).all(-1).any():
         raise ValueError("errors: a batch row has no finite sample")
     return np.nanquantile(dist, p, axis=-1)

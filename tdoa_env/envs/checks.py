@@ -53,24 +53,28 @@ def action_width(selection: str) -> int:
     return 4 if selection == "action" else 3
 
 
-def action_hint(shape: tuple[int, ...], selection: str) -> str:
+def action_hint(shape: tuple[int, ...], selection: str, n_uavs: int | None = None) -> str:
     """What to say beside a refused action of ``shape``: that a 4-wide action carries set bids
-    (``selection="action"``) or that this env's needs them; "" when the width is not the matter."""
+    (``selection="action"``) or that this env's needs them; with ``n_uavs`` the flat forms
+    (M * 4,) and (M * 3,) are read the same way; "" when the width is not the matter."""
     width = action_width(selection)
-    if not shape or shape[-1] not in (3, 4) or shape[-1] == width:
-        return ""
-    if shape[-1] == 4:
-        return (" (a 4th entry per UAV is a set bid: make the env with selection='action', the selection of "
-                "a policy that bids for the set, such as the screening planner; policy.selection says)")
-    return " (this env has selection='action': each UAV's action has a 4th entry, its bid for the set)"
+    other = 3 if width == 4 else 4
+    last = shape[-1] if shape else None
+    if last == other or (n_uavs is not None and last == n_uavs * other and last != n_uavs * width):
+        if other == 4:
+            return (" (a 4th entry per UAV is a set bid: make the env with selection='action', the selection "
+                    "of a policy that bids for the set, such as the screening planner; policy.selection says)")
+        return " (this env has selection='action': each UAV's action has a 4th entry, its bid for the set)"
+    return ""
 
 
-def check_env_action(action: Any, shape: tuple[int, ...], selection: str, name: str = "action") -> np.ndarray:
+def check_env_action(action: Any, shape: tuple[int, ...], selection: str, name: str = "action",
+                     n_uavs: int | None = None) -> np.ndarray:
     """:func:`~tdoa_env.core.check_action` with :func:`action_hint` added to a shape error."""
     try:
         return check_action(action, shape, name)
     except ValueError as exc:
-        hint = action_hint(tuple(np.shape(action)), selection) if "must have shape" in str(exc) else ""
+        hint = action_hint(tuple(np.shape(action)), selection, n_uavs) if "must have shape" in str(exc) else ""
         if not hint:
             raise
         raise ValueError(f"{exc}{hint}") from None

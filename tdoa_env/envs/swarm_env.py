@@ -165,7 +165,7 @@ class TdoaSwarmEnv(gym.Env):
     def step(self, action):
         if self._batch.state is None:
             raise RuntimeError("call reset() before step()")
-        a = api.check_env_action(action, self._action_shape, self.selection)
+        a = api.check_env_action(action, self._action_shape, self.selection, n_uavs=self.config.n_uavs)
         motion, scores = api.split_action(a[None], self.selection)
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state

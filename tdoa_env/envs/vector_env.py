@@ -113,7 +113,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
                 a = a.reshape(expect)
             else:
                 raise ValueError(f"actions must have shape {expect}, got {a.shape}"
-                                 + api.action_hint(a.shape, self.selection))
+                                 + api.action_hint(a.shape, self.selection, self.config.n_uavs))
         rewards = np.zeros(self.num_envs)
         stepping = np.flatnonzero(~self._autoreset)
         resetting = np.flatnonzero(self._autoreset)
