@@ -116,7 +116,7 @@ def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
     from ray.rllib.algorithms.algorithm import Algorithm
     from torch.utils.tensorboard import SummaryWriter
 
-    from .train import PROGRESS_HEADER, model_meta, truncate_log
+    from .runs import PROGRESS_HEADER, model_meta, truncate_log
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")

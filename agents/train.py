@@ -40,6 +40,7 @@ from tdoa_env import ScenarioConfig
 from tdoa_env.envs.interface import OBSERVATIONS, check_reward
 
 from .policy import MODEL_SELECTIONS
+from .runs import PROGRESS_HEADER, model_meta, truncate_log
 
 ALGOS = ("ppo", "sac", "bc", "dagger")
 IMITATION = ("bc", "dagger")
@@ -539,29 +540,6 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-PROGRESS_HEADER = "timesteps,episode_return\n"
-
-
-def truncate_log(path: Path, timesteps: int, header: str = PROGRESS_HEADER, column: int = 0) -> list[list[float]]:
-    """Keep the rows of a CSV log (``progress.csv``, ``eval.csv``) whose ``column`` is at most
-    ``timesteps`` (a killed run logged past its last checkpoint; the resumed run logs those steps
-    again), rewritten under ``header`` (written alone when the file is missing). Partial lines,
-    and lines of another width than the header's, go too. Returns the kept rows, parsed."""
-    width = header.count(",") + 1
-    lines = path.read_text().splitlines()[1:] if path.is_file() else []
-    keep, rows = [], []
-    for line in lines:
-        try:
-            row = [float(v) for v in line.split(",")]
-        except ValueError:
-            continue
-        if len(row) == width and row[column] <= timesteps:
-            keep.append(line + "\n")
-            rows.append(row)
-    atomic_write(path, (header + "".join(keep)).encode())
-    return rows
-
-
 def train(cfg: TrainConfig, resume: bool = False, overwrite: bool = False, address: str | None = None) -> Path:
     """Train (or resume) and return the path of the final model (an RLlib run: its folder).
     Everything is checked first (:func:`prepare`); the run folder is created when training
@@ -615,15 +593,6 @@ def _exclusive(run: Path) -> Iterator[None]:
         yield
     finally:
         lock.unlink(missing_ok=True)
-
-
-def model_meta(cfg: TrainConfig, scen: ScenarioConfig, observation_shape: tuple[int, ...],
-               action_shape: tuple[int, ...], timesteps: int) -> dict[str, Any]:
-    """``model.tdoa.json``: what ``evaluate`` needs to rebuild the model's observation."""
-    return {"algo": cfg.algo, "env": cfg.env, "observation": cfg.observation, "selection": cfg.selection,
-            "central_critic": cfg.central_critic, "expert": cfg.expert,
-            "name": cfg.run_name, "scenario": scen.to_dict(), "timesteps": int(timesteps), "seed": cfg.seed,
-            "observation_shape": [int(v) for v in observation_shape], "action_shape": [int(v) for v in action_shape]}
 
 
 def _venv_meta(cfg: TrainConfig, venv: Any, timesteps: int) -> dict[str, Any]:

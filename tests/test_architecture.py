@@ -86,3 +86,42 @@ def test_no_private_names_of_tdoa_env_outside_it(package):
                     isinstance(node.value, ast.Name) and node.value.id == "self"):
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno} reads .{node.attr} of a tdoa_env object")
     assert not bad, "\n".join(bad)
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_no_import_circles_between_modules():
+    """Every import, lazy and type-only ones included, between the modules of the three packages
+    (a package's ``__init__`` re-exporting its modules left out: importing it runs them, not the
+    other way round) forms no cycle."""
+    modules = {_module_name(p): p for pkg in LAYERS for p in _modules(pkg)}
+    edges: dict[str, set[str]] = {m: set() for m in modules}
+    for name, path in modules.items():
+        if path.name == "__init__.py":
+            continue
+        for module, names, _ in _imports(path):
+            targets = [f"{module}.{n}" for n in names if f"{module}.{n}" in modules] or [module]
+            for target in targets:
+                while target and target not in modules:
+                    target = target.rpartition(".")[0]
+                if target and target != name and modules[target].name != "__init__.py":
+                    edges[name].add(target)
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(edges[node]):
+            if state.get(nxt) == 1:
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = 2
+
+    for m in sorted(edges):
+        if m not in state:
+            visit(m, [m])
+    assert not cycles, "import circles: " + "; ".join(" -> ".join(c) for c in cycles)

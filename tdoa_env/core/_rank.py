@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit as _numba_njit
 
-from .geometry import _DEGENERATE_ATOL, _DEGENERATE_RTOL
+from ._util import DEGENERATE_ATOL, DEGENERATE_RTOL
 
 
 def njit(**options):
@@ -33,9 +33,9 @@ def njit(**options):
 
     return wrap
 
-# The degeneracy test's tolerances are geometry's own (one definition; numba reads them at compile time).
-_RTOL = _DEGENERATE_RTOL
-_ATOL = _DEGENERATE_ATOL
+# The degeneracy test's tolerances, geometry's too (one definition in _util; numba reads them at compile time).
+_RTOL = DEGENERATE_RTOL
+_ATOL = DEGENERATE_ATOL
 
 
 @njit(inline="always")

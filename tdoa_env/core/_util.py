@@ -27,6 +27,13 @@ def real_array(name: str, x: ArrayLike) -> NDArray[np.float64]:
     return arr.astype(np.float64, copy=False)
 
 
+# det(G) below this fraction of (trace(G) / 3)^3 is treated as rank deficient: a condition
+# number above ~1e12, where the 3x3 inverse has no correct digits left anyway. The degeneracy
+# test of the geometry functions and of the ranking kernels (numba reads them at compile time).
+DEGENERATE_RTOL = 1e-12
+DEGENERATE_ATOL = 1e-14
+
+
 # Largest std accepted, m: its square and the CRLB built on it stay far from float overflow.
 MAX_SIGMA = 1e100
 

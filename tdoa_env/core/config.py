@@ -19,9 +19,14 @@ from typing import Any
 
 from .names import closest, unknown_name
 
-__all__ = ["ScenarioConfig", "TrackerConfig", "SCENARIO_PRESETS"]
+__all__ = ["ScenarioConfig", "TrackerConfig", "SCENARIO_PRESETS", "EMITTER_MOTIONS"]
 
 _KMH = 1000.0 / 3600.0
+
+EMITTER_MOTIONS = ("waypoints", "static", "random")
+"""The names ``emitter_motion`` takes: those of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`
+(the registry, which imports this module, checks at import that its names are these: a new
+model is its function, its registry entry and its name here)."""
 
 
 def _is_number(x: Any) -> bool:
@@ -294,10 +299,8 @@ class ScenarioConfig:
             raise ValueError(f"start_area must be (x_min, x_max, y_min, y_max) with min < max, got {self.start_area}")
         if len(self.emitter_waypoints) < 1:
             raise ValueError("emitter_waypoints must hold at least 1 waypoint")
-        from .emitter import EMITTER_MODELS  # the registry imports motion, which imports this module
-
-        if self.emitter_motion not in EMITTER_MODELS:
-            raise ValueError(f"emitter_motion must be one of {tuple(EMITTER_MODELS)}, got {self.emitter_motion!r}")
+        if self.emitter_motion not in EMITTER_MOTIONS:
+            raise ValueError(f"emitter_motion must be one of {EMITTER_MOTIONS}, got {self.emitter_motion!r}")
         if self.noise_model not in _NOISE_MODELS:
             raise ValueError(f"noise_model must be one of {_NOISE_MODELS}, got {self.noise_model!r}")
         if self.sigma_eff < MIN_SIGMA_EFF:

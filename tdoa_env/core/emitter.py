@@ -9,23 +9,21 @@ with ``step`` (B,) the index of the step being entered (1 for the first), ``posi
 ``heading`` (B,) rad and ``turn`` (B,) standard normals drawn for the step (used or not, always
 drawn, so that every model keeps the draw order). Every model starts at the first waypoint.
 
-Adding a model is one function and one entry in :data:`EMITTER_MODELS`; ``ScenarioConfig``
-accepts every registered name as ``emitter_motion``.
+Adding a model is one function, one entry in :data:`EMITTER_MODELS` and its name in
+:data:`~tdoa_env.core.config.EMITTER_MOTIONS`, the names ``ScenarioConfig`` accepts as
+``emitter_motion`` (this module refuses to import when the two differ).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .config import EMITTER_MOTIONS, ScenarioConfig
 from .motion import emitter_random_step, waypoint_position
-
-if TYPE_CHECKING:  # the config imports this module for the names of the models
-    from .config import ScenarioConfig
 
 __all__ = ["EmitterModel", "EMITTER_MODELS", "emitter_start", "emitter_step"]
 
@@ -76,6 +74,8 @@ EMITTER_MODELS: dict[str, EmitterModel] = {
                            doc="constant speed, heading a random walk (emitter_turn_std per step), "
                                "starting towards the second waypoint"),
 }
+if tuple(EMITTER_MODELS) != EMITTER_MOTIONS:  # pragma: no cover - a model added to one list only
+    raise ImportError(f"EMITTER_MODELS {tuple(EMITTER_MODELS)} and config.EMITTER_MOTIONS {EMITTER_MOTIONS} differ")
 
 
 def emitter_start(cfg: ScenarioConfig, drawn_heading: FloatArray) -> tuple[FloatArray, FloatArray]:

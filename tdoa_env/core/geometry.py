@@ -22,7 +22,7 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import MAX_SIGMA, norm, real_array, std_array
+from ._util import DEGENERATE_ATOL, DEGENERATE_RTOL, MAX_SIGMA, norm, real_array, std_array
 
 __all__ = [
     "range_differences",
@@ -41,10 +41,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-# det(G) below this fraction of (trace(G) / 3)^3 is treated as rank deficient: a condition
-# number above ~1e12, where the 3x3 inverse has no correct digits left anyway.
-_DEGENERATE_RTOL = 1e-12
-_DEGENERATE_ATOL = 1e-14
+# The degeneracy test's tolerances (_util: shared with the ranking kernels).
+_DEGENERATE_RTOL = DEGENERATE_RTOL
+_DEGENERATE_ATOL = DEGENERATE_ATOL
 
 
 def _as_points(name: str, x: ArrayLike, min_points: int | None = None) -> FloatArray:
