@@ -49,8 +49,8 @@ import math
 import os
 import re
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -70,9 +70,28 @@ __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "DEFAULT_VARIANTS", "B
 
 BENCHMARK_VERSION = 1
 DEFAULT_METHODS = ("random", "fixed", "greedy-gradient-safe", "substitute-safe", "screening")
-VARIANT_NAMES: dict[str, str] = {tdoa_env.TASKS[i].name: i for i in task_ids(1)}
-"""Short name (``--variants``) -> the v1 id the benchmark scores, for every v1 task."""
+class _Variants(Mapping[str, str]):
+    """Short name -> v1 id, read from the task registry when asked (a task registered after
+    import, :func:`tdoa_env.register_task`, is a variant too)."""
+
+    def _names(self) -> dict[str, str]:
+        return {tdoa_env.TASKS[i].name: i for i in task_ids(BENCHMARK_VERSION)}
+
+    def __getitem__(self, name: str) -> str:
+        return self._names()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+
+VARIANT_NAMES: Mapping[str, str] = _Variants()
+"""Short name (``--variants``) -> the v1 id the benchmark scores, for every v1 task of the
+registry (read live)."""
 DEFAULT_VARIANTS = tuple(VARIANT_NAMES)
+"""The built-in v1 tasks (``--variants``' default is every v1 task registered when it runs)."""
 LEARNED: dict[str, dict[str, Any]] = {
     "ppo": {"row": "ppo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local"},
     "mappo": {"row": "mappo-shared-local", "algo": "ppo", "env": "parallel", "observation": "local",
@@ -132,7 +151,7 @@ class BenchmarkConfig:
     training, ``runs`` evaluation episodes from env seed ``seed``, ``workers`` processes for the
     episodes, ``out`` the folder."""
 
-    variants: tuple[str, ...] = DEFAULT_VARIANTS
+    variants: tuple[str, ...] = field(default_factory=lambda: tuple(VARIANT_NAMES))
     methods: tuple[str, ...] = DEFAULT_METHODS
     learned: tuple[str, ...] = ("ppo",)
     seeds: int = 3

@@ -259,14 +259,14 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_flags(p)
     p.set_defaults(func=_cmd_evaluate)
 
-    from .benchmark import DEFAULT_METHODS, DEFAULT_VARIANTS, LEARNED, VARIANT_NAMES
+    from .benchmark import DEFAULT_METHODS, LEARNED, VARIANT_NAMES
 
     p = sub.add_parser("benchmark", help="the score table: methods and learned baselines on task variants, "
                                          "one resumable cell each",
                        formatter_class=_Formatter,
                        epilog="variants (the v1 tasks):\n" + "\n".join(f"  {k:<12} {v}"
                                                                          for k, v in VARIANT_NAMES.items()))
-    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
+    p.add_argument("--variants", default=",".join(VARIANT_NAMES),
                    help="comma-separated variant names (default: %(default)s)")
     p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
                    help="comma-separated harness methods (see compare --help), or none (default: %(default)s)")

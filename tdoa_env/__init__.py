@@ -30,44 +30,52 @@ policy: any change to an id's task bumps its version. ``TdoaSwarm-v0`` is the pa
 unchanged; ``TdoaSwarm-v1`` the same scenario as a constrained MDP."""
 
 
-def _steps(kwargs: dict) -> int:
-    from .core import ScenarioConfig as _Config
+def register_task(spec: TaskSpec) -> TaskSpec:
+    """Add a task to the registry and register its id with Gymnasium (``gymnasium.make``,
+    ``make_vec``) and PettingZoo (``pettingzoo.make``, 1.27 and later; the envs carry their own
+    ``metadata["name"]``, :attr:`TaskSpec.pettingzoo_name`): the one step that makes a task
+    appear everywhere (:data:`VARIANTS`, the benchmark's variants and the CLI's choices read
+    :data:`TASKS` when they run). Every built-in id is registered by this function.
 
-    return _Config.from_spec(kwargs.get("config", "paper")).n_steps
-
-
-for _id, _kwargs in VARIANTS.items():
-    if _id not in _gym.registry:
-        _gym.register(
-            id=_id,
-            entry_point="tdoa_env.envs:TdoaSwarmEnv",
-            vector_entry_point="tdoa_env.envs:TdoaSwarmVectorEnv",
-            max_episode_steps=_steps(_kwargs),  # duration / dt: 100 for the paper's 6000 s / 60 s
-            kwargs=dict(_kwargs),
-        )
-
-
-def _register_pettingzoo() -> None:
-    """Register every variant with PettingZoo's registry (1.27 and later; the dependency's
-    floor): ``pettingzoo.make("parallel" | "aec", "tdoa_env/TdoaSwarm-v0")``. Each id's envs
-    carry its own ``metadata["name"]`` (:attr:`TaskSpec.pettingzoo_name`)."""
+    ``ValueError`` for an id or a (name, version) pair already taken by another spec, or a spec
+    whose preset, observation, selection or reward the envs refuse. Returns ``spec``."""
     import functools
 
     import pettingzoo
 
+    from .core import ScenarioConfig as _Config
+    from .envs.interface import check_observation, check_reward, check_selection
     from .envs.parallel_env import named_aec_env, named_parallel_env
 
-    for env_id, spec in TASKS.items():
-        kwargs = spec.env_kwargs(per_agent=True)
-        if env_id not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", env_id, entry_point=functools.partial(named_parallel_env,
-                                spec.pettingzoo_name), kwargs=dict(kwargs))
-        if env_id not in pettingzoo.aec_registry:
-            pettingzoo.register("aec", env_id, entry_point=functools.partial(named_aec_env, spec.pettingzoo_name),
-                                kwargs=dict(kwargs))
+    if not isinstance(spec, TaskSpec):
+        raise ValueError(f"spec must be a TaskSpec, got {type(spec).__name__}")
+    same = [s for s in TASKS.values() if (s.id == spec.id or (s.name, s.version) == (spec.name, spec.version))]
+    if same and same != [spec]:
+        raise ValueError(f"task {spec.id} ({spec.name!r} v{spec.version}) is taken by {same[0]!r}")
+    cfg = _Config.from_spec(spec.preset)
+    check_observation(spec.observation)
+    check_selection(spec.selection)
+    check_reward(spec.reward)
+    TASKS[spec.id] = spec
+    VARIANTS[spec.id] = spec.env_kwargs()
+    if spec.id not in _gym.registry:
+        _gym.register(id=spec.id, entry_point="tdoa_env.envs:TdoaSwarmEnv",
+                      vector_entry_point="tdoa_env.envs:TdoaSwarmVectorEnv",
+                      max_episode_steps=cfg.n_steps,  # duration / dt: 100 for the paper's 6000 s / 60 s
+                      kwargs=spec.env_kwargs())
+    kwargs = spec.env_kwargs(per_agent=True)
+    if spec.id not in pettingzoo.parallel_registry:
+        pettingzoo.register("parallel", spec.id, entry_point=functools.partial(named_parallel_env,
+                            spec.pettingzoo_name), kwargs=dict(kwargs))
+    if spec.id not in pettingzoo.aec_registry:
+        pettingzoo.register("aec", spec.id, entry_point=functools.partial(named_aec_env, spec.pettingzoo_name),
+                            kwargs=dict(kwargs))
+    return spec
 
 
-_register_pettingzoo()
+for _spec in list(TASKS.values()):
+    register_task(_spec)
 
-__all__ = list(_core_all) + ["ENV_ID", "VARIANTS", "TASKS", "TaskSpec", "task", "TdoaSwarmEnv", "TdoaSwarmVectorEnv",
+__all__ = list(_core_all) + ["ENV_ID", "VARIANTS", "TASKS", "TaskSpec", "task", "register_task", "TdoaSwarmEnv",
+                             "TdoaSwarmVectorEnv",
                              "TdoaSwarmParallelEnv", "env", "parallel_env", "record_episode_gif"]

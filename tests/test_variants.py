@@ -1,6 +1,7 @@
 """The task variants: every versioned id constructs through Gymnasium and PettingZoo and passes
 their checkers; every preset loads and runs."""
 
+import json
 import warnings
 
 import gymnasium as gym
@@ -86,3 +87,49 @@ def test_a_toml_file_in_the_scenario_folder_is_a_preset():
 
     files = sorted(f.name[:-5] for f in resources.files("tdoa_env.scenarios").iterdir() if f.name.endswith(".toml"))
     assert sorted(SCENARIO_PRESETS) == files and next(iter(SCENARIO_PRESETS)) == "paper"
+
+
+@pytest.fixture
+def new_task():
+    """A task registered for one test, unregistered after (Gymnasium and PettingZoo keep
+    their registries in module dicts; so does TASKS)."""
+    import gymnasium as gym
+    import pettingzoo
+
+    spec = tdoa_env.TaskSpec("tiny-test", "TinyTest", 1, "swarm8", reward="accuracy", flat_action=True,
+                             summary="a task added by a test")
+    yield tdoa_env.register_task(spec)
+    for registry in (gym.registry, pettingzoo.parallel_registry, pettingzoo.aec_registry, tdoa_env.TASKS,
+                     tdoa_env.VARIANTS):
+        registry.pop(spec.id, None)
+
+
+def test_a_registered_task_appears_in_every_front_end_the_benchmark_and_the_cli(new_task, tmp_path, capsys):
+    """Adding a task is one TaskSpec: no other edit makes it appear in gym.make, pettingzoo.make,
+    the benchmark's variants and the CLI."""
+    import gymnasium as gym
+    import pettingzoo
+
+    from agents import cli
+    from agents.benchmark import VARIANT_NAMES
+
+    env = gym.make(new_task.id)
+    assert env.unwrapped.config.n_uavs == 8 and env.action_space.shape == (24,)
+    assert env.spec.max_episode_steps == ScenarioConfig.from_spec("swarm8").n_steps
+    par = pettingzoo.make("parallel", new_task.id)
+    assert par.metadata["name"] == "tdoa_swarm_tiny_test_v1" and len(par.possible_agents) == 8
+    assert VARIANT_NAMES["tiny-test"] == new_task.id and tdoa_env.task("tiny-test") is new_task
+    with pytest.raises(SystemExit):
+        cli.main(["benchmark", "--help"])
+    assert "tiny-test" in capsys.readouterr().out
+    out = tmp_path / "bench"
+    assert cli.main(["benchmark", "--variants", "tiny-test", "--methods", "random", "--learned", "none",
+                     "--runs", "1", "--workers", "1", "--out", str(out)]) == 0
+    rows = json.loads((out / "scores.json").read_text())["rows"]
+    assert [(r["variant"], r["row"]) for r in rows] == [("tiny-test", "random")]
+    # taken ids and bad fields are refused by name
+    with pytest.raises(ValueError, match="taken"):
+        tdoa_env.register_task(tdoa_env.TaskSpec("tiny-test", "Other", 1, "paper"))
+    with pytest.raises(ValueError, match="observation"):
+        tdoa_env.register_task(tdoa_env.TaskSpec("bad-obs", "BadObs", 1, "paper", observation="nope"))
+    assert "tdoa_env/TdoaSwarmBadObs-v1" not in tdoa_env.TASKS
