@@ -1,5 +1,8 @@
 """The paper's reference planner (Sections III-IV, Fig 4) and the planners it is compared with.
 
+One module though over 450 lines: the planners share the decision encoding, the rollout of a
+candidate and the objective; each class is the paper's planner with one stage changed.
+
 Decision variables. For a localisation set of ``n_select`` UAVs the planner chooses one action
 per member (speed, heading and climb changes in [-1, 1], the env's action parametrisation, so
 every particle is feasible), held over a horizon of H steps. The objective is the paper's eq 32,

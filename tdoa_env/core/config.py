@@ -1,5 +1,8 @@
 """Scenario configuration: one frozen dataclass, SI units, the paper scenario by default.
 
+One module though over 450 lines: most of it is the field-by-field documentation and the
+validation of one dataclass, which must stay beside the fields they describe.
+
 ``ScenarioConfig()`` with no arguments is the scenario of Section V.A of the source paper
 (docs/maths.md section 5). Every constant of the simulation lives here, once; derived values are
 properties. Values the paper does not give are ours and are documented field by field.

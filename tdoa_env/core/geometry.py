@@ -1,5 +1,8 @@
 """TDOA geometry: range differences, GDOP, CRLB and exhaustive localisation-set ranking.
 
+One module though over 450 lines: every function here shares the information elements, their
+weights and one degeneracy test, and splitting them would put one formula in two files.
+
 All functions are batched over leading axes and take SI units (metres). For a set of n >= 4
 receivers at S_i and an emitter at X, with unit vectors u_i = (X - S_i) / r_i and independent
 per-receiver range noise of std sigma_i (timing and own-position error combined,

@@ -1,5 +1,8 @@
 """TDOA position fixes: the closed form for 4 receivers and Chan-Ho weighted least squares for more.
 
+One module though over 450 lines: the solvers share the origin shift, the branch selection and
+the fallbacks, and every batch row takes exactly one of their paths (a mixed batch is tested).
+
 Notation (docs/maths.md section 2): receivers S_0..S_{n-1}, S_0 the reference, range differences
 dr_i = r_0 - r_i. Every solver first moves the origin to S_0 (translation invariance, and better
 conditioning with coordinates of 1e5 m), so with s_i = S_i - S_0 and x = X - S_0:

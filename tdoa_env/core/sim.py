@@ -1,5 +1,8 @@
 """The batched swarm simulation that every front-end (Gymnasium, PettingZoo, vector env) runs.
 
+One module though over 450 lines: the state, the draws and the step's stages are one pipeline
+whose order is the simulation's definition (and the golden episodes'), read top to bottom.
+
 A :class:`SwarmState` holds B independent episodes. :func:`reset_state` and :func:`step_state`
 are pure: all randomness arrives as standard-normal / uniform draws made beforehand by
 :func:`draw_reset` and :func:`draw_step` from each episode's own ``np.random.Generator``, so a
