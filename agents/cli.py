@@ -36,7 +36,7 @@ from baselines.checks import UsageError, check_out_dir, load_scenario, parse_nam
 from tdoa_env import SCENARIO_PRESETS
 from tdoa_env.envs.interface import OBSERVATION_SPECS, OBSERVATIONS, REWARDS
 
-from .policy import MODEL_SELECTIONS
+from .policy import MODEL_CLASSES, MODEL_SELECTIONS
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("train", help="train a stable-baselines3 agent, or imitate a method (needs the rl extra)")
-    p.add_argument("--algo", choices=["ppo", "sac", "bc", "dagger"], default="ppo",
+    p.add_argument("--algo", choices=list(MODEL_CLASSES), default="ppo",
                    help="ppo, sac, or bc / dagger: imitation of --expert (behaviour cloning; DAgger's rounds)")
     p.add_argument("--env", choices=["central", "parallel"], default="central",
                    help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
@@ -227,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
                         "parallel; rounded up to whole rollouts (PPO: n_steps x sub-envs; SAC: sub-envs), as "
                         "announced at the start; bc/dagger: expert-labelled env steps summed over copies, rounded "
-                        "up to whole waves of episodes (default: 200000; bc/dagger 12800, the README's learning runs)")
+                        "up to whole waves of episodes (default: 200000; bc/dagger 12800, docs/learning.md's runs)")
     p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
     p.add_argument("--out", default="runs",
                    help="parent folder of the run folder "

@@ -39,17 +39,17 @@ from baselines.fileio import atomic_path, atomic_write, move_aside
 from tdoa_env import ScenarioConfig
 from tdoa_env.envs.interface import OBSERVATIONS, check_reward
 
-from .policy import MODEL_SELECTIONS
+from .policy import MODEL_CLASSES, MODEL_SELECTIONS
 from .runs import PROGRESS_HEADER, model_meta, truncate_log
 
-ALGOS = ("ppo", "sac", "bc", "dagger")
+ALGOS = tuple(MODEL_CLASSES)  # ppo, sac, bc, dagger: the algorithms a model can be trained with
 IMITATION = ("bc", "dagger")
 ENVS = ("central", "parallel")
 TRAIN_SELECTIONS = MODEL_SELECTIONS
 """The env selections a run trains with: those a model may fly with (``agents.policy``)."""
 VALIDATION_SEED = 20_000
 """Episodes of the in-training evaluations (``eval.csv``) start here: apart from the training
-episodes (seed, seed + 1, ...) and from the evaluation seeds 10000-10049 of the README's tables."""
+episodes (seed, seed + 1, ...) and from the evaluation seeds 10000-10049 of the docs' tables."""
 
 
 @dataclass(frozen=True)
@@ -606,7 +606,7 @@ class EvalLog:
     the lowest validation error so far is kept as ``best_model.zip`` (with its
     ``best_model.tdoa.json``: ``evaluate --model RUN/best_model.zip``), as SB3's
     ``EvalCallback`` keeps its best model: early stopping on validation episodes, never on the
-    evaluation seeds of the README's tables."""
+    evaluation seeds of the docs' tables."""
 
     header = "wall_s,timesteps,mean_error_m,mean_gdop_after_first_m\n"
 
@@ -746,7 +746,7 @@ OPTIONAL_FLAGS = ("scenario", "log_std_init", "observation", "expert", "rounds",
 FINE_TUNE_DEFAULTS = {"learning_rate": 5e-5, "epochs": 3, "batch_size": 2000}
 """PPO's settings for a run started ``--init-from`` an imitation model, where not given: small,
 few, large updates. With SB3's (3e-4, 10 epochs of minibatches of 200) the DAgger policy's
-validation error grew 13% within 300k timesteps; with these it fell (README, Learning)."""
+validation error grew 13% within 300k timesteps; with these it fell (docs/learning.md)."""
 
 
 _ONLY_FOR = {"rounds": ("dagger",), "n_steps": ("ppo",), "epochs": ("ppo", "bc", "dagger")}

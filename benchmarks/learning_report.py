@@ -1,4 +1,4 @@
-"""The README's learning table and docs/learning_curves.png, from training runs and their evaluations.
+"""docs/learning.md's table and docs/learning_curves.png, from training runs and their evaluations.
 
     python benchmarks/learning_report.py --runs runs/learning --results results/learning \\
         [--reference results/learning/reference] [--plot docs/learning_curves.png]

@@ -17,7 +17,12 @@ from tdoa_env import ScenarioConfig, TdoaSwarmEnv, TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+GUIDE = (ROOT / "docs" / "guide.md").read_text()
 SNIPPET = re.compile(r"```python\n(.*?)```\n\nprints\n\n```\n(.*?)```", re.S)
+PAGES = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
+SNIPPETS = [(page.relative_to(ROOT).as_posix(), code, out) for page in PAGES
+            for code, out in SNIPPET.findall(page.read_text())]
+"""Every snippet that shows its output, in the README and the docs pages: (page, code, output)."""
 
 
 def _run(code: str, cwd: Path, timeout: int = 300) -> str:
@@ -28,15 +33,16 @@ def _run(code: str, cwd: Path, timeout: int = 300) -> str:
     return done.stdout
 
 
-def test_the_readme_has_snippets_with_their_output():
-    assert len(SNIPPET.findall(README)) >= 4
+def test_the_readme_is_short_and_has_three_snippets_with_their_output():
+    assert len(SNIPPET.findall(README)) == 3 and len(README.splitlines()) <= 250
+    assert len(SNIPPETS) >= 5  # the guide's too
 
 
 # a snippet that renders a whole episode's GIF (~40 s) runs in the slow suite; every other one here
-@pytest.mark.parametrize("index", [pytest.param(i, marks=pytest.mark.slow) if "record_episode_gif" in code else i
-                                   for i, (code, _) in enumerate(SNIPPET.findall(README))])
-def test_every_readme_snippet_prints_what_the_readme_says(index, tmp_path):
-    code, expected = SNIPPET.findall(README)[index]
+@pytest.mark.parametrize("page, code, expected", [
+    pytest.param(page, code, out, marks=pytest.mark.slow) if "record_episode_gif" in code else (page, code, out)
+    for page, code, out in SNIPPETS], ids=[f"{page}-{i}" for i, (page, _, _) in enumerate(SNIPPETS)])
+def test_every_snippet_prints_what_its_page_says(page, code, expected, tmp_path):
     assert _run(code, tmp_path) == expected
 
 
@@ -75,7 +81,7 @@ def test_every_example_scenario_loads_and_flies(path):
     for _ in range(3):
         obs, reward, *_ = env.step(np.zeros(env.action_space.shape))
         assert np.isfinite(obs).all() and np.isfinite(reward)
-    assert path.name in (ROOT / "docs" / "scenarios.md").read_text() and path.name in README
+    assert path.name in (ROOT / "docs" / "scenarios.md").read_text() and path.name in GUIDE
 
 
 def test_record_episode_gif_flies_a_harness_policy_and_writes_atomically(tmp_path):
@@ -150,3 +156,13 @@ def test_record_episode_gif_checks_its_arguments_before_flying(tmp_path):
     assert path.is_file() and len(flown) == 1
     with pytest.raises(ValueError, match="folder"):
         tdoa_env.envs.save_gif([np.zeros((2, 2, 3), np.uint8)], tmp_path / "nope" / "z.gif", fps=np.float32(2))
+
+
+def test_the_readme_task_table_lists_every_built_in_v1_id_and_links_pages_that_exist():
+    from tdoa_env.tasks import task_ids
+
+    for env_id in task_ids(1):
+        assert f"`{env_id}`" in README, env_id
+    for link in re.findall(r"\]\(([^)#]+)\)", README + GUIDE):
+        target = (ROOT / link) if not link.startswith("http") else None
+        assert target is None or target.exists() or (ROOT / "docs" / link).exists(), link

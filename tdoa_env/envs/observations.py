@@ -7,7 +7,7 @@ Layouts of :func:`observe`: ``"central"`` (B, D) or ``"agent"`` (B, M, D), D =
 features (``observation="relative"``), :func:`relative_features`; ``"local"`` (B, M, L), the
 same within ``comm_range`` only, :func:`local_features`. :func:`observation_space_of` gives the
 env's space for each choice. An observation choice is one :class:`ObservationSpec`: adding one
-is a features function and a registry entry (see the contributor notes in the README).
+is a features function and a registry entry (see docs/contributing.md).
 """
 
 from __future__ import annotations
