@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 # make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo near 2 minutes here: 2 min 2 s)
 RUNS ?= 3
 
-.PHONY: install demo tutorial test test-slow test-fuzz test-distributed test-install bench lint clean
+.PHONY: install demo tutorial test test-slow test-fuzz test-distributed test-install docs bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -69,6 +69,17 @@ test-install:
 	$(CORE_VENV)/bin/python tests/install_check.py bench
 	rm -rf $(CORE_VENV)
 
+# The documentation site: the task pages and the env page generated from the registry and the env
+# classes (docs/_scripts/gen_pages.py), then Sphinx with every warning an error (a broken link too).
+$(VENV)/.docs-installed: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[rl,dev,docs]'
+	touch $@
+
+docs: $(VENV)/.docs-installed
+	$(BIN)/python docs/_scripts/gen_pages.py
+	$(BIN)/sphinx-build -q -W --keep-going -b html docs docs/_build/html
+	@echo "the site: docs/_build/html/index.html"
+
 test-slow: $(STAMP)
 	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q -m slow
 
@@ -82,7 +93,7 @@ bench: $(VENV)/.bench-installed
 	$(BIN)/python benchmarks/bench_pso.py
 
 lint: $(STAMP)
-	$(BIN)/ruff check tdoa_env baselines agents tests benchmarks examples
+	$(BIN)/ruff check tdoa_env baselines agents tests benchmarks examples docs
 	$(BIN)/mypy
 
 clean:

@@ -3,6 +3,7 @@ their checkers; every preset loads and runs."""
 
 import json
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -89,6 +90,9 @@ def test_a_toml_file_in_the_scenario_folder_is_a_preset():
     assert sorted(SCENARIO_PRESETS) == files and next(iter(SCENARIO_PRESETS)) == "paper"
 
 
+ROOT_DIR = Path(__file__).resolve().parents[1]
+
+
 @pytest.fixture
 def new_task():
     """A task registered for one test, unregistered after (Gymnasium and PettingZoo keep
@@ -127,6 +131,14 @@ def test_a_registered_task_appears_in_every_front_end_the_benchmark_and_the_cli(
                      "--runs", "1", "--workers", "1", "--out", str(out)]) == 0
     rows = json.loads((out / "scores.json").read_text())["rows"]
     assert [(r["variant"], r["row"]) for r in rows] == [("tiny-test", "random")]
+    # ... and the documentation has its page (generated from the registry by docs/_scripts/gen_pages.py)
+    import importlib.util
+
+    loader = importlib.util.spec_from_file_location("gen_pages", ROOT_DIR / "docs" / "_scripts" / "gen_pages.py")
+    gen_pages = importlib.util.module_from_spec(loader)
+    loader.loader.exec_module(gen_pages)
+    page = gen_pages.task_page(new_task)
+    assert new_task.id in page and "`Box(-1, 1, (24,), float32)`" in page and "tdoa_swarm_tiny_test_v1" in page
     # taken ids and bad fields are refused by name
     with pytest.raises(ValueError, match="taken"):
         tdoa_env.register_task(tdoa_env.TaskSpec("tiny-test", "Other", 1, "paper"))
