@@ -92,9 +92,9 @@ def test_every_pettingzoo_id_has_its_own_metadata_name():
 
 
 def test_compare_without_matplotlib_writes_the_tables_and_says_so_in_one_line(tmp_path, capsys, monkeypatch):
-    from baselines import harness
+    from baselines import report
 
-    monkeypatch.setattr(harness, "has_matplotlib", lambda: False)
+    monkeypatch.setattr(report, "has_matplotlib", lambda: False)
     out = tmp_path / "o"
     assert main(["compare", "--methods", "greedy-gradient", "--runs", "1", "--workers", "1", "--quiet",
                  "--scenario", str(_small(tmp_path)), "--out", str(out)]) == 0
