@@ -64,8 +64,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     written = harness.write_outputs(results, Path(args.out))
     print(harness.markdown_table(results))
     print("\nwrote " + ", ".join(str(p) for p in written))
-    if harness.plots_notice():
-        print(f"tdoa-swarm: {harness.plots_notice()}", file=sys.stderr)
+    if notice := harness.plots_notice():
+        print(f"tdoa-swarm: {notice}", file=sys.stderr)
     return 0
 
 
@@ -73,12 +73,12 @@ RL_INSTALL = "pip install torch==2.13.0 && pip install -e '.[rl]'"
 """The install line of the ``rl`` extra (torch's CPU wheel first)."""
 
 
-def _needs_rl(what: str) -> None:
+def _needs_rl(what: str, otherwise: str = "") -> None:
     """A one-line refusal naming the extra when stable-baselines3 is missing (the core install)."""
     import importlib.util
 
     if importlib.util.find_spec("stable_baselines3") is None or importlib.util.find_spec("torch") is None:
-        raise UsageError(f"{what} needs the rl extra (torch, stable-baselines3): {RL_INSTALL}")
+        raise UsageError(f"{what} needs the rl extra (torch, stable-baselines3): {RL_INSTALL}{otherwise}")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -100,16 +100,13 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                           workers=args.workers, out=args.out,
                           policies=tuple(parse_policy(text) for text in args.policy or ()))
     if cfg.learned:
-        import importlib.util
-
-        if importlib.util.find_spec("stable_baselines3") is None:
-            raise UsageError(f"--learned needs the rl extra ({RL_INSTALL}), or --learned none")
+        _needs_rl("--learned", ", or --learned none")
     run_benchmark(cfg, log=lambda line: print(line, file=sys.stderr))
     print((Path(args.out) / "scores.md").read_text(), end="")
     print(f"\nwrote {Path(args.out) / 'scores.md'} (the variants, the rows and the aggregate), scores.csv, "
-          "scores.json" + (", profiles.png" if harness.plots_notice() is None else ""))
-    if harness.plots_notice():
-        print(f"tdoa-swarm: {harness.plots_notice()}", file=sys.stderr)
+          "scores.json" + ("" if (notice := harness.plots_notice()) else ", profiles.png"))
+    if notice:
+        print(f"tdoa-swarm: {notice}", file=sys.stderr)
     return 0
 
 

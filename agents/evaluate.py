@@ -50,6 +50,6 @@ def main_evaluate(args: argparse.Namespace) -> int:
     written = harness.write_outputs(results, Path(args.out))
     print(harness.markdown_table(results))
     print("\nwrote " + ", ".join(str(p) for p in written))
-    if harness.plots_notice():
-        print(f"tdoa-swarm: {harness.plots_notice()}", file=sys.stderr)
+    if notice := harness.plots_notice():
+        print(f"tdoa-swarm: {notice}", file=sys.stderr)
     return 0

@@ -35,7 +35,7 @@ from tdoa_env import (
 from tdoa_env.envs.interface import CORE_SELECTION, action_width, check_selection, split_action
 
 from .checks import check_int
-from .harness import LOWER_BOUND, check_methods, make_policy
+from .harness import check_methods, make_policy
 from .policy import Policy
 
 __all__ = ["Plan", "plan"]
@@ -135,9 +135,8 @@ def plan(
     """
     check_int("seed", seed, 0)
     if isinstance(method, str):
-        if method == LOWER_BOUND:
-            raise ValueError("method 'lower-bound' is a bound, not a policy: it chooses no commands")
-        check_methods([method])
+        check_methods([method])  # an unknown name, a prefix with no loader, a missing model file
+    policy = make_policy(method)  # the lower bound: a bound, not a policy
     cfg = ScenarioConfig.from_spec(scenario)
     pos = real_array("uav_positions", uav_positions)
     if pos.ndim != 2 or pos.shape[1] != 3 or len(pos) < cfg.n_select:
@@ -155,7 +154,6 @@ def plan(
         heading = np.where(speed > 0, np.arctan2(vel[:, 1], vel[:, 0]), heading)
         climb = vel[:, 2]
     mean, cov = _track(cfg, emitter, emitter_cov, emitter_velocity)
-    policy = make_policy(method)
     selection = check_selection(policy.selection)
     check = getattr(policy, "check", None)
     if callable(check):

@@ -256,15 +256,14 @@ def cep(cov: ArrayLike, p: float = 0.5, horizontal: bool = False) -> FloatArray:
         non-zero eigenvalue gives ``sigma Phi^-1((1 + p) / 2)`` (0.6745 sigma at p = 0.5).
         Accurate to ~1e-13 relative (see the module doc for the quadrature).
     """
-    c = check_covariance("cov", cov)[0]
+    c, lam, _, bad = check_covariance("cov", cov)
     if horizontal:
         if c.shape[-1] != 3:
             raise ValueError(f"horizontal=True takes a (..., 3, 3) cov, got {c.shape}")
-        c = c[..., :2, :2]
+        _, lam, _, bad = check_covariance("cov", c[..., :2, :2])  # the block's own eigenvalues
     p = _check_p(p)
-    _, lam, _, bad = check_covariance("cov", c)
     lam = np.where(bad[..., None], 1.0, lam)  # a degenerate row's radius is inf, set below
-    k = chi2_quantile(p, c.shape[-1])
+    k = chi2_quantile(p, lam.shape[-1])
     return np.where(bad, np.inf, _radius(lam, p, k))
 
 
