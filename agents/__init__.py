@@ -10,7 +10,7 @@ from typing import Any
 
 __all__ = ["TrainConfig", "train", "CentralVecEnv", "ParallelVecEnv", "ModelPolicy"]
 
-_WHERE = {"TrainConfig": "train", "train": "train", "CentralVecEnv": "vec_env", "ParallelVecEnv": "vec_env",
+_WHERE = {"TrainConfig": "config", "train": "train", "CentralVecEnv": "vec_env", "ParallelVecEnv": "vec_env",
           "ModelPolicy": "policy"}
 
 

@@ -34,9 +34,8 @@ from baselines import harness
 from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
 from tdoa_env import SCENARIO_PRESETS
-from tdoa_env.envs.interface import OBSERVATION_SPECS, OBSERVATIONS, REWARDS
 
-from .policy import MODEL_CLASSES, MODEL_SELECTIONS
+from .config import add_train_flags
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -174,71 +173,19 @@ def build_parser() -> argparse.ArgumentParser:
     _backend_flags(p)
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("train", help="train a stable-baselines3 agent, or imitate a method (needs the rl extra)")
-    p.add_argument("--algo", choices=list(MODEL_CLASSES), default="ppo",
-                   help="ppo, sac, or bc / dagger: imitation of --expert (behaviour cloning; DAgger's rounds)")
-    p.add_argument("--env", choices=["central", "parallel"], default="central",
-                   help="central: one controller for the swarm; parallel: every UAV an agent, one shared network")
-    p.add_argument("--observation", choices=list(OBSERVATIONS), default=None,
-                   help="; ".join(f"{name}: {spec.summary}" for name, spec in OBSERVATION_SPECS.items())
-                        + " (default: slots; a size-agnostic one with --env parallel flies any swarm size)")
-    p.add_argument("--selection", choices=list(MODEL_SELECTIONS), default=None,
-                   help="the env's set choice: best (default), screened (large swarms), action (every UAV also "
-                        "bids for the set: the partially observed task's) or fixed (the set chosen at reset); "
-                        "ppo/sac on the sb3 backend")
-    p.add_argument("--reward", choices=list(REWARDS), default=None,
-                   help="penalised: the accuracy term minus the constraint costs (default; for algorithms that "
-                        "cannot use costs); accuracy: the accuracy term alone, the v1 ids' reward")
-    p.add_argument("--central-critic", action="store_const", const=True, default=None,
-                   help="ppo --env parallel: a centralised critic (MAPPO-style: the critic also sees the swarm's "
-                        "state, the shared actor only each UAV's own observation)")
-    p.add_argument("--expert", default=None,
-                   help="bc/dagger: the method imitated, a harness method that flies with the env's best set ("
-                        + ", ".join(m for m in harness.METHODS if m not in ("fixed", "fixed-optimised",
-                                                                             "fixed-altitude", "lower-bound"))
-                        + ") or model:PATH")
-    p.add_argument("--rounds", type=int, default=None, help="dagger: rounds (default 8)")
-    p.add_argument("--epochs", type=int, default=None,
-                   help="bc/dagger: passes over the demonstrations per round; ppo: n_epochs (default 10)")
-    p.add_argument("--init-from", default=None,
-                   help="ppo/sac: start from this model.zip's weights (a bc/dagger or ppo run's; same spaces); "
-                        "for ppo, unless given, --learning-rate 5e-5 --epochs 3 --batch-size 2000 then")
-    p.add_argument("--normalize-obs", action="store_true",
-                   help="standardise observations inside the policy, statistics frozen from the first data")
-    p.add_argument("--eval-every", type=int, default=None,
-                   help="timesteps between evaluations on validation episodes, logged to eval.csv (0: none; "
-                        "bc/dagger: after every round)")
-    p.add_argument("--eval-runs", type=int, default=None, help="validation episodes per evaluation (default 5)")
-    p.add_argument("--n-copies", type=int, default=None, help="simulated episode copies (default 8)")
-    p.add_argument("--n-steps", type=int, default=None, help="ppo: rollout length per sub-env (default 100)")
-    p.add_argument("--batch-size", type=int, default=None, help="minibatch size (default 200)")
-    p.add_argument("--learning-rate", type=float, default=None, help="learning rate (default 3e-4)")
-    p.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
-                   help="sb3 (default) or rllib: shared-policy multi-agent PPO via RLlib on the PettingZoo env "
-                        "(--algo ppo --env parallel; the relative observation unless given; distributed extra)")
-    p.add_argument("--address", default=None, help="--backend rllib: a running Ray cluster (HOST:PORT or auto)")
-    p.add_argument("--num-env-runners", type=int, default=None,
-                   help="--backend rllib: RLlib env runners (0, default: sampling in the driver)")
-    p.add_argument("--timesteps", type=int, default=None,
-                   help="training budget in SB3 timesteps: one per sub-env step, i.e. env steps summed over the "
-                        "simulated copies for --env central, agent steps (env steps x UAVs x copies) for --env "
-                        "parallel; rounded up to whole rollouts (PPO: n_steps x sub-envs; SAC: sub-envs), as "
-                        "announced at the start; bc/dagger: expert-labelled env steps summed over copies, rounded "
-                        "up to whole waves of episodes (default: 200000; bc/dagger 12800, docs/learning.md's runs)")
-    p.add_argument("--seed", type=int, default=0, help="seed (>= 0) of the model and of the training episodes")
-    p.add_argument("--out", default="runs",
-                   help="parent folder of the run folder "
-                        "ALGO[-rllib|-init][-EXPERT]-ENV[-OBSERVATION][-SELECTION]-seedSEED")
-    p.add_argument("--scenario", default=None,
-                   help=f"a preset ({_PRESETS}) or a TOML file (default: paper; on --resume the run's own)")
+    p = sub.add_parser("train", help="train an agent, or imitate a method (needs the rl extra)",
+                       formatter_class=_Formatter,
+                       description="Every flag below is a field of agents.config.TrainConfig or of a trainer's "
+                                   "parameters (agents.trainers); a trainer's field is refused with another --algo "
+                                   "or --backend. The run folder is OUT/ALGO[-rllib|-init][-cc][-EXPERT]-ENV"
+                                   "[-OBSERVATION][-SELECTION][-accuracy]-seedSEED.")
+    add_train_flags(p)
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true", help="continue from the run folder's last checkpoint")
     mode.add_argument("--overwrite", action="store_true",
                       help="replace an existing run folder (it is moved away once training starts, deleted when "
                            "the new run ends)")
-    p.add_argument("--log-std-init", type=float, default=None,
-                   help="initial log std of the actions (default 0 for ppo/sac, -1 for bc/dagger; an --init-from "
-                        "run keeps its source's; on --resume the run's own)")
+    p.add_argument("--address", default=None, help="--backend rllib: a running Ray cluster (HOST:PORT or auto)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a trained model through the compare harness")

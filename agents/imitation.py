@@ -12,8 +12,8 @@ stack; the little needed is here. The learner is an SB3 ``ActorCriticPolicy`` (P
   plans its motion for the set it scores; the learner's env flies the best set at the estimate
   instead (mostly the same set), so what is imitated is the expert's motion under best-set
   selection, not exactly its row of the harness tables.
-- Data: episodes flown in waves of ``n_copies`` in one :class:`~tdoa_env.envs.interface.EpisodeBatch`
-  (selection "best"), each step labelled with the expert's action on what the swarm knows
+- Data: episodes flown in waves of ``n_copies`` by the harness's batched rollout
+  (:func:`baselines.rollout.fly`, selection "best"), each step labelled with the expert's action on what the swarm knows
   (``policy.act(view)``), as rows of the learner's observation: one row per copy (central) or
   per UAV (parallel, parameter sharing).
 - BC: one round of expert-flown episodes. DAgger: ``rounds`` rounds; in round i a copy's step is
@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from baselines import harness
+from baselines.rollout import fly
 from tdoa_env import ScenarioConfig
 from tdoa_env.envs import interface as api
 
@@ -118,40 +119,50 @@ def collect(
     the expert with probability ``beta``, else by ``learner`` (obs rows -> action rows). Returns
     the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
     layout = api.observation_layout(observation, per_agent)
-    n, m = cfg.n_steps, cfg.n_uavs
     obs_rows, act_rows, ret_rows = [], [], []
     policy = harness.make_policy(expert)  # once (a model:PATH expert loads once); reset every wave
     for w in range(waves):
-        batch = api.EpisodeBatch(cfg, n_copies, "best")
-        for i in range(n_copies):
-            batch.seed(i, seed + w * n_copies + i)
-        everyone = np.arange(n_copies)
-        batch.reset(everyone)
-        policy.reset(cfg, batch.table, np.random.default_rng([seed, w, 1]))
-        mix = np.random.default_rng([seed, w, 2])
-        obs_w, act_w, rew_w = [], [], []
-        for _ in range(n):
-            view = batch.view()
-            target = np.clip(np.asarray(policy.act(view), dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
-            obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
-            rows = obs.reshape(n_copies * m, *obs.shape[2:]) if per_agent else obs  # the learner's obs rows
-            flown = target
-            if beta < 1.0:
-                assert learner is not None
-                own = np.asarray(learner(rows), dtype=np.float64).reshape(n_copies, m, 3)
-                use_expert = mix.random(n_copies) < beta
-                flown = np.where(use_expert[:, None, None], target, own)
-            out = batch.step(everyone, flown, None)
-            r = api.rewards(cfg, out)
-            obs_w.append(rows)
-            act_w.append(target.reshape(n_copies * m, 3) if per_agent else target.reshape(n_copies, m * 3))
-            rew_w.append(r.agents.reshape(-1) if per_agent else r.team)
+        seeds = [seed + w * n_copies + i for i in range(n_copies)]
+        obs_w, act_w, rew_w = _wave(policy, cfg, seeds, [seed, w], layout, per_agent, beta, learner)
         obs_rows.append(np.stack(obs_w))
         act_rows.append(np.stack(act_w))
         ret_rows.append(_returns(np.stack(rew_w), gamma))
     cat = lambda xs: np.concatenate([x.reshape(-1, *x.shape[2:]) for x in xs])  # noqa: E731
     return Demonstrations(cat(obs_rows).astype(np.float32), cat(act_rows).astype(np.float32),
-                          cat(ret_rows).astype(np.float32)), waves * n_copies * n
+                          cat(ret_rows).astype(np.float32)), waves * n_copies * cfg.n_steps
+
+
+def _wave(policy: Any, cfg: ScenarioConfig, seeds: list[int], key: list[int], layout: str, per_agent: bool,
+          beta: float, learner: Callable[[np.ndarray], np.ndarray] | None
+          ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """One wave of whole episodes (env seeds ``seeds``) through the harness's rollout: per step the
+    learner's observation rows, the expert's actions and the rewards (per agent or the team's)."""
+    b, m = len(seeds), cfg.n_uavs
+    mix = np.random.default_rng([*key, 2])
+    obs_w: list[np.ndarray] = []
+    act_w: list[np.ndarray] = []
+    rew_w: list[np.ndarray] = []
+
+    def label(t: int, batch: api.EpisodeBatch, action: np.ndarray) -> np.ndarray:
+        target = np.clip(np.asarray(action, dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
+        obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
+        rows = obs.reshape(b * m, *obs.shape[2:]) if per_agent else obs  # the learner's obs rows
+        flown = target
+        if beta < 1.0:
+            assert learner is not None
+            own = np.asarray(learner(rows), dtype=np.float64).reshape(b, m, 3)
+            use_expert = mix.random(b) < beta
+            flown = np.where(use_expert[:, None, None], target, own)
+        obs_w.append(rows)
+        act_w.append(target.reshape(b * m, 3) if per_agent else target.reshape(b, m * 3))
+        return flown
+
+    def reward(t: int, out: Any) -> None:
+        r = api.rewards(cfg, out)
+        rew_w.append(r.agents.reshape(-1) if per_agent else r.team)
+
+    fly(policy, cfg, seeds, selection="best", policy_rng=np.random.default_rng([*key, 1]), before=label, after=reward)
+    return obs_w, act_w, rew_w
 
 
 def fit(policy: Any, data: Demonstrations, epochs: int, batch_size: int, lr: float, seed: int,
@@ -195,15 +206,15 @@ def fit(policy: Any, data: Demonstrations, epochs: int, batch_size: int, lr: flo
 
 def imitate(model: Any, cfg: Any, scen: ScenarioConfig, per_agent: bool,
             on_round: Callable[[int, int, float], None] | None = None) -> int:
-    """Train ``model`` (a PPO model on the run's VecEnv) by BC (``cfg.algo == "bc"``: one round)
-    or DAgger (``cfg.rounds`` rounds) on ``cfg.timesteps`` expert-labelled env steps, rounded up
+    """Train ``model`` (a PPO model on the run's VecEnv) by BC (no ``rounds`` parameter: one round)
+    or DAgger (its ``rounds``) on ``cfg.timesteps`` expert-labelled env steps, rounded up
     to whole waves of ``cfg.n_copies`` episodes per round. ``on_round(round, labelled steps so
     far, action loss)`` is called after every refit. Returns the labelled env steps."""
     import torch
 
     from .nets import set_standardizer
 
-    rounds = 1 if cfg.algo == "bc" else cfg.rounds
+    rounds = int(cfg.get("rounds", 1))
     wave = cfg.n_copies * scen.n_steps
     waves = max(1, -(-cfg.timesteps // (rounds * wave)))
     if waves * rounds * wave != cfg.timesteps:
@@ -220,7 +231,7 @@ def imitate(model: Any, cfg: Any, scen: ScenarioConfig, per_agent: bool,
     for r in range(rounds):
         beta = 1.0 if rounds == 1 else 1.0 - r / (rounds - 1)
         t0 = time.perf_counter()
-        new, steps = collect(cfg.expert, scen, cfg.n_copies, waves, cfg.seed + 1_000_000 * r, cfg.observation,
+        new, steps = collect(cfg.get("expert"), scen, cfg.n_copies, waves, cfg.seed + 1_000_000 * r, cfg.observation,
                              per_agent, cfg.gamma, beta, learner if beta < 1.0 else None)
         labelled += steps
         data = data.extend(new)
@@ -228,7 +239,7 @@ def imitate(model: Any, cfg: Any, scen: ScenarioConfig, per_agent: bool,
             with torch.no_grad():
                 set_standardizer(policy, data.obs)
         t1 = time.perf_counter()
-        loss = fit(policy, data, cfg.epochs, cfg.batch_size, cfg.learning_rate, cfg.seed + r)
+        loss = fit(policy, data, cfg.get("epochs"), cfg.batch_size, cfg.learning_rate, cfg.seed + r)
         print(f"round {r + 1}/{rounds}: beta {beta:.2f}, {len(data)} rows, labelled in {t1 - t0:.1f} s, "
               f"fitted in {time.perf_counter() - t1:.1f} s, action MSE {loss:.4f}", file=sys.stderr)
         if on_round is not None:

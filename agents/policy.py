@@ -24,17 +24,28 @@ from tdoa_env.envs.interface import (
 MODEL_SELECTIONS = SELECTION_MODES
 """The env selections a model flies with, every one the env accepts (its training's;
 ``"action"``: it bids for the set too; ``"fixed"``: the set chosen at reset)."""
-MODEL_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
-"""The SB3 class behind each ``algo`` of a run: BC and DAgger train PPO's policy class."""
+LEGACY_CLASSES = {"ppo": "PPO", "sac": "SAC", "bc": "PPO", "dagger": "PPO"}
+"""The SB3 class of metadata written before ``sb3_class`` was (frozen: every trainer now writes
+its class into ``model.tdoa.json``)."""
+SB3_CLASSES = ("PPO", "SAC", "A2C", "TD3", "DDPG", "DQN")
 
 
-def model_class(algo: Any) -> Any:
-    """The SB3 class that loads a model of ``algo`` (``ValueError`` for another)."""
+def model_class(meta: Any) -> Any:
+    """The SB3 class that loads a model of metadata ``meta`` (its ``sb3_class``, else the class
+    of its ``algo`` among :data:`LEGACY_CLASSES`); ``ValueError`` for anything else."""
     import stable_baselines3
 
-    if not isinstance(algo, str) or algo not in MODEL_CLASSES:
-        raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(MODEL_CLASSES)})")
-    return getattr(stable_baselines3, MODEL_CLASSES[algo])
+    meta = meta if isinstance(meta, dict) else {}
+    name = meta.get("sb3_class")
+    if name is None:
+        algo = meta.get("algo")
+        if not isinstance(algo, str) or algo not in LEGACY_CLASSES:
+            raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(LEGACY_CLASSES)}, or metadata "
+                             "naming its sb3_class)")
+        name = LEGACY_CLASSES[algo]
+    if name not in SB3_CLASSES:
+        raise ValueError(f"unknown sb3_class {name!r} (expected one of {', '.join(SB3_CLASSES)})")
+    return getattr(stable_baselines3, name)
 
 
 def metadata_path(model_path: Path) -> Path:
@@ -82,13 +93,13 @@ class ModelPolicy:
             raise ValueError(f"unreadable model metadata {meta_file}: expected a JSON object, got "
                              f"{type(self.meta).__name__}")
         try:
-            cls = model_class(self.meta.get("algo"))
+            cls = model_class(self.meta)
         except ValueError as exc:
             raise ValueError(f"{exc} in {meta_file}") from None
         self._take_layout(str(meta_file))
         self.scenario = self._scenario(meta_file)
         if rllib or self.meta.get("backend") == "rllib":
-            from .rllib import RLlibModel
+            from .trainers.rllib import RLlibModel
 
             module = self.meta.get("module")
             if not rllib or not isinstance(module, str) or "/" in module or not (path / module).is_dir():

@@ -1,29 +1,132 @@
-"""One episode of one method, the harness's unit of work: every method through the same loop."""
+"""The one rollout: episodes of one method flown as a batch (:func:`fly`), the harness's unit of
+work (:func:`run_episode`, a batch of one), the validation log's and the imitation collector's."""
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
-from tdoa_env import ScenarioConfig, TdoaSwarmEnv
+from tdoa_env import ScenarioConfig, StepOutput, TdoaSwarmEnv
+from tdoa_env.envs.interface import (
+    EpisodeBatch,
+    action_width,
+    check_config,
+    check_env_action,
+    check_selection,
+    infos,
+    rewards,
+    split_action,
+)
 
 from .methods import LOWER_BOUND, make_policy
 from .planner import reachable_lower_bound
 from .policy import Policy
 
-__all__ = ["VIOLATION_KEYS", "run_episode", "lower_bound_episode"]
+__all__ = ["VIOLATION_KEYS", "StepHook", "AfterHook", "fly", "run_episode", "lower_bound_episode"]
 
 VIOLATION_KEYS = ("violations_comm", "violations_separation", "violations_no_fly")
 """Per-step constraint counts of :func:`run_episode` (the env's infos of the same names)."""
 
 
+StepHook = Callable[[int, EpisodeBatch, np.ndarray], np.ndarray]
+"""``before(t, batch, action) -> flown``: sees step t's episodes and the policy's actions (B, M, A)
+before the step and returns the actions flown (the imitation collector labels and mixes here)."""
+AfterHook = Callable[[int, StepOutput], None]
+"""``after(t, out)``: sees every step's :class:`~tdoa_env.core.sim.StepOutput` (B episodes)."""
+
+
+def fly(
+    method: str | Policy,
+    cfg: ScenarioConfig,
+    seeds: Sequence[int],
+    record: bool = False,
+    selection: str | None = None,
+    policy_rng: np.random.Generator | None = None,
+    before: StepHook | None = None,
+    after: AfterHook | None = None,
+) -> list[dict[str, Any]]:
+    """Fly one whole episode per env seed of ``seeds`` at once, as one batch: the one rollout
+    of the harness (:func:`run_episode` is its batch of one), the validation log of training
+    and the imitation collector.
+
+    The episodes run in one :class:`~tdoa_env.envs.interface.EpisodeBatch`, each drawing from its
+    own generator (seeded as ``env.reset(seed=s)`` seeds it), so each equals its episode flown
+    alone whenever the policy's actions for it do not depend on the others; ``policy.act`` is
+    called once per step on the batch's view. The policy is reset once, with ``policy_rng``
+    (default: ``np.random.default_rng([seeds[0], 1])``, the harness's for a batch of one): a
+    randomised planner flown in a batch draws differently than alone. ``selection`` is the
+    env's set choice (default: the policy's); with a selection other than ``"action"`` a
+    policy's bids (a fourth action entry) are dropped. ``before`` / ``after`` see every step
+    (:data:`StepHook`, :data:`AfterHook`).
+
+    Returns one dict per episode, as :func:`run_episode` documents; ``decision_s`` is the step's
+    decision time divided by the batch size."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must name at least one episode")
+    policy = make_policy(method)
+    cfg = check_config(cfg)
+    env_selection = check_selection(policy.selection if selection is None else selection)
+    width = action_width(env_selection)
+    b, n, m = len(seeds), cfg.n_steps, cfg.n_uavs
+    batch = EpisodeBatch(cfg, b, env_selection)
+    for i, s in enumerate(seeds):
+        batch.seed(i, s)
+    everyone = np.arange(b)
+    batch.reset(everyone)
+    policy.reset(cfg, batch.table, np.random.default_rng([seeds[0], 1]) if policy_rng is None else policy_rng)
+    keys = ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward", "cost") + VIOLATION_KEYS
+    out = [{key: np.empty(n) for key in keys} for _ in range(b)]
+    assert batch.state is not None
+    pos = [batch.state.uav_pos.copy()]
+    emitter, selected = [batch.state.emitter_pos.copy()], []
+    for t in range(n):
+        t0 = time.perf_counter()
+        action = np.asarray(policy.act(batch.view()))
+        decision = (time.perf_counter() - t0) / b
+        if before is not None:
+            action = before(t, batch, action)
+        elif width == 3 and action.shape[-1:] == (4,):
+            action = action[..., :3]
+        act = check_env_action(action, (b, m, width), env_selection, n_uavs=m)
+        motion, scores = split_action(act, env_selection)
+        step = batch.step(everyone, motion, scores)
+        if after is not None:
+            after(t, step)
+        info = infos(cfg, batch.state, step)
+        team = rewards(cfg, step, "accuracy").team
+        for i, ep in enumerate(out):
+            ep["decision_s"][t] = decision
+            ep["reward"][t] = float(team[i])
+            ep["cost"][t] = float(info["cost"][i])
+            err = float(info["fix_error_m"][i])
+            ep["error"][t] = err if math.isfinite(err) else np.nan
+            miss = info["fix"][i] - info["emitter_true"][i]
+            ep["h_error"][t] = math.hypot(miss[0], miss[1]) if math.isfinite(err) else np.nan
+            ep["v_error"][t] = abs(miss[2]) if math.isfinite(err) else np.nan
+            ep["track_error"][t] = float(info["track_error_m"][i])
+            ep["gdop"][t] = float(info["gdop"][i])
+            for key in VIOLATION_KEYS:
+                ep[key][t] = info[key][i]
+        if record:
+            pos.append(batch.state.uav_pos.copy())
+            emitter.append(batch.state.emitter_pos.copy())
+            selected.append(np.array(step.selected))
+    if record:
+        for i, ep in enumerate(out):
+            ep.update(uav_pos=np.array([p[i] for p in pos]), emitter=np.array([e[i] for e in emitter]),
+                      selected=np.array([s[i] for s in selected]))
+    return out
+
+
 def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
     """Fly one episode of ``method`` (a name or a :class:`~baselines.policy.Policy`) with env
-    seed ``seed``: every method through this one loop, ``policy.act(view)`` on what the swarm
-    knows.
+    seed ``seed``: every method through this one loop (:func:`fly`, a batch of one),
+    ``policy.act(view)`` on what the swarm knows.
 
     Returns per-step arrays: ``error`` (fix error, m; NaN where no fix), ``track_error`` (m),
     ``gdop`` (m), ``decision_s``, the fix error's horizontal and vertical parts ``h_error`` and
@@ -34,37 +137,7 @@ def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bo
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
     """
-    policy = make_policy(method)
-    env = TdoaSwarmEnv(cfg, selection=policy.selection, reward="accuracy")
-    obs, info = env.reset(seed=seed)
-    policy.reset(cfg, env.subset_table, np.random.default_rng([seed, 1]))
-    n = cfg.n_steps
-    out = {key: np.empty(n) for key in ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward",
-                                        "cost") + VIOLATION_KEYS}
-    pos, emitter, selected = [env.swarm_view().uav_pos[0]], [info["emitter_true"]], []
-    for t in range(n):
-        t0 = time.perf_counter()
-        action = policy.act(env.swarm_view())[0]
-        out["decision_s"][t] = time.perf_counter() - t0
-        obs, reward, _, _, info = env.step(action)
-        out["reward"][t] = reward
-        out["cost"][t] = info["cost"]
-        err = info["fix_error_m"]
-        out["error"][t] = err if math.isfinite(err) else np.nan
-        miss = info["fix"] - info["emitter_true"]
-        out["h_error"][t] = math.hypot(miss[0], miss[1]) if math.isfinite(err) else np.nan
-        out["v_error"][t] = abs(miss[2]) if math.isfinite(err) else np.nan
-        out["track_error"][t] = info["track_error_m"]
-        out["gdop"][t] = info["gdop"]
-        for key in VIOLATION_KEYS:
-            out[key][t] = info[key]
-        if record:
-            pos.append(env.swarm_view().uav_pos[0])
-            emitter.append(info["emitter_true"])
-            selected.append(info["selected"])
-    if record:
-        out.update(uav_pos=np.array(pos), emitter=np.array(emitter), selected=np.array(selected))
-    return out
+    return fly(method, cfg, [seed], record=record)[0]
 
 
 def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:

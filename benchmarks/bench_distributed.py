@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def bench_rllib(iterations: int) -> tuple[float, float]:
     import ray
 
-    from agents import rllib
     from agents.train import TrainConfig
+    from agents.trainers import rllib
     from tdoa_env import ScenarioConfig
 
     scen = ScenarioConfig()

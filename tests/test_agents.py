@@ -20,8 +20,8 @@ TINY = ScenarioConfig(duration=300.0)  # 5-step missions
 
 def _cfg(tmp_path, algo, env, **kw):
     base = dict(algo=algo, env=env, timesteps=2000, out=str(tmp_path), n_copies=2, checkpoint_every=500,
-                n_steps=50, batch_size=100, progress_bar=False, net_arch=(64, 64))
-    base.update(kw)
+                batch_size=100, progress_bar=False, net_arch=(64, 64), **({"n_steps": 50} if algo == "ppo" else {}))
+    base.update(kw)  # a parameter of another algorithm is refused, not ignored
     return TrainConfig(**base)
 
 
@@ -41,7 +41,7 @@ def test_training_smoke(tmp_path, algo, env):
 
 @pytest.mark.parametrize("algo, env", [("ppo", "central"), ("ppo", "parallel"), ("sac", "central")])
 def test_checkpoint_and_resume_give_the_same_continuation(tmp_path, algo, env):
-    kw = dict(checkpoint_every=10**9, learning_starts=300)
+    kw = dict(checkpoint_every=10**9, **({"learning_starts": 300} if algo == "sac" else {}))
     full = train(_cfg(tmp_path / "a", algo, env, timesteps=1200, **kw))
     train(_cfg(tmp_path / "b", algo, env, timesteps=600, **kw))  # checkpoint at the end
     resumed = train(_cfg(tmp_path / "b", algo, env, timesteps=1200, **kw), resume=True)

@@ -45,7 +45,7 @@ def no_work(monkeypatch):
 
     monkeypatch.setattr(harness, "compare", work)
     try:
-        train_module = importlib.import_module("agents.train")  # agents.train is also the function
+        train_module = importlib.import_module("agents.trainers.sb3")
     except ImportError:  # pragma: no cover - without the rl extra
         return
     monkeypatch.setattr(train_module, "make_vec_env", work)

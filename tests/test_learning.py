@@ -211,10 +211,10 @@ def test_bc_and_dagger_recover_a_known_expert(tmp_path, algo, rounds):
     from agents.imitation import imitate
     from agents.train import make_model, make_vec_env
 
-    cfg = _imitation_cfg(tmp_path, algo=algo, rounds=rounds, timesteps=480)
+    cfg = _imitation_cfg(tmp_path, algo=algo, timesteps=480, **({"rounds": rounds} if algo == "dagger" else {}))
     venv = make_vec_env(cfg, TINY)
     model = make_model(cfg, venv)
-    object.__setattr__(cfg, "expert", _LinearExpert())  # imitate() takes a Policy too; the CLI a name
+    object.__setattr__(cfg.params, "expert", _LinearExpert())  # imitate() takes a Policy too; the CLI a name
     before, var = _held_out_mse(model.policy, _LinearExpert(), 777)
     labelled = imitate(model, cfg, TINY, per_agent=True)
     assert labelled == 480  # 4 copies x 5 steps x 24 waves (bc) / 8 waves x 3 rounds (dagger)
@@ -326,11 +326,12 @@ def test_init_from_loads_the_weights_for_ppo_and_sac(tmp_path):
     (["--algo", "dagger", "--expert", "fixed"], "keeps its set"),
     (["--algo", "bc", "--expert", "lower-bound"], "a bound"),
     (["--algo", "bc"], "--expert is needed"),
-    (["--algo", "ppo", "--expert", "greedy-gradient"], "only by them"),
+    (["--algo", "ppo", "--expert", "greedy-gradient"], "--expert applies to bc and dagger only, not --algo ppo"),
     (["--algo", "bc", "--expert", "model:/no/such.zip"], "not found"),
     (["--algo", "dagger", "--expert", "greedy-gradient", "--resume"], "not resumable"),
     (["--algo", "ppo", "--init-from", "/no/such.zip"], "not found"),
-    (["--algo", "dagger", "--expert", "greedy-gradient", "--init-from", "x.zip"], "starts a PPO or SAC run"),
+    (["--algo", "dagger", "--expert", "greedy-gradient", "--init-from", "x.zip"],
+     "--init-from applies to ppo and sac only, not --algo dagger"),
 ])
 def test_bad_expert_or_init_from_exits_2_with_nothing_written(tmp_path, capsys, argv, message):
     from agents.cli import main

@@ -25,36 +25,40 @@ unlike the SB3 path it is not bit-exact, RLlib's env runners restart their episo
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import os
 import shutil
-import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
-from baselines.fileio import atomic_write, move_aside
+from baselines.fileio import atomic_write
 from tdoa_env import ScenarioConfig
 from tdoa_env.envs.interface import observation_space_of
 
-__all__ = ["check", "algorithm_config", "train", "latest", "RLlibModel"]
+from ..runs import model_meta, replace_folder, truncate_log, write_meta
+from .base import Params, Plan, TrainerBase, option
+
+if TYPE_CHECKING:
+    from ..config import TrainConfig
+
+__all__ = ["RLlibPPOParams", "RLlibPPOTrainer", "algorithm_config", "latest", "RLlibModel"]
 
 ENV_NAME = "tdoa_swarm_parallel"
 MODULE = "shared"
 
 
-def check(cfg: Any, num_env_runners: int, scen: ScenarioConfig | None = None) -> None:
+@dataclass(frozen=True)
+class RLlibPPOParams(Params):
+    n_steps: int = option(100, "rollout length per sub-env", low=1)
+    epochs: int = option(10, "passes over each iteration's batch (RLlib's num_epochs)", low=1)
+    num_env_runners: int = option(0, "RLlib env runners (0: sampling in the driver)", low=0)
+
+
+def _check_rllib(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> None:
     """What RLlib runs here, refused before anything is created (``ValueError``, one line)."""
-    if cfg.algo != "ppo":
-        raise ValueError(f"--backend rllib trains --algo ppo only (shared-policy multi-agent PPO), not {cfg.algo!r}")
-    if cfg.env != "parallel":
-        raise ValueError("--backend rllib trains the PettingZoo env: --env parallel")
-    if cfg.init_from is not None or cfg.normalize_obs:
-        raise ValueError("--init-from and --normalize-obs are for the SB3 backend")
-    if not isinstance(num_env_runners, int) or num_env_runners < 0:
-        raise ValueError(f"--num-env-runners must be an int >= 0, got {num_env_runners!r}")
     try:
         import ray.rllib  # noqa: F401
     except ImportError:
@@ -63,7 +67,7 @@ def check(cfg: Any, num_env_runners: int, scen: ScenarioConfig | None = None) ->
     if scen is not None:
         try:
             with _quiet_rllib():
-                algorithm_config(cfg, scen, num_env_runners).validate()
+                algorithm_config(cfg, scen, cfg.get("num_env_runners")).validate()
         except Exception as exc:  # RLlib's own checks of the settings
             raise ValueError(f"RLlib refuses these settings: {' '.join(str(exc).split())[:300]}") from None
 
@@ -81,7 +85,7 @@ def _mapping(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
     return MODULE
 
 
-def algorithm_config(cfg: Any, scen: ScenarioConfig, num_env_runners: int) -> Any:
+def algorithm_config(cfg: TrainConfig, scen: ScenarioConfig, num_env_runners: int) -> Any:
     """The RLlib ``PPOConfig`` of a run (see the module doc for the budget's units)."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -90,7 +94,7 @@ def algorithm_config(cfg: Any, scen: ScenarioConfig, num_env_runners: int) -> An
     from ray.tune.registry import register_env
 
     register_env(ENV_NAME, _make_env)
-    batch = cfg.n_steps * cfg.n_copies * scen.n_uavs  # agent steps per iteration (count_steps_by)
+    batch = cfg.get("n_steps") * cfg.n_copies * scen.n_uavs  # agent steps per iteration (count_steps_by)
     model = DefaultModelConfig(fcnet_hiddens=list(cfg.net_arch), fcnet_activation="tanh")
     return (
         PPOConfig()
@@ -99,7 +103,7 @@ def algorithm_config(cfg: Any, scen: ScenarioConfig, num_env_runners: int) -> An
         .multi_agent(policies={MODULE}, policy_mapping_fn=_mapping, count_steps_by="agent_steps")
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={MODULE: RLModuleSpec(model_config=model)}))
         .training(train_batch_size_per_learner=batch, minibatch_size=min(cfg.batch_size, batch),
-                  num_epochs=cfg.epochs, lr=cfg.learning_rate, gamma=cfg.gamma)
+                  num_epochs=cfg.get("epochs"), lr=cfg.learning_rate, gamma=cfg.gamma)
         .debugging(seed=cfg.seed)
     )
 
@@ -109,73 +113,130 @@ def _agent_steps(result: dict[str, Any]) -> int:
     return int(sum(steps.values()) if isinstance(steps, dict) else steps)
 
 
-def train(cfg: Any, plan: Any, resume: bool, num_env_runners: int) -> Path:
-    """Train (or resume) an RLlib run on an initialised Ray (:func:`baselines.backends.ray_session`);
-    returns the run folder (what ``evaluate --model`` takes)."""
-    import torch
-    from ray.rllib.algorithms.algorithm import Algorithm
-    from torch.utils.tensorboard import SummaryWriter
+@dataclass
+class _Session:
+    algo: Any
+    done: int
+    scenario: ScenarioConfig
 
-    from .runs import PROGRESS_HEADER, model_meta, truncate_log
+
+class RLlibPPOTrainer(TrainerBase):
+    """Shared-policy multi-agent PPO on RLlib (see the module doc)."""
+
+    algo: ClassVar[str] = "ppo"
+    backend: ClassVar[str] = "rllib"
+    params: ClassVar[type[Params]] = RLlibPPOParams
+    default_timesteps: ClassVar[int] = 200_000
+    tag: ClassVar[str] = "-rllib"
+    envs: ClassVar[tuple[str, ...]] = ("parallel",)
+    description: ClassVar[str] = "(shared-policy multi-agent PPO on the PettingZoo env; distributed extra)"
+
+    def validate(self, cfg: TrainConfig) -> None:
+        if cfg.selection != "best":
+            raise ValueError(f"--selection {cfg.selection} trains with ppo or sac on the sb3 backend (the imitation "
+                             "experts and the RLlib runner fly with the best set)")
+
+    def rollout(self, cfg: TrainConfig, n_uavs: int) -> int:
+        return int(cfg.get("n_steps")) * cfg.n_copies * n_uavs  # agent steps per iteration
+
+    def budget(self, cfg: TrainConfig, n_uavs: int, n_steps: int) -> int:
+        return int(cfg.timesteps or 0)  # iterations run until the agent steps reach it
+
+    def cli_defaults(self, explicit: dict[str, Any], resume: bool) -> dict[str, Any]:
+        return {"observation": "relative"}  # the size-agnostic one, where it exists
+
+    takes_address: ClassVar[bool] = True
+
+    def check_address(self, address: str | None) -> None:
+        if address is not None:
+            from baselines.backends import check_backend
+
+            check_backend("ray", address)
+
+    @contextlib.contextmanager
+    def context(self, cfg: TrainConfig, address: str | None) -> Iterator[None]:
+        from baselines.backends import ray_session
+
+        with ray_session(address, cfg.get("num_env_runners") + 1):  # Ray first: nothing written yet
+            yield
+
+    def check(self, cfg: TrainConfig, scenario: ScenarioConfig, resume: bool) -> Any:
+        _check_rllib(cfg, scenario)
+        if resume:
+            latest(cfg.run_dir / "checkpoints")
+        return None
+
+    def build(self, cfg: TrainConfig, plan: Plan) -> _Session:
+        _threads()
+        with _quiet_rllib():
+            algo = algorithm_config(cfg, plan.scenario, cfg.get("num_env_runners")).build_algo()
+        return _Session(algo, 0, plan.scenario)
+
+    def resume(self, cfg: TrainConfig, plan: Plan) -> _Session:
+        from ray.rllib.algorithms.algorithm import Algorithm
+
+        _threads()
+        run = cfg.run_dir.resolve()
+        with _quiet_rllib():
+            stem = latest(run / "checkpoints")
+            algo = Algorithm.from_checkpoint(str(stem))
+        done = int(json.loads((stem / "tdoa_progress.json").read_text())["timesteps"])
+        truncate_log(run / "progress.csv", done)
+        return _Session(algo, done, plan.scenario)
+
+    def learn(self, cfg: TrainConfig, session: _Session, resume: bool) -> int:
+        from torch.utils.tensorboard import SummaryWriter
+
+        run = cfg.run_dir.resolve()  # RLlib takes a relative path for a URI without a scheme
+        algo, done, scen = session.algo, session.done, session.scenario
+        budget = self.budget(cfg, scen.n_uavs, scen.n_steps)
+        writer = SummaryWriter(str(run / "tb"))
+        last_ckpt = done
+        try:
+            while done < budget:
+                result = algo.train()
+                done = _agent_steps(result)  # lifetime counters: restored with the algorithm
+                ret = result.get("env_runners", {}).get("episode_return_mean")
+                ret = None if ret is None else float(ret) / scen.n_uavs  # per agent, as SB3's parallel runs log it
+                if ret is not None:
+                    with open(run / "progress.csv", "a") as fh:
+                        fh.write(f"{done},{ret:.6f}\n")
+                for key, value in (("episode_return_mean_per_agent", ret),
+                                   ("iteration_s", result.get("time_this_iter_s"))):
+                    if value is not None:
+                        writer.add_scalar(f"rllib/{key}", float(value), done)
+                if done - last_ckpt >= cfg.checkpoint_every or done >= budget:
+                    _checkpoint(algo, run / "checkpoints", done)
+                    last_ckpt = done
+        finally:
+            writer.close()
+        return done
+
+    def save(self, cfg: TrainConfig, session: _Session, timesteps: int) -> Path:
+        """The module into a fresh folder, then model.tdoa.json (atomically) names it: the old
+        model or the new, never a mix. Returns the run folder (what ``evaluate --model`` takes)."""
+        run = cfg.run_dir.resolve()
+        algo, scen = session.algo, session.scenario
+        name = f"model-step_{timesteps}"
+        tmp = run / f".{name}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        algo.get_module(MODULE).save_to_path(str(tmp))
+        replace_folder(tmp, run / name)
+        obs_shape = observation_space_of(scen, cfg.observation, per_agent=True).shape
+        write_meta(run / "model.tdoa.json", model_meta(cfg, scen, obs_shape, (3,), timesteps, backend="rllib",
+                                                       module=name))
+        for old in run.glob("model-step_*"):
+            if old.name != name:
+                shutil.rmtree(old, ignore_errors=True)
+        algo.stop()
+        return run
+
+
+def _threads() -> None:
+    import torch
 
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    run = cfg.run_dir.resolve()  # RLlib takes a relative path for a URI without a scheme
-    scen = plan.scenario
-    budget = cfg.timesteps
-    replaced = None
-    with _quiet_rllib():
-        if resume:
-            stem = latest(run / "checkpoints")
-            algo = Algorithm.from_checkpoint(str(stem))
-            done = int(json.loads((stem / "tdoa_progress.json").read_text())["timesteps"])
-            truncate_log(run / "progress.csv", done)
-        else:
-            algo = algorithm_config(cfg, scen, num_env_runners).build_algo()
-            done = 0
-    if not resume:
-        if plan.replace_existing:
-            replaced = move_aside(run, "replaced")
-            print(f"moved the previous run to {replaced} (deleted when this run ends)", file=sys.stderr)
-        run.mkdir(parents=True, exist_ok=True)
-        config = dataclasses.asdict(cfg) | {"scenario_config": scen.to_dict()}
-        atomic_write(run / "config.json", json.dumps(config, indent=1).encode())
-        atomic_write(run / "progress.csv", PROGRESS_HEADER.encode())
-    writer = SummaryWriter(str(run / "tb"))
-    last_ckpt = done
-    try:
-        while done < budget:
-            result = algo.train()
-            done = _agent_steps(result)  # lifetime counters: restored with the algorithm
-            ret = result.get("env_runners", {}).get("episode_return_mean")
-            ret = None if ret is None else float(ret) / scen.n_uavs  # per agent, as SB3's parallel runs log it
-            if ret is not None:
-                with open(run / "progress.csv", "a") as fh:
-                    fh.write(f"{done},{ret:.6f}\n")
-            for key, value in (("episode_return_mean_per_agent", ret), ("iteration_s", result.get("time_this_iter_s"))):
-                if value is not None:
-                    writer.add_scalar(f"rllib/{key}", float(value), done)
-            if done - last_ckpt >= cfg.checkpoint_every or done >= budget:
-                _checkpoint(algo, run / "checkpoints", done)
-                last_ckpt = done
-    finally:
-        writer.close()
-    # the module into a fresh folder, then model.tdoa.json (atomically) names it: old or new, never a mix
-    name = f"model-step_{done}"
-    tmp = run / f".{name}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    algo.get_module(MODULE).save_to_path(str(tmp))
-    _replace_folder(tmp, run / name)
-    obs_shape = observation_space_of(scen, cfg.observation, per_agent=True).shape
-    meta = model_meta(cfg, scen, obs_shape, (3,), done) | {"backend": "rllib", "module": name}
-    atomic_write(run / "model.tdoa.json", json.dumps(meta, indent=1).encode())
-    for old in run.glob("model-step_*"):
-        if old.name != name:
-            shutil.rmtree(old, ignore_errors=True)
-    algo.stop()
-    if replaced is not None:
-        shutil.rmtree(replaced, ignore_errors=True)
-    return run
 
 
 @contextlib.contextmanager
@@ -204,13 +265,6 @@ def latest(directory: Path) -> Path:
     return stem
 
 
-def _replace_folder(tmp: Path, final: Path) -> None:
-    """``tmp`` (a complete folder) renamed onto ``final``, a previous ``final`` removed first."""
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-
-
 def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
     """``step_N/``: the algorithm's checkpoint written to a temporary folder and renamed into
     place, then ``latest.txt`` (last: it names only complete checkpoints)."""
@@ -221,7 +275,7 @@ def _checkpoint(algo: Any, directory: Path, timesteps: int) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     algo.save_to_path(str(tmp))
     atomic_write(tmp / "tdoa_progress.json", json.dumps({"timesteps": timesteps}).encode())
-    _replace_folder(tmp, final)
+    replace_folder(tmp, final)
     atomic_write(directory / "latest.txt", final.name.encode())
     return final
 
