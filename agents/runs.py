@@ -176,9 +176,9 @@ def config_diff(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> list[st
 
     scen = cfg.scenario_config() if scen is None else scen
     saved = read_config(cfg.run_dir)
-    now = cfg.to_dict()
+    now, free = cfg.to_dict(), resumable_fields()
     diff = [f"{k}={saved[k]!r} (not {now[k]!r})" for k in now
-            if k in saved and k not in resumable_fields() and k != "scenario" and _jsonable(saved[k]) != _jsonable(now[k])]
+            if k in saved and k not in free and k != "scenario" and _jsonable(saved[k]) != _jsonable(now[k])]
     if "scenario_config" in saved:
         if _jsonable(saved["scenario_config"]) != _jsonable(scen.to_dict()):
             diff.append(f"scenario {saved.get('scenario')!r} with other values than {cfg.scenario!r}")
