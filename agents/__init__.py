@@ -8,10 +8,10 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["TrainConfig", "train", "CentralVecEnv", "ParallelVecEnv", "ModelPolicy"]
+__all__ = ["TrainConfig", "train", "CentralVecEnv", "ParallelVecEnv", "ModelPolicy", "model_method"]
 
 _WHERE = {"TrainConfig": "config", "train": "train", "CentralVecEnv": "vec_env", "ParallelVecEnv": "vec_env",
-          "ModelPolicy": "policy"}
+          "ModelPolicy": "policy", "model_method": "policy"}
 
 
 def __getattr__(name: str) -> Any:

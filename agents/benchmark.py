@@ -64,6 +64,8 @@ from tdoa_env import ScenarioConfig
 from tdoa_env.envs import has_matplotlib
 from tdoa_env.tasks import task_ids
 
+from .policy import as_method, as_methods
+
 __all__ = ["VARIANT_NAMES", "LEARNED", "DEFAULT_METHODS", "DEFAULT_VARIANTS", "BENCHMARK_VERSION", "BenchmarkConfig",
            "variant_name", "run_benchmark", "score_table", "aggregate_table", "variant_table", "markdown_scores",
            "t_quantile", "trained_model", "read_cell", "read_cells", "parse_policy", "common_tasks"]
@@ -168,7 +170,8 @@ class BenchmarkConfig:
             raise UsageError("--variants must name at least one variant")
         if not self.methods and not self.policies and not self.learned:
             raise UsageError("nothing to do: name --methods, --policy or --learned rows")
-        harness.check_compare_args(self.methods or ("random",), self.runs, self.seed, self.workers, prefix="--")
+        harness.check_compare_args(as_methods(self.methods) or ["random"], self.runs, self.seed, self.workers,
+                                   prefix="--")
         for label, method in self.policies:
             _check_label(label)
             if not (isinstance(method, str) and method.startswith(harness.PY_PREFIX + ":")):
@@ -245,8 +248,9 @@ _FIGURES = ("run_return", "run_mean_error_m", "run_cost", "mean_return", "mean_e
 
 
 def _evaluate(cfg: BenchmarkConfig, scen: ScenarioConfig, method: str) -> dict[str, Any]:
-    """The :data:`_FIGURES` of ``method`` on the benchmark's evaluation episodes."""
-    res = harness.compare([method], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
+    """The :data:`_FIGURES` of ``method`` (a harness name, ``py:module:factory`` or
+    ``model:PATH``) on the benchmark's evaluation episodes."""
+    res = harness.compare([as_method(method)], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)
     return {key: res["methods"][method][key] for key in _FIGURES}
 
 
@@ -428,7 +432,8 @@ def run_benchmark(cfg: BenchmarkConfig, log: Any = print) -> dict[str, Any]:
     settings = _settings(cfg)
     for v in cfg.variants:  # a model or policy that cannot fly a variant is refused before any cell is made
         try:
-            harness.check_methods(list(cfg.methods) + [m for _, m in cfg.policies] or ["random"], _scenario(v)[0])
+            harness.check_methods(as_methods(list(cfg.methods) + [m for _, m in cfg.policies]) or ["random"],
+                                  _scenario(v)[0])
         except ValueError as exc:
             raise UsageError(f"variant {v}: {exc}") from None
     out.mkdir(parents=True, exist_ok=True)

@@ -36,6 +36,7 @@ from baselines.checks import UsageError, check_out_dir, load_scenario, parse_nam
 from tdoa_env import SCENARIO_PRESETS
 
 from .config import add_train_flags
+from .policy import as_methods
 
 __all__ = ["UsageError", "load_scenario", "build_parser", "main"]
 
@@ -54,7 +55,7 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_compare(args: argparse.Namespace) -> int:
     # every check first: nothing runs and nothing is written on bad input
     cfg = load_scenario(args.scenario)
-    methods = parse_names(args.methods, "--methods", harness.DEFAULT_METHODS)
+    methods = as_methods(parse_names(args.methods, "--methods", harness.DEFAULT_METHODS))
     harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--", cfg=cfg)
     check_backend(args.backend, args.address)
     check_out_dir(args.out)

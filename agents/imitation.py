@@ -46,6 +46,8 @@ from baselines.rollout import fly
 from tdoa_env import ScenarioConfig
 from tdoa_env.envs import interface as api
 
+from .policy import as_method
+
 __all__ = ["check_expert", "Demonstrations", "collect", "fit", "imitate"]
 
 EXPERT_SELECTIONS = ("best", "action")
@@ -60,12 +62,13 @@ def check_expert(name: Any, cfg: ScenarioConfig | None = None) -> str:
     if not isinstance(name, str) or not name:
         raise ValueError(f"--expert must name a method: one of {usable()} or model:PATH")
     try:
-        harness.check_methods([name], cfg)
+        method = as_method(name)
+        harness.check_methods([method], cfg)
     except ValueError as exc:
         raise ValueError(f"--expert {name!r}: {exc}") from None
     if name == harness.LOWER_BOUND:
         raise ValueError(f"--expert {name!r} is a bound, not a policy; experts: {usable()} or model:PATH")
-    policy = harness.make_policy(name)
+    policy = harness.make_policy(method)
     if policy.selection not in EXPERT_SELECTIONS:
         raise ValueError(f"--expert {name!r} keeps its set (selection {policy.selection!r}); the learner's env "
                          f"re-selects the best set every step, so it cannot be imitated there. Experts: "
@@ -120,7 +123,7 @@ def collect(
     the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
     layout = api.observation_layout(observation, per_agent)
     obs_rows, act_rows, ret_rows = [], [], []
-    policy = harness.make_policy(expert)  # once (a model:PATH expert loads once); reset every wave
+    policy = harness.make_policy(as_method(expert) if isinstance(expert, str) else expert)  # once; reset every wave
     for w in range(waves):
         seeds = [seed + w * n_copies + i for i in range(n_copies)]
         obs_w, act_w, rew_w = _wave(policy, cfg, seeds, [seed, w], layout, per_agent, beta, learner)

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.harness import Method, MethodLike
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import (
     OBSERVATION_SPECS,
@@ -187,6 +190,28 @@ class ModelPolicy:
         return np.asarray(action, dtype=np.float64).reshape(b, m, action_width(self.selection))
 
 
-def load_model_policy(path: str | Path) -> ModelPolicy:
-    """The ``model`` policy loader of the harness (entry point ``tdoa_swarm.policies``)."""
-    return ModelPolicy(path)
+MODEL_PREFIX = "model"
+"""``model:PATH`` names a trained model among the methods of ``compare``, ``evaluate --with``,
+the benchmark and ``--expert``."""
+
+
+def model_method(path: str | Path, name: str | None = None) -> Method:
+    """A trained model (a ``model.zip`` of ``tdoa-swarm train``, or an RLlib run folder) as a
+    harness :class:`~baselines.harness.Method`: its row label (default ``model:PATH``) and a
+    factory that loads it in the worker that flies it; ``ValueError`` if the path is missing."""
+    path = Path(path)
+    if not (path.is_file() or path.is_dir()):
+        raise ValueError(f"model file not found: {path}")
+    return Method(name or f"{MODEL_PREFIX}:{path}", functools.partial(ModelPolicy, str(path)))
+
+
+def as_method(name: str) -> MethodLike:
+    """``model:PATH`` as :func:`model_method`'s Method (labelled ``model:PATH``); any other name
+    unchanged (the harness resolves it)."""
+    prefix, sep, argument = name.partition(":") if isinstance(name, str) else ("", "", "")
+    return model_method(argument, name) if sep and prefix == MODEL_PREFIX else name
+
+
+def as_methods(names: Sequence[str]) -> list[MethodLike]:
+    """:func:`as_method` of every name."""
+    return [as_method(n) for n in names]

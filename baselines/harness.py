@@ -21,25 +21,29 @@ from .methods import (
     METHOD_DESCRIPTIONS,
     METHODS,
     PY_PREFIX,
+    Method,
+    MethodLike,
     _loaders,
     _py_policy,
     check_compare_args,
     check_methods,
     make_policy,
+    method_name,
 )
 from .pool import _die_with_parent, _progress, _start_watchdog, _stop, worker_pool
 from .report import OUTPUT_NAMES, markdown_table, plots_notice, table_rows, write_outputs
 from .rollout import VIOLATION_KEYS, _task, lower_bound_episode, run_episode
 from .summary import summarise
 
-__all__ = ["METHODS", "METHOD_DESCRIPTIONS", "DEFAULT_METHODS", "LOWER_BOUND", "PY_PREFIX", "VIOLATION_KEYS",
+__all__ = ["Method", "MethodLike", "method_name", "METHODS", "METHOD_DESCRIPTIONS", "DEFAULT_METHODS", "LOWER_BOUND",
+           "PY_PREFIX", "VIOLATION_KEYS",
            "OUTPUT_NAMES", "make_policy", "check_methods", "run_episode", "lower_bound_episode", "check_compare_args",
            "compare", "summarise", "table_rows", "markdown_table", "plots_notice", "write_outputs", "worker_pool",
            "_die_with_parent", "_start_watchdog", "_loaders", "_py_policy"]
 
 
 def compare(
-    methods: Sequence[str],
+    methods: Sequence[MethodLike],
     cfg: ScenarioConfig,
     runs: int,
     seed: int = 0,
@@ -49,6 +53,8 @@ def compare(
     address: str | None = None,
 ) -> dict[str, Any]:
     """Run every method on episodes seed .. seed + runs - 1 and summarise (see :func:`summarise`).
+    A method is a name or a :class:`Method` (a label and a policy factory: how a trained model
+    is handed over); the summary's rows are keyed by the methods' names.
 
     ``backend`` (:mod:`baselines.backends`): ``"local"`` (this process, or ``workers``
     processes) or ``"ray"`` (Ray tasks: a local Ray of ``workers`` CPUs, or the cluster at
@@ -58,8 +64,8 @@ def compare(
     tasks = [(m, cfg, seed + r, r == 0) for m in methods for r in range(runs)]
     # Longest first (the order does not change any result): the pool's last tasks are then
     # short, and the workers finish together.
-    tasks.sort(key=lambda t: -_COST_HINT.get(t[0], 1))
-    episodes: dict[str, dict[int, dict[str, Any]]] = {m: {} for m in methods}
+    tasks.sort(key=lambda t: -(t[0].cost if isinstance(t[0], Method) else _COST_HINT.get(t[0], 1)))
+    episodes: dict[str, dict[int, dict[str, Any]]] = {method_name(m): {} for m in methods}
     bar = _progress(len(tasks), progress)
     if backend == "ray":
         with ray_session(address, workers) as ray:

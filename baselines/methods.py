@@ -4,8 +4,7 @@ methods, and the checks every comparison runs before any episode."""
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 from typing import Any
 
 from tdoa_env import ScenarioConfig, unknown_name
@@ -16,11 +15,42 @@ from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, Substitut
 from .policy import Policy
 from .shield import Shielded
 
-__all__ = ["LOWER_BOUND", "METHODS", "METHOD_DESCRIPTIONS", "DEFAULT_METHODS", "PY_PREFIX", "make_policy",
+__all__ = ["Method", "MethodLike", "method_name", "LOWER_BOUND", "METHODS", "METHOD_DESCRIPTIONS", "DEFAULT_METHODS",
+           "PY_PREFIX", "make_policy",
            "check_methods", "check_compare_args"]
 
 LOWER_BOUND = "lower-bound"
 """The reachable-set lower bound's name among the methods: a bound, not a policy."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """A method handed to the harness as an object: its row label and a factory of a fresh
+    :class:`~baselines.policy.Policy` (called once per episode, in the worker that flies it, so
+    it must pickle: a module-level function, a class, or ``functools.partial`` of one). How a
+    layer above hands its policies over without the harness importing it: ``agents`` passes
+    ``agents.model_method(PATH)`` for a trained model. ``cost`` orders the episodes (longest
+    first; 1: a fast rule)."""
+
+    name: str
+    factory: Callable[[], Any]
+    cost: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or self.name != self.name.strip():
+            raise ValueError(f"a Method's name must be a non-empty label, got {self.name!r}")
+        if not callable(self.factory):
+            raise ValueError(f"a Method's factory must be callable, got {self.factory!r}")
+
+
+MethodLike = str | Method
+"""What the harness takes as a method: a name (:data:`METHODS`, ``py:module:factory``, a
+plugin's ``PREFIX:ARGUMENT``) or a :class:`Method`."""
+
+
+def method_name(method: MethodLike) -> str:
+    """The row label of a method."""
+    return method.name if isinstance(method, Method) else method
 
 
 def _screening() -> ScreeningPlanner:
@@ -69,8 +99,8 @@ METHODS: dict[str, Callable[[], Any] | None] = {
     "substitute-safe": _safe(SubstitutePlanner),
     "screening+-safe": _safe(_screening_plus),
 }
-"""Method name -> policy factory (``lower-bound`` is computed, not flown). A name ``model:PATH``
-loads a trained stable-baselines3 model through the ``tdoa_swarm.policies`` entry point."""
+"""Method name -> policy factory (``lower-bound`` is computed, not flown). Policies of the layers
+above (trained models) come as :class:`Method` objects."""
 
 METHOD_DESCRIPTIONS: dict[str, str] = {
     "screening": "the paper's planner: screening of the sets + improved PSO of the members' motion (real-time preset)",
@@ -107,8 +137,8 @@ DEFAULT_METHODS = ("screening", "screening+", "fixed", "fixed-optimised", "resel
 
 def _loaders() -> dict[str, Any]:
     """Policy loaders for names ``PREFIX:ARGUMENT``, from the ``tdoa_swarm.policies`` entry points
-    (this package's own: ``model`` -> ``agents.policy:load_model_policy``). A plugin mechanism, so
-    that the harness runs policies of layers above it without importing them."""
+    of other packages: a plugin mechanism for names on the command line. This package's own
+    layers hand their policies over as :class:`Method` objects instead."""
     from importlib.metadata import entry_points
 
     return {ep.name: ep for ep in entry_points(group="tdoa_swarm.policies")}
@@ -142,11 +172,17 @@ def _py_policy(target: str) -> Policy:
     return policy
 
 
-def make_policy(method: str | Policy) -> Policy:
+def make_policy(method: MethodLike | Policy) -> Policy:
     """A fresh policy for a method name (see :data:`METHODS`; ``py:module:factory`` a policy of
     the user's own, :data:`PY_PREFIX`; ``PREFIX:ARGUMENT`` goes to the loader registered for
-    PREFIX, e.g. ``model:PATH``), or ``method`` itself if it is a
+    PREFIX), a :class:`Method`'s factory's, or ``method`` itself if it is a
     :class:`~baselines.policy.Policy`."""
+    if isinstance(method, Method):
+        policy = method.factory()
+        if not isinstance(policy, Policy):
+            raise ValueError(f"{method.name}: its factory returned {policy!r}, not a Policy (name, selection, reset, "
+                             "act)")
+        return policy
     if not isinstance(method, str):
         if not isinstance(method, Policy):
             raise ValueError(f"method must be a name or a Policy (name, selection, reset, act), got {method!r}")
@@ -160,39 +196,56 @@ def make_policy(method: str | Policy) -> Policy:
     if method == LOWER_BOUND:
         raise ValueError("method 'lower-bound' is a bound, not a policy: compare runs it beside the policies")
     if method not in METHODS or METHODS[method] is None:
-        raise ValueError(unknown_name("method", method, METHODS, " or model:PATH"))
+        raise ValueError(_unknown(method))
     return METHODS[method]()  # type: ignore[misc]
 
 
-def check_methods(methods: Sequence[str], cfg: ScenarioConfig | None = None) -> None:
+def _unknown(method: str) -> str:
+    if method.startswith("model:"):
+        return (f"{method!r}: a trained model is a method of the agents layer (tdoa-swarm compare --methods "
+                "model:PATH, or agents.model_method(PATH) from Python)")
+    return unknown_name("method", method, METHODS, " or model:PATH")
+
+
+def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = None) -> None:
     """``ValueError`` for an unknown method, a ``PREFIX:ARGUMENT`` with no loader registered,
-    and (with ``cfg``) a loaded policy that refuses the scenario (its ``check(cfg)``, such as a
-    trained model whose observation space does not fit): all before any episode runs."""
+    two methods of one label, and (with ``cfg``) a policy that refuses the scenario (its
+    ``check(cfg)``, such as a trained model whose observation space does not fit; a
+    :class:`Method`'s policy and a plugin's are built to ask): all before any episode runs."""
     if not methods:
         raise ValueError("methods must name at least one method")
+    names = [method_name(m) if isinstance(m, (str, Method)) else m for m in methods]
+    if len(set(map(str, names))) != len(names):
+        raise ValueError(f"methods must have distinct names, got {names}")
     loaders = _loaders()
     for m in methods:
+        if isinstance(m, Method):
+            if cfg is not None:
+                _check_policy(m.name, make_policy(m), cfg)
+            continue
+        if not isinstance(m, str):
+            raise ValueError(f"a method is a name or a baselines.Method, got {m!r}")
         prefix, sep, argument = m.partition(":")
         if sep and prefix == PY_PREFIX:
             _py_policy(argument)  # importable, and a Policy
-        elif sep and m not in METHODS:
-            if prefix not in loaders:
-                raise ValueError(f"no policy loader for {prefix + ':'!r} (entry point group tdoa_swarm.policies; "
-                                 "reinstall the package, e.g. pip install -e '.[rl]')")
-            if prefix == "model" and not (Path(argument).is_file() or Path(argument).is_dir()):
-                raise ValueError(f"model file not found: {argument}")
+        elif sep and m not in METHODS and prefix in loaders:
             if cfg is not None:
-                policy = loaders[prefix].load()(argument)
-                if callable(getattr(policy, "check", None)):
-                    try:
-                        policy.check(cfg)
-                    except ValueError as exc:  # name the method: a benchmark checks several
-                        raise ValueError(f"{m}: {exc}") from None
+                _check_policy(m, loaders[prefix].load()(argument), cfg)
+        elif sep and m not in METHODS and prefix != "model":
+            raise ValueError(f"no policy loader for {prefix + ':'!r} (entry point group tdoa_swarm.policies)")
         elif m not in METHODS:
-            raise ValueError(unknown_name("method", m, METHODS, " or model:PATH"))
+            raise ValueError(_unknown(m))
 
 
-def check_compare_args(methods: Sequence[str], runs: int, seed: int, workers: int, prefix: str = "",
+def _check_policy(name: str, policy: Any, cfg: ScenarioConfig) -> None:
+    if callable(getattr(policy, "check", None)):
+        try:
+            policy.check(cfg)
+        except ValueError as exc:  # name the method: a benchmark checks several
+            raise ValueError(f"{name}: {exc}") from None
+
+
+def check_compare_args(methods: Sequence[MethodLike], runs: int, seed: int, workers: int, prefix: str = "",
                        cfg: ScenarioConfig | None = None) -> None:
     """Everything :func:`compare` needs of its arguments (``prefix="--"`` names the CLI flags);
     with ``cfg``, loaded policies are checked against the scenario too."""

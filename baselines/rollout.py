@@ -22,7 +22,7 @@ from tdoa_env.envs.interface import (
     split_action,
 )
 
-from .methods import LOWER_BOUND, make_policy
+from .methods import LOWER_BOUND, MethodLike, make_policy, method_name
 from .planner import reachable_lower_bound
 from .policy import Policy
 
@@ -40,7 +40,7 @@ AfterHook = Callable[[int, StepOutput], None]
 
 
 def fly(
-    method: str | Policy,
+    method: MethodLike | Policy,
     cfg: ScenarioConfig,
     seeds: Sequence[int],
     record: bool = False,
@@ -123,7 +123,7 @@ def fly(
     return out
 
 
-def run_episode(method: str | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
+def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
     """Fly one episode of ``method`` (a name or a :class:`~baselines.policy.Policy`) with env
     seed ``seed``: every method through this one loop (:func:`fly`, a batch of one),
     ``policy.act(view)`` on what the swarm knows.
@@ -157,7 +157,7 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
             "reward": nan, "cost": nan} | {key: nan for key in VIOLATION_KEYS}
 
 
-def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
+def _task(args: tuple[MethodLike, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:
     method, cfg, seed, record = args
     try:
         import torch
@@ -166,5 +166,5 @@ def _task(args: tuple[str, ScenarioConfig, int, bool]) -> tuple[str, int, dict[s
     except ImportError:  # pragma: no cover
         pass
     if method == LOWER_BOUND:
-        return method, seed, lower_bound_episode(cfg, seed)
-    return method, seed, run_episode(method, cfg, seed, record)
+        return LOWER_BOUND, seed, lower_bound_episode(cfg, seed)
+    return method_name(method), seed, run_episode(method, cfg, seed, record)
