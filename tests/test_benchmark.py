@@ -331,7 +331,7 @@ def test_the_worked_example_scores_itself_through_the_python_api(monkeypatch, ca
 def test_cells_are_typed_keyed_without_collisions_and_temp_files_are_never_read(tmp_path, capsys):
     import os
 
-    from agents.benchmark import _cell_path
+    from agents.benchmark_cells import cell_path as _cell_path
 
     out = tmp_path / "bench"
     assert _cell_path(out, "small", "model:mdl/a/b.zip") != _cell_path(out, "small", "model:mdl/a_b.zip")
