@@ -71,11 +71,12 @@ def _foreign(name: str, backend: str, algo: str) -> ValueError:
         known = sorted(_COMMON | {f.name for t in TRAINERS.values() for f in dataclasses.fields(t.params)})
         near = closest(name, known)
         return ValueError(f"unknown training parameter {name!r}" + (f"; did you mean {near!r}?" if near else ""))
-    same_algo = [t for t in owners if t.algo == algo]
-    if same_algo:
-        where = " or ".join(BACKEND_LABELS.get(t.backend, t.backend) for t in same_algo)
-        return ValueError(f"{_flag(name)} is for the {where} backend, not --backend {backend}")
-    names = list(dict.fromkeys(t.algo for t in owners))
+    here = [t for t in owners if t.backend == backend]
+    if not here:  # a field of another backend's trainers only
+        where = " or ".join(dict.fromkeys(BACKEND_LABELS.get(t.backend, t.backend) for t in owners))
+        flags = " or ".join(dict.fromkeys(f"--backend {t.backend}" for t in owners))
+        return ValueError(f"{_flag(name)} is for the {where} backend ({flags}), not --backend {backend}")
+    names = list(dict.fromkeys(t.algo for t in here))
     listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
     return ValueError(f"{_flag(name)} applies to {listed} only, not --algo {algo}")
 
@@ -118,7 +119,8 @@ class TrainConfig:
     net_arch: tuple[int, ...] = option((256, 256), "hidden layer widths of the networks")
     progress_bar: bool = option(True, "SB3's progress bar (tqdm + rich)", flag=False, resumable=True)
     observation: str = option("slots", "the observation layout (size-agnostic ones with --env parallel fly any "
-                                       "swarm size)", choices=OBSERVATIONS)
+                                       "swarm size; default: slots, relative with --backend rllib)",
+                              choices=OBSERVATIONS)
     selection: str = option("best", "the env's set choice: best, screened (large swarms), action (every UAV also "
                                     "bids for the set: the partially observed task's) or fixed (the set chosen at "
                                     "reset); other than best: ppo/sac on the sb3 backend", choices=SELECTION_MODES)
@@ -259,8 +261,9 @@ def _kind(f: dataclasses.Field[Any]) -> Any:
 def add_train_flags(p: argparse.ArgumentParser) -> None:
     """The ``train`` flags, one per field of :class:`TrainConfig` and of every trainer's
     parameters. Every flag defaults to None, so that what was given is known (a resumed run
-    keeps its own values for the rest); the help states the field's default and, for a
-    trainer's field, which trainers take it."""
+    keeps its own values for the rest, :func:`agents.runs.resume_config`); the help states the
+    field's default and, for a trainer's field, which trainers take it (and what it means for
+    each, where they differ)."""
     for name, (f, owners) in _fields_for_cli().items():
         kind = _kind(f)
         text = f.metadata["help"]
@@ -268,6 +271,12 @@ def add_train_flags(p: argparse.ArgumentParser) -> None:
             text += ": " + "; ".join(f"{b}:{a} {t.description}" if b != "sb3" else f"{a} {t.description}"
                                      for (b, a), t in TRAINERS.items())
         if owners:
+            helps: dict[str, list[str]] = {}
+            for t in owners:
+                own = next(f2 for f2 in dataclasses.fields(t.params) if f2.name == name)
+                helps.setdefault(own.metadata["help"], []).append(_owner(t))
+            if len(helps) > 1:  # the trainers say what it means for each
+                text = "; ".join(f"{', '.join(who)}: {h}" for h, who in helps.items())
             text += f" [{', '.join(dict.fromkeys(_owner(t) for t in owners))}]"
         if f.default is not None and "default" not in text:
             shown = " ".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default

@@ -150,9 +150,10 @@ def no_run(cfg: TrainConfig) -> ValueError:
 
 
 def resume_config(cfg: TrainConfig, explicit: dict[str, Any] | None = None) -> TrainConfig:
-    """The config to resume ``cfg``'s run with: the run's own (config.json), with ``cfg``'s
-    resumable fields (:func:`agents.config.resumable_fields`) and the ``explicit`` ones (given on the
-    command line) over it."""
+    """The config to resume ``cfg``'s run with: the run's own (config.json), and over it either
+    the ``explicit`` fields (those given on the command line: a field not given keeps the run's
+    own, its budget and evaluation cadence included) or, with ``explicit=None``, ``cfg``'s
+    resumable fields (:func:`agents.config.resumable_fields`)."""
     from .config import TrainConfig, resumable_fields
 
     run = cfg.run_dir
@@ -160,8 +161,10 @@ def resume_config(cfg: TrainConfig, explicit: dict[str, Any] | None = None) -> T
         raise no_run(cfg)
     saved = read_config(run)
     merged = {k: v for k, v in saved.items() if k != "scenario_config"}
-    merged.update({k: cfg.get(k) for k in resumable_fields() if cfg.get(k) is not None})
-    merged.update(explicit or {})
+    if explicit is None:
+        merged.update({k: cfg.get(k) for k in resumable_fields() if cfg.get(k) is not None})
+    else:
+        merged.update(explicit)
     try:
         return TrainConfig.from_dict(merged)
     except TypeError as exc:

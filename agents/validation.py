@@ -20,8 +20,8 @@ __all__ = ["EvalLog"]
 class EvalLog:
     """``eval.csv``: wall_s (training wall time, summed over resumes), timesteps, and the mean fix
     error and mean GDOP (steps 2..N) of the deterministic policy on ``eval_runs`` validation
-    episodes (seeds from :data:`agents.config.VALIDATION_SEED`, flown as one batch by
-    :func:`baselines.rollout.fly`): quality against wall time. The policy with the lowest
+    episodes (seeds from :data:`agents.config.VALIDATION_SEED`, each flown by
+    :func:`baselines.rollout.fly` as the harness flies it): quality against wall time. The policy with the lowest
     validation error so far is kept as ``best_model.zip`` (with its ``best_model.tdoa.json``:
     ``evaluate --model RUN/best_model.zip``), as SB3's ``EvalCallback`` keeps its best model:
     early stopping on validation episodes, never on the evaluation seeds of the docs' tables."""
@@ -53,7 +53,7 @@ class EvalLog:
 
     def meta(self, timesteps: int) -> dict[str, Any]:
         return model_meta(self.cfg, self.venv.config, self.venv.observation_space.shape, self.venv.action_space.shape,
-                          timesteps, sb3_class=type(self.cfg.trainer).model_class)  # type: ignore[attr-defined]
+                          timesteps, sb3_class=getattr(self.cfg.trainer, "model_class", None))
 
     def __call__(self, model: Any, timesteps: int) -> float:
         """Evaluate ``model`` now and append a row; the evaluation's own time is not counted."""
@@ -68,7 +68,9 @@ class EvalLog:
         policy = ModelPolicy.from_model(model, self.meta(timesteps))
         scen, runs = self.venv.config, self.runs
         seeds = [VALIDATION_SEED + r for r in range(runs)]
-        eps = dict(zip(seeds, fly(policy, scen, seeds), strict=True))
+        # one seed at a time: a batch would change the float32 rounding of a central model's
+        # actions, and eval.csv is to equal evaluate --model ... --seed 20000 on the same seeds
+        eps = {s: fly(policy, scen, [s])[0] for s in seeds}
         entry = summarise({"eval": eps}, scen, VALIDATION_SEED, runs)["methods"]["eval"]  # the harness's figures
         err, gdop = (math.nan if entry[k] is None else entry[k] for k in ("mean_error_m", "mean_gdop_after_first_m"))
         with open(self.path, "a") as fh:

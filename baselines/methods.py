@@ -3,6 +3,7 @@ methods, and the checks every comparison runs before any episode."""
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -190,6 +191,8 @@ def make_policy(method: MethodLike | Policy) -> Policy:
     prefix, sep, argument = method.partition(":")
     if sep and prefix == PY_PREFIX:
         return _py_policy(argument)
+    if sep and prefix == "model":
+        raise ValueError(_unknown(method))
     loaders = _loaders() if sep else {}
     if prefix in loaders:
         return loaders[prefix].load()(argument)
@@ -209,14 +212,11 @@ def _unknown(method: str) -> str:
 
 def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = None) -> None:
     """``ValueError`` for an unknown method, a ``PREFIX:ARGUMENT`` with no loader registered,
-    two methods of one label, and (with ``cfg``) a policy that refuses the scenario (its
+    and (with ``cfg``) a policy that refuses the scenario (its
     ``check(cfg)``, such as a trained model whose observation space does not fit; a
     :class:`Method`'s policy and a plugin's are built to ask): all before any episode runs."""
     if not methods:
         raise ValueError("methods must name at least one method")
-    names = [method_name(m) if isinstance(m, (str, Method)) else m for m in methods]
-    if len(set(map(str, names))) != len(names):
-        raise ValueError(f"methods must have distinct names, got {names}")
     loaders = _loaders()
     for m in methods:
         if isinstance(m, Method):
@@ -228,6 +228,8 @@ def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = No
         prefix, sep, argument = m.partition(":")
         if sep and prefix == PY_PREFIX:
             _py_policy(argument)  # importable, and a Policy
+        elif sep and prefix == "model":  # the agents layer's, even where an older install left an entry point
+            raise ValueError(_unknown(m))
         elif sep and m not in METHODS and prefix in loaders:
             if cfg is not None:
                 _check_policy(m, loaders[prefix].load()(argument), cfg)
@@ -252,4 +254,15 @@ def check_compare_args(methods: Sequence[MethodLike], runs: int, seed: int, work
     check_int(f"{prefix}runs", runs, 1)
     check_int(f"{prefix}seed", seed, 0)  # env seeds are seed .. seed + runs - 1: Gymnasium wants them >= 0
     check_int(f"{prefix}workers", workers, 1)
+    names = [method_name(m) if isinstance(m, (str, Method)) else repr(m) for m in methods]
+    if len(set(names)) != len(names):  # each names a row of the results
+        raise ValueError(f"{prefix}methods must have distinct names, got {names}")
     check_methods(methods, cfg)
+    if workers > 1:  # the workers receive each Method pickled
+        for m in methods:
+            if isinstance(m, Method):
+                try:
+                    pickle.dumps(m)
+                except Exception as exc:  # PicklingError, AttributeError, TypeError: a local function or lambda
+                    raise ValueError(f"{m.name}: its factory cannot be sent to worker processes ({exc}); use a "
+                                     "module-level function or functools.partial of one, or workers=1") from None

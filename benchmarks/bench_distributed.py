@@ -48,7 +48,7 @@ def bench_rllib(iterations: int) -> tuple[float, float]:
         algo.stop()
     finally:
         ray.shutdown()
-    env_steps = iterations * cfg.n_steps * cfg.n_copies
+    env_steps = iterations * cfg.get("n_steps") * cfg.n_copies
     return env_steps / wall, env_steps * scen.n_uavs / wall
 
 

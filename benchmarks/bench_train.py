@@ -45,7 +45,7 @@ def bench_ppo(env: str, observation: str, n_copies: int, rollouts: int) -> dict[
     n = venv.num_envs
     rng = np.random.default_rng(0)
     venv.reset()
-    steps = cfg.n_steps * rollouts
+    steps = cfg.get("n_steps") * rollouts
     acts = rng.uniform(-1, 1, (steps, n, *venv.action_space.shape)).astype(np.float32)
     t0 = time.perf_counter()
     for a in acts:
@@ -54,14 +54,14 @@ def bench_ppo(env: str, observation: str, n_copies: int, rollouts: int) -> dict[
 
     obs = venv.reset()
     t0 = time.perf_counter()
-    for _ in range(cfg.n_steps):
+    for _ in range(cfg.get("n_steps")):
         model.policy.predict(obs, deterministic=False)
     forward = time.perf_counter() - t0
-    model.learn(total_timesteps=cfg.n_steps * n)  # fills the rollout buffer (and trains once)
+    model.learn(total_timesteps=cfg.get("n_steps") * n)  # fills the rollout buffer (and trains once)
     t0 = time.perf_counter()
     model.train()
     update = time.perf_counter() - t0
-    rollout = cfg.n_steps * n
+    rollout = cfg.get("n_steps") * n
 
     t0 = time.perf_counter()
     model.learn(total_timesteps=rollout * rollouts, reset_num_timesteps=False)

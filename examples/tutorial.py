@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     import gymnasium as gym
 
     import tdoa_env
-    from agents.policy import ModelPolicy
+    from agents.policy import ModelPolicy, model_method
     from agents.train import TrainConfig, train
     from baselines import harness
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"   model: {model}")
 
     # 2. evaluate on the same seeded episodes as the baselines
-    methods = [f"model:{model}", "substitute", "greedy-gradient", "random"]
+    methods = [model_method(model), "substitute", "greedy-gradient", "random"]  # a trained model as a Method
     res = harness.compare(methods, cfg, runs=episodes, seed=10_000, progress=False)
     print(f"2. {episodes} episodes each (env seeds 10000..):")
     for name, m in res["methods"].items():

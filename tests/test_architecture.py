@@ -125,3 +125,14 @@ def test_no_import_circles_between_modules():
         if m not in state:
             visit(m, [m])
     assert not cycles, "import circles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_harness_needs_no_entry_point_into_the_layers_above():
+    """Trained models reach compare as baselines.Method objects: no package entry point of this
+    project points into agents (a back-edge of the layers)."""
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    for group, points in project.get("entry-points", {}).items():
+        for name, target in points.items():
+            assert not target.startswith("agents"), f"entry point {group}:{name} -> {target}"

@@ -146,3 +146,57 @@ def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path):
     text = (tmp_path / "results.json").read_text()
     assert "Infinity" not in text and "NaN" not in text
     assert json.loads(text)["scenario"]["tracker"]["gate"] == "inf"
+
+
+# ---------------------------------------------------------------------------- methods as objects
+def _hold_best():
+    from baselines import HoldPolicy
+
+    return HoldPolicy("best")
+
+
+def test_a_method_object_flies_as_its_named_twin_in_worker_processes():
+    """A Method (label and picklable factory) is pickled to the workers and flown like a name."""
+    import functools
+
+    from baselines import HoldPolicy, Method
+
+    mine = Method("hold-best", functools.partial(HoldPolicy, "best"))
+    res = harness.compare([mine, "reselect", Method("hold-too", _hold_best)], SHORT, 2, seed=3, workers=2,
+                          progress=False)
+    a, b, c = (res["methods"][k] for k in ("hold-best", "reselect", "hold-too"))
+    assert a["mean_error_m"] == b["mean_error_m"] == c["mean_error_m"] and len(a["run_return"]) == 2
+    assert "hold-best" in res["_trajectories"]
+
+
+def test_method_objects_are_checked_before_any_episode():
+    from baselines import Method
+
+    with pytest.raises(ValueError, match="distinct names"):
+        harness.check_compare_args([Method("reselect", _hold_best), "reselect"], 1, 0, 1)
+    with pytest.raises(ValueError, match="lam: its factory cannot be sent to worker processes"):
+        harness.check_compare_args([Method("lam", lambda: _hold_best())], 1, 0, 2)
+    harness.check_compare_args([Method("lam", lambda: _hold_best())], 1, 0, 1)  # one process: no pickling
+    with pytest.raises(ValueError, match="bad: its factory returned 3, not a Policy"):
+        harness.check_methods([Method("bad", lambda: 3)], SHORT)
+    with pytest.raises(ValueError, match="non-empty label"):
+        Method(" x", _hold_best)
+    with pytest.raises(ValueError, match=r"agents\.model_method"):  # a trained model is the layer above's
+        harness.check_methods(["model:/no/such.zip"])
+
+
+@pytest.mark.parametrize("method", ["greedy-gradient", "substitute-safe", "altitude-spread"])
+def test_a_batch_of_episodes_gives_each_what_it_gives_alone(method):
+    """fly() over mixed seeds: every episode as run_episode flies it alone, for policies whose
+    actions for one episode do not depend on the others (a randomised policy draws for the
+    whole batch from one generator, so its batch differs from its lone episodes)."""
+    from baselines.rollout import fly, run_episode
+
+    seeds = [4, 9, 4]
+    eps = fly(method, SHORT, seeds, record=True)
+    alone = [run_episode(method, SHORT, s, record=True) for s in seeds]
+    for i in range(len(seeds)):
+        for key in alone[i]:
+            if key != "decision_s":
+                assert np.array_equal(eps[i][key], alone[i][key], equal_nan=True), (method, i, key)
+    assert all(np.array_equal(eps[0][k], eps[2][k], equal_nan=True) for k in eps[0] if k != "decision_s")

@@ -88,6 +88,8 @@ def test_a_registered_trainer_appears_in_the_cli_the_config_and_the_run_folder(t
     assert "--horizon applies to toy only, not --algo ppo" in capsys.readouterr().err
     assert main(["train", "--algo", "toy", "--n-steps", "5", "--out", str(tmp_path / "x")]) == 2
     assert "--n-steps applies to ppo only, not --algo toy" in capsys.readouterr().err
+    assert main(["train", "--algo", "toy", "--num-env-runners", "2", "--out", str(tmp_path / "x")]) == 2
+    assert "--num-env-runners is for the RLlib backend (--backend rllib), not --backend sb3" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
     with pytest.raises(ValueError, match="horizon must be an int >= 1"):
         TrainConfig(algo="toy", horizon=0)
@@ -98,6 +100,26 @@ def test_a_trainer_registered_twice_or_off_protocol_is_refused(toy):
         register_trainer(ToyTrainer())
     with pytest.raises(ValueError, match="Trainer protocol"):
         register_trainer(object())  # type: ignore[arg-type]
+
+    @dataclass(frozen=True)
+    class Clash(Params):
+        gamma: float = option(0.9, "a shared field's name")
+
+    @dataclass(frozen=True)
+    class Retyped(Params):
+        n_steps: float = option(0.5, "another trainer's field, another type")
+
+    for params, message in ((Clash, "shared field"), (Retyped, "another type")):
+        bad = type("Bad", (ToyTrainer,), {"algo": "bad", "params": params})
+        with pytest.raises(ValueError, match=message):
+            register_trainer(bad())
+        assert ("sb3", "bad") not in TRAINERS
+
+
+def test_this_packages_trainers_pass_the_registrys_checks(monkeypatch):
+    for key, trainer in list(TRAINERS.items()):
+        monkeypatch.delitem(TRAINERS, key)
+        assert register_trainer(trainer) is trainer
 
 
 @pytest.mark.parametrize("key", list(TRAINERS))
@@ -138,3 +160,7 @@ def test_the_cli_fills_the_trainers_own_defaults_and_keeps_what_was_given():
     assert cfg.observation == "relative" and cfg.run_name == "ppo-rllib-parallel-relative-seed0"
     args = parser.parse_args(["train", "--net-arch", "32", "16"])
     assert config_from_args(args)[0].net_arch == (32, 16)
+    train = parser._subparsers._group_actions[0].choices["train"]  # type: ignore[union-attr]
+    epochs = next(a for a in train._actions if a.dest == "epochs").help
+    assert "ppo, rllib:ppo: passes over each" in epochs.replace("rollout", "") or "ppo:" in epochs
+    assert "bc, dagger: passes over the demonstrations" in epochs  # each trainer's meaning, where they differ

@@ -10,6 +10,9 @@ edited (``tests/test_trainers.py`` adds one and finds it everywhere)."""
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 from .base import Params, Plan, Trainer, TrainerBase, check_field, check_params, field_type, option
 from .imitation import BCTrainer, DAggerTrainer
 from .rllib import RLlibPPOTrainer
@@ -24,6 +27,19 @@ TRAINERS: dict[tuple[str, str], Trainer] = {}
 BACKEND_LABELS = {"sb3": "SB3", "rllib": "RLlib"}
 """How messages name a backend."""
 
+RESERVED = frozenset({"resume", "overwrite", "address", "help", "params"})
+"""``train`` flags that are not parameters: no trainer's field may take their names."""
+
+
+def _shared_fields() -> set[str]:
+    from ..config import TrainConfig  # the registry is filled before config reads it
+
+    return {f.name for f in dataclasses.fields(TrainConfig)}
+
+
+def _kind(f: dataclasses.Field[Any]) -> Any:
+    return type(f.default) if f.default is not None else field_type(f)
+
 
 def register_trainer(trainer: Trainer) -> Trainer:
     """Add ``trainer`` under ``(trainer.backend, trainer.algo)`` (``ValueError`` if that is taken
@@ -33,11 +49,21 @@ def register_trainer(trainer: Trainer) -> Trainer:
     key = (trainer.backend, trainer.algo)
     if key in TRAINERS:
         raise ValueError(f"a trainer for --algo {key[1]} --backend {key[0]} is registered already")
-    if not issubclass(trainer.params, Params):
+    if not (isinstance(trainer.params, type) and issubclass(trainer.params, Params)):
         raise ValueError(f"{type(trainer).__name__}.params must subclass agents.trainers.Params")
+    for f in dataclasses.fields(trainer.params):
+        if f.name in RESERVED or f.name in _shared_fields():
+            raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} is a shared field or flag of train")
+        if not f.metadata.get("help"):
+            raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} has no help (make it with option())")
+        for other in TRAINERS.values():
+            twin = {g.name: g for g in dataclasses.fields(other.params)}.get(f.name)
+            if twin is not None and _kind(twin) != _kind(f):
+                raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} has another type than "
+                                 f"{type(other).__name__}'s (one flag serves both)")
     TRAINERS[key] = trainer
     return trainer
 
 
 for _trainer in (PPOTrainer(), SACTrainer(), BCTrainer(), DAggerTrainer(), RLlibPPOTrainer()):
-    register_trainer(_trainer)
+    TRAINERS[(_trainer.backend, _trainer.algo)] = _trainer  # this package's own: checked by tests/test_trainers.py

@@ -81,10 +81,19 @@ def check_field(f: dataclasses.Field[Any], value: Any) -> None:
 
 
 def field_type(f: dataclasses.Field[Any]) -> type | None:
-    """The scalar type a field's annotation names (``int | None`` -> int), None for others."""
-    text = str(f.type)
-    for kind in (bool, int, float, str):
-        if text.startswith(kind.__name__):
+    """The scalar type a field's annotation names (``int``, ``int | None``, ``Optional[int]``, as a
+    string or a type) -> int; None for any other annotation."""
+    import typing
+
+    kinds = (bool, int, float, str)
+    if isinstance(f.type, type):
+        return f.type if f.type in kinds else None
+    args = [a for a in typing.get_args(f.type) if a is not type(None)]
+    if len(args) == 1 and args[0] in kinds:
+        return args[0]  # type: ignore[no-any-return]
+    text = str(f.type).replace("typing.", "").replace("Optional[", "").replace(" ", "")
+    for kind in kinds:
+        if text in (kind.__name__, f"{kind.__name__}|None", f"None|{kind.__name__}", f"{kind.__name__}]"):
             return kind
     return None
 

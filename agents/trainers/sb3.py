@@ -51,7 +51,8 @@ class SB3Params(Params):
 @dataclass(frozen=True)
 class _FromSource(SB3Params):
     init_from: str | None = option(None, "a model.zip whose policy weights start this run (a bc/dagger or ppo run's; "
-                                         "same spaces); its network layout is taken over")
+                                         "same spaces); its network layout is taken over; for ppo, unless given, "
+                                         "--learning-rate 5e-5 --epochs 3 --batch-size 2000 then")
     normalize_obs: bool = option(False, "standardise observations inside the policy, statistics frozen from the "
                                         "first data")
 
@@ -127,8 +128,10 @@ def load_source(cfg: TrainConfig, venv: Any) -> Any:
     if (have_obs, have_act) != (want_obs, want_act):
         raise ValueError(f"incompatible --init-from {init_from}: its observation/action spaces are {have_obs}/"
                          f"{have_act}, this run's ({cfg.env}, observation {cfg.observation}) {want_obs}/{want_act}")
-    if model_class(source.meta).__name__ == "SAC" and cfg.algo == "ppo":
-        raise ValueError(f"incompatible --init-from {init_from}: a SAC model cannot start a PPO run")
+    have, trainer = model_class(source.meta).__name__, _sb3(cfg)
+    if trainer.on_policy and have != trainer.model_class:  # an on-policy run takes its own class's policy only
+        raise ValueError(f"incompatible --init-from {init_from}: a {have} model cannot start a {trainer.model_class} "
+                         "run")
     return source.model
 
 
@@ -139,19 +142,22 @@ def std_init(cfg: TrainConfig) -> float | None:
         return float(given)
     if cfg.get("init_from") is not None:
         return None
-    return cfg.trainer.default_log_std  # type: ignore[attr-defined, no-any-return]
+    trainer = cfg.trainer
+    return trainer.default_log_std if isinstance(trainer, SB3Trainer) else None
 
 
 def make_model(cfg: TrainConfig, venv: Any, source: Any = None) -> Any:
     """A fresh SB3 model for the run (PPO for ppo/bc/dagger, SAC for sac); with ``source`` (the
     ``init_from`` model) its network layout and then its weights."""
-    from stable_baselines3 import PPO, SAC
+    import stable_baselines3
     from torch import nn
 
     from ..nets import Standardize, set_log_std, transfer_weights
 
     trainer = cfg.trainer
-    standardized = bool(cfg.get("normalize_obs")) or getattr(trainer, "standardized", False)
+    if not isinstance(trainer, SB3Trainer):
+        raise ValueError(f"make_model builds stable-baselines3 models, not --backend {cfg.backend}")
+    standardized = bool(cfg.get("normalize_obs")) or trainer.standardized
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
     if standardized:
         policy_kwargs["features_extractor_class"] = Standardize
@@ -159,7 +165,7 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None) -> Any:
         skw = dict(source.policy_kwargs)
         keep = ("net_arch", "features_extractor_class", "activation_fn")
         policy_kwargs = {k: skw[k] for k in keep if k in skw}
-        if cfg.algo == "sac" and not hasattr(source.policy, "actor"):  # a PPO-format actor into SAC
+        if not trainer.on_policy and not hasattr(source.policy, "actor"):  # a PPO-format actor into SAC
             policy_kwargs["activation_fn"] = skw.get("activation_fn", nn.Tanh)  # the source's (PPO's default)
             arch = skw.get("net_arch", [64, 64])
             pi = list(arch.get("pi", [])) if isinstance(arch, dict) else list(arch)
@@ -175,18 +181,12 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None) -> Any:
     kwargs = dict(policy=policy, env=venv, learning_rate=cfg.learning_rate, gamma=cfg.gamma, seed=cfg.seed,
                   device="cpu", verbose=0, tensorboard_log=str(cfg.run_dir / "tb"), policy_kwargs=policy_kwargs)
     std = std_init(cfg)
-    model: Any
-    if trainer.model_class == "PPO":  # type: ignore[attr-defined]
-        if std is not None:
-            policy_kwargs["log_std_init"] = std
-        model = PPO(n_steps=cfg.get("n_steps", 100), batch_size=cfg.batch_size, n_epochs=cfg.get("epochs", 10),
-                    **kwargs)
-    else:
-        model = SAC(batch_size=cfg.batch_size, learning_starts=cfg.get("learning_starts"), buffer_size=200_000,
-                    **kwargs)
+    if trainer.on_policy and std is not None:
+        policy_kwargs["log_std_init"] = std
+    model = getattr(stable_baselines3, trainer.model_class)(**trainer.model_kwargs(cfg), **kwargs)
     if source is not None:
         transfer_weights(source, model, std)
-    elif std is not None and cfg.algo == "sac":
+    elif std is not None and not trainer.on_policy:
         set_log_std(model.policy, std)
     elif cfg.get("normalize_obs"):
         from ..nets import set_standardizer
@@ -226,7 +226,7 @@ def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) ->
         "ep_info_buffer": list(model.ep_info_buffer or []),
     }
     atomic_write(stem.with_suffix(".state.pkl"), pickle.dumps(extras))
-    if cfg.algo == "sac":
+    if _off_policy(cfg):
         with atomic_path(stem.with_suffix(".buffer.pkl")) as tmp:
             model.save_replay_buffer(tmp)
     atomic_write(directory / "latest.txt", stem.name.encode())  # last: it names only complete checkpoints
@@ -241,7 +241,7 @@ def load_checkpoint(cfg: TrainConfig, directory: Path, venv: Any) -> Any:
 
     stem = latest_checkpoint(cfg, directory)
     try:
-        model = model_class({"algo": cfg.algo}).load(stem.with_suffix(".zip"), env=venv, device="cpu",
+        model = model_class({"sb3_class": _sb3(cfg).model_class}).load(stem.with_suffix(".zip"), env=venv, device="cpu",
                                                      tensorboard_log=str(cfg.run_dir / "tb"))
         with open(stem.with_suffix(".state.pkl"), "rb") as fh:
             extras = pickle.load(fh)
@@ -254,7 +254,7 @@ def load_checkpoint(cfg: TrainConfig, directory: Path, venv: Any) -> Any:
     torch.set_rng_state(extras["torch_rng"])
     np.random.set_state(extras["numpy_rng"])  # noqa: NPY002
     random.setstate(extras["python_rng"])
-    if cfg.algo == "sac":
+    if _off_policy(cfg):
         model.load_replay_buffer(stem.with_suffix(".buffer.pkl"))
     from collections import deque
 
@@ -270,11 +270,23 @@ def latest_checkpoint(cfg: TrainConfig, directory: Path) -> Path:
         raise ValueError(f"no checkpoint to resume in {directory} (the run stopped before its first one: "
                          "start it again with --overwrite)")
     stem = directory / latest.read_text().strip()
-    need = [".zip", ".state.pkl"] + ([".buffer.pkl"] if cfg.algo == "sac" else [])
+    need = [".zip", ".state.pkl"] + ([".buffer.pkl"] if _off_policy(cfg) else [])
     missing = [stem.with_suffix(s).name for s in need if not stem.with_suffix(s).is_file()]
     if not stem.name.startswith("step_") or missing:
         raise ValueError(f"broken checkpoint {stem} in {directory}: missing {', '.join(missing) or 'its name'}")
     return stem
+
+
+def _sb3(cfg: TrainConfig) -> SB3Trainer:
+    trainer = cfg.trainer
+    if not isinstance(trainer, SB3Trainer):
+        raise ValueError(f"stable-baselines3 checkpoints are for --backend sb3, not --backend {cfg.backend}")
+    return trainer
+
+
+def _off_policy(cfg: TrainConfig) -> bool:
+    """Whether the run's checkpoints carry a replay buffer."""
+    return not _sb3(cfg).on_policy
 
 
 def _callbacks(cfg: TrainConfig, venv: Any, evals: Any = None) -> Any:
@@ -324,7 +336,11 @@ class SB3Trainer(TrainerBase):
 
     backend: ClassVar[str] = "sb3"
     model_class: ClassVar[str] = "PPO"
-    """The stable-baselines3 class that loads its models (written into ``model.tdoa.json``)."""
+    """The stable-baselines3 class of its models (built by :func:`make_model`, written into
+    ``model.tdoa.json``)."""
+    on_policy: ClassVar[bool] = True
+    """On-policy (PPO, A2C: the Gaussian's log std a parameter, rollouts of ``n_steps``) or off
+    (SAC, TD3: a replay buffer in every checkpoint)."""
     default_log_std: ClassVar[float | None] = 0.0
     standardized: ClassVar[bool] = False
     """Observations always standardised inside the policy (the imitation trainers)."""
@@ -340,9 +356,13 @@ class SB3Trainer(TrainerBase):
             return load_source(cfg, make_vec_env(cfg, scenario))
         return None
 
+    def model_kwargs(self, cfg: TrainConfig) -> dict[str, Any]:
+        """The algorithm's own arguments of its SB3 class (the shared ones are added)."""
+        return {"n_steps": cfg.get("n_steps", 100), "batch_size": cfg.batch_size, "n_epochs": cfg.get("epochs", 10)}
+
     def rollout(self, cfg: TrainConfig, n_uavs: int) -> int:
-        """Timesteps SB3 collects between two updates (PPO: a rollout; SAC: one vec step)."""
-        return cfg.n_envs(n_uavs) * (cfg.get("n_steps", 1) if self.model_class == "PPO" else 1)
+        """Timesteps SB3 collects between two updates (on-policy: a rollout; off: one vec step)."""
+        return cfg.n_envs(n_uavs) * (int(cfg.get("n_steps", 1)) if self.on_policy else 1)
 
     def budget(self, cfg: TrainConfig, n_uavs: int, n_steps: int) -> int:
         r = self.rollout(cfg, n_uavs)
@@ -416,4 +436,8 @@ class SACTrainer(SB3Trainer):
     default_timesteps: ClassVar[int] = 200_000
     description: ClassVar[str] = "(SAC)"
     model_class: ClassVar[str] = "SAC"
+    on_policy: ClassVar[bool] = False
     default_log_std: ClassVar[float | None] = None  # SB3's state-dependent head
+
+    def model_kwargs(self, cfg: TrainConfig) -> dict[str, Any]:
+        return {"batch_size": cfg.batch_size, "learning_starts": cfg.get("learning_starts"), "buffer_size": 200_000}
