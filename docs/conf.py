@@ -29,6 +29,8 @@ myst_heading_anchors = 3
 myst_enable_extensions = ["dollarmath"]
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+autodoc_type_aliases = {"ArrayLike": "ArrayLike", "FloatArray": "FloatArray"}
+"""numpy.typing.ArrayLike shown by its name, not expanded into the union it stands for."""
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 suppress_warnings = ["myst.header"]  # results pages keep their section levels as they were written
