@@ -15,6 +15,7 @@ from .accuracy import (
     m_to_ns,
     ns_to_m,
 )
+from .clocks import CLOCK_KINDS, ClockModel, clock_crlb, clock_gdop, draw_clock_offsets, offset_std
 from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
@@ -70,7 +71,8 @@ from .sim import (
 )
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
-__all__ = [
+__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std",
+
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",
     "unchecked_best_subsets", "unchecked_crlb", "unchecked_gdop", "locate", "unchecked_locate",

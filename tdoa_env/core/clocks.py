@@ -1,0 +1,239 @@
+"""Receiver clocks: offset models and the CRLB with the offsets as nuisance parameters.
+
+A TDOA fix assumes the receivers share one clock. A receiver whose clock is off by ``delta``
+seconds reports every time of arrival ``delta`` late, a range error of ``c * delta`` metres
+(:data:`~tdoa_env.core.accuracy.SPEED_OF_LIGHT`). Receivers in one *group* share a clock (and
+its offset); the fusion centre knows each group offset's statistics (a zero-mean Gaussian of std
+``clock_std``, m), never its value. Seconds in (:class:`ClockModel`), metres inside.
+
+The bound (:func:`clock_crlb`) is the time-of-arrival Fisher information over the emitter
+position, the unknown emission time and the group offsets, their prior added, with everything
+but the position eliminated by the Schur complement (Wang & Ho, IEEE TSP 61(18), 2013, for
+groups of synchronised receivers with unknown offsets). Its limits, each a test:
+
+- ``clock_std = 0`` (or one group: a common offset is absorbed by the emission time): the
+  synchronised bound :func:`~tdoa_env.core.geometry.crlb`;
+- every receiver its own group with std ``s``: the synchronised bound with timing std
+  ``hypot(sigma_toa, s)`` (a Gaussian offset per receiver is white timing noise);
+- never below the synchronised bound, growing with ``clock_std``; every receiver its own group
+  with unknown offsets (``inf``) and no beacon: no fix at all (+inf).
+
+A *beacon* at a known position, heard by the same receivers at the same time with timing std
+``beacon_sigma`` (m), calibrates the offsets: its times of arrival see the same group offsets
+and its own emission time. As ``beacon_sigma`` goes to 0 the bound goes to the synchronised one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._util import real_array, std_array
+from .accuracy import SPEED_OF_LIGHT
+from .geometry import _as_points, _degenerate, _unit_vectors
+
+__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std"]
+
+FloatArray = NDArray[np.float64]
+
+NUISANCE_RTOL = 1e-9
+"""Information left after the offsets are eliminated below this fraction of the synchronised
+information's trace is roundoff: the position is not identifiable (+inf)."""
+
+CLOCK_KINDS = ("synchronised", "disciplined", "free-running")
+"""The clock models: one shared clock; GNSS-disciplined (a fresh white offset of ``std_s`` per
+fix); free-running (offset and drift as random walks between fixes, from zero at the last sync)."""
+
+
+@dataclass(frozen=True)
+class ClockModel:
+    """A receiver clock, in seconds (SI).
+
+    Attributes:
+        kind: one of :data:`CLOCK_KINDS`.
+        std_s: ``"disciplined"``: the offset's std per fix, s (e.g. 20e-9 for a GNSS-disciplined
+            oscillator). ``"free-running"``: the offset's random-walk intensity, s/sqrt(s).
+        drift_std_s: ``"free-running"``: the drift's random-walk intensity, (s/s)/sqrt(s).
+    """
+
+    kind: str = "synchronised"
+    std_s: float = 0.0
+    drift_std_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in CLOCK_KINDS:
+            raise ValueError(f"kind must be one of {CLOCK_KINDS}, got {self.kind!r}")
+        for name in ("std_s", "drift_std_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.kind != "free-running" and self.drift_std_s:
+            raise ValueError(f"drift_std_s is for the free-running clock, not {self.kind!r}")
+
+
+def offset_std(model: ClockModel, t_since_sync: ArrayLike) -> FloatArray:
+    """The std the fusion centre knows of a clock's offset, as range, m, shape of ``t_since_sync``
+    (s since the clock was last synchronised, >= 0).
+
+    Synchronised: 0. Disciplined: ``c * std_s`` whatever the time. Free-running (offset a random
+    walk of intensity q0 plus the integral of a drift random walk of intensity q1, both zero at
+    the sync): ``c * sqrt(q0^2 t + q1^2 t^3 / 3)``."""
+    t = real_array("t_since_sync", t_since_sync)
+    if (t < 0).any() or not np.isfinite(t).all():
+        raise ValueError("t_since_sync must be finite and >= 0")
+    if model.kind == "synchronised":
+        return np.zeros_like(t)
+    if model.kind == "disciplined":
+        return np.full_like(t, SPEED_OF_LIGHT * model.std_s)
+    return SPEED_OF_LIGHT * np.sqrt(model.std_s**2 * t + model.drift_std_s**2 * t**3 / 3.0)
+
+
+def draw_clock_offsets(model: ClockModel, state: ArrayLike, dt: float, rng: np.random.Generator
+                       ) -> tuple[FloatArray, FloatArray]:
+    """One fix's clock offsets, m, and the clocks' next state.
+
+    Args:
+        model: the clocks' model (every clock of the call alike).
+        state: (..., 2) each clock's (offset, drift) in (s, s/s) after the previous fix (zeros
+            at a sync).
+        dt: s since the previous fix (> 0).
+        rng: the generator every draw comes from (synchronised clocks draw nothing).
+
+    Returns:
+        ((...) offsets as range, m; (..., 2) the new state). Disciplined clocks draw a fresh
+        offset each fix (the state carries it); free-running ones integrate the drift
+        (exactly: the discretised integrated random walk, whose variance is :func:`offset_std`'s).
+    """
+    x = real_array("state", state)
+    if x.shape[-1:] != (2,):
+        raise ValueError(f"state must have shape (..., 2), got {x.shape}")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    if model.kind == "synchronised":
+        return np.zeros(x.shape[:-1]), np.zeros_like(x)
+    if model.kind == "disciplined":
+        offset = model.std_s * rng.standard_normal(x.shape[:-1])
+        return SPEED_OF_LIGHT * offset, np.stack([offset, np.zeros_like(offset)], axis=-1)
+    q0, q1 = model.std_s, model.drift_std_s
+    # integrated random walk over dt: covariance of (offset increment, drift increment)
+    cov = np.array([[q0**2 * dt + q1**2 * dt**3 / 3.0, q1**2 * dt**2 / 2.0],
+                    [q1**2 * dt**2 / 2.0, q1**2 * dt]])
+    chol = np.linalg.cholesky(cov + np.eye(2) * 1e-300) if cov.any() else np.zeros((2, 2))
+    noise = rng.standard_normal(x.shape) @ chol.T
+    offset = x[..., 0] + x[..., 1] * dt + noise[..., 0]
+    drift = x[..., 1] + noise[..., 1]
+    return SPEED_OF_LIGHT * offset, np.stack([offset, drift], axis=-1)
+
+
+def clock_crlb(
+    sensors: ArrayLike,
+    emitter: ArrayLike,
+    sigma_toa: ArrayLike = 1.0,
+    clock_std: ArrayLike = 0.0,
+    groups: ArrayLike | None = None,
+    sigma_pos: ArrayLike = 0.0,
+    beacon: ArrayLike | None = None,
+    beacon_sigma: ArrayLike = 1.0,
+) -> FloatArray:
+    """The CRLB of the emitter position with the receivers' clock offsets as nuisance parameters,
+    (..., 3, 3), m^2 (see the module doc for the model and its limits).
+
+    Args:
+        sensors: (..., n, 3) receivers (n >= 4), m. emitter: (..., 3), m.
+        sigma_toa: timing std as range, m: scalar or per receiver (..., n).
+        clock_std: each group offset's prior std as range, m (``np.inf``: unknown, no prior; 0:
+            known, a synchronised group): scalar or per group (..., G).
+        groups: (n,) int group of each receiver, 0..G-1 (receivers of a group share a clock);
+            None: every receiver its own clock (G = n).
+        sigma_pos: receiver position std per axis, m, scalar or (..., n) (as range noise, as
+            :func:`~tdoa_env.core.geometry.crlb` takes it).
+        beacon: (..., 3) a calibration beacon at a known position, m, heard by every receiver at
+            the fix's time (None: no beacon). beacon_sigma: its timing std as range, m, scalar
+            or per receiver (> 0).
+
+    Returns:
+        (..., 3, 3) m^2; +inf on the diagonal (0 off it) where the position is not identifiable
+        (degenerate geometry, or offsets that no prior or beacon pins down).
+    """
+    s = _as_points("sensors", sensors, min_points=4)
+    x = _as_points("emitter", emitter)
+    n = s.shape[-2]
+    g = np.arange(n) if groups is None else np.asarray(groups)
+    if g.shape != (n,) or not np.issubdtype(g.dtype, np.integer) or (g < 0).any():
+        raise ValueError(f"groups must be {n} ints >= 0 (one per receiver), got {groups!r}")
+    n_groups = int(g.max()) + 1
+    if set(g.tolist()) != set(range(n_groups)):
+        raise ValueError(f"groups must number the groups 0..G-1 without gaps, got {g.tolist()}")
+    var = std_array("sigma_toa", sigma_toa) ** 2 + std_array("sigma_pos", sigma_pos) ** 2
+    cstd = real_array("clock_std", clock_std)
+    if np.isnan(cstd).any() or (cstd < 0).any():
+        raise ValueError("clock_std must be >= 0 (np.inf: unknown)")
+    u, coincident = _unit_vectors(s, x)
+    batch = np.broadcast_shapes(u.shape[:-2], var.shape[:-1] if var.ndim else (), cstd.shape[:-1] if cstd.ndim else ())
+    var = np.broadcast_to(var, batch + (n,))
+    if (var <= 0).any():
+        raise ValueError("sigma_toa**2 + sigma_pos**2 must be > 0 for every receiver")
+    cstd = np.broadcast_to(cstd, batch + (n_groups,))
+    scale = var.max(axis=-1)  # relative units: the least precise receiver weighs 1
+    w = scale[..., None] / var
+    known = cstd == 0  # a synchronised group: its offset is no unknown (its column is cut)
+    free = (~known)[..., None, :]
+    # columns: x (3) and the group offsets (G) of each receiver's TOA; the unknown emission time
+    # is eliminated first by centring on the weighted mean (two-pass, as geometry.crlb does:
+    # nearly parallel unit vectors of a far emitter would cancel in a difference of sums)
+    a = np.zeros(batch + (n, 3 + n_groups))
+    a[..., :3] = np.broadcast_to(u, batch + (n, 3))
+    a[..., np.arange(n), 3 + g] = 1.0
+    a[..., 3:] *= free
+    info = _centred_information(a, w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        prior = np.where(known, 1.0, scale[..., None] / np.where(known, 1.0, cstd) ** 2)  # inf std: 0
+    idx = 3 + np.arange(n_groups)
+    info[..., idx, idx] += prior  # a cut column gets 1 alone: eliminated without touching the rest
+    if beacon is not None:
+        _as_points("beacon", beacon)  # its place is known: its ranges are constants of the fix
+        sb = std_array("beacon_sigma", beacon_sigma)
+        if (sb <= 0).any():
+            raise ValueError("beacon_sigma must be > 0")
+        wb = scale[..., None] / np.broadcast_to(sb**2, batch + (n,))
+        ab = np.zeros(batch + (n, n_groups))  # the beacon's TOAs see the offsets and its own emission time
+        ab[..., np.arange(n), g] = 1.0
+        ab *= free
+        info[..., 3:, 3:] += _centred_information(ab, wb)
+    jxx, jxn, jnn = info[..., :3, :3], info[..., :3, 3:], info[..., 3:, 3:]
+    # The one exact null direction left: with no synchronised group and no prior on any offset,
+    # every offset +1 changes no time difference. J_xn is zero along it, so adding v v^T makes the
+    # block invertible without changing the elimination (a pseudo-inverse would also cut small,
+    # real eigenvalues and inflate the information).
+    confounded = ~known.any(axis=-1) & np.isinf(cstd).all(axis=-1)
+    v = np.broadcast_to((confounded / math.sqrt(n_groups))[..., None], batch + (n_groups,))
+    jnn = jnn + v[..., :, None] * v[..., None, :]
+    eff = jxx - jxn @ np.linalg.solve(jnn, np.swapaxes(jxn, -1, -2))
+    eff = (eff + np.swapaxes(eff, -1, -2)) / 2.0
+    det = np.linalg.det(eff)
+    trace = np.trace(eff, axis1=-2, axis2=-1)
+    bad = (_degenerate(det, trace.copy()) | coincident.any(axis=-1)
+           | ~(trace > NUISANCE_RTOL * np.trace(jxx, axis1=-2, axis2=-1)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.linalg.inv(np.where(bad[..., None, None], np.eye(3), eff)) * scale[..., None, None]
+    return np.where(bad[..., None, None], np.where(np.eye(3, dtype=bool), np.inf, 0.0), p)
+
+
+def _centred_information(a: FloatArray, w: FloatArray) -> FloatArray:
+    """sum_i w_i c_i c_i^T with c_i = a_i - sum_j w_j a_j / sum_j w_j: the information of rows
+    ``a`` (..., n, p) with weights ``w`` (..., n) once a common unknown (an emission time) is
+    eliminated."""
+    mean = np.einsum("...n,...np->...p", w, a) / w.sum(-1)[..., None]
+    c = a - mean[..., None, :]
+    return np.einsum("...n,...ni,...nj->...ij", w, c, c)
+
+
+def clock_gdop(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, clock_std: ArrayLike = 0.0,
+               groups: ArrayLike | None = None, sigma_pos: ArrayLike = 0.0, beacon: ArrayLike | None = None,
+               beacon_sigma: ArrayLike = 1.0) -> FloatArray:
+    """sqrt(trace :func:`clock_crlb`), (...), m; +inf where the position is not identifiable."""
+    p = clock_crlb(sensors, emitter, sigma_toa, clock_std, groups, sigma_pos, beacon, beacon_sigma)
+    return np.sqrt(np.trace(p, axis1=-2, axis2=-1))

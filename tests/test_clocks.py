@@ -1,0 +1,118 @@
+"""Receiver clocks (issue 23, part): the CRLB with the clock offsets as nuisance parameters, its
+limits, and the offset models' statistics."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tdoa_env import SPEED_OF_LIGHT, ClockModel, clock_crlb, clock_gdop, crlb, draw_clock_offsets, gdop, offset_std
+
+SEEDS = st.integers(0, 2**32 - 1)
+
+
+def _geometry(seed, n=6, far=False):
+    """n receivers over a 10 x 10 km box at 1-3 km altitude; the emitter near (within 20 km) or
+    far (80 km: nearly parallel lines of sight, the paper's conditioning)."""
+    rng = np.random.default_rng(seed)
+    s = np.column_stack([rng.uniform(-5e3, 5e3, (n, 2)), rng.uniform(1e3, 3e3, n)])
+    x = np.array([80e3, 20e3, 0.0]) if far else np.append(rng.uniform(-20e3, 20e3, 2), 0.0)
+    return s, x
+
+
+@settings(max_examples=40)
+@given(seed=SEEDS, far=st.booleans(), sigma=st.floats(1.0, 100.0))
+def test_synchronised_or_one_shared_clock_is_the_ordinary_crlb(seed, far, sigma):
+    s, x = _geometry(seed, far=far)
+    p = crlb(s, x, sigma)
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, 0.0), p, rtol=1e-8, atol=0)
+    for std in (30.0, np.inf):  # one group: its offset is absorbed by the emission time
+        np.testing.assert_allclose(clock_crlb(s, x, sigma, std, groups=np.zeros(6, int)), p, rtol=1e-8, atol=0)
+
+
+@settings(max_examples=40)
+@given(seed=SEEDS, sigma=st.floats(1.0, 100.0), std=st.floats(0.1, 300.0))
+def test_a_gaussian_offset_per_receiver_is_white_timing_noise(seed, sigma, std):
+    s, x = _geometry(seed)
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, std), crlb(s, x, np.hypot(sigma, std)), rtol=1e-8)
+
+
+@settings(max_examples=30)
+@given(seed=SEEDS, far=st.booleans(), stds=st.lists(st.floats(0.0, 1e3), min_size=3, max_size=3))
+def test_the_clock_bound_is_never_below_the_synchronised_one_and_grows_with_the_offsets(seed, far, stds):
+    s, x = _geometry(seed, far=far)
+    groups = np.array([0, 0, 1, 1, 2, 2])
+    sync = crlb(s, x, 20.0)
+    p = clock_crlb(s, x, 20.0, np.array(stds), groups)
+    scale = np.trace(sync)
+    assert np.linalg.eigvalsh(p - sync).min() >= -1e-8 * scale  # P_clock - P_sync is PSD
+    bigger = clock_crlb(s, x, 20.0, np.array(stds) * 2 + 1.0, groups)
+    assert np.linalg.eigvalsh(bigger - p).min() >= -1e-8 * np.trace(bigger)
+
+
+def test_unknown_offsets_need_a_shared_clock_or_a_beacon():
+    s, x = _geometry(3)
+    assert np.isinf(clock_gdop(s, x, 20.0, np.inf))  # every receiver its own unknown clock: no fix
+    two = np.array([0, 0, 0, 1, 1, 1])
+    finite = clock_gdop(s, x, 20.0, np.inf, groups=two)  # two groups of 3: within-group differences survive
+    assert gdop(s, x, 20.0) < finite < np.inf
+    # a beacon heard by the same receivers calibrates the offsets: to the synchronised bound as it sharpens
+    with_beacon = [clock_gdop(s, x, 20.0, np.inf, beacon=[0.0, 0.0, 0.0], beacon_sigma=b) for b in (50.0, 5.0, 1e-4)]
+    assert with_beacon[0] > with_beacon[1] > with_beacon[2]
+    assert with_beacon[2] == pytest.approx(gdop(s, x, 20.0), rel=1e-6)
+    far_s, far_x = _geometry(3, far=True)
+    assert clock_gdop(far_s, far_x, 20.0, np.inf, beacon=[0, 0, 0], beacon_sigma=1e-3) == pytest.approx(
+        gdop(far_s, far_x, 20.0), rel=1e-6)  # the paper's conditioning: no spurious gain from the beacon
+
+
+def test_a_mixed_batch_gives_each_set_what_it_gives_alone():
+    sets = [_geometry(k) for k in range(4)]
+    s = np.stack([a for a, _ in sets])
+    x = np.stack([b for _, b in sets])
+    stds = np.array([[0.0] * 6, [np.inf] * 6, [30.0] * 6, [0.0, 5.0, np.inf, 1.0, 0.0, 2.0]])
+    batch = clock_crlb(s, x, 20.0, stds)
+    for k in range(4):
+        alone = clock_crlb(s[k], x[k], 20.0, stds[k])
+        np.testing.assert_array_equal(np.isinf(batch[k]), np.isinf(alone))
+        np.testing.assert_allclose(batch[k][np.isfinite(alone)], alone[np.isfinite(alone)], rtol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"clock_std": -1.0}, "clock_std"),
+    ({"groups": [0, 0, 2, 2, 1, -1]}, "groups"),
+    ({"groups": [0, 0, 2, 2, 2, 2]}, "without gaps"),
+    ({"groups": [0, 1]}, "groups"),
+    ({"beacon": [0, 0, 0], "beacon_sigma": 0.0}, "beacon_sigma"),
+    ({"sigma_toa": -2.0}, "sigma_toa"),
+])
+def test_bad_clock_arguments_name_the_field(kwargs, message):
+    s, x = _geometry(0)
+    with pytest.raises(ValueError, match=message):
+        clock_crlb(s, x, **({"sigma_toa": 20.0} | kwargs))
+
+
+def test_the_clock_models_draw_the_offsets_their_statistics_say():
+    rng = np.random.default_rng(7)
+    n, dt = 20_000, 60.0
+    gnss = ClockModel("disciplined", std_s=20e-9)
+    off, _ = draw_clock_offsets(gnss, np.zeros((n, 2)), dt, rng)
+    assert off.std() == pytest.approx(SPEED_OF_LIGHT * 20e-9, rel=0.03) == offset_std(gnss, 1e3)
+    free = ClockModel("free-running", std_s=1e-9, drift_std_s=1e-11)
+    state = np.zeros((n, 2))
+    for _ in range(5):
+        off, state = draw_clock_offsets(free, state, dt, rng)
+    assert off.std() == pytest.approx(float(offset_std(free, 5 * dt)), rel=0.03)  # the integrated random walk
+    before = rng.bit_generator.state
+    off, state = draw_clock_offsets(ClockModel(), np.ones((3, 2)), dt, rng)
+    assert rng.bit_generator.state == before and not off.any() and not state.any()  # synchronised: no draw
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"kind": "atomic"}, "kind"),
+    ({"kind": "disciplined", "std_s": -1e-9}, "std_s"),
+    ({"kind": "disciplined", "std_s": float("nan")}, "std_s"),
+    ({"kind": "disciplined", "drift_std_s": 1e-12}, "drift_std_s"),
+])
+def test_bad_clock_models_name_the_field(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ClockModel(**kwargs)
