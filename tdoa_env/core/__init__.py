@@ -47,6 +47,7 @@ from .motion import (
     wrap_angle,
 )
 from .names import closest, unknown_name
+from .nlos import draw_nlos_bias, locate_robust
 from .sim import (
     SELECTIONS,
     Preview,
@@ -71,7 +72,8 @@ from .sim import (
 )
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
-__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std",
+__all__ = ["draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
+    "draw_clock_offsets", "offset_std",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

@@ -1,0 +1,109 @@
+"""NLOS outliers and the robust fix (issue 23, part)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tdoa_env import crlb, draw_nlos_bias, kf_init, kf_update, locate, locate_robust
+
+SIGMA = 10.0
+
+
+def _scene(seed, n=6, inside=True):
+    """n receivers over 10 x 10 km at 1-3 km; the emitter under them (inside) or up to 15 km off."""
+    rng = np.random.default_rng(seed)
+    s = np.column_stack([rng.uniform(-5e3, 5e3, (n, 2)), rng.uniform(1e3, 3e3, n)])
+    x = np.append(rng.uniform(-3e3, 3e3, 2) if inside else rng.uniform(-15e3, 15e3, 2), 0.0)
+    ranges = np.linalg.norm(x - s, axis=-1) + SIGMA * rng.standard_normal(n)
+    return s, x, ranges
+
+
+def _dr(ranges):
+    return ranges[..., :1] - ranges[..., 1:]
+
+
+@settings(max_examples=30)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(5, 8), inside=st.booleans())
+def test_on_clean_data_the_robust_fix_is_the_ordinary_one(seed, n, inside):
+    s, x, ranges = _scene(seed, n, inside)
+    sig = np.full(n, SIGMA)
+    fix, inliers = locate_robust(s, _dr(ranges), sigma=sig)
+    if inliers.all():  # 4 sigma on clean data: a false outlier is a ~1e-4 event per receiver
+        np.testing.assert_array_equal(fix, locate(s, _dr(ranges), sigma=sig))
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("biased", range(6))  # the reference (0) included
+def test_one_receiver_of_six_with_a_2_km_nlos_bias(seed, biased):
+    """The robust fix is the fix of the five clean receivers alone (the best any estimator of
+    them can do), within 3 sigma of their CRLB but where their noise itself puts it further (a
+    3-D Gaussian leaves the 3-sigma ellipsoid 3% of the time); the ordinary fix is far outside."""
+    s, x, ranges = _scene(seed)
+    ranges[biased] += 2000.0
+    sig = np.full(6, SIGMA)
+    fix, inliers = locate_robust(s, _dr(ranges), sigma=sig)
+    plain = locate(s, _dr(ranges), sigma=sig)
+    p = crlb(np.delete(s, biased, axis=0), x, SIGMA)
+
+    def sigmas(e):
+        return float(np.sqrt(e @ np.linalg.solve(p, e)))
+
+    clean = np.delete(np.arange(6), biased)
+    oracle = locate(s[clean], _dr(ranges[clean]), sigma=sig[clean])
+    assert not inliers[biased] and inliers.sum() == 5
+    assert sigmas(fix - oracle) < 0.01  # the outlier weighs 1e-8 of an inlier
+    assert sigmas(oracle - x) > 3.0 or sigmas(fix - x) <= 3.0
+    assert sigmas(plain - x) > 10.0
+
+
+def test_four_receivers_cannot_tell_an_outlier():
+    s, x, ranges = _scene(0, n=4)
+    ranges[2] += 2000.0
+    fix, inliers = locate_robust(s, _dr(ranges), sigma=np.full(4, SIGMA))
+    np.testing.assert_array_equal(fix, locate(s, _dr(ranges), sigma=np.full(4, SIGMA)))
+    assert inliers.all()  # documented: 3 range differences fit some position exactly
+
+
+def test_a_mixed_batch_gives_each_row_what_it_gives_alone():
+    scenes = [_scene(k) for k in range(4)]
+    s = np.stack([a for a, _, _ in scenes])
+    r = np.stack([c for _, _, c in scenes])
+    r[1, 3] += 2000.0
+    r[2, 0] += 900.0
+    fix, inliers = locate_robust(s, _dr(r), sigma=np.full((4, 6), SIGMA))
+    for k in range(4):
+        f, i = locate_robust(s[k], _dr(r[k]), sigma=np.full(6, SIGMA))
+        np.testing.assert_allclose(fix[k], f, rtol=1e-12)
+        np.testing.assert_array_equal(inliers[k], i)
+
+
+def test_the_tracker_gates_a_gross_outlier_fix():
+    mean, cov = kf_init(np.zeros(3), np.eye(3) * 100.0**2, 20.0)
+    _, _, accepted, nis = kf_update(mean, cov, np.array([2000.0, 0.0, 0.0]), np.eye(3) * 50.0**2, gate=16.27)
+    assert not accepted and nis > 16.27
+    _, _, accepted, _ = kf_update(mean, cov, np.array([60.0, 0.0, 0.0]), np.eye(3) * 50.0**2, gate=16.27)
+    assert accepted
+
+
+def test_nlos_biases_are_drawn_on_the_given_fraction_of_links():
+    rng = np.random.default_rng(3)
+    b = draw_nlos_bias((200_000,), 0.15, 500.0, rng)
+    assert (b > 0).mean() == pytest.approx(0.15, abs=0.005) and b[b > 0].mean() == pytest.approx(500.0, rel=0.02)
+    before = rng.bit_generator.state
+    assert not draw_nlos_bias((5, 3), 0.0, 500.0, rng).any() and rng.bit_generator.state == before
+
+
+@pytest.mark.parametrize("args, message", [
+    ((1.5, 100.0), "probability"), ((-0.1, 100.0), "probability"), ((0.1, -1.0), "mean_bias"),
+    ((0.1, float("inf")), "mean_bias"),
+])
+def test_bad_nlos_parameters_name_the_field(args, message):
+    with pytest.raises(ValueError, match=message):
+        draw_nlos_bias((3,), *args, np.random.default_rng(0))
+
+
+def test_a_bad_threshold_is_refused():
+    s, _, ranges = _scene(0)
+    with pytest.raises(ValueError, match="threshold"):
+        locate_robust(s, _dr(ranges), threshold=0.0)
