@@ -6,7 +6,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tdoa_env import SPEED_OF_LIGHT, ClockModel, clock_crlb, clock_gdop, crlb, draw_clock_offsets, gdop, offset_std
+from tdoa_env import (
+    SPEED_OF_LIGHT,
+    ClockModel,
+    beacon_correction,
+    clock_crlb,
+    clock_gdop,
+    crlb,
+    draw_clock_offsets,
+    gdop,
+    locate,
+    offset_std,
+)
 
 SEEDS = st.integers(0, 2**32 - 1)
 
@@ -116,3 +127,52 @@ def test_the_clock_models_draw_the_offsets_their_statistics_say():
 def test_bad_clock_models_name_the_field(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ClockModel(**kwargs)
+
+
+@settings(max_examples=30)
+@given(seed=SEEDS, sigma=st.floats(1.0, 100.0), sb=st.floats(0.1, 100.0))
+def test_unknown_offsets_calibrated_by_a_beacon_are_white_noise_of_both(seed, sigma, sb):
+    """A beacon of std sb pins every offset to sb: the bound of independent noise hypot(sigma, sb)."""
+    s, x = _geometry(seed)
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, np.inf, beacon=[0.0, 0.0, 0.0], beacon_sigma=sb),
+                               crlb(s, x, np.hypot(sigma, sb)), rtol=1e-8)
+
+
+def _rmse_ratio(fixes, x, p):
+    return float(np.sqrt(np.mean(np.sum((fixes - x) ** 2, -1))) / np.sqrt(np.trace(p)))
+
+
+def test_monte_carlo_rmse_meets_the_clock_bounds():
+    """An efficient estimator (the ML fix of locate, told the noise it faces) reaches the new
+    bounds: GNSS-disciplined clocks (20 ns), and free-running ones (300 m of offsets, as many
+    times the timing noise) calibrated by a beacon, 2000 draws each, the emitter under the swarm."""
+    rng = np.random.default_rng(11)
+    s, x = _geometry(5)
+    x = np.array([2e3, -1e3, 0.0])
+    trials, sigma = 2000, 10.0
+    true_r = np.linalg.norm(x - s, axis=-1)
+    gnss = SPEED_OF_LIGHT * 20e-9
+    offsets, _ = draw_clock_offsets(ClockModel("disciplined", std_s=20e-9), np.zeros((trials, 6, 2)), 1.0, rng)
+    r = true_r + sigma * rng.standard_normal((trials, 6)) + offsets
+    fixes = locate(np.broadcast_to(s, (trials, 6, 3)), r[:, :1] - r[:, 1:], sigma=np.full((trials, 6),
+                                                                                          np.hypot(sigma, gnss)))
+    assert 0.9 <= _rmse_ratio(fixes, x, clock_crlb(s, x, sigma, gnss)) <= 1.1
+    # free-running clocks, 1 us each, corrected by a beacon heard at the same fix with 5 m of noise
+    beacon, sb = np.array([0.0, 0.0, 0.0]), 5.0
+    offsets = 300.0 * rng.standard_normal((trials, 6))
+    r = true_r + sigma * rng.standard_normal((trials, 6)) + offsets
+    rb = np.linalg.norm(beacon - s, axis=-1) + sb * rng.standard_normal((trials, 6)) + offsets
+    dr = beacon_correction(r[:, :1] - r[:, 1:], rb[:, :1] - rb[:, 1:], s, beacon)
+    fixes = locate(np.broadcast_to(s, (trials, 6, 3)), dr, sigma=np.full((trials, 6), np.hypot(sigma, sb)))
+    bound = clock_crlb(s, x, sigma, np.inf, beacon=beacon, beacon_sigma=sb)
+    assert 0.9 <= _rmse_ratio(fixes, x, bound) <= 1.1
+    raw = locate(np.broadcast_to(s, (trials, 6, 3)), r[:, :1] - r[:, 1:], sigma=np.full((trials, 6), sigma))
+    assert _rmse_ratio(raw, x, bound) > 5.0  # uncorrected, the offsets dominate
+
+
+def test_bad_beacon_corrections_name_the_field():
+    s, x = _geometry(0)
+    with pytest.raises(ValueError, match="beacon_range_differences"):
+        beacon_correction(np.zeros(5), np.zeros(4), s, x)
+    with pytest.raises(ValueError, match="range_differences"):
+        beacon_correction(np.full(5, np.nan), np.zeros(5), s, x)

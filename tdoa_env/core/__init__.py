@@ -15,7 +15,15 @@ from .accuracy import (
     m_to_ns,
     ns_to_m,
 )
-from .clocks import CLOCK_KINDS, ClockModel, clock_crlb, clock_gdop, draw_clock_offsets, offset_std
+from .clocks import (
+    CLOCK_KINDS,
+    ClockModel,
+    beacon_correction,
+    clock_crlb,
+    clock_gdop,
+    draw_clock_offsets,
+    offset_std,
+)
 from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
@@ -73,7 +81,7 @@ from .sim import (
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
 __all__ = ["draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
-    "draw_clock_offsets", "offset_std",
+    "draw_clock_offsets", "offset_std", "beacon_correction",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

@@ -35,7 +35,8 @@ from ._util import real_array, std_array
 from .accuracy import SPEED_OF_LIGHT
 from .geometry import _as_points, _degenerate, _unit_vectors
 
-__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std"]
+__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std",
+           "beacon_correction"]
 
 FloatArray = NDArray[np.float64]
 
@@ -229,6 +230,37 @@ def _centred_information(a: FloatArray, w: FloatArray) -> FloatArray:
     mean = np.einsum("...n,...np->...p", w, a) / w.sum(-1)[..., None]
     c = a - mean[..., None, :]
     return np.einsum("...n,...ni,...nj->...ij", w, c, c)
+
+
+def beacon_correction(range_differences: ArrayLike, beacon_range_differences: ArrayLike, sensors: ArrayLike,
+                      beacon: ArrayLike) -> FloatArray:
+    """The emitter's range differences with the clock offsets removed by a beacon's.
+
+    The beacon at a known position is heard by the same receivers at the same time, so its
+    measured range differences carry the same clock offsets; their excess over the beacon's true
+    range differences is removed from the emitter's. What remains is each receiver's timing noise
+    and the beacon's: independent per receiver with variance ``sigma_toa^2 + beacon_sigma^2``,
+    so :func:`~tdoa_env.core.locate.locate` with ``sigma = hypot(sigma_toa, beacon_sigma)`` is the
+    ML fix, and :func:`clock_crlb` with unknown offsets and the beacon bounds it.
+
+    Args:
+        range_differences: (..., n - 1) the emitter's, ``dr_i = r_0 - r_i``, m.
+        beacon_range_differences: (..., n - 1) the beacon's, measured at the same fix, m.
+        sensors: (..., n, 3) receivers, m. beacon: (..., 3) the beacon's known position, m.
+
+    Returns:
+        (..., n - 1) corrected range differences, m.
+    """
+    s = _as_points("sensors", sensors, min_points=2)
+    xb = _as_points("beacon", beacon)
+    dr = real_array("range_differences", range_differences)
+    drb = real_array("beacon_range_differences", beacon_range_differences)
+    n = s.shape[-2]
+    for name, a in (("range_differences", dr), ("beacon_range_differences", drb)):
+        if a.shape[-1:] != (n - 1,) or not np.isfinite(a).all():
+            raise ValueError(f"{name} must be finite with shape (..., {n - 1}), got {a.shape}")
+    rb = np.linalg.norm(xb[..., None, :] - s, axis=-1)
+    return dr - (drb - (rb[..., :1] - rb[..., 1:]))
 
 
 def clock_gdop(sensors: ArrayLike, emitter: ArrayLike, sigma_toa: ArrayLike = 1.0, clock_std: ArrayLike = 0.0,
