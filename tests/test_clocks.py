@@ -36,20 +36,24 @@ def _geometry(seed, n=6, far=False):
 def test_synchronised_or_one_shared_clock_is_the_ordinary_crlb(seed, far, sigma):
     s, x = _geometry(seed, far=far)
     p = crlb(s, x, sigma)
-    np.testing.assert_allclose(clock_crlb(s, x, sigma, 0.0), p, rtol=1e-8, atol=0)
+    tol = {"rtol": 1e-8, "atol": 1e-8 * np.abs(p).max()}  # relative to the matrix: small off-diagonals
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, 0.0), p, **tol)
     for std in (30.0, np.inf):  # one group: its offset is absorbed by the emission time
-        np.testing.assert_allclose(clock_crlb(s, x, sigma, std, groups=np.zeros(6, int)), p, rtol=1e-8, atol=0)
+        np.testing.assert_allclose(clock_crlb(s, x, sigma, std, groups=np.zeros(6, int)), p, **tol)
 
 
 @settings(max_examples=40)
-@given(seed=SEEDS, sigma=st.floats(1.0, 100.0), std=st.floats(0.1, 300.0))
-def test_a_gaussian_offset_per_receiver_is_white_timing_noise(seed, sigma, std):
+@given(seed=SEEDS, sigma=st.floats(0.1, 100.0), ratio=st.floats(1e-3, 1e6))
+def test_a_gaussian_offset_per_receiver_is_white_timing_noise(seed, sigma, ratio):
+    """At any ratio of clock to timing noise (1e6: a free-running clock hours after its sync)."""
     s, x = _geometry(seed)
-    np.testing.assert_allclose(clock_crlb(s, x, sigma, std), crlb(s, x, np.hypot(sigma, std)), rtol=1e-8)
+    want = crlb(s, x, np.hypot(sigma, sigma * ratio))
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, sigma * ratio), want, rtol=1e-8, atol=1e-8 * np.abs(want).max())
 
 
 @settings(max_examples=30)
-@given(seed=SEEDS, far=st.booleans(), stds=st.lists(st.floats(0.0, 1e3), min_size=3, max_size=3))
+@given(seed=SEEDS, far=st.booleans(), stds=st.lists(st.sampled_from([0.0, 1e-200, 1e-3, 1.0, 30.0, 1e3, 1e160, np.inf])
+                                                      | st.floats(0.0, 1e3), min_size=3, max_size=3))
 def test_the_clock_bound_is_never_below_the_synchronised_one_and_grows_with_the_offsets(seed, far, stds):
     s, x = _geometry(seed, far=far)
     groups = np.array([0, 0, 1, 1, 2, 2])
@@ -59,6 +63,17 @@ def test_the_clock_bound_is_never_below_the_synchronised_one_and_grows_with_the_
     assert np.linalg.eigvalsh(p - sync).min() >= -1e-8 * scale  # P_clock - P_sync is PSD
     bigger = clock_crlb(s, x, 20.0, np.array(stds) * 2 + 1.0, groups)
     assert np.linalg.eigvalsh(bigger - p).min() >= -1e-8 * np.trace(bigger)
+
+
+def test_extreme_stds_give_the_limits_without_overflow():
+    """Known below 1e-8 of the timing std, unknown beyond 1e150 of it; a beacon of 1e-160 m."""
+    s, x = _geometry(1, far=True)
+    sync = gdop(s, x, 20.0)
+    with np.errstate(over="raise", invalid="raise", divide="raise"):  # underflow to 0 is fine
+        assert clock_gdop(s, x, 20.0, [0.0, 0.0, 1e-156], groups=[0, 0, 1, 1, 2, 2]) == pytest.approx(sync, rel=1e-9)
+        assert clock_gdop(s, x, 20.0, 1e160, groups=np.zeros(6, int)) == pytest.approx(sync, rel=1e-9)
+        assert clock_gdop(s, x, 20.0, np.inf, beacon=[0, 0, 0], beacon_sigma=1e-160) == pytest.approx(sync, rel=1e-9)
+        assert np.isinf(clock_gdop(s, x, 20.0, 1e160))  # six clocks beyond any prior: unknown
 
 
 def test_unknown_offsets_need_a_shared_clock_or_a_beacon():
@@ -95,6 +110,10 @@ def test_a_mixed_batch_gives_each_set_what_it_gives_alone():
     ({"groups": [0, 1]}, "groups"),
     ({"beacon": [0, 0, 0], "beacon_sigma": 0.0}, "beacon_sigma"),
     ({"sigma_toa": -2.0}, "sigma_toa"),
+    ({"sigma_toa": np.ones(5)}, "sigma_toa"),
+    ({"clock_std": np.ones(4)}, "clock_std"),
+    ({"clock_std": True}, "clock_std"),
+    ({"beacon": [0, 0, 0], "beacon_sigma": np.ones(3)}, "beacon_sigma"),
 ])
 def test_bad_clock_arguments_name_the_field(kwargs, message):
     s, x = _geometry(0)
@@ -134,8 +153,9 @@ def test_bad_clock_models_name_the_field(kwargs, message):
 def test_unknown_offsets_calibrated_by_a_beacon_are_white_noise_of_both(seed, sigma, sb):
     """A beacon of std sb pins every offset to sb: the bound of independent noise hypot(sigma, sb)."""
     s, x = _geometry(seed)
-    np.testing.assert_allclose(clock_crlb(s, x, sigma, np.inf, beacon=[0.0, 0.0, 0.0], beacon_sigma=sb),
-                               crlb(s, x, np.hypot(sigma, sb)), rtol=1e-8)
+    want = crlb(s, x, np.hypot(sigma, sb))
+    np.testing.assert_allclose(clock_crlb(s, x, sigma, np.inf, beacon=[0.0, 0.0, 0.0], beacon_sigma=sb), want,
+                               rtol=1e-8, atol=1e-8 * np.abs(want).max())
 
 
 def _rmse_ratio(fixes, x, p):

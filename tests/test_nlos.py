@@ -57,6 +57,26 @@ def test_one_receiver_of_six_with_a_2_km_nlos_bias(seed, biased):
     assert sigmas(plain - x) > 10.0
 
 
+@pytest.mark.parametrize("bias", [10e3, 30e3])
+def test_a_large_bias_on_the_reference_is_found_too(bias):
+    """Every range difference holds the reference's time: the refits take an inlier as theirs.
+    Over 20 scenes the reference is always excluded, and at most 2 blame a clean receiver too."""
+    exact = 0
+    for seed in range(20):
+        s, x, ranges = _scene(100 + seed)
+        ranges[0] += bias
+        fix, inliers = locate_robust(s, _dr(ranges), sigma=np.full(6, SIGMA))
+        assert not inliers[0] and inliers.sum() >= 4
+        if inliers.sum() == 5:
+            exact += 1
+            oracle = locate(s[1:], _dr(ranges[1:]), sigma=np.full(5, SIGMA))
+            # the clean five's fix, to a small fraction of its own uncertainty (the outlier weighs 1e-6
+            # of an inlier, and the reference differs: in a weak geometry the ML fix moves by metres)
+            e = fix - oracle
+            assert np.sqrt(e @ np.linalg.solve(crlb(s[1:], x, SIGMA), e)) < 0.1
+    assert exact >= 18
+
+
 def test_four_receivers_cannot_tell_an_outlier():
     s, x, ranges = _scene(0, n=4)
     ranges[2] += 2000.0
@@ -103,7 +123,15 @@ def test_bad_nlos_parameters_name_the_field(args, message):
         draw_nlos_bias((3,), *args, np.random.default_rng(0))
 
 
-def test_a_bad_threshold_is_refused():
+def test_bad_arguments_are_refused_and_batches_broadcast():
     s, _, ranges = _scene(0)
     with pytest.raises(ValueError, match="threshold"):
         locate_robust(s, _dr(ranges), threshold=0.0)
+    with pytest.raises(ValueError, match="sigma"):
+        locate_robust(s, _dr(ranges), sigma=np.ones(5))
+    with pytest.raises(ValueError, match="sigma"):
+        locate_robust(s, _dr(ranges), sigma=True)
+    dr = np.stack([_dr(ranges)] * 3)  # one geometry, three rows of data, a prior for all
+    fix, inliers = locate_robust(s, dr, prior=np.zeros(3), sigma=np.full((3, 6), SIGMA))
+    assert fix.shape == (3, 3) and inliers.shape == (3, 6)
+    assert locate_robust(s, _dr(ranges), threshold=np.float32(4.0))[0].shape == (3,)

@@ -26,6 +26,7 @@ and its own emission time. As ``beacon_sigma`` goes to 0 the bound goes to the s
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,9 +41,12 @@ __all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_
 
 FloatArray = NDArray[np.float64]
 
-NUISANCE_RTOL = 1e-9
-"""Information left after the offsets are eliminated below this fraction of the synchronised
-information's trace is roundoff: the position is not identifiable (+inf)."""
+MAX_RELATIVE_STD = 1e150
+"""A clock std beyond this many times the least precise receiver's timing std is taken as unknown
+(no prior): its precision would underflow."""
+MAX_PRECISION = 1e16
+"""Prior and beacon precisions are capped at this (relative to the least precise receiver's): a
+clock std below 1e-8 of the timing std is known, as 0 is."""
 
 CLOCK_KINDS = ("synchronised", "disciplined", "free-running")
 """The clock models: one shared clock; GNSS-disciplined (a fresh white offset of ``std_s`` per
@@ -69,10 +73,12 @@ class ClockModel:
             raise ValueError(f"kind must be one of {CLOCK_KINDS}, got {self.kind!r}")
         for name in ("std_s", "drift_std_s"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not _real(value) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.kind != "free-running" and self.drift_std_s:
             raise ValueError(f"drift_std_s is for the free-running clock, not {self.kind!r}")
+        if self.kind == "synchronised" and self.std_s:
+            raise ValueError("std_s is for the disciplined and free-running clocks: a synchronised clock has none")
 
 
 def offset_std(model: ClockModel, t_since_sync: ArrayLike) -> FloatArray:
@@ -109,9 +115,9 @@ def draw_clock_offsets(model: ClockModel, state: ArrayLike, dt: float, rng: np.r
         (exactly: the discretised integrated random walk, whose variance is :func:`offset_std`'s).
     """
     x = real_array("state", state)
-    if x.shape[-1:] != (2,):
-        raise ValueError(f"state must have shape (..., 2), got {x.shape}")
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+    if x.shape[-1:] != (2,) or not np.isfinite(x).all():
+        raise ValueError(f"state must be finite with shape (..., 2), got {x.shape}")
+    if not (_real(dt) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if model.kind == "synchronised":
         return np.zeros(x.shape[:-1]), np.zeros_like(x)
@@ -120,9 +126,12 @@ def draw_clock_offsets(model: ClockModel, state: ArrayLike, dt: float, rng: np.r
         return SPEED_OF_LIGHT * offset, np.stack([offset, np.zeros_like(offset)], axis=-1)
     q0, q1 = model.std_s, model.drift_std_s
     # integrated random walk over dt: covariance of (offset increment, drift increment)
-    cov = np.array([[q0**2 * dt + q1**2 * dt**3 / 3.0, q1**2 * dt**2 / 2.0],
-                    [q1**2 * dt**2 / 2.0, q1**2 * dt]])
-    chol = np.linalg.cholesky(cov + np.eye(2) * 1e-300) if cov.any() else np.zeros((2, 2))
+    if q1 == 0.0:  # the offset's random walk alone: no drift, exactly
+        chol = np.array([[q0 * math.sqrt(dt), 0.0], [0.0, 0.0]])
+    else:  # the integrated random walk's covariance; positive definite for q1 > 0
+        cov = np.array([[q0**2 * dt + q1**2 * dt**3 / 3.0, q1**2 * dt**2 / 2.0],
+                        [q1**2 * dt**2 / 2.0, q1**2 * dt]])
+        chol = np.linalg.cholesky(cov)
     noise = rng.standard_normal(x.shape) @ chol.T
     offset = x[..., 0] + x[..., 1] * dt + noise[..., 0]
     drift = x[..., 1] + noise[..., 1]
@@ -169,65 +178,110 @@ def clock_crlb(
     if set(g.tolist()) != set(range(n_groups)):
         raise ValueError(f"groups must number the groups 0..G-1 without gaps, got {g.tolist()}")
     var = std_array("sigma_toa", sigma_toa) ** 2 + std_array("sigma_pos", sigma_pos) ** 2
-    cstd = real_array("clock_std", clock_std)
-    if np.isnan(cstd).any() or (cstd < 0).any():
-        raise ValueError("clock_std must be >= 0 (np.inf: unknown)")
+    cstd = _clock_std(clock_std)
     u, coincident = _unit_vectors(s, x)
-    batch = np.broadcast_shapes(u.shape[:-2], var.shape[:-1] if var.ndim else (), cstd.shape[:-1] if cstd.ndim else ())
+    batch = _batch("sigma_toa and sigma_pos", var, n, u.shape[:-2])
+    batch = _batch("clock_std", cstd, n_groups, batch)
     var = np.broadcast_to(var, batch + (n,))
     if (var <= 0).any():
         raise ValueError("sigma_toa**2 + sigma_pos**2 must be > 0 for every receiver")
-    cstd = np.broadcast_to(cstd, batch + (n_groups,))
     scale = var.max(axis=-1)  # relative units: the least precise receiver weighs 1
     w = scale[..., None] / var
-    known = cstd == 0  # a synchronised group: its offset is no unknown (its column is cut)
-    free = (~known)[..., None, :]
-    # columns: x (3) and the group offsets (G) of each receiver's TOA; the unknown emission time
-    # is eliminated first by centring on the weighted mean (two-pass, as geometry.crlb does:
-    # nearly parallel unit vectors of a far emitter would cancel in a difference of sums)
-    a = np.zeros(batch + (n, 3 + n_groups))
-    a[..., :3] = np.broadcast_to(u, batch + (n, 3))
-    a[..., np.arange(n), 3 + g] = 1.0
-    a[..., 3:] *= free
-    info = _centred_information(a, w)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        prior = np.where(known, 1.0, scale[..., None] / np.where(known, 1.0, cstd) ** 2)  # inf std: 0
-    idx = 3 + np.arange(n_groups)
-    info[..., idx, idx] += prior  # a cut column gets 1 alone: eliminated without touching the rest
-    if beacon is not None:
-        _as_points("beacon", beacon)  # its place is known: its ranges are constants of the fix
-        sb = std_array("beacon_sigma", beacon_sigma)
-        if (sb <= 0).any():
-            raise ValueError("beacon_sigma must be > 0")
-        wb = scale[..., None] / np.broadcast_to(sb**2, batch + (n,))
-        ab = np.zeros(batch + (n, n_groups))  # the beacon's TOAs see the offsets and its own emission time
-        ab[..., np.arange(n), g] = 1.0
-        ab *= free
-        info[..., 3:, 3:] += _centred_information(ab, wb)
-    jxx, jxn, jnn = info[..., :3, :3], info[..., :3, 3:], info[..., 3:, 3:]
-    # The one exact null direction left: with no synchronised group and no prior on any offset,
-    # every offset +1 changes no time difference. J_xn is zero along it, so adding v v^T makes the
-    # block invertible without changing the elimination (a pseudo-inverse would also cut small,
-    # real eigenvalues and inflate the information).
-    confounded = ~known.any(axis=-1) & np.isinf(cstd).all(axis=-1)
-    v = np.broadcast_to((confounded / math.sqrt(n_groups))[..., None], batch + (n_groups,))
-    jnn = jnn + v[..., :, None] * v[..., None, :]
-    eff = jxx - jxn @ np.linalg.solve(jnn, np.swapaxes(jxn, -1, -2))
+    onehot = (g[:, None] == np.arange(n_groups)).astype(np.float64)  # (n, G)
+    wg = w @ onehot  # (..., G): each group's summed weight, 1 / the variance of its weighted mean
+    ubar = np.einsum("...n,...nk,ng->...gk", w, np.broadcast_to(u, batch + (n, 3)), onehot) / wg[..., None]
+    # within a group the offset cancels: the receivers' deviations from the group's mean are
+    # untouched by any clock (two-pass, as geometry.crlb centres)
+    dev = u - np.einsum("ng,...gk->...nk", onehot, ubar)
+    within = np.einsum("...n,...ni,...nj->...ij", w, dev, dev)
+    # between groups: each group's weighted mean, its offset marginalised (the offset's prior
+    # variance added to the mean's, never subtracted back out: no cancellation at any clock_std)
+    rel = np.broadcast_to(cstd, batch + (n_groups,)) / np.sqrt(scale)[..., None]
+    with np.errstate(divide="ignore", over="ignore", under="ignore"):
+        a = np.where(rel > MAX_RELATIVE_STD, 0.0, np.minimum(1.0 / (rel * rel), MAX_PRECISION))  # prior precision
+    nvar = 1.0 / wg
+    if beacon is None:
+        between = _centred_information(ubar, a / (a * nvar + 1.0))
+    else:
+        xb = _as_points("beacon", beacon)  # its place is known: its ranges are constants of the fix
+        _batch("beacon", xb, 3, batch)
+        sb = std_array("beacon_sigma", beacon_sigma, positive=True)
+        _batch("beacon_sigma", sb, n, batch)
+        with np.errstate(over="ignore", divide="ignore"):
+            wb = np.minimum(scale[..., None] / np.broadcast_to(sb * sb, batch + (n,)), MAX_PRECISION)
+        between = _beacon_between(ubar, nvar, 1.0 / (wb @ onehot), a)
+    eff = within + between
     eff = (eff + np.swapaxes(eff, -1, -2)) / 2.0
-    det = np.linalg.det(eff)
-    trace = np.trace(eff, axis1=-2, axis2=-1)
-    bad = (_degenerate(det, trace.copy()) | coincident.any(axis=-1)
-           | ~(trace > NUISANCE_RTOL * np.trace(jxx, axis1=-2, axis2=-1)))
+    # degeneracy judged on the information normalised to its own size: a clock far noisier than
+    # the timing leaves little information, but not none (geometry's absolute floor assumes the
+    # receivers' own weights of at least 1)
+    t = np.trace(eff, axis1=-2, axis2=-1) / 3.0
+    unit = eff / np.where(t > 0, t, 1.0)[..., None, None]
+    bad = (_degenerate(np.linalg.det(unit), np.trace(unit, axis1=-2, axis2=-1).copy()) | ~(t > 0)
+           | coincident.any(axis=-1))
     with np.errstate(divide="ignore", invalid="ignore"):
         p = np.linalg.inv(np.where(bad[..., None, None], np.eye(3), eff)) * scale[..., None, None]
     return np.where(bad[..., None, None], np.where(np.eye(3, dtype=bool), np.inf, 0.0), p)
+
+
+def _real(x: object) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def _clock_std(clock_std: ArrayLike) -> FloatArray:
+    """``clock_std`` as float64: real, not boolean, >= 0, +inf allowed (unknown)."""
+    if isinstance(clock_std, (bool, np.bool_)) or np.asarray(clock_std).dtype.kind == "b":
+        raise ValueError(f"clock_std must hold real numbers (a std in m), got a boolean {clock_std!r}")
+    c = real_array("clock_std", clock_std)
+    if np.isnan(c).any() or (c < 0).any():
+        raise ValueError("clock_std must be >= 0 (np.inf: unknown)")
+    return c
+
+
+def _batch(name: str, a: FloatArray, width: int, batch: tuple[int, ...]) -> tuple[int, ...]:
+    """The batch shape with a scalar or (..., width) argument ``a`` broadcast in (``ValueError``
+    naming it otherwise)."""
+    if a.ndim == 0:
+        return batch
+    if a.shape[-1] != width:
+        raise ValueError(f"{name} must be a scalar or have {width} values on its last axis, got shape {a.shape}")
+    try:
+        return np.broadcast_shapes(batch, a.shape[:-1])
+    except ValueError:
+        raise ValueError(f"{name} of shape {a.shape} does not broadcast to the sets' {batch}") from None
+
+
+def _beacon_between(ubar: FloatArray, nvar: FloatArray, mvar: FloatArray, a: FloatArray) -> FloatArray:
+    """The between-group information with a beacon, (..., 3, 3), relative units.
+
+    Per group g: the emitter's weighted mean minus the beacon's, q_g (its offset cancels: noise
+    variance n_g + m_g), and the beacon's mean y_g (the beacon's emission time plus the offset:
+    variance m_g plus the offset's prior 1 / a_g), correlated by -m_g. Their 2x2 inverse
+    covariance, multiplied through by a_g, has no infinite entry: [[a m + 1, a m], [a m,
+    a (n + m)]] / (a n m + n + m). The two emission times are then eliminated (the emitter's
+    column absorbs a constant shift of the group means: they are centred first)."""
+    den = a * nvar * mvar + nvar + mvar
+    aa = (a * mvar + 1.0) / den  # q-q
+    ab = a * mvar / den  # q-y
+    ac = a * (nvar + mvar) / den  # y-y
+    centre = np.einsum("...g,...gk->...k", aa, ubar) / aa.sum(-1)[..., None]
+    d = ubar - centre[..., None, :]
+    jxx = np.einsum("...g,...gi,...gj->...ij", aa, d, d)
+    jxn = np.stack([np.einsum("...g,...gk->...k", aa, d), np.einsum("...g,...gk->...k", ab, d)], axis=-1)
+    k = np.empty(aa.shape[:-1] + (2, 2))
+    k[..., 0, 0] = aa.sum(-1)
+    k[..., 0, 1] = k[..., 1, 0] = ab.sum(-1)
+    k[..., 1, 1] = ac.sum(-1)
+    k[..., 1, 1] = np.where(k[..., 1, 1] > 0, k[..., 1, 1], 1.0)  # no offset prior anywhere: the beacon's time is free
+    return jxx - jxn @ np.linalg.solve(k, np.swapaxes(jxn, -1, -2))
 
 
 def _centred_information(a: FloatArray, w: FloatArray) -> FloatArray:
     """sum_i w_i c_i c_i^T with c_i = a_i - sum_j w_j a_j / sum_j w_j: the information of rows
     ``a`` (..., n, p) with weights ``w`` (..., n) once a common unknown (an emission time) is
     eliminated."""
-    mean = np.einsum("...n,...np->...p", w, a) / w.sum(-1)[..., None]
+    total = w.sum(-1)[..., None]
+    mean = np.einsum("...n,...np->...p", w, a) / np.where(total > 0, total, 1.0)
     c = a - mean[..., None, :]
     return np.einsum("...n,...ni,...nj->...ij", w, c, c)
 

@@ -11,23 +11,30 @@ explains within ``threshold`` sigma (the emission time taken as the median of wh
 receivers imply, so a biased reference is found as any other); each candidate's consensus is
 refitted and scored again; the refit explaining the most (between equals, the one nearest the
 prior, else the ground, as :func:`locate` chooses its roots) names the inliers, and the fix is :func:`locate`'s on them
-(an outlier's std raised so that it no longer weighs). Where every receiver is an inlier the fix
+(an outlier's std raised so that it weighs 1e-6 of an
+inlier, the receivers reordered so that an inlier is the reference). Where every receiver is an inlier the fix
 is :func:`locate`'s on the data as given, bit for bit.
 
-What 4 receivers cannot do: with n = 4 any data fits some position exactly (3 range differences,
-3 unknowns), so an outlier is undetectable and the ordinary fix is returned with every receiver
-an inlier. With n = 5 one outlier can be detected; in general a consensus of n - k receivers
-needs n - k >= 5 to tell a wrong candidate from a right one.
+What it cannot do: with n = 4 any data fits some position exactly (3 range differences, 3
+unknowns), so an outlier is undetectable and the ordinary fix is returned with every receiver an
+inlier. With n = 5 every set of 4 fits its own receivers exactly, so every consensus has 4 and
+the tie-break alone decides: right for a ground emitter without a prior most of the time, for an
+aerial one only with a prior. In general k outliers need n - k >= 5 clean receivers to be
+outvoted, and a bias that the geometry can absorb is consistent with every receiver.
+
+Cost: C(n, 4) candidates and as many refits per row (70 of each at n = 8: 10-20 ms and about
+0.3 MB per row here), so large batches are best passed in chunks.
 """
 
 from __future__ import annotations
 
+import numbers
 from itertools import combinations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm, real_array
+from ._util import norm, real_array, std_array
 from .locate import locate
 
 __all__ = ["draw_nlos_bias", "locate_robust", "OUTLIER_SIGMA_FACTOR"]
@@ -35,8 +42,9 @@ __all__ = ["draw_nlos_bias", "locate_robust", "OUTLIER_SIGMA_FACTOR"]
 FloatArray = NDArray[np.float64]
 
 OUTLIER_SIGMA_FACTOR = 1e4
-"""An outlier's range std is multiplied by this in the final fix: it then weighs 1e-8 of an
-inlier, and the fix is the inliers' alone to that precision."""
+"""An outlier's range std is multiplied by this in the refits and the final fix. :func:`locate`
+floors a receiver's std at 1e-3 of the set's largest, so an outlier weighs 1e-6 of an inlier: a
+bias of B metres moves the fix by about 1e-6 B times the geometry's dilution."""
 
 
 def draw_nlos_bias(shape: tuple[int, ...], probability: float, mean_bias: float, rng: np.random.Generator
@@ -44,9 +52,9 @@ def draw_nlos_bias(shape: tuple[int, ...], probability: float, mean_bias: float,
     """NLOS range biases, m, of ``shape`` links: each link is NLOS with ``probability`` (in [0, 1])
     and then late by an exponential bias of mean ``mean_bias`` (m, >= 0); others are 0. Draws
     ``shape`` uniforms, then ``shape`` exponentials, from ``rng`` (none at probability 0)."""
-    if isinstance(probability, bool) or not isinstance(probability, (int, float)) or not 0.0 <= probability <= 1.0:
+    if not _real(probability) or not 0.0 <= float(probability) <= 1.0:
         raise ValueError(f"probability must be in [0, 1], got {probability!r}")
-    if isinstance(mean_bias, bool) or not isinstance(mean_bias, (int, float)) or not 0.0 <= mean_bias < np.inf:
+    if not _real(mean_bias) or not 0.0 <= float(mean_bias) < np.inf:
         raise ValueError(f"mean_bias must be a finite number >= 0, m, got {mean_bias!r}")
     if probability == 0.0 or mean_bias == 0.0:
         return np.zeros(shape)
@@ -78,52 +86,68 @@ def locate_robust(
     dr = real_array("range_differences", range_differences)
     if s.ndim < 2 or s.shape[-1] != 3 or s.shape[-2] < 4:
         raise ValueError(f"sensors must have shape (..., n, 3) with n >= 4, got {s.shape}")
-    if not (isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and 0 < threshold < np.inf):
+    if not _real(threshold) or not 0 < float(threshold) < np.inf:
         raise ValueError(f"threshold must be a finite number > 0, got {threshold!r}")
     n = s.shape[-2]
     if dr.shape[-1:] != (n - 1,):
         raise ValueError(f"range_differences must have shape (..., {n - 1}), got {dr.shape}")
-    sig = np.ones(s.shape[:-1]) if sigma is None else np.broadcast_to(real_array("sigma", sigma), s.shape[:-1])
-    plain = locate(s, dr, prior, sig)  # also every check of the arguments
-    batch = np.broadcast_shapes(s.shape[:-2], dr.shape[:-1], sig.shape[:-1])
+    plain = locate(s, dr, prior, sigma)  # every check of the arguments, and the fix on all of them
+    batch = plain.shape[:-1]
+    sig = np.broadcast_to(np.ones(()) if sigma is None else std_array("sigma", sigma, positive=True), batch + (n,))
     if n == 4:
         return plain, np.ones(batch + (n,), dtype=bool)
+    pr = None if prior is None else np.broadcast_to(real_array("prior", prior), batch + (3,))
     s = np.broadcast_to(s, batch + (n, 3))
-    sig = np.broadcast_to(sig, batch + (n,))
     # pseudo arrival times: t_i = r_i - r_0 (plus noise and biases), t_0 = 0
     t = np.concatenate([np.zeros(batch + (1,)), -np.broadcast_to(dr, batch + (n - 1,))], axis=-1)
     subsets = np.array(list(combinations(range(n), 4)))  # (C, 4), its first the subset's reference
-    ss = s[..., subsets, :]  # (..., C, 4, 3)
-    ts = t[..., subsets]  # (..., C, 4)
-    cand = locate(ss, ts[..., :1] - ts[..., 1:], None if prior is None else np.asarray(prior)[..., None, :],
-                  sig[..., subsets])  # (..., C, 3)
-    inl, _, _ = _score(cand, s, t, sig, threshold)
-    # each candidate's consensus refitted (an outlier's std raised) and scored again: a minimal
-    # fit through an outlier can explain as many receivers as the right one, its refit cannot
+    cand = locate(s[..., subsets, :], t[..., subsets[:, :1]] - t[..., subsets[:, 1:]],
+                  None if pr is None else pr[..., None, :], sig[..., subsets])  # (..., C, 3)
+    first, first_count, _ = _score(cand, s, t, sig, threshold)
+    # each candidate's consensus refitted on its inliers and scored again: a minimal fit through
+    # an outlier can explain as many receivers as the right one, its refit cannot
     c = len(subsets)
-    refit = locate(np.broadcast_to(s[..., None, :, :], batch + (c, n, 3)),
-                   np.broadcast_to(np.broadcast_to(dr, batch + (n - 1,))[..., None, :], batch + (c, n - 1)),
-                   None if prior is None else np.asarray(prior)[..., None, :],
-                   np.where(inl, sig[..., None, :], sig[..., None, :] * OUTLIER_SIGMA_FACTOR))
+    refit = _fit(np.broadcast_to(s[..., None, :, :], batch + (c, n, 3)),
+                 np.broadcast_to(t[..., None, :], batch + (c, n)), np.broadcast_to(sig[..., None, :], batch + (c, n)),
+                 first, None if pr is None else pr[..., None, :])
     inl, count, _ = _score(refit, s, t, sig, threshold)
-    finite = np.isfinite(refit).all(axis=-1)
+    worse = count < first_count  # a refit that explains fewer keeps its first consensus
+    inl = np.where(worse[..., None], first, inl)
+    count = np.where(worse, first_count, count)
+    fits = np.where(worse[..., None], cand, refit)
+    finite = np.isfinite(fits).all(axis=-1)
     # The most inliers first; between consensuses of one size, as locate chooses between roots:
     # the fix nearest the prior, else nearest the ground plane z = 0 (a fit through an outlier
     # and the mirror image of the geometry can explain as many receivers, and fit them better)
-    if prior is None:
-        near = np.abs(np.where(finite, refit[..., 2], np.inf))
+    if pr is None:
+        near = np.abs(np.where(finite, fits[..., 2], 0.0))
     else:
-        near = np.linalg.norm(np.where(finite[..., None], refit - np.asarray(prior)[..., None, :], np.inf), axis=-1)
-    near = np.where(finite, near, 0.0)
+        near = np.linalg.norm(np.where(finite[..., None], fits - pr[..., None, :], 0.0), axis=-1)
     key = -count + near / (1.0 + near.max(axis=-1, keepdims=True, initial=0.0))
-    best = np.argmin(np.where(finite, key, np.inf), axis=-1)
+    best = np.argmin(np.where(finite & (count >= 4), key, np.inf), axis=-1)
     inliers = np.take_along_axis(inl, best[..., None, None], axis=-2)[..., 0, :]
-    enough = inliers.sum(-1) >= 4
-    inliers = np.where(enough[..., None], inliers, True)
+    none = ~(finite & (count >= 4)).any(axis=-1)  # no consensus of 4: the plain fix, on everyone
+    inliers = np.where(none[..., None], True, inliers)
     everyone = inliers.all(axis=-1)
-    weighted = np.where(inliers, sig, sig * OUTLIER_SIGMA_FACTOR)
-    fix = locate(s, np.broadcast_to(dr, batch + (n - 1,)), prior, weighted)
+    fix = _fit(s, t, sig, inliers, pr)
     return np.where(everyone[..., None], plain, fix), inliers
+
+
+def _fit(s: FloatArray, t: FloatArray, sig: FloatArray, inliers: NDArray[np.bool_], prior: FloatArray | None
+         ) -> FloatArray:
+    """:func:`locate`'s fix on the ``inliers`` (..., n) of pseudo arrival times ``t`` (..., n):
+    each row reordered so that an inlier is the reference (every range difference holds the
+    reference's time: an outlier there would bias them all), each outlier's std multiplied by
+    :data:`OUTLIER_SIGMA_FACTOR`."""
+    order = np.argsort(~inliers, axis=-1, kind="stable")
+    sp = np.take_along_axis(s, order[..., None], axis=-2)
+    tp = np.take_along_axis(t, order, axis=-1)
+    wp = np.take_along_axis(np.where(inliers, sig, sig * OUTLIER_SIGMA_FACTOR), order, axis=-1)
+    return locate(sp, tp[..., :1] - tp[..., 1:], prior, wp)
+
+
+def _real(x: object) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
 
 def _score(cand: FloatArray, s: FloatArray, t: FloatArray, sig: FloatArray, threshold: float
