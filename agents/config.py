@@ -24,7 +24,7 @@ from tdoa_env.envs.interface import OBSERVATIONS, REWARDS, SELECTION_MODES, chec
 from .trainers import BACKEND_LABELS, TRAINERS, Params, Trainer, check_field, field_type, option
 
 __all__ = ["TrainConfig", "ENVS", "VALIDATION_SEED", "resumable_fields", "trainer_for", "algos", "backends",
-           "add_train_flags", "config_from_args", "param_owners"]
+           "add_train_flags", "config_from_args", "param_owners", "SHARED_FIELDS"]
 
 ENVS = ("central", "parallel")
 VALIDATION_SEED = 20_000
@@ -57,7 +57,7 @@ def trainer_for(backend: Any, algo: Any) -> Trainer:
 
 def param_owners(name: str) -> list[Trainer]:
     """The trainers whose parameters have a field ``name``."""
-    return [t for t in TRAINERS.values() if name in {f.name for f in dataclasses.fields(t.params)}]
+    return [t for t in TRAINERS.values() if name in t.params.names()]
 
 
 def _flag(name: str) -> str:
@@ -68,7 +68,7 @@ def _foreign(name: str, backend: str, algo: str) -> ValueError:
     """The refusal of a parameter that this trainer does not take: it names who takes it."""
     owners = param_owners(name)
     if not owners:
-        known = sorted(_COMMON | {f.name for t in TRAINERS.values() for f in dataclasses.fields(t.params)})
+        known = sorted(SHARED_FIELDS.union(*(t.params.names() for t in TRAINERS.values())))
         near = closest(name, known)
         return ValueError(f"unknown training parameter {name!r}" + (f"; did you mean {near!r}?" if near else ""))
     here = [t for t in owners if t.backend == backend]
@@ -131,15 +131,15 @@ class TrainConfig:
 
     def __init__(self, algo: str = "ppo", backend: str = "sb3", params: Params | None = None, **values: Any) -> None:
         trainer = trainer_for(backend, algo)
-        own = {f.name for f in dataclasses.fields(trainer.params)}
+        own = trainer.params.names()
         for name in values:
-            if name not in _COMMON and name not in own:
+            if name not in SHARED_FIELDS and name not in own:
                 raise _foreign(name, backend, algo)
         set_ = object.__setattr__
         set_(self, "algo", algo)
         set_(self, "backend", backend)
         for f in dataclasses.fields(self):
-            if f.name in _COMMON and f.name not in ("algo", "backend"):
+            if f.name in SHARED_FIELDS and f.name not in ("algo", "backend"):
                 set_(self, f.name, values.get(f.name, f.default))
         mine = {k: v for k, v in values.items() if k in own}
         if params is None:
@@ -157,7 +157,7 @@ class TrainConfig:
         self._check(trainer)
 
     def _check(self, trainer: Trainer) -> None:
-        shared = [f for f in dataclasses.fields(self) if f.name in _COMMON and f.name not in ("algo", "backend")]
+        shared = [f for f in dataclasses.fields(self) if f.name in SHARED_FIELDS and f.name not in ("algo", "backend")]
         for f in shared:
             check_field(f, getattr(self, f.name))
         if self.env not in trainer.envs:
@@ -175,13 +175,13 @@ class TrainConfig:
 
     def get(self, name: str, default: Any = None) -> Any:
         """A field by name, shared or the trainer's (``default`` where this trainer has none)."""
-        if name in _COMMON:
+        if name in SHARED_FIELDS:
             return getattr(self, name)
         return getattr(self.params, name, default)
 
     def to_dict(self) -> dict[str, Any]:
         """The flat record of ``config.json``: the shared fields, then the trainer's."""
-        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name in _COMMON}
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name in SHARED_FIELDS}
         return shared | dataclasses.asdict(self.params)
 
     @classmethod
@@ -190,8 +190,8 @@ class TrainConfig:
         record's trainer does not take are dropped (older runs kept every trainer's fields)."""
         merged = {**data, **override}
         algo, backend = merged.pop("algo", "ppo"), merged.pop("backend", "sb3")
-        own = {f.name for f in dataclasses.fields(trainer_for(backend, algo).params)}
-        return cls(algo=algo, backend=backend, **{k: v for k, v in merged.items() if k in _COMMON | own})
+        own = trainer_for(backend, algo).params.names()
+        return cls(algo=algo, backend=backend, **{k: v for k, v in merged.items() if k in SHARED_FIELDS | own})
 
     @property
     def run_name(self) -> str:
@@ -226,7 +226,7 @@ class TrainConfig:
         return self.trainer.budget(self, n_uavs, n_steps)
 
 
-_COMMON = frozenset(f.name for f in dataclasses.fields(TrainConfig) if f.name != "params")
+SHARED_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig) if f.name != "params")
 
 
 def resumable_fields() -> tuple[str, ...]:
@@ -254,10 +254,6 @@ def _fields_for_cli() -> dict[str, tuple[dataclasses.Field[Any], list[Trainer]]]
     return out
 
 
-def _kind(f: dataclasses.Field[Any]) -> Any:
-    return type(f.default) if f.default is not None else field_type(f) or str
-
-
 def add_train_flags(p: argparse.ArgumentParser) -> None:
     """The ``train`` flags, one per field of :class:`TrainConfig` and of every trainer's
     parameters. Every flag defaults to None, so that what was given is known (a resumed run
@@ -265,7 +261,7 @@ def add_train_flags(p: argparse.ArgumentParser) -> None:
     field's default and, for a trainer's field, which trainers take it (and what it means for
     each, where they differ)."""
     for name, (f, owners) in _fields_for_cli().items():
-        kind = _kind(f)
+        kind = field_type(f) or str
         text = f.metadata["help"]
         if name == "algo":
             text += ": " + "; ".join(f"{b}:{a} {t.description}" if b != "sb3" else f"{a} {t.description}"
@@ -310,13 +306,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, dict[str, A
     trainer = trainer_for(backend, algo)
     given = {name: getattr(args, name) for name in _fields_for_cli() if name not in _CLI_ONLY_SHARED
              and getattr(args, name, None) is not None}
-    own = {f.name for f in dataclasses.fields(trainer.params)}
-    for name in given:
-        if name not in _COMMON and name not in own:
-            raise _foreign(name, backend, algo)
-    if "net_arch" in given:
-        given["net_arch"] = tuple(given["net_arch"])
-    explicit = dict(given)
+    explicit = dict(given)  # a flag this trainer does not take is refused by TrainConfig, naming who takes it
     for key, value in trainer.cli_defaults(given, bool(getattr(args, "resume", False))).items():
         explicit.setdefault(key, value)
     return TrainConfig(algo=algo, backend=backend, **explicit), explicit

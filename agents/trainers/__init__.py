@@ -11,7 +11,6 @@ edited (``tests/test_trainers.py`` adds one and finds it everywhere)."""
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 from .base import Params, Plan, Trainer, TrainerBase, check_field, check_params, field_type, option
 from .imitation import BCTrainer, DAggerTrainer
@@ -31,16 +30,6 @@ RESERVED = frozenset({"resume", "overwrite", "address", "help", "params"})
 """``train`` flags that are not parameters: no trainer's field may take their names."""
 
 
-def _shared_fields() -> set[str]:
-    from ..config import TrainConfig  # the registry is filled before config reads it
-
-    return {f.name for f in dataclasses.fields(TrainConfig)}
-
-
-def _kind(f: dataclasses.Field[Any]) -> Any:
-    return type(f.default) if f.default is not None else field_type(f)
-
-
 def register_trainer(trainer: Trainer) -> Trainer:
     """Add ``trainer`` under ``(trainer.backend, trainer.algo)`` (``ValueError`` if that is taken
     or it does not follow the protocol); returns it."""
@@ -51,14 +40,16 @@ def register_trainer(trainer: Trainer) -> Trainer:
         raise ValueError(f"a trainer for --algo {key[1]} --backend {key[0]} is registered already")
     if not (isinstance(trainer.params, type) and issubclass(trainer.params, Params)):
         raise ValueError(f"{type(trainer).__name__}.params must subclass agents.trainers.Params")
+    from ..config import SHARED_FIELDS  # config reads this registry: imported at call time, not at import
+
     for f in dataclasses.fields(trainer.params):
-        if f.name in RESERVED or f.name in _shared_fields():
+        if f.name in RESERVED or f.name in SHARED_FIELDS:
             raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} is a shared field or flag of train")
         if not f.metadata.get("help"):
             raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} has no help (make it with option())")
         for other in TRAINERS.values():
             twin = {g.name: g for g in dataclasses.fields(other.params)}.get(f.name)
-            if twin is not None and _kind(twin) != _kind(f):
+            if twin is not None and field_type(twin) != field_type(f):
                 raise ValueError(f"{type(trainer).__name__}: parameter {f.name!r} has another type than "
                                  f"{type(other).__name__}'s (one flag serves both)")
     TRAINERS[key] = trainer

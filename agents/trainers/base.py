@@ -62,7 +62,7 @@ def check_field(f: dataclasses.Field[Any], value: Any) -> None:
     meta = f.metadata
     if value is None and f.default is None:
         return
-    kind = type(f.default) if f.default is not None else field_type(f)
+    kind = field_type(f)
     if kind is bool:
         if not isinstance(value, bool):
             raise ValueError(f"{f.name} must be a bool, got {value!r}")
@@ -81,10 +81,13 @@ def check_field(f: dataclasses.Field[Any], value: Any) -> None:
 
 
 def field_type(f: dataclasses.Field[Any]) -> type | None:
-    """The scalar type a field's annotation names (``int``, ``int | None``, ``Optional[int]``, as a
-    string or a type) -> int; None for any other annotation."""
+    """A parameter field's type: its default's where that is not None, else the scalar type its
+    annotation names (``int | None``, ``Optional[int]``, as a string or a type -> int); None for
+    any other annotation. One type per field: its checks, its flag and its twins' agreement."""
     import typing
 
+    if f.default is not None and f.default is not dataclasses.MISSING:
+        return type(f.default)
     kinds = (bool, int, float, str)
     if isinstance(f.type, type):
         return f.type if f.type in kinds else None
@@ -105,6 +108,11 @@ class Params:
 
     def __post_init__(self) -> None:
         check_params(self)
+
+    @classmethod
+    def names(cls) -> frozenset[str]:
+        """The names of its fields."""
+        return frozenset(f.name for f in dataclasses.fields(cls))
 
     def tags(self) -> str:
         """What the run name says of these parameters (``-init``, ``-cc``, ``-EXPERT``)."""
