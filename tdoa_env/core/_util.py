@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+
+def is_real(x: object) -> bool:
+    """A real scalar: a Python or numpy number, not a boolean (the scalar arguments' check)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
 
 
 def norm(x: NDArray[np.float64]) -> NDArray[np.float64]:

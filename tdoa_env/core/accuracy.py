@@ -29,12 +29,11 @@ indefinite covariance is a ``ValueError`` naming the argument.
 from __future__ import annotations
 
 import math
-import numbers
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import real_array
+from ._util import is_real, real_array
 
 __all__ = ["SPEED_OF_LIGHT", "ns_to_m", "m_to_ns", "chi2_quantile", "check_covariance", "error_ellipse", "cep",
            "empirical_cep"]
@@ -66,7 +65,7 @@ def m_to_ns(r_m: ArrayLike) -> FloatArray:
 
 
 def _check_p(p: float) -> float:
-    if isinstance(p, (bool, np.bool_)) or not isinstance(p, numbers.Real) or not 0.0 < float(p) < 1.0:
+    if not is_real(p) or not 0.0 < float(p) < 1.0:
         raise ValueError(f"p must be a probability in (0, 1), got {p!r}")
     return float(p)
 

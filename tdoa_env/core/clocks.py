@@ -26,13 +26,12 @@ and its own emission time. As ``beacon_sigma`` goes to 0 the bound goes to the s
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import real_array, std_array
+from ._util import is_real, norm, real_array, std_array
 from .accuracy import SPEED_OF_LIGHT
 from .geometry import _as_points, _degenerate, _unit_vectors
 
@@ -73,7 +72,7 @@ class ClockModel:
             raise ValueError(f"kind must be one of {CLOCK_KINDS}, got {self.kind!r}")
         for name in ("std_s", "drift_std_s"):
             value = getattr(self, name)
-            if not _real(value) or not math.isfinite(value) or value < 0:
+            if not is_real(value) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.kind != "free-running" and self.drift_std_s:
             raise ValueError(f"drift_std_s is for the free-running clock, not {self.kind!r}")
@@ -117,7 +116,7 @@ def draw_clock_offsets(model: ClockModel, state: ArrayLike, dt: float, rng: np.r
     x = real_array("state", state)
     if x.shape[-1:] != (2,) or not np.isfinite(x).all():
         raise ValueError(f"state must be finite with shape (..., 2), got {x.shape}")
-    if not (_real(dt) and math.isfinite(dt) and dt > 0):
+    if not (is_real(dt) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if model.kind == "synchronised":
         return np.zeros(x.shape[:-1]), np.zeros_like(x)
@@ -224,10 +223,6 @@ def clock_crlb(
     return np.where(bad[..., None, None], np.where(np.eye(3, dtype=bool), np.inf, 0.0), p)
 
 
-def _real(x: object) -> bool:
-    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
-
-
 def _clock_std(clock_std: ArrayLike) -> FloatArray:
     """``clock_std`` as float64: real, not boolean, >= 0, +inf allowed (unknown)."""
     if isinstance(clock_std, (bool, np.bool_)) or np.asarray(clock_std).dtype.kind == "b":
@@ -313,7 +308,7 @@ def beacon_correction(range_differences: ArrayLike, beacon_range_differences: Ar
     for name, a in (("range_differences", dr), ("beacon_range_differences", drb)):
         if a.shape[-1:] != (n - 1,) or not np.isfinite(a).all():
             raise ValueError(f"{name} must be finite with shape (..., {n - 1}), got {a.shape}")
-    rb = np.linalg.norm(xb[..., None, :] - s, axis=-1)
+    rb = norm(xb[..., None, :] - s)
     return dr - (drb - (rb[..., :1] - rb[..., 1:]))
 
 

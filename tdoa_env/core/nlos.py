@@ -28,13 +28,12 @@ Cost: C(n, 4) candidates and as many refits per row (70 of each at n = 8: 10-20 
 
 from __future__ import annotations
 
-import numbers
 from itertools import combinations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._util import norm, real_array, std_array
+from ._util import is_real, norm, real_array, std_array
 from .locate import locate
 
 __all__ = ["draw_nlos_bias", "locate_robust", "OUTLIER_SIGMA_FACTOR"]
@@ -52,9 +51,9 @@ def draw_nlos_bias(shape: tuple[int, ...], probability: float, mean_bias: float,
     """NLOS range biases, m, of ``shape`` links: each link is NLOS with ``probability`` (in [0, 1])
     and then late by an exponential bias of mean ``mean_bias`` (m, >= 0); others are 0. Draws
     ``shape`` uniforms, then ``shape`` exponentials, from ``rng`` (none at probability 0)."""
-    if not _real(probability) or not 0.0 <= float(probability) <= 1.0:
+    if not is_real(probability) or not 0.0 <= float(probability) <= 1.0:
         raise ValueError(f"probability must be in [0, 1], got {probability!r}")
-    if not _real(mean_bias) or not 0.0 <= float(mean_bias) < np.inf:
+    if not is_real(mean_bias) or not 0.0 <= float(mean_bias) < np.inf:
         raise ValueError(f"mean_bias must be a finite number >= 0, m, got {mean_bias!r}")
     if probability == 0.0 or mean_bias == 0.0:
         return np.zeros(shape)
@@ -86,7 +85,7 @@ def locate_robust(
     dr = real_array("range_differences", range_differences)
     if s.ndim < 2 or s.shape[-1] != 3 or s.shape[-2] < 4:
         raise ValueError(f"sensors must have shape (..., n, 3) with n >= 4, got {s.shape}")
-    if not _real(threshold) or not 0 < float(threshold) < np.inf:
+    if not is_real(threshold) or not 0 < float(threshold) < np.inf:
         raise ValueError(f"threshold must be a finite number > 0, got {threshold!r}")
     n = s.shape[-2]
     if dr.shape[-1:] != (n - 1,):
@@ -103,14 +102,14 @@ def locate_robust(
     subsets = np.array(list(combinations(range(n), 4)))  # (C, 4), its first the subset's reference
     cand = locate(s[..., subsets, :], t[..., subsets[:, :1]] - t[..., subsets[:, 1:]],
                   None if pr is None else pr[..., None, :], sig[..., subsets])  # (..., C, 3)
-    first, first_count, _ = _score(cand, s, t, sig, threshold)
+    first, first_count = _score(cand, s, t, sig, threshold)
     # each candidate's consensus refitted on its inliers and scored again: a minimal fit through
     # an outlier can explain as many receivers as the right one, its refit cannot
     c = len(subsets)
     refit = _fit(np.broadcast_to(s[..., None, :, :], batch + (c, n, 3)),
                  np.broadcast_to(t[..., None, :], batch + (c, n)), np.broadcast_to(sig[..., None, :], batch + (c, n)),
                  first, None if pr is None else pr[..., None, :])
-    inl, count, _ = _score(refit, s, t, sig, threshold)
+    inl, count = _score(refit, s, t, sig, threshold)
     worse = count < first_count  # a refit that explains fewer keeps its first consensus
     inl = np.where(worse[..., None], first, inl)
     count = np.where(worse, first_count, count)
@@ -146,19 +145,15 @@ def _fit(s: FloatArray, t: FloatArray, sig: FloatArray, inliers: NDArray[np.bool
     return locate(sp, tp[..., :1] - tp[..., 1:], prior, wp)
 
 
-def _real(x: object) -> bool:
-    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
-
-
 def _score(cand: FloatArray, s: FloatArray, t: FloatArray, sig: FloatArray, threshold: float
-           ) -> tuple[NDArray[np.bool_], NDArray[np.int64], FloatArray]:
+           ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
     """Per candidate fix (..., C, 3): the receivers whose arrival time it explains within
-    ``threshold`` std (the emission time the median of what they imply), their count and their
-    summed squared normalised residual. A non-finite candidate explains none."""
+    ``threshold`` std (the emission time the median of what they imply) and their count. A
+    non-finite candidate explains none."""
     finite = np.isfinite(cand).all(axis=-1)
     r = norm(np.where(finite[..., None], cand, 0.0)[..., None, :] - s[..., None, :, :])  # (..., C, n)
     implied = t[..., None, :] - r  # each receiver's emission time under the candidate
     tau = np.median(implied, axis=-1, keepdims=True)
     z = np.abs(implied - tau) / sig[..., None, :]
     inl = (z < threshold) & finite[..., None]
-    return inl, inl.sum(-1), np.where(inl, z * z, 0.0).sum(-1)
+    return inl, inl.sum(-1)
