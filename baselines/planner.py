@@ -136,29 +136,33 @@ def _rollout_objective(
     emitter_path: np.ndarray,
     gamma: float,
     others: np.ndarray | None = None,
+    members: np.ndarray | None = None,
+    step: int = 0,
 ) -> np.ndarray:
     """eq 32 for a batch of (set, action) pairs.
 
     Args:
         pos (N, k, 3), speed/heading/climb (N, k): the members' states; actions (N, k, 3) held
         over the horizon; emitter_path (H, 3) predicted emitter; others (H, M', 3) non-member
-        positions over the horizon for the separation penalty (or None).
+        positions over the horizon for the separation penalty (or None); members (N, k) the
+        sets' UAV indices and step the decision's step (the bound of receivers that differ,
+        :func:`~tdoa_env.core.sim.sigma_toa_for`: the path's steps are ``step + 1 ..``).
 
     Returns:
         (N,) objective, unitless (GDOP / sigma_eff).
     """
     total = np.zeros(pos.shape[0])
     p, s, h, c = pos, speed, heading, climb
-    for step, e in enumerate(emitter_path):
+    for ahead, e in enumerate(emitter_path):
         p, s, h, c = uav_step(cfg, p, s, h, c, actions)
-        g = scenario_gdop(cfg, p, e) / cfg.sigma_eff
-        total += gamma ** (step + 1) * np.where(np.isfinite(g), g, 1e6)
+        g = scenario_gdop(cfg, p, e, members, step + ahead + 1) / cfg.sigma_eff
+        total += gamma ** (ahead + 1) * np.where(np.isfinite(g), g, 1e6)
         if cfg.min_separation > 0:
             d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
             k = p.shape[1]
             close = (d[:, np.triu_indices(k, 1)[0], np.triu_indices(k, 1)[1]] < cfg.min_separation).sum(-1)
             if others is not None and others.shape[1]:
-                do = np.sqrt(((p[:, :, None, :] - others[step][None, None]) ** 2).sum(-1))
+                do = np.sqrt(((p[:, :, None, :] - others[ahead][None, None]) ** 2).sum(-1))
                 close = close + (do < cfg.min_separation).sum((-1, -2))
             total += _SEPARATION_PENALTY * close
     return total
@@ -201,15 +205,18 @@ def _gradient_probe(cfg: ScenarioConfig, view: SwarmView, members: np.ndarray, b
     climb rate vertically) - the greedy-gradient step, as a starting point for the search."""
     target = view.track_mean[b, :3] + cfg.dt * view.track_mean[b, 3:]
     pos = view.uav_pos[b, members]  # (S, k, 3)
-    grads = _gdop_gradient(cfg, pos, target)
+    grads = _gdop_gradient(cfg, pos, target, members=members, step=int(view.step[b]) + 1)
     return _steer_along(cfg, view, members, grads, b)
 
 
 def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: float = 50.0,
-                   member: np.ndarray | None = None) -> np.ndarray:
+                   member: np.ndarray | None = None, members: np.ndarray | None = None,
+                   step: int | None = None) -> np.ndarray:
     """Central-difference gradient (..., k, 3) of GDOP (m) of sets ``pos`` (..., k, 3) at ``target``
     with respect to each member's position; with ``member`` (S,) (for sets (S, k, 3)) only the
-    gradient (S, 3) with respect to member ``member[s]`` of set s (a quarter of the evaluations for k = 4)."""
+    gradient (S, 3) with respect to member ``member[s]`` of set s (a quarter of the evaluations for k = 4).
+    ``members`` (..., k) the sets' UAV indices and ``step`` the measuring step, as
+    :func:`~tdoa_env.core.sim.scenario_gdop` takes them."""
     k = pos.shape[-2]
     rows = None if member is None else np.arange(len(member))
     grads = np.zeros(pos.shape if member is None else pos.shape[:-2] + (3,))
@@ -222,8 +229,8 @@ def _gdop_gradient(cfg: ScenarioConfig, pos: np.ndarray, target: np.ndarray, h: 
             else:
                 plus[rows, i, a] += h
                 minus[rows, i, a] -= h
-            gp = scenario_gdop(cfg, plus, target)
-            gm = scenario_gdop(cfg, minus, target)
+            gp = scenario_gdop(cfg, plus, target, members, step)
+            gm = scenario_gdop(cfg, minus, target, members, step)
             with np.errstate(invalid="ignore"):
                 g = np.where(np.isfinite(gp) & np.isfinite(gm), (gp - gm) / (2 * h), 0.0)
             if rows is None:
@@ -331,11 +338,12 @@ class ScreeningPlanner:
             idx = self.table.indices  # (C, k)
         else:
             pos = view.uav_pos[b]
-            idx, _ = scenario_best_subsets(cfg, pos, path[0], c.global_pool, self.table)
+            idx, _ = scenario_best_subsets(cfg, pos, path[0], c.global_pool, self.table, int(view.step[b]) + 1)
         probes = [np.zeros(idx.shape + (3,)), _spread_probe(cfg, view, idx, b), _gradient_probe(cfg, view, idx, b)]
         pos, sp, hd, cl = (view.uav_pos[b, idx], view.uav_speed[b, idx], view.uav_heading[b, idx],
                            view.uav_climb[b, idx])
-        vals = np.min([_rollout_objective(cfg, pos, sp, hd, cl, a, path, c.gamma) for a in probes], axis=0)
+        vals = np.min([_rollout_objective(cfg, pos, sp, hd, cl, a, path, c.gamma, members=idx, step=int(view.step[b]))
+                       for a in probes], axis=0)
         n = min(c.k_candidates, len(idx))
         top = np.argpartition(vals, n - 1)[:n]
         return idx[top[np.argsort(vals[top])]]
@@ -386,7 +394,8 @@ class ScreeningPlanner:
             n = x.shape[0]
             return _rollout_objective(cfg, np.broadcast_to(pos, (n, k, 3)), np.broadcast_to(sp, (n, k)),
                                       np.broadcast_to(hd, (n, k)), np.broadcast_to(cl, (n, k)),
-                                      x.reshape(n, k, 3), path, c.gamma, others)
+                                      x.reshape(n, k, 3), path, c.gamma, others, np.broadcast_to(members, (n, k)),
+                                      int(view.step[b]))
 
         probes = [np.zeros((k, 3)), _spread_probe(cfg, view, members[None], b)[0],
                   _gradient_probe(cfg, view, members[None], b)[0]]
@@ -463,10 +472,12 @@ def substitute_actions(
     slots = np.broadcast_to(members, (len(others), k, k)).copy()  # (O, slot replaced, k)
     slots[:, np.arange(k), np.arange(k)] = others[:, None]
     pos = view.uav_pos[b, slots]  # (O, k, k, 3)
-    g = scenario_gdop(cfg, pos, target)  # (O, k)
+    step = int(view.step[b]) + 1
+    g = scenario_gdop(cfg, pos, target, slots, step)  # (O, k)
     slot = np.argmin(np.where(np.isfinite(g), g, np.inf), axis=1)
     chosen = pos[np.arange(len(others)), slot]  # (O, k, 3): the best set each non-member joins
-    grads = _gdop_gradient(cfg, chosen, target, member=slot)  # (O, 3): its own position's gradient
+    # (O, 3): its own position's gradient
+    grads = _gdop_gradient(cfg, chosen, target, member=slot, members=slots[np.arange(len(others)), slot], step=step)
     act = _steer_along(cfg, view, others, grads, b)
     if guards:
         # relays last: a UAV about to leave the network matters more than a neighbour at 600 m
@@ -589,7 +600,7 @@ def reachable_lower_bound(
     table = subset_table(cfg)
     chosen: dict[tuple[int, ...], None] = {}
     for place in placements:
-        idx, _ = scenario_best_subsets(cfg, place, emitter, n_sets, table)
+        idx, _ = scenario_best_subsets(cfg, place, emitter, n_sets, table, step)
         for row in idx:
             chosen.setdefault(tuple(int(i) for i in row), None)
     best = math.inf
@@ -598,14 +609,14 @@ def reachable_lower_bound(
         s0 = start[cmb]
         zl, zh = z_lo[cmb], z_hi[cmb]
 
-        def fun(x: np.ndarray, s0=s0, zl=zl, zh=zh) -> np.ndarray:
+        def fun(x: np.ndarray, s0=s0, zl=zl, zh=zh, cmb=cmb) -> np.ndarray:
             n = x.shape[0]
             x = x.reshape(n, k, 3)  # (r in [0, 1], angle / pi in [-1, 1], altitude fraction in [0, 1])
             r = np.sqrt(x[..., 0]) * radius
             ang = np.pi * x[..., 1]
             z = zl + x[..., 2] * (zh - zl)
             pos = np.stack([s0[:, 0] + r * np.cos(ang), s0[:, 1] + r * np.sin(ang), z], -1)
-            g = scenario_gdop(cfg, pos, emitter)
+            g = scenario_gdop(cfg, pos, emitter, np.broadcast_to(cmb, (n, k)), step)
             return np.where(np.isfinite(g), g, 1e12)
 
         bounds = np.tile([[0.0, 1.0], [-1.0, 1.0], [0.0, 1.0]], (k, 1))

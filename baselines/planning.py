@@ -167,7 +167,7 @@ def plan(
     ahead = preview_step(cfg, state, motion, CORE_SELECTION[selection], scores, table)
     predicted = ahead.track_mean[0, :3]
     selected = ahead.selected[0]
-    g = float(scenario_gdop(cfg, ahead.uav_pos[0][selected][None], predicted[None])[0])
+    g = float(scenario_gdop(cfg, ahead.uav_pos[0][selected][None], predicted[None], selected[None], ahead.step[:1])[0])
     return Plan(method=getattr(policy, "name", str(method)), selection=selection, action=action,
                 next_positions=ahead.uav_pos[0], speed=ahead.uav_speed[0], heading=ahead.uav_heading[0],
                 climb=ahead.uav_climb[0], selected=selected, predicted_emitter=predicted, gdop_m=g)

@@ -12,7 +12,9 @@ behaviour.
   flat, ``(M * 3,)`` (``flat_action=True``), the shape single-agent libraries allocate; each
   task states its cost budget (:attr:`TaskSpec.cost_budget`, 1 UAV-step per episode). The v1 tasks add ``relay`` (a
   20 km communication range) and ``no-fly-wall`` (a row of no-fly cylinders across the way),
-  where the constraints bind.
+  where the constraints bind, and the measurement errors of docs/errors.md: ``clocks``
+  (free-running receiver clocks), ``mixed-swarm`` (receivers of two qualities) and ``nlos``
+  (NLOS links, the robust locator).
 """
 
 from __future__ import annotations
@@ -109,6 +111,12 @@ _NEW_IN_V1 = (
     ("relay", "Relay", "relay", "slots", "best", "a 20 km communication range: the set's members need relays"),
     ("no-fly-wall", "NoFlyWall", "no-fly-wall", "slots", "best",
      "a row of no-fly cylinders across the whole way, 4 km gaps"),
+    ("clocks", "Clocks", "clocks", "slots", "best",
+     "free-running receiver clocks synchronised every 10 min, a ground emitter"),
+    ("mixed-swarm", "MixedSwarm", "mixed-swarm", "slots", "best",
+     "4 good receivers on disciplined clocks among 16 on free-running ones, a ground emitter"),
+    ("nlos", "NLOS", "nlos", "slots", "best",
+     "NLOS links (5%, more at low elevation, 1 km mean bias), sets of 6, the robust locator"),
 )
 
 

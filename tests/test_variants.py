@@ -72,7 +72,7 @@ def test_the_variants_differ_where_their_presets_say():
 def test_every_v0_id_has_its_v1_and_v1_adds_the_binding_tasks():
     v0 = {s.name for s in tdoa_env.TASKS.values() if s.version == 0}
     v1 = {s.name for s in tdoa_env.TASKS.values() if s.version == 1}
-    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall"}
+    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall", "clocks", "mixed-swarm", "nlos"}
     for spec in tdoa_env.TASKS.values():
         assert (spec.reward, spec.flat_action) == (("accuracy", True) if spec.version == 1 else ("penalised", False))
     assert ScenarioConfig.from_spec("relay").comm_range == 20_000.0

@@ -18,13 +18,14 @@ from .accuracy import (
 from .clocks import (
     CLOCK_KINDS,
     ClockModel,
+    advance_clock,
     beacon_correction,
     clock_crlb,
     clock_gdop,
     draw_clock_offsets,
     offset_std,
 )
-from .config import SCENARIO_PRESETS, ScenarioConfig, TrackerConfig
+from .config import LOCATORS, SCENARIO_PRESETS, ReceiverClass, ScenarioConfig, TrackerConfig
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
     SubsetTable,
@@ -56,6 +57,7 @@ from .motion import (
 )
 from .names import closest, unknown_name
 from .nlos import draw_nlos_bias, locate_robust
+from .receivers import advance_clocks, beacon_on, clock_known_std, clocks_on, nlos_bias, since_sync, uav_timing_std
 from .sim import (
     SELECTIONS,
     Preview,
@@ -81,7 +83,8 @@ from .sim import (
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
 __all__ = ["draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
-    "draw_clock_offsets", "offset_std", "beacon_correction",
+    "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
+    "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

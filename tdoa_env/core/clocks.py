@@ -35,8 +35,8 @@ from ._util import is_real, norm, real_array, std_array
 from .accuracy import SPEED_OF_LIGHT
 from .geometry import _as_points, _degenerate, _unit_vectors
 
-__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "offset_std",
-           "beacon_correction"]
+__all__ = ["CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop", "draw_clock_offsets", "advance_clock",
+           "offset_std", "beacon_correction"]
 
 FloatArray = NDArray[np.float64]
 
@@ -120,20 +120,38 @@ def draw_clock_offsets(model: ClockModel, state: ArrayLike, dt: float, rng: np.r
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if model.kind == "synchronised":
         return np.zeros(x.shape[:-1]), np.zeros_like(x)
+    return advance_clock(model, x, dt, rng.standard_normal(x.shape))
+
+
+def advance_clock(model: ClockModel, state: FloatArray, tau: ArrayLike, noise: FloatArray
+                  ) -> tuple[FloatArray, FloatArray]:
+    """:func:`draw_clock_offsets` given its draws (validated arguments; the deterministic core
+    the simulation calls with draws made beforehand).
+
+    Args:
+        model: the clocks' model. state: (..., 2) (offset s, drift s/s) after the previous fix.
+        tau: s since the previous fix, scalar or (...) (>= 0; 0 with a zero state: a clock just
+            synchronised, offset 0 unless disciplined).
+        noise: (..., 2) standard normals (a disciplined clock uses the first).
+
+    Returns:
+        ((...) offsets as range, m; (..., 2) the new state).
+    """
+    if model.kind == "synchronised":
+        return np.zeros(state.shape[:-1]), np.zeros_like(state)
     if model.kind == "disciplined":
-        offset = model.std_s * rng.standard_normal(x.shape[:-1])
+        offset = model.std_s * noise[..., 0]
         return SPEED_OF_LIGHT * offset, np.stack([offset, np.zeros_like(offset)], axis=-1)
     q0, q1 = model.std_s, model.drift_std_s
-    # integrated random walk over dt: covariance of (offset increment, drift increment)
-    if q1 == 0.0:  # the offset's random walk alone: no drift, exactly
-        chol = np.array([[q0 * math.sqrt(dt), 0.0], [0.0, 0.0]])
-    else:  # the integrated random walk's covariance; positive definite for q1 > 0
-        cov = np.array([[q0**2 * dt + q1**2 * dt**3 / 3.0, q1**2 * dt**2 / 2.0],
-                        [q1**2 * dt**2 / 2.0, q1**2 * dt]])
-        chol = np.linalg.cholesky(cov)
-    noise = rng.standard_normal(x.shape) @ chol.T
-    offset = x[..., 0] + x[..., 1] * dt + noise[..., 0]
-    drift = x[..., 1] + noise[..., 1]
+    t = np.asarray(tau, dtype=np.float64)
+    # the Cholesky factor [[a, 0], [b, c]] of the integrated random walk's covariance over tau,
+    # [[q0^2 t + q1^2 t^3 / 3, q1^2 t^2 / 2], [q1^2 t^2 / 2, q1^2 t]], in closed form
+    a = np.sqrt(q0**2 * t + q1**2 * t**3 / 3.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b = np.where(a > 0, q1**2 * t**2 / 2.0 / np.where(a > 0, a, 1.0), 0.0)
+    c = np.sqrt(np.maximum(q1**2 * t - b * b, 0.0))
+    offset = state[..., 0] + state[..., 1] * t + a * noise[..., 0]
+    drift = state[..., 1] + b * noise[..., 0] + c * noise[..., 1]
     return SPEED_OF_LIGHT * offset, np.stack([offset, drift], axis=-1)
 
 

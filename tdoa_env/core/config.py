@@ -20,9 +20,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .clocks import CLOCK_KINDS, ClockModel
 from .names import closest, unknown_name
 
-__all__ = ["ScenarioConfig", "TrackerConfig", "SCENARIO_PRESETS", "EMITTER_MOTIONS"]
+__all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "SCENARIO_PRESETS", "EMITTER_MOTIONS", "LOCATORS"]
 
 _KMH = 1000.0 / 3600.0
 
@@ -105,6 +106,59 @@ class TrackerConfig:
 
 
 _NOISE_MODELS = ("constant", "range")
+LOCATORS = ("ordinary", "robust")
+"""The fusion centre's fix (``ScenarioConfig.locator``): ``"ordinary"``, :func:`~tdoa_env.core.locate.locate`
+on every receiver of the set; ``"robust"``, :func:`~tdoa_env.core.nlos.locate_robust`'s consensus
+over subsets of 4, which drops NLOS outliers when the set has 5 or more receivers."""
+MAX_CLOCK_STD = 1.0  # s (or s/sqrt(s), (s/s)/sqrt(s)): any physical clock lies far inside
+
+
+@dataclass(frozen=True)
+class ReceiverClass:
+    """A class of the swarm's receivers: their timing noise and their clock (docs/errors.md).
+
+    Attributes:
+        count: UAVs in the class (an int >= 1). The classes take the swarm's UAVs in order (the
+            first class UAVs 0..count-1, and so on); UAVs beyond every class are of the
+            scenario's own class (``sigma_toa`` and the ``clock`` fields of the scenario).
+        sigma_toa: timing std as range, m (in [0, 1e6]), at ``noise_reference_range`` with
+            ``noise_model = "range"``.
+        clock: one of :data:`~tdoa_env.core.clocks.CLOCK_KINDS` (``"synchronised"``).
+        clock_std: ``"disciplined"``: the offset's std per fix, s; ``"free-running"``: the
+            offset's random-walk intensity, s/sqrt(s) (in [0, 1]).
+        clock_drift_std: ``"free-running"``: the drift's random-walk intensity, (s/s)/sqrt(s).
+    """
+
+    count: int
+    sigma_toa: float
+    clock: str = "synchronised"
+    clock_std: float = 0.0
+    clock_drift_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.count, int) or isinstance(self.count, bool) or not 1 <= self.count <= MAX_UAVS:
+            raise ValueError(f"count must be an int in [1, {MAX_UAVS}], got {self.count!r}")
+        _check_range("sigma_toa", self.sigma_toa, 0.0, MAX_SCENARIO_SIGMA)
+        _clock_model("", self.clock, self.clock_std, self.clock_drift_std)
+
+    @property
+    def clock_model(self) -> ClockModel:
+        return ClockModel(self.clock, float(self.clock_std), float(self.clock_drift_std))
+
+
+def _clock_model(prefix: str, kind: Any, std: Any, drift: Any) -> ClockModel:
+    """The clock of fields ``clock``, ``clock_std``, ``clock_drift_std`` (``ValueError`` naming
+    the field, with ``prefix``)."""
+    if kind not in CLOCK_KINDS:
+        raise ValueError(f"{prefix}clock must be one of {CLOCK_KINDS}, got {kind!r}")
+    _check_range(f"{prefix}clock_std", std, 0.0, MAX_CLOCK_STD)
+    _check_range(f"{prefix}clock_drift_std", drift, 0.0, MAX_CLOCK_STD)
+    if kind == "synchronised" and std:
+        raise ValueError(f"{prefix}clock_std is for the disciplined and free-running clocks: a synchronised clock "
+                         "has none")
+    if kind != "free-running" and drift:
+        raise ValueError(f"{prefix}clock_drift_std is for the free-running clock, not {kind!r}")
+    return ClockModel(kind, float(std), float(drift))
 
 
 @dataclass(frozen=True)
@@ -168,6 +222,28 @@ class ScenarioConfig:
         screen_period: steps between full rankings (10; an int in [1, 1e6]); between them only
             the pool, the current set and its single-member swaps are ranked.
 
+    Measurement errors (*ours*, docs/errors.md; every one off by default, and then the episodes
+    are those of a scenario without the fields, draw for draw):
+        clock: the receivers' clock, one of :data:`~tdoa_env.core.clocks.CLOCK_KINDS`
+            ("synchronised": one shared clock, today's ideal). clock_std: "disciplined": the
+            offset's std per fix, s (e.g. 2e-8, a GNSS-disciplined oscillator); "free-running":
+            the offset's random-walk intensity, s/sqrt(s) (0). clock_drift_std: "free-running":
+            the drift's random-walk intensity, (s/s)/sqrt(s) (0). Each UAV has its own clock;
+            the fusion centre knows the offsets' statistics, never their values.
+        sync_interval: free-running clocks are synchronised at reset and every this many seconds
+            (GNSS time transfer), s (0: at reset only).
+        beacon: (x, y, z) of a calibration beacon at a known position, m, or empty (none). Its
+            signal, heard by the set at each fix, removes every clock offset
+            (:func:`~tdoa_env.core.clocks.beacon_correction`) and adds its own timing noise.
+        beacon_sigma: the beacon link's timing std as range, m (10; in (0, 1e6]).
+        receivers: classes of UAVs with their own timing std and clock (:class:`ReceiverClass`;
+            none: every UAV is of the scenario's class).
+        nlos_probability: the fraction of links that are NLOS (late by an exponential bias), in
+            [0, 1] (0). nlos_mean_bias: the bias's mean, m (500; in (0, 1e6]).
+        nlos_elevation_scale: the probability grows at low elevation of the UAV seen from the
+            emitter: ``p + (1 - p) exp(-elevation / scale)``, rad (0: no growth; in [0, pi/2]).
+        locator: one of :data:`LOCATORS` ("ordinary").
+
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
 
     Ranges (wide enough for any physical scenario, narrow enough that the arithmetic stays
@@ -219,6 +295,17 @@ class ScenarioConfig:
     altitude_constraint: bool = False
     ground_altitude: float = 0.0
     altitude_std: float = 10.0
+    clock: str = "synchronised"
+    clock_std: float = 0.0
+    clock_drift_std: float = 0.0
+    sync_interval: float = 0.0
+    beacon: tuple[float, ...] = ()
+    beacon_sigma: float = 10.0
+    receivers: tuple[ReceiverClass, ...] = ()
+    nlos_probability: float = 0.0
+    nlos_mean_bias: float = 500.0
+    nlos_elevation_scale: float = 0.0
+    locator: str = "ordinary"
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     # ------------------------------------------------------------------ validation
@@ -229,6 +316,9 @@ class ScenarioConfig:
             self, "emitter_waypoints", self._points("emitter_waypoints", self.emitter_waypoints, 3)
         )
         object.__setattr__(self, "no_fly_zones", self._points("no_fly_zones", self.no_fly_zones, 3))
+        empty = isinstance(self.beacon, (tuple, list)) and len(self.beacon) == 0
+        object.__setattr__(self, "beacon", () if empty else self._tuple_of_numbers("beacon", self.beacon, 3))
+        object.__setattr__(self, "receivers", _receiver_classes(self.receivers))
         if isinstance(self.tracker, dict):
             object.__setattr__(self, "tracker", _tracker_from_dict(self.tracker))
         if not isinstance(self.tracker, TrackerConfig):
@@ -276,6 +366,10 @@ class ScenarioConfig:
             "penalty_separation": (0.0, MAX_PENALTY, False), "penalty_comm": (0.0, MAX_PENALTY, False),
             "penalty_no_fly": (0.0, MAX_PENALTY, False),
             "ground_altitude": (-MAX_LENGTH, MAX_LENGTH, False), "altitude_std": (0.0, MAX_SCENARIO_SIGMA, True),
+            "clock_std": (0.0, MAX_CLOCK_STD, False), "clock_drift_std": (0.0, MAX_CLOCK_STD, False),
+            "sync_interval": (0.0, 1e12, False), "beacon_sigma": (0.0, MAX_SCENARIO_SIGMA, True),
+            "nlos_probability": (0.0, 1.0, False), "nlos_mean_bias": (0.0, MAX_SCENARIO_SIGMA, True),
+            "nlos_elevation_scale": (0.0, math.pi / 2, False),
         }
         assert set(ranges) == set(floats), set(floats) ^ set(ranges)
         for name, (lo, hi, lo_open) in ranges.items():
@@ -322,10 +416,39 @@ class ScenarioConfig:
         for _zx, _zy, zr in self.no_fly_zones:
             if zr <= 0:
                 raise ValueError(f"no_fly_zones radius must be > 0, got {zr}")
+        self._check_errors()
         # The start area must hold n_uavs points at min_start_separation (loose packing bound).
         area = (x1 - x0) * (y1 - y0)
         if self.n_uavs * (self.min_start_separation ** 2) > 0.5 * area:
             raise ValueError("min_start_separation is too large for n_uavs in start_area")
+
+    def _check_errors(self) -> None:
+        """The measurement-error fields' joint checks (each field's range is checked above)."""
+        _clock_model("", self.clock, self.clock_std, self.clock_drift_std)
+        if self.locator not in LOCATORS:
+            raise ValueError(f"locator must be one of {LOCATORS}, got {self.locator!r}")
+        counted = sum(c.count for c in self.receivers)
+        if counted > self.n_uavs:
+            raise ValueError(f"receivers: the classes count {counted} UAVs, more than n_uavs ({self.n_uavs})")
+        if self.beacon:
+            for i, (zx, zy, zr) in enumerate(self.no_fly_zones):
+                if math.hypot(self.beacon[0] - zx, self.beacon[1] - zy) < zr:
+                    raise ValueError(f"beacon {self.beacon} lies inside no_fly_zones[{i}]: a calibration beacon "
+                                     "is placed where the swarm may fly")
+
+    @property
+    def uav_classes(self) -> tuple[ReceiverClass, ...]:
+        """Every UAV's receiver class, (M,) in UAV order: the classes of ``receivers`` for the
+        first UAVs, the scenario's own (``sigma_toa`` and clock fields) for the rest."""
+        own = ReceiverClass(1, self.sigma_toa, self.clock, self.clock_std, self.clock_drift_std)
+        out = [c for c in self.receivers for _ in range(c.count)]
+        return tuple(out + [own] * (self.n_uavs - len(out)))
+
+    @property
+    def ideal_receivers(self) -> bool:
+        """True when every receiver is the scenario's ``sigma_toa`` on a synchronised clock
+        without NLOS links: the measurement of a scenario without the error fields."""
+        return (not self.receivers and self.clock == "synchronised" and self.nlos_probability == 0.0)
 
     @staticmethod
     def _tuple_of_numbers(name: str, value: Any, length: int) -> tuple[float, ...]:
@@ -385,6 +508,8 @@ class ScenarioConfig:
             v = getattr(self, f.name)
             if f.name == "tracker":
                 out[f.name] = dataclasses.asdict(v)
+            elif f.name == "receivers":
+                out[f.name] = [dataclasses.asdict(c) for c in v]
             elif isinstance(v, tuple):
                 out[f.name] = [list(p) if isinstance(p, tuple) else p for p in v]
             else:
@@ -460,10 +585,13 @@ class ScenarioConfig:
     def to_toml_string(self) -> str:
         d = self.to_dict()
         tracker = d.pop("tracker")
+        receivers = d.pop("receivers")
         lines = ["# tdoa-swarm scenario (SI units: m, s, m/s, rad)"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in d.items()]
         lines += ["", "[tracker]"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in tracker.items()]
+        for c in receivers:
+            lines += ["", "[[receivers]]"] + [f"{k} = {_toml_value(v)}" for k, v in c.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -510,6 +638,32 @@ def _tracker_from_dict(value: Any) -> TrackerConfig:
         if key == "max_misses" and (not isinstance(v, int) or isinstance(v, bool)):
             raise ValueError(f"tracker.max_misses must be an int, got {v!r}")
     return TrackerConfig(**{k: (_as_float(f"tracker.{k}", v) if k != "max_misses" else v) for k, v in value.items()})
+
+
+def _receiver_classes(value: Any) -> tuple[ReceiverClass, ...]:
+    """``receivers`` as a tuple of :class:`ReceiverClass` (TOML gives a list of tables);
+    ``ValueError`` naming ``receivers[i]`` and the key."""
+    if not isinstance(value, (tuple, list)):
+        raise ValueError(f"receivers must be a list of receiver classes, got {value!r}")
+    known = {f.name for f in fields(ReceiverClass)}
+    out = []
+    for i, c in enumerate(value):
+        if isinstance(c, ReceiverClass):
+            out.append(c)
+            continue
+        if not isinstance(c, dict):
+            raise ValueError(f"receivers[{i}] must be a table, got {c!r}")
+        for key in c:
+            if key not in known:
+                raise ValueError(unknown_name(f"receivers[{i}] key", key, sorted(known)))
+        if "count" not in c or "sigma_toa" not in c:
+            raise ValueError(f"receivers[{i}] must give count and sigma_toa")
+        try:
+            out.append(ReceiverClass(**{k: (_as_float(k, v) if k in ("sigma_toa", "clock_std", "clock_drift_std")
+                                            else v) for k, v in c.items()}))
+        except ValueError as exc:
+            raise ValueError(f"receivers[{i}].{exc}") from None
+    return tuple(out)
 
 
 def _toml_value(v: Any) -> str:

@@ -25,6 +25,7 @@ def tdoa_from_noise(
     pos_noise: ArrayLike,
     sigma_toa: ArrayLike,
     sigma_pos: ArrayLike,
+    bias: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Deterministic core of :func:`simulate_tdoa` given standard-normal draws.
 
@@ -33,6 +34,8 @@ def tdoa_from_noise(
         toa_noise: (..., n) standard normals for the arrival times.
         pos_noise: (..., n, 3) standard normals for the receivers' own position errors.
         sigma_toa: scalar or (..., n) timing std, m. sigma_pos: scalar or (..., n), m.
+        bias: optional (..., n) range added to each arrival, m: a clock offset
+            (:mod:`~tdoa_env.core.clocks`) or an NLOS delay (:mod:`~tdoa_env.core.nlos`).
 
     Returns:
         ``(dr, believed)``: (..., n - 1) noisy range differences, m, and (..., n, 3) receiver
@@ -45,6 +48,8 @@ def tdoa_from_noise(
     if (st < 0).any() or (sp < 0).any() or not (np.isfinite(st).all() and np.isfinite(sp).all()):
         raise ValueError("sigma_toa and sigma_pos must be finite and >= 0")
     r = norm(x[..., None, :] - s) + st * np.asarray(toa_noise)
+    if bias is not None:
+        r = r + np.asarray(bias, dtype=np.float64)
     believed = s + sp[..., None] * np.asarray(pos_noise) if sp.ndim else s + float(sp) * np.asarray(pos_noise)
     return r[..., :1] - r[..., 1:], believed
 

@@ -10,10 +10,11 @@ of 4 receivers gives a candidate fix; each candidate scores the receivers whose 
 explains within ``threshold`` sigma (the emission time taken as the median of what the
 receivers imply, so a biased reference is found as any other); each candidate's consensus is
 refitted and scored again; the refit explaining the most (between equals, the one nearest the
-prior, else the ground, as :func:`locate` chooses its roots) names the inliers, and the fix is :func:`locate`'s on them
-(an outlier's std raised so that it weighs 1e-6 of an
-inlier, the receivers reordered so that an inlier is the reference). Where every receiver is an inlier the fix
-is :func:`locate`'s on the data as given, bit for bit.
+prior, else the ground, as :func:`locate` chooses its roots) names the inliers, and the fix is
+:func:`locate`'s on them alone (the outliers dropped, the first inlier the reference; rows are
+solved in groups of one inlier pattern, :func:`on_inliers`). Where every receiver is an inlier
+the fix is :func:`locate`'s on the data as given, bit for bit. With ``altitude`` (a ground
+emitter) every candidate and refit is the altitude-constrained one too.
 
 What it cannot do: with n = 4 any data fits some position exactly (3 range differences, 3
 unknowns), so an outlier is undetectable and the ordinary fix is returned with every receiver an
@@ -28,22 +29,18 @@ Cost: C(n, 4) candidates and as many refits per row (70 of each at n = 8: 10-20 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from itertools import combinations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._util import is_real, norm, real_array, std_array
-from .locate import locate
+from .locate import locate, unchecked_locate
 
-__all__ = ["draw_nlos_bias", "locate_robust", "OUTLIER_SIGMA_FACTOR"]
+__all__ = ["draw_nlos_bias", "locate_robust", "on_inliers"]
 
 FloatArray = NDArray[np.float64]
-
-OUTLIER_SIGMA_FACTOR = 1e4
-"""An outlier's range std is multiplied by this in the refits and the final fix. :func:`locate`
-floors a receiver's std at 1e-3 of the set's largest, so an outlier weighs 1e-6 of an inlier: a
-bias of B metres moves the fix by about 1e-6 B times the geometry's dilution."""
 
 
 def draw_nlos_bias(shape: tuple[int, ...], probability: float, mean_bias: float, rng: np.random.Generator
@@ -67,6 +64,9 @@ def locate_robust(
     prior: ArrayLike | None = None,
     sigma: ArrayLike | None = None,
     threshold: float = 4.0,
+    altitude: ArrayLike | None = None,
+    sigma_altitude: ArrayLike | None = None,
+    max_subsets: int | None = None,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """A fix that survives NLOS outliers (see the module doc for the method and its limits).
 
@@ -76,6 +76,14 @@ def locate_robust(
             when omitted).
         threshold: a receiver is an inlier of a candidate when its arrival time is explained
             within ``threshold`` of its std (> 0).
+        altitude, sigma_altitude: as :func:`~tdoa_env.core.locate.locate` (a ground emitter):
+            every candidate, refit and the final fix are the altitude-constrained ones (a set
+            of 4 far from the emitter fits its 3-D position poorly; on the surface, with one
+            equation to spare, well).
+        max_subsets: at most this many candidate sets of 4 (an int >= 1; None: all C(n, 4)).
+            Beyond it a fixed sample of the sets is searched (drawn once by a generator of seed
+            0 inside the call, so the fix is a function of its arguments), as RANSAC does: with
+            a fraction e of outliers a set is clean with probability (1 - e)^4 (0.52 at 15%).
 
     Returns:
         ``(fix, inliers)``: (..., 3) m (+inf where no fix exists, as :func:`locate`), and (..., n)
@@ -90,7 +98,11 @@ def locate_robust(
     n = s.shape[-2]
     if dr.shape[-1:] != (n - 1,):
         raise ValueError(f"range_differences must have shape (..., {n - 1}), got {dr.shape}")
-    plain = locate(s, dr, prior, sigma)  # every check of the arguments, and the fix on all of them
+    if max_subsets is not None and (not isinstance(max_subsets, (int, np.integer)) or isinstance(max_subsets, bool)
+                                    or max_subsets < 1):
+        raise ValueError(f"max_subsets must be an int >= 1 or None, got {max_subsets!r}")
+    # every check of the arguments, and the fix on all of them
+    plain = locate(s, dr, prior, sigma, altitude, sigma_altitude)
     batch = plain.shape[:-1]
     sig = np.broadcast_to(np.ones(()) if sigma is None else std_array("sigma", sigma, positive=True), batch + (n,))
     if n == 4:
@@ -100,15 +112,23 @@ def locate_robust(
     # pseudo arrival times: t_i = r_i - r_0 (plus noise and biases), t_0 = 0
     t = np.concatenate([np.zeros(batch + (1,)), -np.broadcast_to(dr, batch + (n - 1,))], axis=-1)
     subsets = np.array(list(combinations(range(n), 4)))  # (C, 4), its first the subset's reference
+    if max_subsets is not None and len(subsets) > max_subsets:
+        subsets = subsets[np.sort(np.random.default_rng(0).choice(len(subsets), int(max_subsets), replace=False))]
+    alt = None
+    if altitude is not None:
+        alt = (np.broadcast_to(real_array("altitude", altitude), batch),
+               np.broadcast_to(real_array("sigma_altitude", sigma_altitude), batch))
+    c = len(subsets)
+    alt_c = None if alt is None else tuple(np.broadcast_to(a[..., None], batch + (c,)) for a in alt)
     cand = locate(s[..., subsets, :], t[..., subsets[:, :1]] - t[..., subsets[:, 1:]],
-                  None if pr is None else pr[..., None, :], sig[..., subsets])  # (..., C, 3)
+                  None if pr is None else pr[..., None, :], sig[..., subsets],
+                  *(alt_c if alt_c is not None else ()))  # (..., C, 3)
     first, first_count = _score(cand, s, t, sig, threshold)
     # each candidate's consensus refitted on its inliers and scored again: a minimal fit through
     # an outlier can explain as many receivers as the right one, its refit cannot
-    c = len(subsets)
     refit = _fit(np.broadcast_to(s[..., None, :, :], batch + (c, n, 3)),
                  np.broadcast_to(t[..., None, :], batch + (c, n)), np.broadcast_to(sig[..., None, :], batch + (c, n)),
-                 first, None if pr is None else pr[..., None, :])
+                 first, None if pr is None else pr[..., None, :], alt_c)
     inl, count = _score(refit, s, t, sig, threshold)
     worse = count < first_count  # a refit that explains fewer keeps its first consensus
     inl = np.where(worse[..., None], first, inl)
@@ -128,21 +148,62 @@ def locate_robust(
     none = ~(finite & (count >= 4)).any(axis=-1)  # no consensus of 4: the plain fix, on everyone
     inliers = np.where(none[..., None], True, inliers)
     everyone = inliers.all(axis=-1)
-    fix = _fit(s, t, sig, inliers, pr)
+    fix = _fit(s, t, sig, inliers, pr, alt)
     return np.where(everyone[..., None], plain, fix), inliers
 
 
-def _fit(s: FloatArray, t: FloatArray, sig: FloatArray, inliers: NDArray[np.bool_], prior: FloatArray | None
-         ) -> FloatArray:
-    """:func:`locate`'s fix on the ``inliers`` (..., n) of pseudo arrival times ``t`` (..., n):
-    each row reordered so that an inlier is the reference (every range difference holds the
-    reference's time: an outlier there would bias them all), each outlier's std multiplied by
-    :data:`OUTLIER_SIGMA_FACTOR`."""
-    order = np.argsort(~inliers, axis=-1, kind="stable")
-    sp = np.take_along_axis(s, order[..., None], axis=-2)
-    tp = np.take_along_axis(t, order, axis=-1)
-    wp = np.take_along_axis(np.where(inliers, sig, sig * OUTLIER_SIGMA_FACTOR), order, axis=-1)
-    return locate(sp, tp[..., :1] - tp[..., 1:], prior, wp)
+def on_inliers(inliers: NDArray[np.bool_], fn: Callable[..., FloatArray], receivers: Sequence[ArrayLike],
+               rows: Sequence[ArrayLike | None] = ()) -> FloatArray:
+    """``fn`` evaluated on each row's inlier receivers alone, batched by inlier pattern.
+
+    Args:
+        inliers: (..., n) bool. fn: called once per pattern with at least 4 inliers as
+            ``fn(*receivers, *rows)``, each argument the pattern's rows (R, ...) and, for
+            ``receivers``, their inlier columns in order (the first inlier first).
+        receivers: arrays (..., n, ...) per receiver, their leading axes those of ``inliers``.
+        rows: arrays (..., ...) per row, their leading axes those of ``inliers``, or None
+            (passed as None).
+
+    Returns:
+        (..., *out) the results, +inf for rows with fewer than 4 inliers.
+    """
+    batch, n = inliers.shape[:-1], inliers.shape[-1]
+    flat = inliers.reshape(-1, n)
+    per = [np.asarray(a).reshape((-1,) + np.shape(a)[len(batch):]) for a in receivers]
+    row_args = [None if a is None else np.asarray(a).reshape((-1,) + np.shape(a)[len(batch):]) for a in rows]
+    patterns, inverse = np.unique(flat, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    out: FloatArray | None = None
+    for j, pattern in enumerate(patterns):
+        if pattern.sum() < 4:
+            continue
+        idx = np.flatnonzero(inverse == j)
+        cols = np.flatnonzero(pattern)
+        value = fn(*[a[idx][:, cols] for a in per], *[None if a is None else a[idx] for a in row_args])
+        if out is None:
+            out = np.full((len(flat),) + value.shape[1:], np.inf)
+        out[idx] = value
+    if out is None:
+        raise ValueError("on_inliers: no row has 4 inliers")
+    return out.reshape(batch + out.shape[1:])
+
+
+def _fit(s: FloatArray, t: FloatArray, sig: FloatArray, inliers: NDArray[np.bool_], prior: FloatArray | None,
+         altitude: tuple[FloatArray, ...] | None = None) -> FloatArray:
+    """:func:`locate`'s fix on the ``inliers`` (..., n) alone, of pseudo arrival times ``t``
+    (..., n) (the first inlier the reference); +inf for rows with fewer than 4 inliers."""
+    if not (inliers.sum(-1) >= 4).any():
+        return np.full(inliers.shape[:-1] + (3,), np.inf)
+
+    def solve(ss: FloatArray, tt: FloatArray, ww: FloatArray, pr: FloatArray | None, alt: FloatArray | None,
+              salt: FloatArray | None) -> FloatArray:
+        return unchecked_locate(ss, tt[:, :1] - tt[:, 1:], pr, ww, alt, salt)
+
+    batch, n = inliers.shape[:-1], inliers.shape[-1]
+    alt = (None, None) if altitude is None else tuple(np.broadcast_to(a, batch) for a in altitude)
+    return on_inliers(inliers, solve, [np.broadcast_to(s, batch + (n, 3)), np.broadcast_to(t, batch + (n,)),
+                                       np.broadcast_to(sig, batch + (n,))],
+                      [None if prior is None else np.broadcast_to(prior, batch + (3,)), alt[0], alt[1]])
 
 
 def _score(cand: FloatArray, s: FloatArray, t: FloatArray, sig: FloatArray, threshold: float

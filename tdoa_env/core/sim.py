@@ -35,9 +35,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ._util import gather_rows, norm
+from .clocks import beacon_correction
 from .config import MAX_SCENARIO_SIGMA, ScenarioConfig
 from .emitter import emitter_start, emitter_step
 from .geometry import (
@@ -51,6 +52,8 @@ from .geometry import (
 from .locate import unchecked_locate
 from .measurement import tdoa_from_noise
 from .motion import constraint_violations, sample_start, uav_step
+from .nlos import locate_robust, on_inliers
+from .receivers import advance_clocks, beacon_on, clock_known_std, clocks_on, nlos_bias, uav_timing_std
 from .tracker import kf_init, kf_predict, kf_update
 
 __all__ = [
@@ -78,6 +81,9 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 SELECTIONS = ("best", "screened", "scores", "fixed")
+ROBUST_ACQUISITION_SUBSETS = 70
+"""The robust locator's acquisition fix (all M receivers) searches this many sets of 4 (as many
+as all C(8, 4) of a set of 8): C(20, 4) = 4,845 would cost ~1 s per reset."""
 
 @dataclass(frozen=True)
 class SwarmState:
@@ -92,6 +98,8 @@ class SwarmState:
         gdop_estimate: (B,) GDOP of ``selected`` at the prediction it was chosen for, m (what
         the swarm can compute of its own accuracy). pool: (B, P, k) int the sets kept by the last
         full ranking for ``selection="screened"``, best first (P = min(screen_pool, C(M, k))).
+        clock_state: (B, M, 2) each UAV's clock (offset s, drift s/s; zeros with synchronised
+        clocks), :func:`~tdoa_env.core.receivers.advance_clocks`.
     """
 
     step: NDArray[np.int64]
@@ -109,6 +117,7 @@ class SwarmState:
     fix: FloatArray
     gdop_estimate: FloatArray
     pool: NDArray[np.intp]
+    clock_state: FloatArray
 
     def replace(self, **changes: object) -> SwarmState:
         return dataclasses.replace(self, **changes)
@@ -194,34 +203,99 @@ def subset_table(cfg: ScenarioConfig) -> SubsetTable:
     return combinations_index(cfg.n_uavs, cfg.n_select)
 
 
-def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray | float:
-    """Timing std for receivers (..., n, 3) seeing an emitter (..., 3): the scalar ``sigma_toa``
-    for the constant model, (..., n) per receiver for ``noise_model = "range"`` (capped at the
-    ceiling of ``sigma_toa``, 1e6 m: a receiver that far beyond the reference range is useless)."""
+def _per_member(values: FloatArray, members: NDArray[np.intp]) -> FloatArray:
+    """``values`` (M,) or (..., M) per UAV at ``members`` (..., n) (leading axes broadcast)."""
+    if values.ndim == 1:
+        return values[members]
+    lead = np.broadcast_shapes(values.shape[:-1], members.shape[:-1])
+    return np.take_along_axis(np.broadcast_to(values, lead + values.shape[-1:]),
+                              np.broadcast_to(members, lead + members.shape[-1:]), -1)
+
+
+def _timing_std(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
+                members: NDArray[np.intp] | None) -> FloatArray | float:
+    """The receivers' timing std alone (no clock), m: scalar or (..., n)."""
+    if cfg.receivers:
+        if members is None:
+            raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
+        base: FloatArray | float = uav_timing_std(cfg)[np.asarray(members)]
+    else:
+        base = cfg.sigma_toa
     if cfg.noise_model == "constant":
-        return cfg.sigma_toa
-    return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent,
-                     max_sigma=MAX_SCENARIO_SIGMA)
+        return base
+    if not cfg.receivers:
+        return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent,
+                         max_sigma=MAX_SCENARIO_SIGMA)
+    ratio = toa_sigma(sensors, emitter, 1.0, cfg.noise_reference_range, cfg.noise_range_exponent, max_sigma=np.inf)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.minimum(np.where(np.asarray(base) > 0, base * ratio, 0.0), MAX_SCENARIO_SIGMA)
 
 
-def scenario_gdop(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray:
+def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
+                  members: NDArray[np.intp] | None = None, step: ArrayLike | None = None) -> FloatArray | float:
+    """The std of each receiver's arrival time that the fusion centre weighs and every bound
+    uses, for receivers (..., n, 3) seeing an emitter (..., 3), m: the scalar ``sigma_toa`` for
+    the constant model, (..., n) per receiver for ``noise_model = "range"`` (capped at the
+    ceiling of ``sigma_toa``, 1e6 m: a receiver that far beyond the reference range is useless).
+
+    With the measurement errors of docs/errors.md: each receiver's class's timing std, combined
+    with its clock offset's known std at ``step`` (``hypot``), or with ``beacon_sigma`` where a
+    beacon removes the offsets; capped at 1e6 m.
+
+    Args:
+        members: (..., n) int, the UAV index of each receiver; needed when the scenario's
+            ``receivers`` differ (``ValueError`` otherwise).
+        step: the step (scalar or broadcasting against ``members``' leading axes); needed with
+            free-running clocks (their offsets' std grows between syncs).
+    """
+    timing = _timing_std(cfg, sensors, emitter, members)
+    if not clocks_on(cfg):
+        return timing
+    if beacon_on(cfg):
+        extra: FloatArray | float = cfg.beacon_sigma
+    else:
+        if step is None and any(c.clock == "free-running" for c in cfg.uav_classes):
+            raise ValueError("step is needed: free-running clock offsets grow between syncs")
+        st = np.asarray(0 if step is None else step, dtype=np.int64)
+        known = clock_known_std(cfg, st.reshape(-1)).reshape(st.shape + (cfg.n_uavs,))
+        if not cfg.receivers:
+            extra = known[..., :1]  # every UAV's clock alike
+        elif members is None:
+            raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
+        else:
+            extra = _per_member(known, np.asarray(members))
+    return np.minimum(np.hypot(timing, extra), MAX_SCENARIO_SIGMA)
+
+
+def scenario_gdop(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
+                  members: NDArray[np.intp] | None = None, step: ArrayLike | None = None) -> FloatArray:
     """GDOP (m) of sets (..., n, 3) seeing emitters (..., 3) under the scenario's noise and
     estimator (the altitude-constrained one with ``altitude_constraint``): the one GDOP that the
-    selection, the reward, the infos and the planners use."""
-    return unchecked_gdop(sensors, emitter, sigma_toa_for(cfg, sensors, emitter), cfg.sigma_pos, cfg.sigma_altitude)
+    selection, the reward, the infos and the planners use. ``members`` and ``step`` as
+    :func:`sigma_toa_for` (needed with receivers that differ)."""
+    return unchecked_gdop(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step), cfg.sigma_pos,
+                          cfg.sigma_altitude)
 
 
-def scenario_crlb(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray:
+def scenario_crlb(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
+                  members: NDArray[np.intp] | None = None, step: ArrayLike | None = None) -> FloatArray:
     """CRLB (..., 3, 3), m^2, of the scenario's estimator (see :func:`scenario_gdop`)."""
-    return unchecked_crlb(sensors, emitter, sigma_toa_for(cfg, sensors, emitter), cfg.sigma_pos, cfg.sigma_altitude)
+    return unchecked_crlb(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step), cfg.sigma_pos,
+                          cfg.sigma_altitude)
 
 
 def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: FloatArray, top: int,
-                          table: SubsetTable | NDArray[np.intp]) -> tuple[NDArray[np.intp], FloatArray]:
-    """The ``top`` best sets (..., top, k) of receivers (..., M, 3) at emitters (..., 3) by
-    :func:`scenario_gdop`, and their GDOP (m): ``table`` all sets or per-swarm lists (..., C, k)."""
-    return unchecked_best_subsets(positions, emitter, top, sigma_toa_for(cfg, positions, emitter), cfg.sigma_pos,
-                                  table, sigma_altitude=cfg.sigma_altitude)
+                          table: SubsetTable | NDArray[np.intp], step: ArrayLike | None = None
+                          ) -> tuple[NDArray[np.intp], FloatArray]:
+    """The ``top`` best sets (..., top, k) of the whole swarm's receivers (..., M, 3) at emitters
+    (..., 3) by :func:`scenario_gdop`, and their GDOP (m): ``table`` all sets or per-swarm lists
+    (..., C, k). ``step`` as :func:`sigma_toa_for`."""
+    m = positions.shape[-2]
+    everyone = np.arange(m)
+    if step is not None and np.ndim(step):
+        everyone = np.broadcast_to(everyone, np.shape(step) + (m,))
+    return unchecked_best_subsets(positions, emitter, top, sigma_toa_for(cfg, positions, emitter, everyone, step),
+                                  cfg.sigma_pos, table, sigma_altitude=cfg.sigma_altitude)
 
 
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
@@ -237,6 +311,21 @@ def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, Float
     }
     if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
         out["altitude"] = rng.standard_normal(())
+    out.update(_error_draws(cfg, rng, m))
+    return out
+
+
+def _error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int) -> dict[str, FloatArray]:
+    """The measurement errors' draws of a fix by ``n`` receivers, after every other draw (none
+    when the errors are off, so that the other draws are those of a scenario without them)."""
+    out = {}
+    if clocks_on(cfg):
+        out["clock"] = rng.standard_normal((cfg.n_uavs, 2))  # every UAV's clock runs, measuring or not
+    if beacon_on(cfg):
+        out["beacon"] = rng.standard_normal(n)
+    if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
+        out["nlos_uniform"] = rng.random(n)
+        out["nlos_exponential"] = rng.standard_exponential(n)
     return out
 
 
@@ -247,6 +336,7 @@ def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatA
     out = {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
     if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
         out["altitude"] = z[4 * k + 1]
+    out.update(_error_draws(cfg, rng, k))
     return out
 
 
@@ -261,30 +351,56 @@ def _measure(
     selected: NDArray[np.intp],
     emitter: FloatArray,
     prior: FloatArray | None,
-    toa: FloatArray,
-    pos_noise: FloatArray,
-    altitude_noise: FloatArray | None = None,
+    draws: dict[str, FloatArray],
+    step: NDArray[np.int64],
+    offsets: FloatArray | None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The set measures and is solved: returns (fix (B, 3), fix covariance (B, 3, 3), true-sensor
-    positions (B, k, 3))."""
+    positions (B, k, 3)). ``offsets`` (B, M): every UAV's clock offset as range, m (None:
+    synchronised)."""
     sensors = gather_rows(uav_pos, selected)
-    dr, believed = tdoa_from_noise(sensors, emitter, toa, pos_noise, sigma_toa_for(cfg, sensors, emitter),
-                                   cfg.sigma_pos)
+    bias = None if offsets is None else np.take_along_axis(offsets, selected, -1)
+    if "nlos_uniform" in draws:
+        nlos = nlos_bias(cfg, sensors, emitter, draws["nlos_uniform"], draws["nlos_exponential"])
+        bias = nlos if bias is None else bias + nlos
+    dr, believed = tdoa_from_noise(sensors, emitter, draws["toa"], draws["pos_noise"],
+                                   _timing_std(cfg, sensors, emitter, selected), cfg.sigma_pos, bias)
+    if beacon_on(cfg):  # the beacon's signal carries the same offsets: removing its excess removes them
+        xb = np.broadcast_to(np.asarray(cfg.beacon), emitter.shape)
+        drb, _ = tdoa_from_noise(sensors, xb, draws["beacon"], np.zeros(sensors.shape), cfg.beacon_sigma, 0.0,
+                                 None if offsets is None else np.take_along_axis(offsets, selected, -1))
+        dr = beacon_correction(dr, drb, believed, xb)
     # The fusion centre weights the receivers with what it can know: the noise model at the
     # prior (the tracker's prediction) seen from the believed positions; equal weights for the
     # acquisition fix, which has no prior. (The true emitter sets only the measurement noise.)
-    sig_est = sigma_toa_for(cfg, believed, prior) if prior is not None else cfg.sigma_toa
+    if prior is not None:
+        sig_est = sigma_toa_for(cfg, believed, prior, selected, step)
+    elif cfg.ideal_receivers:
+        sig_est = cfg.sigma_toa
+    else:  # the acquisition fix: each receiver's own std at the swarm's centre, range noise aside
+        sig_est = sigma_toa_for(cfg.replace(noise_model="constant"), believed, believed.mean(1), selected, step)
     sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
+    b = sensors.shape[0]
+    alt: tuple[FloatArray, FloatArray] | tuple[None, None] = (None, None)
     if cfg.altitude_constraint:  # a ground emitter: the surface height is a pseudo-measurement of z
-        b = sensors.shape[0]
-        noise = np.zeros(b) if altitude_noise is None else np.asarray(altitude_noise, dtype=np.float64).reshape(b)
-        fix = unchecked_locate(believed, dr, prior, sig_eff, cfg.ground_altitude + cfg.altitude_std * noise,
-                               np.full(b, cfg.altitude_std))
+        noise = np.zeros(b) if "altitude" not in draws else np.asarray(draws["altitude"], dtype=np.float64).reshape(b)
+        alt = (cfg.ground_altitude + cfg.altitude_std * noise, np.full(b, cfg.altitude_std))
+    inliers = None
+    if cfg.locator == "robust":
+        fix, inliers = locate_robust(believed, dr, prior, sig_eff, 4.0, alt[0], alt[1],
+                                     None if prior is not None else ROBUST_ACQUISITION_SUBSETS)
+    elif cfg.altitude_constraint:
+        fix = unchecked_locate(believed, dr, prior, sig_eff, alt[0], alt[1])
     else:
         fix = unchecked_locate(believed, dr, prior, sig_eff)
     ok = np.isfinite(fix).all(-1)
     safe_fix = np.where(ok[:, None], fix, believed.mean(1) + np.array([0.0, 0.0, -1.0]))
-    cov = scenario_crlb(cfg, believed, safe_fix)
+    if inliers is None:
+        cov = scenario_crlb(cfg, believed, safe_fix, selected, step)
+    else:  # the bound of the receivers the fix rests on
+        sig = np.asarray(sigma_toa_for(cfg, believed, safe_fix, selected, step)) * np.ones(sensors.shape[:-1])
+        cov = on_inliers(inliers, lambda ss, sg, fx: unchecked_crlb(ss, fx, sg, cfg.sigma_pos, cfg.sigma_altitude),
+                         [believed, sig], [safe_fix])
     cov = np.where(ok[:, None, None], cov, np.inf)
     return fix, cov, sensors
 
@@ -295,10 +411,10 @@ def pool_size(cfg: ScenarioConfig) -> int:
 
 
 def _rank(cfg: ScenarioConfig, uav_pos: FloatArray, predicted: FloatArray, top: int,
-          table: SubsetTable | NDArray[np.intp]) -> NDArray[np.intp]:
-    """The ``top`` best sets (B, top, k) at the predicted emitter, from ``table`` (all sets) or
-    per-swarm lists (B, C, k)."""
-    return scenario_best_subsets(cfg, uav_pos, predicted, top, table)[0]
+          table: SubsetTable | NDArray[np.intp], step: NDArray[np.int64]) -> NDArray[np.intp]:
+    """The ``top`` best sets (B, top, k) at the predicted emitter at ``step`` (B,), from
+    ``table`` (all sets) or per-swarm lists (B, C, k)."""
+    return scenario_best_subsets(cfg, uav_pos, predicted, top, table, step)[0]
 
 
 def _swaps(m: int, current: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -332,7 +448,7 @@ def _select(
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """The set measuring at ``step`` (B, k) and the screened selection's pool (B, P, k)."""
     if selection == "best":
-        return _rank(cfg, uav_pos, predicted, 1, table)[:, 0, :], state.pool
+        return _rank(cfg, uav_pos, predicted, 1, table, step)[:, 0, :], state.pool
     if selection == "screened":
         # Every screen_period steps a full ranking refills the pool; between, the pool, the
         # current set and its single-member swaps are ranked at the new prediction.
@@ -340,13 +456,13 @@ def _select(
         selected = np.empty_like(state.selected)
         pool = state.pool.copy()
         if full.any():
-            pool[full] = _rank(cfg, uav_pos[full], predicted[full], pool.shape[1], table)
+            pool[full] = _rank(cfg, uav_pos[full], predicted[full], pool.shape[1], table, step[full])
             selected[full] = pool[full, 0]
         part = ~full
         if part.any():
             current = state.selected[part]
             rows = np.concatenate([state.pool[part], current[:, None, :], _swaps(cfg.n_uavs, current)], axis=1)
-            selected[part] = _rank(cfg, uav_pos[part], predicted[part], 1, rows)[:, 0, :]
+            selected[part] = _rank(cfg, uav_pos[part], predicted[part], 1, rows, step[part])[:, 0, :]
         return selected, pool
     if selection == "fixed":
         return state.fixed_set, state.pool
@@ -363,7 +479,7 @@ def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, acce
     truth = state.emitter_pos
     # GDOP at the truth and at the prediction in one batched call: (2, B).
     both = np.stack([truth, predicted])
-    g_true, g_est = scenario_gdop(cfg, sensors, both)
+    g_true, g_est = scenario_gdop(cfg, sensors, both, state.selected, state.step)
     with np.errstate(invalid="ignore"):
         fix_err = norm(state.fix - truth)
     fix_err = np.where(np.isfinite(fix_err), fix_err, np.inf)
@@ -393,8 +509,12 @@ def reset_state(
     b, m = uav_pos.shape[:2]
     emitter, e_heading = emitter_start(cfg, np.asarray(draws["emitter_heading"], dtype=np.float64).reshape(b))
     everyone = np.broadcast_to(np.arange(m), (b, m))
-    fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws["toa"], draws["pos_noise"],
-                           draws.get("altitude"))
+    start = np.zeros(b, dtype=np.int64)
+    clock_state = np.zeros((b, m, 2))
+    offsets = None
+    if "clock" in draws:  # the clocks are synchronised at reset (a disciplined one is already off)
+        offsets, clock_state = advance_clocks(cfg, clock_state, start, np.asarray(draws["clock"]))
+    fix, cov, _ = _measure(cfg, uav_pos, everyone, emitter, None, draws, start, offsets)
     # A failed acquisition (no fix, or a fix whose CRLB is infinite: a degenerate swarm, such as
     # receivers in one plane with the emitter) starts the track at the start-box centre, uncertain.
     ok = np.isfinite(fix).all(-1) & np.isfinite(cov).all((-1, -2))
@@ -406,7 +526,8 @@ def reset_state(
     # One full ranking at the track: its best set is the first (and the fixed) set, its top P the pool.
     heading = np.asarray(draws["uav_heading"], dtype=np.float64).copy()
     state = plan_state(cfg, uav_pos, mean, pcov, uav_heading=heading, table=table).replace(
-        emitter_pos=emitter, emitter_heading=e_heading, fix=np.where(ok[:, None], fix, np.inf))
+        emitter_pos=emitter, emitter_heading=e_heading, fix=np.where(ok[:, None], fix, np.inf),
+        clock_state=clock_state)
     out = _outputs(cfg, state, mean[:, :3], ok)
     return state.replace(gdop_estimate=out.gdop_estimate), out
 
@@ -474,17 +595,19 @@ def plan_state(
     table = subset_table(cfg) if table is None else table
     b, m = uav_pos.shape[:2]
     zeros = np.zeros((b, m))
-    pool = _rank(cfg, uav_pos, track_mean[:, :3], pool_size(cfg), table)
+    start = np.zeros(b, dtype=np.int64)
+    pool = _rank(cfg, uav_pos, track_mean[:, :3], pool_size(cfg), table, start)
     first = pool[:, 0].copy()
-    g_est = scenario_gdop(cfg, gather_rows(uav_pos, first), track_mean[:, :3])
+    g_est = scenario_gdop(cfg, gather_rows(uav_pos, first), track_mean[:, :3], first, start)
     return SwarmState(
-        step=np.zeros(b, dtype=np.int64), uav_pos=uav_pos,
+        step=start, uav_pos=uav_pos,
         uav_speed=zeros.copy() if uav_speed is None else uav_speed,
         uav_heading=zeros.copy() if uav_heading is None else uav_heading,
         uav_climb=zeros.copy() if uav_climb is None else uav_climb,
         emitter_pos=np.full((b, 3), np.nan), emitter_heading=np.full(b, np.nan),
         track_mean=track_mean, track_cov=track_cov, track_misses=np.zeros(b, dtype=np.int64),
-        selected=first, fixed_set=first.copy(), fix=np.full((b, 3), np.inf), gdop_estimate=g_est, pool=pool)
+        selected=first, fixed_set=first.copy(), fix=np.full((b, 3), np.inf), gdop_estimate=g_est, pool=pool,
+        clock_state=np.zeros((b, m, 2)))
 
 
 def step_state(
@@ -516,8 +639,10 @@ def step_state(
     predicted = mean[:, :3]
     e_pos, e_heading = emitter_step(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
     t = cfg.tracker
-    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws["toa"], draws["pos_noise"],
-                               draws.get("altitude"))
+    clock_state, offsets = state.clock_state, None
+    if "clock" in draws:
+        offsets, clock_state = advance_clocks(cfg, state.clock_state, step, np.asarray(draws["clock"]))
+    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws, step, offsets)
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
     misses = np.where(accepted, 0, state.track_misses + 1)
     # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
@@ -545,6 +670,7 @@ def step_state(
         fix=fix,
         gdop_estimate=state.gdop_estimate,
         pool=pool,
+        clock_state=clock_state,
     )
     out = _outputs(cfg, new_state, predicted, accepted)
     return new_state.replace(gdop_estimate=out.gdop_estimate), out
