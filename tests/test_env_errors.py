@@ -141,12 +141,18 @@ def test_receivers_that_differ_need_their_indices():
 
 
 # ---------------------------------------------------------------- the simulation's errors
-def test_the_fix_errors_of_free_running_clocks_match_their_bound():
+@pytest.mark.parametrize("preset, changes", [
+    ("clocks", {}),
+    ("clocks", {"beacon": (10_000.0, 50_000.0, 0.0), "beacon_sigma": 20.0}),
+    ("mixed-swarm", {}),
+])
+def test_the_fix_errors_of_free_running_clocks_match_their_bound(preset, changes):
     """Monte Carlo through the simulation: with the swarm held still, the fixes' RMS error over
-    their bound (GDOP at the truth) is ~1 at every phase of the clocks' sync cycle (the ground
-    constraint's estimator: the 3-D one is not efficient 80 km out, 0.90-0.95 of its bound
-    with synchronised clocks too, docs/errors.md)."""
-    cfg = ScenarioConfig.from_spec("clocks").replace(emitter_motion="static", sigma_pos=0.0, duration=600.0)
+    their bound (GDOP at the truth) is ~1 at every phase of the clocks' sync cycle, with and
+    without a beacon, in a mixed swarm too (the ground constraint's estimator: the 3-D one is
+    not efficient 80 km out, 0.90-0.95 of its bound with synchronised clocks too, docs/errors.md)."""
+    cfg = ScenarioConfig.from_spec(preset).replace(emitter_motion="static", sigma_pos=0.0, duration=600.0,
+                                                   **changes)
     b = 400
     rngs = [np.random.default_rng(s) for s in range(b)]
     state, _ = reset_state(cfg, stack_draws([draw_reset(cfg, r) for r in rngs]))
@@ -202,3 +208,17 @@ def test_receiver_classes_survive_toml(tmp_path):
     again = ScenarioConfig.from_toml(path)
     assert again == MIXED and again.receivers[0].clock == "disciplined"
     assert [c.sigma_toa for c in again.uav_classes] == [15.0] * 4 + [50.0] * 16
+
+
+def test_the_quality_observation_shows_who_measures_well():
+    from tdoa_env import TdoaSwarmEnv
+
+    env = TdoaSwarmEnv(MIXED, observation="relative-quality")
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample() * 0)
+    r = env.observation_space.shape[-1] - 1 - MIXED.n_select - 4  # the relative features' count
+    own = obs[:, r]
+    assert obs.shape == (MIXED.n_uavs, r + 1 + MIXED.n_select + 4)
+    assert (own[:4] < 0).all() and (own[4:] > 0).all()  # 15 m receivers beat sigma_eff = 51 m; the rest do not
+    ideal, _ = TdoaSwarmEnv("paper", observation="relative-quality").reset(seed=0)
+    assert not ideal[:, r:].any()  # every receiver the scenario's: quality 0

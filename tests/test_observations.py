@@ -23,7 +23,7 @@ def _rows(spec):
 
 
 def test_the_registry_is_the_envs_choices():
-    assert api.OBSERVATIONS == tuple(api.OBSERVATION_SPECS) == ("slots", "relative", "local")
+    assert api.OBSERVATIONS == tuple(api.OBSERVATION_SPECS) == ("slots", "relative", "relative-quality", "local")
     rows = tuple(s.name for s in SPECS if s.rows is not None)
     assert api.LAYOUTS == ("central", "agent") + rows
     for spec in SPECS:

@@ -588,6 +588,8 @@ class ScenarioConfig:
         receivers = d.pop("receivers")
         lines = ["# tdoa-swarm scenario (SI units: m, s, m/s, rad)"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in d.items()]
+        if not receivers:
+            lines += ["receivers = []"]
         lines += ["", "[tracker]"]
         lines += [f"{k} = {_toml_value(v)}" for k, v in tracker.items()]
         for c in receivers:

@@ -17,21 +17,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import ScenarioConfig, SwarmView, pairwise_distances
+from ..core import ScenarioConfig, SwarmView, pairwise_distances, sigma_toa_for
 
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
     "RELATIVE_NEIGHBOURS", "LOCAL_NEIGHBOURS", "ObservationSpec", "OBSERVATION_SPECS", "check_observation",
     "relative_dim", "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim",
     "observe_with_state", "observation_space_of", "observation_layout", "symlog", "observation_dim", "observe",
-    "uav_features", "global_features",
+    "uav_features", "global_features", "receiver_quality", "quality_dim", "quality_features",
 ]
 
 OBS_BOUND = 10.0
 UAV_FEATURES = 8
 GLOBAL_FEATURES = 11
 PRIVILEGED_FEATURES = 3
-LAYOUTS = ("central", "agent", "relative", "local")
 RELATIVE_NEIGHBOURS = 4
 """Nearest other UAVs in each UAV's relative observation (rows padded, ``valid`` = 0, where the
 swarm has fewer)."""
@@ -210,6 +209,40 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     return np.concatenate([ego, mem, nb.reshape(b, m, 5 * n)], -1)
 
 
+def receiver_quality(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M) each UAV's receiver quality: log10 of its range std (timing, clock offset or
+    beacon, and own position: what its fix weighs, :func:`~tdoa_env.core.sim.sigma_toa_for`,
+    at the emitter estimate and the view's step) over ``sigma_eff``. 0 for every UAV of a
+    scenario without measurement errors; larger is worse (1: ten times noisier)."""
+    b, m = view.uav_speed.shape
+    members = np.broadcast_to(np.arange(m), (b, m))
+    sig = sigma_toa_for(cfg, view.uav_pos, view.track_mean[:, :3], members, view.step)
+    eff = np.sqrt(np.asarray(sig, dtype=np.float64) ** 2 + cfg.sigma_pos**2) * np.ones((b, m))
+    return np.log10(eff / cfg.sigma_eff)
+
+
+def quality_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
+    """R + 1 + k + :data:`RELATIVE_NEIGHBOURS` (R = :func:`relative_dim`): 77 for k = 4, at any M."""
+    return relative_dim(cfg, privileged) + 1 + cfg.n_select + RELATIVE_NEIGHBOURS
+
+
+def quality_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
+    """(B, M, R + 1 + k + 4) :func:`relative_features` followed by :func:`receiver_quality`'s:
+    the UAV's own, each set member's (set order, reference first) and each of the
+    :data:`RELATIVE_NEIGHBOURS` nearest others' (the rows of the relative features; 0 for
+    padding). For swarms whose receivers differ (``ScenarioConfig.receivers``, clocks), where
+    who measures is a decision: which UAVs are worth flying to the set."""
+    rel = relative_features(cfg, view)
+    q = receiver_quality(cfg, view)
+    b, m = q.shape
+    k = view.selected.shape[-1]
+    mem = np.broadcast_to(np.take_along_axis(q, view.selected, -1)[:, None, :], (b, m, k))
+    near, _ = _nearest(view, RELATIVE_NEIGHBOURS)
+    nb = np.zeros((b, m, RELATIVE_NEIGHBOURS))
+    nb[..., : near.shape[-1]] = q[np.arange(b)[:, None, None], near]
+    return np.concatenate([rel, q[..., None], mem, nb], -1)
+
+
 def local_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
     """L = 16 + 7 :data:`LOCAL_NEIGHBOURS` (+ 3 with ``privileged``): 58, at any M and k."""
     return 16 + 7 * LOCAL_NEIGHBOURS + (PRIVILEGED_FEATURES if privileged else 0)
@@ -382,6 +415,14 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
         ObservationSpec("relative", "R = 16 + 8 k + 20 ego-centric features per UAV, symlog-scaled, independent of "
                         "the swarm size", relative_dim, relative_features, size_agnostic=True, scales=_MOTION_SCALES,
                         invariances=frozenset({"translation", "rotation", "permutation"})),
+        ObservationSpec("relative-quality", "R + 1 + k + 4 features per UAV: the relative ones and the receiver "
+                        "quality of the UAV, the set's members and the 4 nearest others (swarms whose receivers "
+                        "differ)", quality_dim, quality_features, size_agnostic=True,
+                        scales=_MOTION_SCALES + ("receivers", "clock", "clock_std", "clock_drift_std",
+                                                 "sync_interval", "beacon_sigma"),
+                        # not "permutation": a receiver belongs to its UAV index (the scenario's
+                        # classes), so permuting the UAVs' states is another scene
+                        invariances=frozenset({"translation", "rotation"})),
         ObservationSpec("local", "L = 58 features per UAV: the relative ego block and the 6 nearest neighbours "
                         "within comm_range only (the partially observed task)", local_dim, local_features,
                         size_agnostic=True, scales=_MOTION_SCALES + ("comm_range",),
@@ -392,8 +433,12 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
 policies and the docs read what a layout is."""
 
 OBSERVATIONS = tuple(OBSERVATION_SPECS)
+LAYOUTS = ("central", "agent") + tuple(name for name, spec in OBSERVATION_SPECS.items() if spec.rows is not None)
+"""The layouts of :func:`observe`: the fixed slots' ``"central"`` and ``"agent"``, then every row
+layout of the registry."""
 """The envs' ``observation`` choices: ``"slots"`` (the fixed-slot layout, 8 M + 11 features:
-the default of the v0 ids), ``"relative"`` (R features per UAV, independent of M) and
+the default of the v0 ids), ``"relative"`` (R features per UAV, independent of M),
+``"relative-quality"`` (those and the receivers' quality, for swarms whose receivers differ) and
 ``"local"`` (L features per UAV, independent of M, no UAV beyond ``comm_range`` observed
 directly: the partially observed task)."""
 
