@@ -162,7 +162,7 @@ class ModelPolicy:
                              + any_size)
         spec = OBSERVATION_SPECS[self.observation]
         if spec.size_agnostic and self.scenario is not None:  # a fixed-slot model's scenario is its shape's
-            moved = [f"{k} {getattr(self.scenario, k):g} -> {getattr(cfg, k):g}" for k in spec.scales
+            moved = [f"{k} {_shown(getattr(self.scenario, k))} -> {_shown(getattr(cfg, k))}" for k in spec.scales
                      if getattr(self.scenario, k) != getattr(cfg, k)]
             if moved:
                 warnings.warn(f"{self.name}: this scenario scales the relative features otherwise than the one it "
@@ -215,3 +215,9 @@ def as_method(name: str) -> MethodLike:
 def as_methods(names: Sequence[str]) -> list[MethodLike]:
     """:func:`as_method` of every name."""
     return [as_method(n) for n in names]
+
+
+def _shown(value: object) -> str:
+    """A scenario field's value in a warning: ``:g`` for a number, ``repr`` for the rest (a
+    clock kind, receiver classes)."""
+    return f"{value:g}" if isinstance(value, (int, float)) and not isinstance(value, bool) else repr(value)

@@ -20,7 +20,9 @@ from tdoa_env import (
     reset_state,
     scenario_best_subsets,
     scenario_crlb,
+    sigma_pos_for,
     sigma_toa_for,
+    since_sync,
     stack_draws,
     step_state,
     subset_table,
@@ -102,7 +104,9 @@ def test_with_a_beacon_the_bound_is_clock_crlb_with_unknown_offsets_and_the_beac
     members = np.array([[0, 1, 2, 3, 4]])
     sensors = state.uav_pos[0][members]
     got = scenario_crlb(cfg, sensors, state.emitter_pos, members, np.array([5]))
-    want = clock_crlb(sensors, state.emitter_pos[0], cfg.sigma_toa, np.inf, None, cfg.sigma_pos,
+    projected = sigma_pos_for(cfg, sensors, state.emitter_pos)  # a position error along u_e - u_b
+    assert projected.shape == (1, 5) and 0 < projected.max() <= 2 * cfg.sigma_pos
+    want = clock_crlb(sensors, state.emitter_pos[0], cfg.sigma_toa, np.inf, None, projected,
                       beacon=np.array(cfg.beacon), beacon_sigma=cfg.beacon_sigma)
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
@@ -144,6 +148,8 @@ def test_receivers_that_differ_need_their_indices():
 @pytest.mark.parametrize("preset, changes", [
     ("clocks", {}),
     ("clocks", {"beacon": (10_000.0, 50_000.0, 0.0), "beacon_sigma": 20.0}),
+    # timing far below the position error: the beacon's correction carries it along u_e - u_b
+    ("clocks", {"beacon": (-60_000.0, 50_000.0, 0.0), "beacon_sigma": 2.0, "sigma_toa": 2.0, "sigma_pos": 30.0}),
     ("mixed-swarm", {}),
 ])
 def test_the_fix_errors_of_free_running_clocks_match_their_bound(preset, changes):
@@ -151,8 +157,7 @@ def test_the_fix_errors_of_free_running_clocks_match_their_bound(preset, changes
     their bound (GDOP at the truth) is ~1 at every phase of the clocks' sync cycle, with and
     without a beacon, in a mixed swarm too (the ground constraint's estimator: the 3-D one is
     not efficient 80 km out, 0.90-0.95 of its bound with synchronised clocks too, docs/errors.md)."""
-    cfg = ScenarioConfig.from_spec(preset).replace(emitter_motion="static", sigma_pos=0.0, duration=600.0,
-                                                   **changes)
+    cfg = ScenarioConfig.from_spec(preset).replace(emitter_motion="static", duration=600.0, **changes)
     b = 400
     rngs = [np.random.default_rng(s) for s in range(b)]
     state, _ = reset_state(cfg, stack_draws([draw_reset(cfg, r) for r in rngs]))
@@ -196,6 +201,7 @@ def test_the_robust_locator_beats_the_ordinary_one_under_nlos():
      r"receivers\[0\]\.clock_std"),
     ({"receivers": ({"count": 2, "sigma": 1.0},)}, r"receivers\[0\] key"),
     ({"receivers": ({"count": 0, "sigma_toa": 1.0},)}, r"receivers\[0\]\.count"),
+    ({"sigma_pos": 0.0, "receivers": ({"count": 2, "sigma_toa": 0.0},)}, r"receivers\[0\]\.sigma_toa and sigma_pos"),
 ])
 def test_bad_error_fields_name_the_field(changes, field):
     with pytest.raises(ValueError, match=field):
@@ -222,3 +228,51 @@ def test_the_quality_observation_shows_who_measures_well():
     assert (own[:4] < 0).all() and (own[4:] > 0).all()  # 15 m receivers beat sigma_eff = 51 m; the rest do not
     ideal, _ = TdoaSwarmEnv("paper", observation="relative-quality").reset(seed=0)
     assert not ideal[:, r:].any()  # every receiver the scenario's: quality 0
+
+
+def test_syncs_are_counted_through_rounding():
+    """step * dt can land a rounding below a multiple of the interval (0.7 * 3 = 2.0999...)."""
+    cfg = ScenarioConfig.from_spec("clocks").replace(dt=0.7, duration=70.0, sync_interval=2.1)
+    t = since_sync(cfg, np.arange(10))
+    np.testing.assert_allclose(t, [0.0, 0.7, 1.4] * 3 + [0.0], atol=1e-9)
+    rng = np.random.default_rng(0)
+    state = np.zeros((20_000, cfg.n_uavs, 2))
+    from tdoa_env import advance_clocks
+
+    for step in range(7):
+        offsets, state = advance_clocks(cfg, state, np.full(20_000, step), rng.standard_normal(state.shape))
+        known = clock_known_std(cfg, np.array([step]))[0, 0]
+        if known > 0:
+            assert offsets.std() == pytest.approx(known, rel=0.03), step
+        else:
+            assert not offsets.any(), step
+
+
+def test_nlos_grows_at_grazing_angles_above_and_below():
+    from tdoa_env import nlos_bias
+
+    cfg = ScenarioConfig().replace(nlos_probability=0.1, nlos_elevation_scale=0.05)
+    sensors = np.array([[0.0, 0.0, 3000.0]])
+    u = np.full((200_000, 1), 0.5)  # exactly p(link) decides: bias where 0.5 < p
+    for z, blocked in ((0.0, False), (2999.0, True), (3001.0, True), (6000.0, False)):
+        b = nlos_bias(cfg, sensors, np.array([60_000.0, 0.0, z]), u[:1], np.ones((1, 1)))
+        assert bool(b[0, 0] > 0) == blocked, z  # grazing links (emitter at the UAV's height) are blocked
+
+
+def test_a_quality_model_checked_on_other_receivers_warns_by_name():
+    """A relative-quality model's scales include the receivers and the clock kind (not numbers):
+    checking it against another scenario warns with their values (it crashed formatting them)."""
+    from types import SimpleNamespace
+
+    from agents.policy import ModelPolicy
+    from tdoa_env.envs.interface import observation_space_of
+
+    model = SimpleNamespace(observation_space=observation_space_of(MIXED, "relative-quality", True),
+                            action_space=SimpleNamespace(shape=(3,)))
+    policy = ModelPolicy.from_model(model, {"env": "parallel", "observation": "relative-quality",
+                                            "scenario": MIXED.to_dict()})
+    with pytest.warns(UserWarning, match="receivers") as caught:
+        policy.check(ScenarioConfig.from_spec("clocks"))
+    assert "ReceiverClass(count=4" in str(caught[0].message)
+    with pytest.warns(UserWarning, match="clock 'free-running' -> 'disciplined'"):
+        policy.check(MIXED.replace(clock="disciplined", clock_std=2e-8, clock_drift_std=0.0))

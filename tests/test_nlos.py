@@ -52,7 +52,7 @@ def test_one_receiver_of_six_with_a_2_km_nlos_bias(seed, biased):
     clean = np.delete(np.arange(6), biased)
     oracle = locate(s[clean], _dr(ranges[clean]), sigma=sig[clean])
     assert not inliers[biased] and inliers.sum() == 5
-    assert sigmas(fix - oracle) < 0.01  # the outlier weighs 1e-8 of an inlier
+    assert sigmas(fix - oracle) < 1e-6  # the outlier dropped: the clean five's fix, to rounding
     assert sigmas(oracle - x) > 3.0 or sigmas(fix - x) <= 3.0
     assert sigmas(plain - x) > 10.0
 
@@ -70,10 +70,9 @@ def test_a_large_bias_on_the_reference_is_found_too(bias):
         if inliers.sum() == 5:
             exact += 1
             oracle = locate(s[1:], _dr(ranges[1:]), sigma=np.full(5, SIGMA))
-            # the clean five's fix, to a small fraction of its own uncertainty (the outlier weighs 1e-6
-            # of an inlier, and the reference differs: in a weak geometry the ML fix moves by metres)
+            # the clean five's fix (the outlier dropped, the first inlier the reference), to rounding
             e = fix - oracle
-            assert np.sqrt(e @ np.linalg.solve(crlb(s[1:], x, SIGMA), e)) < 0.1
+            assert np.sqrt(e @ np.linalg.solve(crlb(s[1:], x, SIGMA), e)) < 1e-6
     assert exact >= 18
 
 
@@ -135,3 +134,41 @@ def test_bad_arguments_are_refused_and_batches_broadcast():
     fix, inliers = locate_robust(s, dr, prior=np.zeros(3), sigma=np.full((3, 6), SIGMA))
     assert fix.shape == (3, 3) and inliers.shape == (3, 6)
     assert locate_robust(s, _dr(ranges), threshold=np.float32(4.0))[0].shape == (3,)
+
+
+def test_with_the_ground_constraint_the_fix_is_the_clean_receivers_constrained_one():
+    """The paper's geometry (receivers 60-100 km from a ground emitter): the consensus runs on
+    altitude-constrained candidates, and a found outlier leaves exactly the clean five's
+    constrained fix (down-weighting it instead let its std cap the altitude's weight)."""
+    rng = np.random.default_rng(5)
+    found, sig = 0, np.full(6, 51.0)
+    for _ in range(20):
+        s = np.c_[rng.uniform(0, 20e3, 6), rng.uniform(0, 100e3, 6), rng.uniform(3e3, 8e3, 6)]
+        x = np.array([80e3, rng.uniform(20e3, 100e3), 0.0])
+        r = np.linalg.norm(x - s, axis=-1) + 51.0 * rng.standard_normal(6)
+        bad = int(rng.integers(6))
+        r[bad] += 2000.0
+        fix, inliers = locate_robust(s, _dr(r), None, sig, 4.0, 0.0, 10.0)
+        if not inliers[bad] and inliers.sum() == 5:
+            found += 1
+            keep = np.delete(np.arange(6), bad)
+            np.testing.assert_allclose(fix, locate(s[keep], _dr(r[keep]), None, sig[keep], 0.0, 10.0), atol=1e-6)
+    assert found >= 15, found
+
+
+def test_rows_of_different_inlier_patterns_get_what_they_get_alone():
+    rng = np.random.default_rng(8)
+    rows = []
+    for k in range(5):
+        s, x, ranges = _scene(300 + k)
+        if k % 2:
+            ranges[k % 6] += 3000.0  # an outlier on some rows only, a different receiver each
+        rows.append((s, _dr(ranges)))
+    s = np.stack([a for a, _ in rows])
+    dr = np.stack([b for _, b in rows])
+    prior = rng.normal(0, 100, (5, 3))
+    fix, inliers = locate_robust(s, dr, prior, np.full(6, SIGMA))
+    for i, (si, di) in enumerate(rows):
+        f, inl = locate_robust(si, di, prior[i], np.full(6, SIGMA))
+        np.testing.assert_array_equal(inl, inliers[i])
+        np.testing.assert_allclose(f, fix[i], rtol=0, atol=1e-9 * np.abs(f).max())

@@ -176,7 +176,10 @@ def clock_crlb(
         groups: (n,) int group of each receiver, 0..G-1 (receivers of a group share a clock);
             None: every receiver its own clock (G = n).
         sigma_pos: receiver position std per axis, m, scalar or (..., n) (as range noise, as
-            :func:`~tdoa_env.core.geometry.crlb` takes it).
+            :func:`~tdoa_env.core.geometry.crlb` takes it). With a beacon whose ranges the fusion
+            centre predicts from the same believed positions, a position error enters along
+            ``u_emitter - u_beacon``: pass ``sigma_pos * |u_e - u_b|`` per receiver, as the
+            simulation does (:func:`~tdoa_env.core.sim.sigma_pos_for`).
         beacon: (..., 3) a calibration beacon at a known position, m, heard by every receiver at
             the fix's time (None: no beacon). beacon_sigma: its timing std as range, m, scalar
             or per receiver (> 0).

@@ -140,6 +140,8 @@ class ReceiverClass:
             raise ValueError(f"count must be an int in [1, {MAX_UAVS}], got {self.count!r}")
         _check_range("sigma_toa", self.sigma_toa, 0.0, MAX_SCENARIO_SIGMA)
         _clock_model("", self.clock, self.clock_std, self.clock_drift_std)
+        for name in ("sigma_toa", "clock_std", "clock_drift_std"):  # plain floats: TOML writes them
+            object.__setattr__(self, name, float(getattr(self, name)))
 
     @property
     def clock_model(self) -> ClockModel:
@@ -238,10 +240,12 @@ class ScenarioConfig:
         beacon_sigma: the beacon link's timing std as range, m (10; in (0, 1e6]).
         receivers: classes of UAVs with their own timing std and clock (:class:`ReceiverClass`;
             none: every UAV is of the scenario's class).
-        nlos_probability: the fraction of links that are NLOS (late by an exponential bias), in
-            [0, 1] (0). nlos_mean_bias: the bias's mean, m (500; in (0, 1e6]).
-        nlos_elevation_scale: the probability grows at low elevation of the UAV seen from the
-            emitter: ``p + (1 - p) exp(-elevation / scale)``, rad (0: no growth; in [0, pi/2]).
+        nlos_probability: the probability that a link is NLOS (late by an exponential bias), in
+            [0, 1] (0), before the growth at grazing angles. nlos_mean_bias: the bias's mean, m
+            (500; in (0, 1e6]).
+        nlos_elevation_scale: the probability grows at grazing angles of the link (the UAV seen
+            from the emitter, above or below): ``p + (1 - p) exp(-|elevation| / scale)``, rad (0:
+            no growth; in [0, pi/2]).
         locator: one of :data:`LOCATORS` ("ordinary").
 
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
@@ -400,7 +404,7 @@ class ScenarioConfig:
             raise ValueError(f"emitter_motion must be one of {EMITTER_MOTIONS}, got {self.emitter_motion!r}")
         if self.noise_model not in _NOISE_MODELS:
             raise ValueError(f"noise_model must be one of {_NOISE_MODELS}, got {self.noise_model!r}")
-        if self.sigma_eff < MIN_SIGMA_EFF:
+        if self.sigma_eff < MIN_SIGMA_EFF:  # also the scale of the reward and the observations
             raise ValueError(f"sigma_toa and sigma_pos give sigma_eff = hypot(sigma_toa, sigma_pos) = "
                              f"{self.sigma_eff:g} m, below {MIN_SIGMA_EFF:g} m: the CRLB and the tracker's "
                              "covariances underflow")
@@ -434,7 +438,12 @@ class ScenarioConfig:
             for i, (zx, zy, zr) in enumerate(self.no_fly_zones):
                 if math.hypot(self.beacon[0] - zx, self.beacon[1] - zy) < zr:
                     raise ValueError(f"beacon {self.beacon} lies inside no_fly_zones[{i}]: a calibration beacon "
-                                     "is placed where the swarm may fly")
+                                     "stands where the swarm may fly, outside every no-fly zone")
+        for i, c in enumerate(self.receivers):
+            if math.hypot(c.sigma_toa, self.sigma_pos) < MIN_SIGMA_EFF:
+                raise ValueError(f"receivers[{i}].sigma_toa and sigma_pos give hypot = "
+                                 f"{math.hypot(c.sigma_toa, self.sigma_pos):g} m, below {MIN_SIGMA_EFF:g} m: the CRLB "
+                                 "and the tracker's covariances underflow")
 
     @property
     def uav_classes(self) -> tuple[ReceiverClass, ...]:

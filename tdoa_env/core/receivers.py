@@ -40,8 +40,10 @@ def _groups(cfg: ScenarioConfig) -> list[tuple[ClockModel, NDArray[np.intp]]]:
 
 
 def clocks_on(cfg: ScenarioConfig) -> bool:
-    """True when some UAV's clock is not synchronised."""
-    return any(c.clock != "synchronised" for c in cfg.uav_classes)
+    """True when some UAV's clock is not synchronised (without building the classes: the
+    simulation asks at every bound)."""
+    own_used = sum(c.count for c in cfg.receivers) < cfg.n_uavs
+    return (own_used and cfg.clock != "synchronised") or any(c.clock != "synchronised" for c in cfg.receivers)
 
 
 def beacon_on(cfg: ScenarioConfig) -> bool:
@@ -56,11 +58,21 @@ def uav_timing_std(cfg: ScenarioConfig) -> FloatArray:
     return np.array([c.sigma_toa for c in cfg.uav_classes], dtype=np.float64)
 
 
+def _syncs(cfg: ScenarioConfig, step: NDArray[np.int64]) -> tuple[NDArray[np.int64], FloatArray]:
+    """The syncs since reset by ``step`` (the reset's not counted) and the time since the last,
+    s: a sync at every whole multiple of ``sync_interval``, counted with a relative tolerance
+    of 1e-9 (``step * dt`` lands a rounding below a multiple: dt 0.7, interval 2.1)."""
+    t = np.asarray(step, dtype=np.float64) * cfg.dt
+    if cfg.sync_interval <= 0:
+        return np.zeros(t.shape, dtype=np.int64), t
+    n = np.floor(t / cfg.sync_interval + 1e-9)
+    return n.astype(np.int64), np.maximum(t - n * cfg.sync_interval, 0.0)
+
+
 def since_sync(cfg: ScenarioConfig, step: NDArray[np.int64]) -> FloatArray:
     """(B,) s since the clocks were last synchronised, at ``step`` (B,): at reset and every
     ``sync_interval`` s (0: at reset only)."""
-    t = np.asarray(step, dtype=np.float64) * cfg.dt
-    return np.mod(t, cfg.sync_interval) if cfg.sync_interval > 0 else t
+    return _syncs(cfg, step)[1]
 
 
 def clock_known_std(cfg: ScenarioConfig, step: NDArray[np.int64]) -> FloatArray:
@@ -78,10 +90,11 @@ def advance_clocks(cfg: ScenarioConfig, state: FloatArray, step: NDArray[np.int6
     """The clocks at ``step``: their offsets as range (B, M), m, and their new state (B, M, 2)
     (offset s, drift s/s), from the state after the previous fix and (B, M, 2) standard normals.
 
-    A clock synchronised since the previous fix (``since_sync < dt``; every clock at step 0)
-    restarts from zero and runs for the time since the sync."""
-    t = since_sync(cfg, step)
-    synced = t < cfg.dt - 1e-9 * cfg.dt
+    A clock synchronised since the previous fix (a sync between the two steps; every clock at
+    step 0) restarts from zero and runs for the time since the sync."""
+    st = np.asarray(step, dtype=np.int64)
+    n, t = _syncs(cfg, st)
+    synced = (st == 0) | (n > _syncs(cfg, st - 1)[0])
     tau = np.where(synced, t, cfg.dt)[:, None]
     start = np.where(synced[:, None, None], 0.0, state)
     offsets = np.zeros(state.shape[:-1])
@@ -95,12 +108,12 @@ def nlos_bias(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray, uni
               exponential: FloatArray) -> FloatArray:
     """(..., n) each link's NLOS bias, m, for receivers (..., n, 3) and the true emitter (..., 3):
     a link is NLOS where ``uniform`` (..., n) falls below its probability, ``nlos_probability``
-    grown at low elevation (``p + (1 - p) exp(-elevation / nlos_elevation_scale)``, the UAV's
-    elevation seen from the emitter), and then late by ``nlos_mean_bias * exponential`` (standard
-    exponential draws)."""
+    grown at grazing angles (``p + (1 - p) exp(-|elevation| / nlos_elevation_scale)``, the
+    link's angle to the horizontal, the UAV seen from the emitter: above or below it alike), and
+    then late by ``nlos_mean_bias * exponential`` (standard exponential draws)."""
     p = np.full(sensors.shape[:-1], cfg.nlos_probability)
     if cfg.nlos_elevation_scale > 0:
         d = sensors - emitter[..., None, :]
-        elevation = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
-        p = p + (1.0 - p) * np.exp(-np.maximum(elevation, 0.0) / cfg.nlos_elevation_scale)
+        elevation = np.arctan2(np.abs(d[..., 2]), np.hypot(d[..., 0], d[..., 1]))
+        p = p + (1.0 - p) * np.exp(-elevation / cfg.nlos_elevation_scale)
     return np.where(uniform < p, cfg.nlos_mean_bias * exponential, 0.0)

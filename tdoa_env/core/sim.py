@@ -73,6 +73,7 @@ __all__ = [
     "preview_step",
     "plan_state",
     "sigma_toa_for",
+    "sigma_pos_for",
     "subset_table",
     "SwarmView",
     "view_of",
@@ -267,21 +268,39 @@ def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
     return np.minimum(np.hypot(timing, extra), MAX_SCENARIO_SIGMA)
 
 
+def sigma_pos_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray | float:
+    """The receivers' own-position error as range noise, m: ``sigma_pos`` (the isotropic error
+    projected on the line of sight), or, where a beacon corrects the clocks, ``sigma_pos |u_e -
+    u_b|`` per receiver (..., n): the beacon's ranges are predicted from the same believed
+    positions, so a position error enters along the difference of the unit vectors to the
+    emitter and to the beacon (0 to 2 times ``sigma_pos``)."""
+    if not beacon_on(cfg):
+        return cfg.sigma_pos
+    xb = np.asarray(cfg.beacon)
+
+    def unit(d: FloatArray) -> FloatArray:
+        r = norm(d)[..., None]
+        return np.divide(d, r, out=np.zeros_like(d), where=r > 0)
+
+    diff = unit(np.asarray(emitter)[..., None, :] - sensors) - unit(xb - sensors)
+    return cfg.sigma_pos * norm(diff)
+
+
 def scenario_gdop(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
                   members: NDArray[np.intp] | None = None, step: ArrayLike | None = None) -> FloatArray:
     """GDOP (m) of sets (..., n, 3) seeing emitters (..., 3) under the scenario's noise and
     estimator (the altitude-constrained one with ``altitude_constraint``): the one GDOP that the
     selection, the reward, the infos and the planners use. ``members`` and ``step`` as
     :func:`sigma_toa_for` (needed with receivers that differ)."""
-    return unchecked_gdop(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step), cfg.sigma_pos,
-                          cfg.sigma_altitude)
+    return unchecked_gdop(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step),
+                          sigma_pos_for(cfg, sensors, emitter), cfg.sigma_altitude)
 
 
 def scenario_crlb(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
                   members: NDArray[np.intp] | None = None, step: ArrayLike | None = None) -> FloatArray:
     """CRLB (..., 3, 3), m^2, of the scenario's estimator (see :func:`scenario_gdop`)."""
-    return unchecked_crlb(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step), cfg.sigma_pos,
-                          cfg.sigma_altitude)
+    return unchecked_crlb(sensors, emitter, sigma_toa_for(cfg, sensors, emitter, members, step),
+                          sigma_pos_for(cfg, sensors, emitter), cfg.sigma_altitude)
 
 
 def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: FloatArray, top: int,
@@ -295,7 +314,7 @@ def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: F
     if step is not None and np.ndim(step):
         everyone = np.broadcast_to(everyone, np.shape(step) + (m,))
     return unchecked_best_subsets(positions, emitter, top, sigma_toa_for(cfg, positions, emitter, everyone, step),
-                                  cfg.sigma_pos, table, sigma_altitude=cfg.sigma_altitude)
+                                  sigma_pos_for(cfg, positions, emitter), table, sigma_altitude=cfg.sigma_altitude)
 
 
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
@@ -373,13 +392,15 @@ def _measure(
     # The fusion centre weights the receivers with what it can know: the noise model at the
     # prior (the tracker's prediction) seen from the believed positions; equal weights for the
     # acquisition fix, which has no prior. (The true emitter sets only the measurement noise.)
+    pos_est: FloatArray | float = cfg.sigma_pos
     if prior is not None:
         sig_est = sigma_toa_for(cfg, believed, prior, selected, step)
+        pos_est = sigma_pos_for(cfg, believed, prior)
     elif cfg.ideal_receivers:
         sig_est = cfg.sigma_toa
     else:  # the acquisition fix: each receiver's own std at the swarm's centre, range noise aside
         sig_est = sigma_toa_for(cfg.replace(noise_model="constant"), believed, believed.mean(1), selected, step)
-    sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + cfg.sigma_pos**2) * np.ones(sensors.shape[:-1])
+    sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + np.asarray(pos_est) ** 2) * np.ones(sensors.shape[:-1])
     b = sensors.shape[0]
     alt: tuple[FloatArray, FloatArray] | tuple[None, None] = (None, None)
     if cfg.altitude_constraint:  # a ground emitter: the surface height is a pseudo-measurement of z
@@ -399,8 +420,9 @@ def _measure(
         cov = scenario_crlb(cfg, believed, safe_fix, selected, step)
     else:  # the bound of the receivers the fix rests on
         sig = np.asarray(sigma_toa_for(cfg, believed, safe_fix, selected, step)) * np.ones(sensors.shape[:-1])
-        cov = on_inliers(inliers, lambda ss, sg, fx: unchecked_crlb(ss, fx, sg, cfg.sigma_pos, cfg.sigma_altitude),
-                         [believed, sig], [safe_fix])
+        sp = np.asarray(sigma_pos_for(cfg, believed, safe_fix)) * np.ones(sensors.shape[:-1])
+        cov = on_inliers(inliers, lambda ss, sg, p, fx: unchecked_crlb(ss, fx, sg, p, cfg.sigma_altitude),
+                         [believed, sig, sp], [safe_fix])
     cov = np.where(ok[:, None, None], cov, np.inf)
     return fix, cov, sensors
 

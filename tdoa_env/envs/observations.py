@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import ScenarioConfig, SwarmView, pairwise_distances, sigma_toa_for
+from ..core import ScenarioConfig, SwarmView, pairwise_distances, sigma_pos_for, sigma_toa_for
 
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
@@ -211,13 +211,17 @@ def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
 
 def receiver_quality(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     """(B, M) each UAV's receiver quality: log10 of its range std (timing, clock offset or
-    beacon, and own position: what its fix weighs, :func:`~tdoa_env.core.sim.sigma_toa_for`,
-    at the emitter estimate and the view's step) over ``sigma_eff``. 0 for every UAV of a
-    scenario without measurement errors; larger is worse (1: ten times noisier)."""
+    beacon, and own position: what the next fix weighs it by, :func:`~tdoa_env.core.sim.sigma_toa_for`
+    and :func:`~tdoa_env.core.sim.sigma_pos_for` at the step the action leads to and the
+    tracker's one-step prediction of the emitter) over ``sigma_eff``. 0 for every UAV of a
+    scenario without measurement errors and with constant noise; larger is worse (1: ten times
+    noisier)."""
     b, m = view.uav_speed.shape
     members = np.broadcast_to(np.arange(m), (b, m))
-    sig = sigma_toa_for(cfg, view.uav_pos, view.track_mean[:, :3], members, view.step)
-    eff = np.sqrt(np.asarray(sig, dtype=np.float64) ** 2 + cfg.sigma_pos**2) * np.ones((b, m))
+    target = view.track_mean[:, :3] + cfg.dt * view.track_mean[:, 3:]
+    sig = sigma_toa_for(cfg, view.uav_pos, target, members, view.step + 1)
+    pos = sigma_pos_for(cfg, view.uav_pos, target)
+    eff = np.sqrt(np.asarray(sig, dtype=np.float64) ** 2 + np.asarray(pos) ** 2) * np.ones((b, m))
     return np.log10(eff / cfg.sigma_eff)
 
 
@@ -419,7 +423,7 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
                         "quality of the UAV, the set's members and the 4 nearest others (swarms whose receivers "
                         "differ)", quality_dim, quality_features, size_agnostic=True,
                         scales=_MOTION_SCALES + ("receivers", "clock", "clock_std", "clock_drift_std",
-                                                 "sync_interval", "beacon_sigma"),
+                                                 "sync_interval", "beacon", "beacon_sigma", "noise_model"),
                         # not "permutation": a receiver belongs to its UAV index (the scenario's
                         # classes), so permuting the UAVs' states is another scene
                         invariances=frozenset({"translation", "rotation"})),
@@ -433,14 +437,14 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
 policies and the docs read what a layout is."""
 
 OBSERVATIONS = tuple(OBSERVATION_SPECS)
-LAYOUTS = ("central", "agent") + tuple(name for name, spec in OBSERVATION_SPECS.items() if spec.rows is not None)
-"""The layouts of :func:`observe`: the fixed slots' ``"central"`` and ``"agent"``, then every row
-layout of the registry."""
 """The envs' ``observation`` choices: ``"slots"`` (the fixed-slot layout, 8 M + 11 features:
 the default of the v0 ids), ``"relative"`` (R features per UAV, independent of M),
 ``"relative-quality"`` (those and the receivers' quality, for swarms whose receivers differ) and
 ``"local"`` (L features per UAV, independent of M, no UAV beyond ``comm_range`` observed
 directly: the partially observed task)."""
+LAYOUTS = ("central", "agent") + tuple(name for name, spec in OBSERVATION_SPECS.items() if spec.rows is not None)
+"""The layouts of :func:`observe`: the fixed slots' ``"central"`` and ``"agent"``, then every row
+layout of the registry."""
 
 
 def check_observation(observation: str) -> str:
