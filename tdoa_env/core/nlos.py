@@ -165,7 +165,7 @@ def on_inliers(inliers: NDArray[np.bool_], fn: Callable[..., FloatArray], receiv
             (passed as None).
 
     Returns:
-        (..., *out) the results, +inf for rows with fewer than 4 inliers.
+        (...) + the result's trailing shape: the results, +inf for rows with fewer than 4 inliers.
     """
     batch, n = inliers.shape[:-1], inliers.shape[-1]
     flat = inliers.reshape(-1, n)
