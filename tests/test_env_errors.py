@@ -174,9 +174,9 @@ def test_the_fix_errors_of_free_running_clocks_match_their_bound(preset, changes
 
 
 def test_the_robust_locator_beats_the_ordinary_one_under_nlos():
-    cfg = ScenarioConfig.from_spec("nlos")
-    robust = np.concatenate([_episode(cfg, s, "substitute")["error"][1:] for s in range(3)])
-    plain = np.concatenate([_episode(cfg.replace(locator="ordinary"), s, "substitute")["error"][1:]
+    cfg = ScenarioConfig.from_spec("nlos").replace(duration=1800.0)  # 30 steps: the suite's time
+    robust = np.concatenate([_episode(cfg, s, "greedy-gradient")["error"][1:] for s in range(3)])
+    plain = np.concatenate([_episode(cfg.replace(locator="ordinary"), s, "greedy-gradient")["error"][1:]
                             for s in range(3)])
     assert np.median(robust) < 0.7 * np.median(plain), (np.median(robust), np.median(plain))
 
