@@ -13,6 +13,7 @@ All lengths are metres, times seconds, speeds m/s, angles radians.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -445,19 +446,14 @@ class ScenarioConfig:
                                  f"{math.hypot(c.sigma_toa, self.sigma_pos):g} m, below {MIN_SIGMA_EFF:g} m: the CRLB "
                                  "and the tracker's covariances underflow")
 
-    @property
+    @functools.cached_property
     def uav_classes(self) -> tuple[ReceiverClass, ...]:
         """Every UAV's receiver class, (M,) in UAV order: the classes of ``receivers`` for the
-        first UAVs, the scenario's own (``sigma_toa`` and clock fields) for the rest."""
+        first UAVs, the scenario's own (``sigma_toa`` and clock fields) for the rest. Built once
+        per config (the simulation reads it at every bound of a scenario with clocks)."""
         own = ReceiverClass(1, self.sigma_toa, self.clock, self.clock_std, self.clock_drift_std)
         out = [c for c in self.receivers for _ in range(c.count)]
         return tuple(out + [own] * (self.n_uavs - len(out)))
-
-    @property
-    def ideal_receivers(self) -> bool:
-        """True when every receiver is the scenario's ``sigma_toa`` on a synchronised clock
-        without NLOS links: the measurement of a scenario without the error fields."""
-        return (not self.receivers and self.clock == "synchronised" and self.nlos_probability == 0.0)
 
     @staticmethod
     def _tuple_of_numbers(name: str, value: Any, length: int) -> tuple[float, ...]:

@@ -213,23 +213,49 @@ def _per_member(values: FloatArray, members: NDArray[np.intp]) -> FloatArray:
                               np.broadcast_to(members, lead + members.shape[-1:]), -1)
 
 
+def _own_timing_std(cfg: ScenarioConfig, members: NDArray[np.intp] | None) -> FloatArray | float:
+    """Each receiver's timing std at the reference range, m: ``sigma_toa``, or its class's
+    (..., n) where the scenario's receivers differ (``members`` then needed)."""
+    if not cfg.receivers:
+        return cfg.sigma_toa
+    if members is None:
+        raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
+    return uav_timing_std(cfg)[np.asarray(members)]
+
+
 def _timing_std(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
                 members: NDArray[np.intp] | None) -> FloatArray | float:
-    """The receivers' timing std alone (no clock), m: scalar or (..., n)."""
-    if cfg.receivers:
-        if members is None:
-            raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
-        base: FloatArray | float = uav_timing_std(cfg)[np.asarray(members)]
-    else:
-        base = cfg.sigma_toa
+    """The receivers' timing std alone (no clock), m: scalar or (..., n), with the range noise
+    model's growth (capped at 1e6 m)."""
+    base = _own_timing_std(cfg, members)
     if cfg.noise_model == "constant":
         return base
-    if not cfg.receivers:
-        return toa_sigma(sensors, emitter, cfg.sigma_toa, cfg.noise_reference_range, cfg.noise_range_exponent,
-                         max_sigma=MAX_SCENARIO_SIGMA)
     ratio = toa_sigma(sensors, emitter, 1.0, cfg.noise_reference_range, cfg.noise_range_exponent, max_sigma=np.inf)
     with np.errstate(invalid="ignore", over="ignore"):
         return np.minimum(np.where(np.asarray(base) > 0, base * ratio, 0.0), MAX_SCENARIO_SIGMA)
+
+
+def _clock_std(cfg: ScenarioConfig, members: NDArray[np.intp] | None, step: ArrayLike | None
+               ) -> FloatArray | float | None:
+    """What the receivers' clocks add to their std, m: the offsets' known std at ``step``, or
+    ``beacon_sigma`` where a beacon removes them; None with synchronised clocks."""
+    if not clocks_on(cfg):
+        return None
+    if beacon_on(cfg):
+        return cfg.beacon_sigma
+    if step is None and any(c.clock == "free-running" for c in cfg.uav_classes):
+        raise ValueError("step is needed: free-running clock offsets grow between syncs")
+    st = np.asarray(0 if step is None else step, dtype=np.int64)
+    known = clock_known_std(cfg, st.reshape(-1)).reshape(st.shape + (cfg.n_uavs,))
+    if not cfg.receivers:
+        return known[..., :1]  # every UAV's clock alike
+    if members is None:
+        raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
+    return _per_member(known, np.asarray(members))
+
+
+def _with_clocks(timing: FloatArray | float, clock: FloatArray | float | None) -> FloatArray | float:
+    return timing if clock is None else np.minimum(np.hypot(timing, clock), MAX_SCENARIO_SIGMA)
 
 
 def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
@@ -249,23 +275,7 @@ def sigma_toa_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
         step: the step (scalar or broadcasting against ``members``' leading axes); needed with
             free-running clocks (their offsets' std grows between syncs).
     """
-    timing = _timing_std(cfg, sensors, emitter, members)
-    if not clocks_on(cfg):
-        return timing
-    if beacon_on(cfg):
-        extra: FloatArray | float = cfg.beacon_sigma
-    else:
-        if step is None and any(c.clock == "free-running" for c in cfg.uav_classes):
-            raise ValueError("step is needed: free-running clock offsets grow between syncs")
-        st = np.asarray(0 if step is None else step, dtype=np.int64)
-        known = clock_known_std(cfg, st.reshape(-1)).reshape(st.shape + (cfg.n_uavs,))
-        if not cfg.receivers:
-            extra = known[..., :1]  # every UAV's clock alike
-        elif members is None:
-            raise ValueError("members (the UAV index of each receiver) are needed: the scenario's receivers differ")
-        else:
-            extra = _per_member(known, np.asarray(members))
-    return np.minimum(np.hypot(timing, extra), MAX_SCENARIO_SIGMA)
+    return _with_clocks(_timing_std(cfg, sensors, emitter, members), _clock_std(cfg, members, step))
 
 
 def sigma_pos_for(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray | float:
@@ -378,7 +388,8 @@ def _measure(
     positions (B, k, 3)). ``offsets`` (B, M): every UAV's clock offset as range, m (None:
     synchronised)."""
     sensors = gather_rows(uav_pos, selected)
-    bias = None if offsets is None else np.take_along_axis(offsets, selected, -1)
+    own = None if offsets is None else np.take_along_axis(offsets, selected, -1)  # the set's clock offsets
+    bias = own
     if "nlos_uniform" in draws:
         nlos = nlos_bias(cfg, sensors, emitter, draws["nlos_uniform"], draws["nlos_exponential"])
         bias = nlos if bias is None else bias + nlos
@@ -386,8 +397,7 @@ def _measure(
                                    _timing_std(cfg, sensors, emitter, selected), cfg.sigma_pos, bias)
     if beacon_on(cfg):  # the beacon's signal carries the same offsets: removing its excess removes them
         xb = np.broadcast_to(np.asarray(cfg.beacon), emitter.shape)
-        drb, _ = tdoa_from_noise(sensors, xb, draws["beacon"], np.zeros(sensors.shape), cfg.beacon_sigma, 0.0,
-                                 None if offsets is None else np.take_along_axis(offsets, selected, -1))
+        drb, _ = tdoa_from_noise(sensors, xb, draws["beacon"], np.zeros(sensors.shape), cfg.beacon_sigma, 0.0, own)
         dr = beacon_correction(dr, drb, believed, xb)
     # The fusion centre weights the receivers with what it can know: the noise model at the
     # prior (the tracker's prediction) seen from the believed positions; equal weights for the
@@ -396,10 +406,8 @@ def _measure(
     if prior is not None:
         sig_est = sigma_toa_for(cfg, believed, prior, selected, step)
         pos_est = sigma_pos_for(cfg, believed, prior)
-    elif cfg.ideal_receivers:
-        sig_est = cfg.sigma_toa
-    else:  # the acquisition fix: each receiver's own std at the swarm's centre, range noise aside
-        sig_est = sigma_toa_for(cfg.replace(noise_model="constant"), believed, believed.mean(1), selected, step)
+    else:  # the acquisition fix: each receiver's own std, range noise aside (no emitter estimate yet)
+        sig_est = _with_clocks(_own_timing_std(cfg, selected), _clock_std(cfg, selected, step))
     sig_eff = np.sqrt(np.asarray(sig_est) ** 2 + np.asarray(pos_est) ** 2) * np.ones(sensors.shape[:-1])
     b = sensors.shape[0]
     alt: tuple[FloatArray, FloatArray] | tuple[None, None] = (None, None)
