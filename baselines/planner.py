@@ -28,7 +28,6 @@ best is executed and the kept solutions are updated.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -354,29 +353,31 @@ class ScreeningPlanner:
         visiting all C(M, k) sets. A set whose best assignment sends a UAV to a planned position
         outside that position's L = k + K - 1 nearest UAVs has at least K sets at least as close
         (swap that UAV for one of the L nearest not in the set), so only assignments within the
-        nearest lists are enumerated: L^k per kept solution (6,561 for k = 4, K = 6)."""
+        nearest lists count; of those L^k (6,561 for k = 4, K = 6; 1.8e6 for k = 6) only the ones
+        whose cost can reach the K-th best set's are built (:func:`_assignments`)."""
         c = self.config
         m = view.uav_pos.shape[1]
         k = self.cfg.n_select
         near = min(m, k + c.k_candidates - 1)
-        grid = np.array(list(itertools.product(range(near), repeat=k)))  # (L^k, k)
-        sets, costs, sols, tuples = [], [], [], []
-        for j, sol in enumerate(kept):
+        n = min(c.k_candidates, math.comb(m, k))
+        dist, nearest = [], []
+        for sol in kept:
             d = np.sqrt(((sol.planned[:, None, :] - view.uav_pos[b][None]) ** 2).sum(-1))  # (k planned, M)
-            nn = np.argsort(d, axis=1, kind="stable")[:, :near]  # (k, L)
-            cand = nn[np.arange(k), grid]  # (T, k): UAV assigned to planned position p
-            srt = np.sort(cand, axis=1)
-            ok = (np.diff(srt, axis=1) > 0).all(1)
-            sets.append(srt[ok])
-            costs.append(d[np.arange(k), cand[ok]].sum(1))
-            sols.append(np.full(int(ok.sum()), j))
-            tuples.append(cand[ok])
+            dist.append(d)
+            nearest.append(np.argsort(d, axis=1, kind="stable")[:, :near])  # (k, L)
+        bound = _screen_bound(dist, nearest, n)
+        sets, costs, sols, tuples = [], [], [], []
+        for j, (d, nn) in enumerate(zip(dist, nearest, strict=True)):
+            cand = _assignments(d, nn, bound)  # (T, k): UAV assigned to planned position p
+            sets.append(np.sort(cand, axis=1))
+            costs.append(d[np.arange(k), cand].sum(1))
+            sols.append(np.full(len(cand), j))
+            tuples.append(cand)
         srt, cost, sol_of, cand = (np.concatenate(v) for v in (sets, costs, sols, tuples))
         order = np.lexsort((sol_of, cost))  # cheapest first, the first kept solution on ties
         key = (srt * (m ** np.arange(k))).sum(1)
         _, first = np.unique(key[order], return_index=True)  # each set at its cheapest assignment
         best = order[first]
-        n = min(c.k_candidates, len(best))
         top = best[np.argsort(cost[best], kind="stable")[:n]]
         # member i of the set (ascending) takes the kept solution's planned position perm[i]
         warm = [(kept[sol_of[i]], np.argsort(cand[i], kind="stable")) for i in top]
@@ -417,6 +418,45 @@ class ScreeningPlanner:
         action = res.x.reshape(k, 3)
         planned, *_ = uav_step(cfg, pos, sp, hd, cl, action)
         return _Solution(members=np.array(members), action=action, planned=planned, value=res.fun, result=res)
+
+
+def _assignments(d: np.ndarray, nearest: np.ndarray, bound: float) -> np.ndarray:
+    """The assignments of distinct UAVs to the k planned positions, each position p taking one of
+    its nearest UAVs ``nearest[p]`` ((k, L) indices), whose summed distance ``d[p, uav]`` ((k, M), metres) may
+    be at most ``bound``: (T, k) UAV indices in the lexicographic order of the L^k grid (that of
+    ``itertools.product``), built position by position and cut as soon as the partial sum plus
+    the remaining positions' nearest distances exceeds the bound."""
+    k, near = nearest.shape
+    rest = np.concatenate([np.cumsum(d[np.arange(k), nearest[:, 0]][::-1])[::-1], [0.0]])  # (k + 1,)
+    slack = bound + 1e-9 * (1.0 + abs(bound))  # partial sums add in another order than the cost's
+    part = np.zeros((1, 0), dtype=np.intp)
+    part_cost = np.zeros(1)
+    for p in range(k):
+        ext = np.concatenate([np.repeat(part, near, axis=0), np.tile(nearest[p], len(part))[:, None]], axis=1)
+        ext_cost = np.repeat(part_cost, near) + np.tile(d[p, nearest[p]], len(part))
+        keep = ext_cost + rest[p + 1] <= slack
+        if p:
+            keep &= (ext[:, :p] != ext[:, p:p + 1]).all(1)
+        part, part_cost = ext[keep], ext_cost[keep]
+    return part
+
+
+def _screen_bound(dist: list[np.ndarray], nearest: list[np.ndarray], n: int) -> float:
+    """An upper bound (metres) on the n-th best set's cost in eq 36's screening: the n-th
+    cheapest distinct set among the assignments to each position's 3 nearest UAVs (any n
+    distinct sets bound the n-th best from above); inf when those give fewer than n sets."""
+    sets, costs = [], []
+    for d, nn in zip(dist, nearest, strict=True):
+        cand = _assignments(d, nn[:, :3], np.inf)
+        sets.append(np.sort(cand, axis=1))
+        costs.append(d[np.arange(len(nn)), cand].sum(1))
+    srt, cost = np.concatenate(sets), np.concatenate(costs)
+    if not len(srt):
+        return np.inf
+    _, inv = np.unique(srt, axis=0, return_inverse=True)
+    per_set = np.full(inv.max() + 1, np.inf)
+    np.minimum.at(per_set, inv.ravel(), cost)
+    return float(np.sort(per_set)[n - 1]) if len(per_set) >= n else np.inf
 
 
 class GreedyGradientPlanner:

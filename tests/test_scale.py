@@ -120,32 +120,37 @@ def test_hundred_uavs_step_with_every_selection():
 def brute_force_screen(pos, planned, k_candidates):
     """eq 36 over every set and every matching: (sets (K, k), scores (K,), (solution, perm) each)."""
     k = planned.shape[1]
+    perms = np.array(list(permutations(range(k))))  # (k!, k), in itertools' order
     best = []
     for members in combinations(range(len(pos)), k):
         score, arg = math.inf, None
         for j, pl in enumerate(planned):
-            for perm in permutations(range(k)):
-                c = sum(np.linalg.norm(pos[members[i]] - pl[perm[i]]) for i in range(k))
-                if c < score:
-                    score, arg = c, (j, perm)
+            cost = np.linalg.norm(pos[list(members)][:, None] - pl[None], axis=-1)  # (member, planned)
+            per_perm = cost[np.arange(k), perms].sum(1)
+            i = int(np.argmin(per_perm))  # the first of equal matchings
+            if per_perm[i] < score:
+                score, arg = per_perm[i], (j, tuple(perms[i]))
         best.append((score, members, arg))
     best.sort(key=lambda t: t[0])
     return best[:k_candidates]
 
 
-@pytest.mark.parametrize("m, seed", [(9, 0), (12, 1), (12, 2)])
-def test_planner_screening_is_exact_eq36(m, seed):
+@pytest.mark.parametrize("m, k, seed", [(9, 4, 0), (12, 4, 1), (12, 4, 2), (8, 5, 3), (9, 6, 4)])
+def test_planner_screening_is_exact_eq36(m, k, seed):
+    """The pruned enumeration (only the assignments that can reach the K-th best set's cost)
+    against every set and every matching, at k = 4 and at the larger sets where the L^k grid
+    it replaces had 1.8e6 assignments per kept solution (k = 6)."""
     from baselines.planner import ScreeningPlanner, _Solution
 
     rng = np.random.default_rng(seed)
-    cfg = ScenarioConfig(n_uavs=m)
+    cfg = ScenarioConfig(n_uavs=m, n_select=k)
     env = TdoaSwarmEnv(cfg, selection="action")
     env.reset(seed=seed)
     view = env.swarm_view()
     planner = ScreeningPlanner()
     planner.reset(cfg, env.subset_table, rng)
-    kept = [_Solution(members=np.arange(4), action=np.zeros((4, 3)),
-                      planned=view.uav_pos[0, rng.choice(m, 4, replace=False)] + rng.normal(0, 3e3, (4, 3)), value=0.0)
+    kept = [_Solution(members=np.arange(k), action=np.zeros((k, 3)),
+                      planned=view.uav_pos[0, rng.choice(m, k, replace=False)] + rng.normal(0, 3e3, (k, 3)), value=0.0)
             for _ in range(3)]
     sets, warm = planner._screen(view, 0, kept)
     ref = brute_force_screen(view.uav_pos[0], np.stack([s.planned for s in kept]), planner.config.k_candidates)
