@@ -1,18 +1,29 @@
-"""Environment throughput, measured in one process on this machine.
+"""Environment throughput beside its peers, measured in one process on this machine.
 
-Run: ``python benchmarks/bench_env.py`` (``make bench``; MPE2 comes with the ``bench`` extra).
+Run: ``python benchmarks/bench_env.py`` (``make bench``; the peers come with the ``bench``
+extra). Prints, per env step and per agent step (an env step of M agents is M agent steps):
 
-Prints steps/s of one TdoaSwarmEnv (M = 20, selection "best"), env-steps/s of the native
-TdoaSwarmVectorEnv at N = 64 against Gymnasium's SyncVectorEnv of 64 single envs (ratio), and,
-as an outside reference, steps/s of MPE2's simple_spread_v3 parallel env. Actions are uniform
-random, drawn before timing.
+- one ``TdoaSwarmEnv`` (M = 20, selection ``"best"``);
+- the native ``TdoaSwarmVectorEnv`` at N = 1, 64 and 1024 (``--num-envs``), and Gymnasium's
+  ``SyncVectorEnv`` of 64 single envs beside it;
+- MPE2's ``simple_spread`` parallel env, whichever version the installed MPE2 ships (named in
+  the output), with its default 3 agents and with 20 (the swarm's count);
+- VMAS on CPU (``navigation``, 20 agents, torch on 1 thread), batched at the same N;
+
+and the ratios: the single env against MPE2, the vector env against VMAS at each N. Actions are
+uniform random, drawn before timing. A peer that is not installed is named, never skipped
+silently.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import pkgutil
 import sys
+import warnings
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +32,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _timing import rate  # noqa: E402
 
 import tdoa_env  # noqa: E402
+
+AGENTS = 20  # the paper swarm's UAVs
 
 
 def single_env_rate(seconds: float) -> float:
@@ -41,64 +54,121 @@ def single_env_rate(seconds: float) -> float:
 
 
 def vector_rate(vec: gym.vector.VectorEnv, seconds: float) -> float:
+    """env-steps/s (N per batched step)."""
     n = vec.num_envs
     acts = np.random.default_rng(0).uniform(-1, 1, (16,) + vec.action_space.shape).astype(np.float32)
     vec.reset(seed=0)
     state = {"k": 0}
+    reps = max(1, 64 // n)
 
     def run() -> int:
-        for _ in range(5):
+        for _ in range(reps):
             vec.step(acts[state["k"] % 16])
             state["k"] += 1
-        return 5 * n
+        return reps * n
 
     return rate(run, seconds)
 
 
-def mpe_rate(seconds: float) -> float | None:
+def mpe_module() -> Any | None:
+    """The newest ``simple_spread_vN`` the installed MPE2 ships, or None without MPE2."""
     try:
-        from mpe2 import simple_spread_v3
+        import mpe2
     except ImportError:
         return None
-    env = simple_spread_v3.parallel_env(max_cycles=25)
+    names = sorted((m.name for m in pkgutil.iter_modules(mpe2.__path__) if m.name.startswith("simple_spread_v")),
+                   key=lambda s: int(s.rsplit("v", 1)[1]))
+    return importlib.import_module(f"mpe2.{names[-1]}") if names else None
+
+
+def mpe_rate(module: Any, n_agents: int, seconds: float) -> float:
+    env = module.parallel_env(N=n_agents, max_cycles=25)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
+    space = env.action_space(env.possible_agents[0])
+    acts = rng.integers(0, space.n, (256, n_agents)) if hasattr(space, "n") else None
+    state = {"k": 0}
 
     def run() -> int:
-        done = 0
         for _ in range(50):
             if not env.agents:
                 env.reset()
-            env.step({a: env.action_space(a).sample() for a in env.agents})
-            done += 1
-        return done
+            row = acts[state["k"] % 256] if acts is not None else None
+            env.step({a: (row[i] if row is not None else env.action_space(a).sample())
+                      for i, a in enumerate(env.agents)})
+            state["k"] += 1
+        return 50
 
-    del rng
+    return rate(run, seconds)
+
+
+def vmas_rate(n_envs: int, seconds: float) -> float | None:
+    """env-steps/s of VMAS ``navigation`` (AGENTS agents, CPU, 1 torch thread), or None."""
+    try:
+        import torch
+        with warnings.catch_warnings():  # VMAS imports the retired gym, which warns at import
+            warnings.simplefilter("ignore")
+            import vmas
+    except ImportError:
+        return None
+    torch.set_num_threads(1)
+    env = vmas.make_env("navigation", num_envs=n_envs, device="cpu", continuous_actions=True, seed=0,
+                        n_agents=AGENTS)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    acts = [[torch.rand((n_envs, env.get_agent_action_size(a)), generator=gen) * 2 - 1 for a in env.agents]
+            for _ in range(4)]
+    state = {"k": 0}
+    reps = max(1, 64 // n_envs)
+
+    def run() -> int:
+        for _ in range(reps):
+            env.step(acts[state["k"] % 4])
+            state["k"] += 1
+        return reps * n_envs
+
     return rate(run, seconds)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="time per measurement")
-    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--num-envs", default="1,64,1024", help="comma-separated N of the batched envs")
     args = parser.parse_args()
-    n = args.num_envs
+    sizes = [int(x) for x in args.num_envs.split(",")]
 
+    def line(label: str, per_env: float, agents: int, unit: str = "steps/s") -> None:
+        print(f"  {label:<52} {per_env:10.0f} {unit:<14} {per_env * agents:11.0f} agent-steps/s")
+
+    print("environment throughput beside its peers (this machine, one process)")
     one = single_env_rate(args.seconds)
-    native = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=n), args.seconds)
-    sync = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=n, vectorization_mode="sync"), args.seconds)
-    mpe = mpe_rate(args.seconds)
-
-    print("environment throughput (this machine, one process)")
-    print(f"  TdoaSwarmEnv, M = 20, selection 'best'            {one:9.0f} steps/s")
-    print(f"  TdoaSwarmVectorEnv, N = {n} (native batch)         {native:9.0f} env-steps/s")
-    print(f"  SyncVectorEnv of {n} TdoaSwarmEnv                  {sync:9.0f} env-steps/s")
-    print(f"  native / sync                                     {native / sync:9.1f}x")
+    line("TdoaSwarmEnv, M = 20, selection 'best'", one, AGENTS)
+    mpe = mpe_module()
+    mpe_rates: dict[int, float] = {}
     if mpe is None:
-        print("  MPE2 simple_spread_v3: not installed (pip install '.[bench]')")
+        print("  MPE2 simple_spread: not installed (pip install '.[bench]')")
     else:
-        print(f"  MPE2 simple_spread_v3 parallel env (reference)    {mpe:9.0f} steps/s")
-        print(f"  TdoaSwarmEnv / MPE2 simple_spread                 {one / mpe:9.2f}x")
+        name = mpe.__name__.rsplit(".", 1)[1]
+        for n_agents in (3, AGENTS):
+            mpe_rates[n_agents] = mpe_rate(mpe, n_agents, args.seconds)
+            line(f"MPE2 {name} parallel env, {n_agents} agents", mpe_rates[n_agents], n_agents)
+        for n_agents, r in mpe_rates.items():
+            print(f"    TdoaSwarmEnv / MPE2 ({n_agents} agents): {one / r:.2f}x per env step, "
+                  f"{one * AGENTS / (r * n_agents):.2f}x per agent step")
+
+    sync = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=64, vectorization_mode="sync"), args.seconds)
+    line("SyncVectorEnv of 64 TdoaSwarmEnv", sync, AGENTS, "env-steps/s")
+    for n in sizes:
+        native = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=n), args.seconds)
+        line(f"TdoaSwarmVectorEnv, N = {n} (native batch)", native, AGENTS, "env-steps/s")
+        if n == 64:
+            print(f"    native / sync at N = 64: {native / sync:.1f}x")
+        peer = vmas_rate(n, args.seconds)
+        if peer is None:
+            print("  VMAS: not installed (pip install '.[bench]')")
+            continue
+        line(f"VMAS navigation, {AGENTS} agents, CPU, N = {n}", peer, AGENTS, "env-steps/s")
+        print(f"    TdoaSwarmVectorEnv / VMAS at N = {n}: {native / peer:.2f}x (the same agent count)")
 
 
 if __name__ == "__main__":

@@ -109,7 +109,7 @@ def rl() -> list:
 
 def bench() -> list:
     def packages():
-        for m in ("mpe2", "pyswarms", "opfunu", "scipy"):
+        for m in ("mpe2", "vmas", "pyswarms", "opfunu", "scipy"):
             assert importlib.util.find_spec(m), f"{m} missing"
 
     def a_benchmark_runs():
