@@ -32,8 +32,11 @@ tutorial: $(STAMP)
 
 # Hypothesis profiles (tests/conftest.py): "ci" is derandomized, so every clean clone draws the
 # same examples; "fuzz" is a longer randomized search with new examples every run.
+# The fast suite runs on TEST_WORKERS processes (pytest-xdist; 2: CI's cores), tests handed out
+# as workers free up (worksteal); TEST_WORKERS=0 runs it in this process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q
+	HYPOTHESIS_PROFILE=ci $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 # The distributed suite in its own venv: ray[rllib] pins gymnasium==1.2.2 (the default install stays free of Ray).
 RAY_VENV := .venv-ray

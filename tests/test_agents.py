@@ -28,12 +28,14 @@ def _cfg(tmp_path, algo, env, **kw):
 @pytest.mark.parametrize("algo, env", [("ppo", "central"), ("sac", "central"), ("ppo", "parallel"),
                                        ("sac", "parallel")])
 def test_training_smoke(tmp_path, algo, env):
-    cfg = _cfg(tmp_path, algo, env)
+    # SAC takes a gradient step per env step: 600 steps (300 of them learning) check the same
+    # outputs as PPO's 2,000 at a third of the time
+    cfg = _cfg(tmp_path, algo, env, **({"timesteps": 600, "learning_starts": 300} if algo == "sac" else {}))
     path = train(cfg)
     run = tmp_path / f"{algo}-{env}-seed0"
     assert path == run / "model.zip" and path.is_file()
     meta = json.loads((run / "model.tdoa.json").read_text())
-    assert meta["algo"] == algo and meta["env"] == env and meta["timesteps"] >= 2000
+    assert meta["algo"] == algo and meta["env"] == env and meta["timesteps"] >= cfg.timesteps
     assert (run / "checkpoints" / "latest.txt").is_file()
     assert any((run / "tb").iterdir())
     assert json.loads((run / "config.json").read_text())["seed"] == 0
@@ -41,10 +43,12 @@ def test_training_smoke(tmp_path, algo, env):
 
 @pytest.mark.parametrize("algo, env", [("ppo", "central"), ("ppo", "parallel"), ("sac", "central")])
 def test_checkpoint_and_resume_give_the_same_continuation(tmp_path, algo, env):
-    kw = dict(checkpoint_every=10**9, **({"learning_starts": 300} if algo == "sac" else {}))
-    full = train(_cfg(tmp_path / "a", algo, env, timesteps=1200, **kw))
-    train(_cfg(tmp_path / "b", algo, env, timesteps=600, **kw))  # checkpoint at the end
-    resumed = train(_cfg(tmp_path / "b", algo, env, timesteps=1200, **kw), resume=True)
+    # SAC: half the steps (a gradient step each), still learning on both sides of the checkpoint
+    kw = dict(checkpoint_every=10**9, **({"learning_starts": 150} if algo == "sac" else {}))
+    total = 600 if algo == "sac" else 1200
+    full = train(_cfg(tmp_path / "a", algo, env, timesteps=total, **kw))
+    train(_cfg(tmp_path / "b", algo, env, timesteps=total // 2, **kw))  # checkpoint at the end
+    resumed = train(_cfg(tmp_path / "b", algo, env, timesteps=total, **kw), resume=True)
     from stable_baselines3 import PPO, SAC
 
     cls = PPO if algo == "ppo" else SAC

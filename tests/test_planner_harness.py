@@ -33,11 +33,13 @@ def test_lower_bound_is_below_what_policies_reach():
 
 
 def test_harness_gives_identical_numbers_for_identical_seeds():
-    a = harness.compare(["screening", "random", "fixed"], SHORT, runs=2, seed=3, progress=False)
-    b = harness.compare(["screening", "random", "fixed"], SHORT, runs=2, seed=3, progress=False)
-    for m in ("screening", "random", "fixed"):
-        for key in ("mean_error_m", "mean_gdop_m", "per_step_error_m", "run_mean_error_m"):
-            assert a["methods"][m][key] == b["methods"][m][key], (m, key)
+    # the planner (its own generator) on one run, the cheap rows on two (the runs' seeds)
+    for methods, runs in ((["screening"], 1), (["random", "fixed"], 2)):
+        a = harness.compare(methods, SHORT, runs=runs, seed=3, progress=False)
+        b = harness.compare(methods, SHORT, runs=runs, seed=3, progress=False)
+        for m in methods:
+            for key in ("mean_error_m", "mean_gdop_m", "per_step_error_m", "run_mean_error_m"):
+                assert a["methods"][m][key] == b["methods"][m][key], (m, key)
     c = harness.compare(["random"], SHORT, runs=2, seed=4, progress=False)
     assert c["methods"]["random"]["mean_error_m"] != a["methods"]["random"]["mean_error_m"]
 

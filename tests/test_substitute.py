@@ -101,12 +101,12 @@ def test_separation_guard_turns_a_substitute_away_from_the_member_it_closes_in_o
 
 
 def test_violations_are_reported_per_method_in_every_output(tmp_path):
-    cfg = ScenarioConfig(duration=600.0, comm_range=4_000.0)
+    cfg = ScenarioConfig(duration=300.0, comm_range=4_000.0)  # 30 steps: the lower bound's cost follows them
     res = harness.compare(["greedy-gradient", "substitute", "lower-bound"], cfg, runs=2, seed=10000, progress=False)
     for m in ("greedy-gradient", "substitute"):
         v = res["methods"][m]["violations_per_run"]
         assert set(v) == {"comm", "separation", "no_fly"} and all(x >= 0 for x in v.values())
-    assert res["methods"]["greedy-gradient"]["violations_per_run"]["comm"] > 0  # 4 km: measured 99 and 180
+    assert res["methods"]["greedy-gradient"]["violations_per_run"]["comm"] > 0  # 4 km: measured 69.5 a run
     assert res["methods"]["lower-bound"]["violations_per_run"]["comm"] is None
     harness.write_outputs(res, tmp_path / "out")
     data = json.loads((tmp_path / "out" / "results.json").read_text())
