@@ -15,6 +15,7 @@ from .accuracy import (
     m_to_ns,
     ns_to_m,
 )
+from .allocation import ALLOCATION_OBJECTIVES, CHANNEL_MODES, Allocation, allocate_sets, greedy_allocation
 from .clocks import (
     CLOCK_KINDS,
     ClockModel,
@@ -83,7 +84,8 @@ from .sim import (
 )
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
-__all__ = ["draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
+__all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_sets", "greedy_allocation",
+    "draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
     "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
 
