@@ -1,6 +1,8 @@
 """Several emitters' sets (tdoa_env.core.allocation): the exact search against a brute force,
 the greedy one never better, far clusters, the pools' certificate, mixed batches, bad input."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -16,10 +18,10 @@ def geometry(seed, m, k_e):
     return pos, em
 
 
-def brute_force(cfg, pos, em, objective):
+def brute_force(cfg, pos, em, objective, step=None):
     """Every ordered choice of K disjoint sets (each emitter's GDOP of every set tabulated)."""
     sets = combinations_index(cfg.n_uavs, cfg.n_select).indices
-    g = np.stack([scenario_gdop(cfg, pos[sets], e, sets) for e in em])  # (K, C)
+    g = np.stack([scenario_gdop(cfg, pos[sets], e, sets, step) for e in em])  # (K, C)
     term = g if objective == "worst" else np.log10(g)
     masks = [sum(1 << int(u) for u in s) for s in sets]
     best = np.inf
@@ -59,6 +61,109 @@ def test_the_exact_allocation_is_the_brute_force_optimum(case, objective, seed):
     g = greedy_allocation(cfg, pos, em, objective=objective)
     assert g.value >= a.value - 1e-12 and not g.optimal
     assert len(set(g.sets.ravel().tolist())) == g.sets.size
+
+
+def test_clocks_and_receiver_classes_at_a_step_and_truncated_pools_against_the_brute_force():
+    """Free-running clocks whose known std grows with the step, two receiver classes, the
+    altitude constraint; pools down to one set: a certified result is the optimum, none beats it."""
+    rc = (ReceiverClass(count=3, sigma_toa=5.0, clock="free-running", clock_std=1e-8, clock_drift_std=1e-9),
+          ReceiverClass(count=3, sigma_toa=200.0))
+    cfg = ScenarioConfig(n_uavs=10, receivers=rc, altitude_constraint=True, ground_altitude=0.0, altitude_std=10.0)
+    pos, em = geometry(7, 10, 2)
+    for objective in ("mean", "worst"):
+        for step in (0, 37):
+            best = brute_force(cfg, pos, em, objective, step)
+            for pool in (5000, 40, 1):
+                a = allocate_sets(cfg, pos, em, objective=objective, step=step, pool=pool)
+                np.testing.assert_allclose(a.gdop, scenario_gdop(cfg, pos[a.sets], em, a.sets, step), rtol=1e-12)
+                assert a.value >= best - 1e-12 * abs(best)
+                if a.optimal:
+                    assert a.value == pytest.approx(best, rel=1e-12), (objective, step, pool)
+            assert allocate_sets(cfg, pos, em, objective=objective, step=step).optimal
+
+
+def test_a_degenerate_emitter_leaves_the_others_optimised_and_is_never_called_optimal():
+    """Every set of emitter A degenerate (a line of UAVs in A's vertical plane, the altitude
+    constraint): B still gets its best set of what A leaves, and the result is not optimal."""
+    cfg = ScenarioConfig(n_uavs=8, altitude_constraint=True, ground_altitude=0.0, altitude_std=10.0)
+    x = np.array([0, 1, 2, 4, 7, 11, 16, 22]) * 3e3
+    pos = np.column_stack([x, np.zeros(8), np.full(8, 3e3)])
+    em = np.array([[250e3, 0.0, 0.0], [30e3, 120e3, 0.0]])
+    sets = combinations_index(8, 4).indices
+    assert np.isinf(scenario_gdop(cfg, pos[sets], em[0], sets)).all()
+    best_b = scenario_gdop(cfg, pos[sets], em[1], sets).min()  # A can take the other 4: inf either way
+    for objective in ("mean", "worst"):
+        a = allocate_sets(cfg, pos, em, objective=objective)
+        assert np.isinf(a.gdop[0]) and a.gdop[1] == pytest.approx(best_b, rel=1e-12), objective
+        assert np.isinf(a.value) and not a.optimal
+
+
+def test_one_emitter_of_the_whole_swarm_and_the_free_uavs_ranked_directly():
+    cfg = ScenarioConfig(n_uavs=4)
+    pos, em = geometry(8, 4, 1)
+    a = allocate_sets(cfg, pos, em)  # no swap to try: every UAV in the one set
+    np.testing.assert_array_equal(a.sets, [[0, 1, 2, 3]])
+    assert a.optimal
+    # two outriders in every one of both emitters' best sets: with pools of 5, the second
+    # emitter's pool holds no set of free UAVs, and the free UAVs are ranked by their own indices
+    rc = (ReceiverClass(count=2, sigma_toa=20.0),)
+    cfg = ScenarioConfig(n_uavs=12, receivers=rc)
+    rng = np.random.default_rng(1)
+    pos = np.column_stack([rng.uniform(0, 5e3, 12), rng.uniform(0, 5e3, 12), rng.uniform(2000, 6000, 12)])
+    pos[0], pos[1] = [-150e3, 0.0, 4000.0], [150e3, 0.0, 4000.0]
+    em = np.array([[0.0, 200e3, 0.0], [20e3, 210e3, 0.0]])
+    greedy = greedy_allocation(cfg, pos, em, pool=5)
+    full = allocate_sets(cfg, pos, em)
+    assert full.optimal and greedy.value >= full.value - 1e-12
+    assert len(set(greedy.sets.ravel().tolist())) == 8
+
+
+def test_an_unbatched_swarm_against_batched_emitters_and_back():
+    cfg = ScenarioConfig(n_uavs=10)
+    pos, em = geometry(9, 10, 2)
+    _, em2 = geometry(10, 10, 2)
+    both = np.stack([em, em2])  # (2, K, 3)
+    a = allocate_sets(cfg, pos, both)
+    assert a.sets.shape == (2, 2, 4)
+    for i in range(2):
+        np.testing.assert_array_equal(a.sets[i], allocate_sets(cfg, pos, both[i]).sets)
+    b = allocate_sets(cfg, np.stack([pos, pos[::-1]]), em)  # (2, M, 3) against (K, 3)
+    np.testing.assert_array_equal(b.sets[1], allocate_sets(cfg, pos[::-1], em).sets)
+
+
+def test_the_search_over_several_mask_words_is_the_exhaustive_optimum():
+    """_branch_and_bound alone on candidate lists over UAV indices up to 129 (three 64-bit
+    words), with ties and degenerate scores, against every disjoint choice."""
+    from tdoa_env.core.allocation import DEGENERATE_GDOP, _branch_and_bound, _combine, _score
+
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        objective = ("mean", "worst")[seed % 2]
+        sets, scores = [], []
+        for _ in range(3):
+            pool = rng.choice(130, 12, replace=False)
+            cand = np.sort(np.stack([rng.choice(pool, 4, replace=False) for _ in range(20)]), 1)
+            g = 10 ** rng.uniform(2, 4, 20)
+            if seed % 3 == 0:
+                g = np.round(g, -3)  # ties
+            g[rng.random(20) < 0.1] = np.inf
+            t = _score(g, objective)
+            o = np.lexsort((t[:, 1], t[:, 0]))
+            sets.append(cand[o])
+            scores.append(t[o])
+        best = None
+        for ch in itertools.product(range(20), repeat=3):
+            used = np.concatenate([sets[e][c] for e, c in enumerate(ch)])
+            if len(set(used.tolist())) < len(used):
+                continue
+            v = tuple(_combine(np.stack([scores[e][c] for e, c in enumerate(ch)]), objective))
+            best = v if best is None or v < best else best
+        incumbent = np.stack([s[-1] for s in sets])
+        out, v, finished = _branch_and_bound(sets, scores, 130, objective, incumbent, (np.inf, np.inf), 10**6)
+        assert finished and best is not None
+        assert v == pytest.approx(best, rel=1e-12), seed
+        assert len(set(out.ravel().tolist())) == 12
+        assert DEGENERATE_GDOP > 1e4
 
 
 def test_far_apart_emitters_each_take_their_own_cluster():
@@ -154,4 +259,10 @@ def test_bad_input_is_a_value_error_naming_it():
             allocate_sets(cfg, pos, em[:2], **{name: 0})
     with pytest.raises(ValueError, match="method"):
         allocate_sets(cfg, pos, em[:2], method="hungarian")
+    for bad in (True, 0.5):
+        with pytest.raises(ValueError, match="pool"):
+            allocate_sets(cfg, pos, em[:2], pool=bad)
+    for step in (3.9, -1, "x", np.array([0, 60]), True):
+        with pytest.raises(ValueError, match="step"):
+            allocate_sets(cfg, pos, em[:2], step=step)
 

@@ -15,7 +15,8 @@ The team objective over emitters (``objective``), both to be minimised:
   term ``-log10(GDOP / sigma_eff)`` (up to its constant), and a ratio measure: halving one
   emitter's GDOP is worth the same wherever that emitter is, so a far emitter's large GDOP does
   not drown the others'.
-- ``"worst"``: the largest GDOP_e, for a mission that needs every emitter located.
+- ``"worst"``: the largest GDOP_e, for a mission that needs every emitter located; allocations
+  of the same worst GDOP are ranked by the mean log10 GDOP.
 
 The single-channel search (:func:`allocate_sets`) is a depth-first branch and bound over each
 emitter's candidate sets sorted by GDOP, the emitters taken hardest first, each level skipping
@@ -47,6 +48,7 @@ CHANNEL_MODES = ("single", "multi")
 ALLOCATION_OBJECTIVES = ("mean", "worst")
 DEFAULT_POOL = 5000  # every set of C(20, 4) = 4,845; the best 5,000 per emitter beyond
 DEFAULT_MAX_NODES = 20_000
+DEGENERATE_GDOP = 1e12  # m: what a degenerate set (GDOP inf) counts as in the search
 
 FloatArray = NDArray[np.float64]
 
@@ -59,8 +61,9 @@ class Allocation:
         sets: (..., K, k) int, emitter e's receivers (ascending UAV indices).
         gdop: (..., K) m, each set's GDOP at its emitter (inf for a degenerate set).
         value: (...,) the objective (mean log10 GDOP, or the worst GDOP in m).
-        optimal: (...,) bool, proven optimal (always with ``"multi"``; with ``"single"`` when
-            the search finished within ``max_nodes`` and the pools' certificate holds).
+        optimal: (...,) bool, proven optimal: with ``"multi"`` always, with ``"single"`` when
+            the search finished within ``max_nodes`` and the pools' certificate holds; never
+            where a set is degenerate (``value`` inf).
     """
 
     sets: NDArray[np.intp]
@@ -92,15 +95,40 @@ def _check(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike, chann
 
 
 def _score(gdop: FloatArray, objective: str) -> FloatArray:
-    """Each set's term of the objective: log10 GDOP (``"mean"``) or GDOP (``"worst"``)."""
+    """Each set's terms (..., 2) of the objective, compared in order: (log10 GDOP, 0) for
+    ``"mean"``; (GDOP, log10 GDOP) for ``"worst"``, whose ties in the worst emitter (all of them
+    when one emitter's every set is degenerate) go to the mean log10 GDOP of the others. A
+    degenerate set counts as ``DEGENERATE_GDOP``, so that the other emitters' sets are still
+    chosen."""
+    g = np.minimum(np.asarray(gdop, dtype=float), DEGENERATE_GDOP)
+    with np.errstate(divide="ignore"):  # a noiseless scenario's GDOP 0: -inf, the best
+        lg = np.log10(g)
     if objective == "worst":
-        return gdop
-    with np.errstate(divide="ignore"):
-        return np.log10(gdop)
+        return np.stack([g, lg], -1)
+    return np.stack([lg, np.zeros_like(lg)], -1)
 
 
 def _combine(terms: FloatArray, objective: str) -> FloatArray:
-    return terms.max(-1) if objective == "worst" else terms.mean(-1)
+    """The objective pair (..., 2) of allocations' terms (..., K, 2)."""
+    if objective == "worst":
+        return np.stack([terms[..., 0].max(-1), terms[..., 1].mean(-1)], -1)
+    return terms.mean(-2)
+
+
+def _value(gdop: FloatArray, objective: str) -> FloatArray:
+    """What :class:`Allocation` reports (...,): the mean log10 GDOP or the worst GDOP (m), inf
+    where a set is degenerate."""
+    if objective == "worst":
+        return gdop.max(-1)
+    with np.errstate(divide="ignore"):
+        return np.log10(gdop).mean(-1)
+
+
+def _better(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    """Whether the pair ``a`` beats ``b`` in order, by more than rounding."""
+    t0 = 1e-12 * max(1.0, abs(b[0]))
+    t1 = 1e-12 * max(1.0, abs(b[1]))
+    return a[0] < b[0] - t0 or (a[0] <= b[0] + t0 and a[1] < b[1] - t1)
 
 
 def _pools(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, pool: int, step: int | None
@@ -147,7 +175,7 @@ def _greedy_row(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, obje
             free = ~used[sets[e]].any(1)
             if free.any():
                 i = int(np.argmax(free))
-                cand, v = sets[e][i], float(scores[e][i])
+                cand, v = sets[e][i], float(scores[e][i, 0])
             else:  # the pool holds no set of free UAVs: the best of the free UAVs directly
                 cand, v = _best_free(cfg, pos, emitters[e], used, step, objective)
             if v > best_v or best_s is None:
@@ -161,26 +189,27 @@ def _greedy_row(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, obje
 
 def _best_free(cfg: ScenarioConfig, pos: FloatArray, emitter: FloatArray, used: NDArray[np.bool_],
                step: int | None, objective: str) -> tuple[NDArray[np.intp], float]:
-    """The best set of the UAVs not ``used`` (ranked as a list of UAV indices, so that each keeps
-    its receiver class and clock), and its objective term. Only reached when a pool holds no set
-    of free UAVs."""
+    """The best set of the UAVs not ``used`` (the exact ranking over them, each UAV keeping its
+    receiver class and clock) and its first objective term. Only reached when a pool holds no
+    set of free UAVs."""
     free = np.flatnonzero(~used)
-    lists = free[combinations_index(len(free), cfg.n_select).indices]  # (C', k) UAV indices
-    top, _ = scenario_best_subsets(cfg, pos, emitter, 1, lists, step)
+    top, _ = scenario_best_subsets(cfg, pos, emitter, 1, combinations_index(len(free), cfg.n_select), step,
+                                   among=free)
     members = np.sort(top[0])
     g = scenario_gdop(cfg, pos[members], emitter, members, step)
-    return members, float(_score(np.asarray(g), objective))
+    return members, float(_score(np.asarray(g), objective)[0])
 
 
 def _local_search(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, alloc: NDArray[np.intp],
                   objective: str, step: int | None) -> NDArray[np.intp]:
     m, k_e, k = cfg.n_uavs, len(emitters), cfg.n_select
 
-    def terms(a: NDArray[np.intp]) -> FloatArray:  # (..., K, k) -> (..., K)
+    def pairs(a: NDArray[np.intp]) -> FloatArray:  # allocations (..., K, k) -> objective pairs (..., 2)
         g = scenario_gdop(cfg, pos[a], np.broadcast_to(emitters, a.shape[:-1] + (3,)), a, step)
-        return _score(g, objective)
+        return _combine(_score(g, objective), objective)
 
-    current = float(_combine(terms(alloc), objective))
+    cur = pairs(alloc)
+    current = (float(cur[0]), float(cur[1]))
     for _ in range(4 * m):
         owner = np.full(m, -1)
         for e in range(k_e):
@@ -197,13 +226,14 @@ def _local_search(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, al
                         new[f, new[f] == u] = alloc[e, j]
                     new[e, j] = u
                     moves.append(new)
-        cand = np.sort(np.stack(moves), axis=-1)
-        vals = _combine(terms(cand), objective)
-        i = int(np.argmin(vals))
-        tol = 1e-12 * max(1.0, abs(current)) if np.isfinite(current) else 0.0
-        if not vals[i] < current - tol:
+        if not moves:  # every UAV in the one set: nothing to swap
             break
-        alloc, current = cand[i], float(vals[i])
+        cand = np.sort(np.stack(moves), axis=-1)
+        vals = pairs(cand)
+        i = int(np.lexsort((vals[:, 1], vals[:, 0]))[0])
+        if not _better((float(vals[i, 0]), float(vals[i, 1])), current):
+            break
+        alloc, current = cand[i], (float(vals[i, 0]), float(vals[i, 1]))
     return np.sort(alloc, axis=-1)
 
 
@@ -216,36 +246,46 @@ def _masks(sets: NDArray[np.intp], words: int) -> NDArray[np.uint64]:
     return out
 
 
+Pair = tuple[float, float]
+
+
 def _branch_and_bound(sets: list[NDArray[np.intp]], scores: list[FloatArray], m: int, objective: str,
-                      incumbent: NDArray[np.intp], incumbent_value: float, max_nodes: int
-                      ) -> tuple[NDArray[np.intp], float, bool]:
+                      incumbent: NDArray[np.intp], incumbent_value: Pair, max_nodes: int
+                      ) -> tuple[NDArray[np.intp], Pair, bool]:
     """The best disjoint choice of one set per emitter from ``sets`` (each (C_e, k), ascending
-    by ``scores``): (K, k), its value, whether the search finished within ``max_nodes``. At each
-    node every level below is bounded by its best set disjoint from the UAVs taken above."""
+    by ``scores`` (C_e, 2), compared in order): (K, k), its objective pair, whether the search
+    finished within ``max_nodes``. At each node every level below is bounded by its best set
+    disjoint from the UAVs taken above. The first term adds up (``"mean"``) or takes the largest
+    (``"worst"``); the second always adds up."""
     k_e = len(sets)
     words = (m + 63) // 64
-    order = sorted(range(k_e), key=lambda e: -scores[e][0])  # hardest first: its best is worst
+    order = sorted(range(k_e), key=lambda e: -scores[e][0, 0])  # hardest first: its best is worst
     masks = [_masks(sets[e], words) for e in order]
     sc = [scores[e] for e in order]
     worst = objective == "worst"
-    best_v = incumbent_value if worst else incumbent_value * k_e  # the search adds, the mean divides
+
+    def join(a: Pair, b: Pair) -> Pair:
+        return (max(a[0], b[0]) if worst else a[0] + b[0], a[1] + b[1])
+
+    best_v = (incumbent_value[0] * (1 if worst else k_e), incumbent_value[1] * k_e)  # sums; the mean divides
     best = [incumbent[e] for e in order]
     choice: list[int] = [0] * k_e
     nodes = 0
     finished = True
+    empty: Pair = (-math.inf if worst else 0.0, 0.0)
 
-    def visit(lvl: int, used: NDArray[np.uint64], partial: float) -> None:
+    def visit(lvl: int, used: NDArray[np.uint64], partial: Pair) -> None:
         nonlocal best_v, best, nodes, finished
         free = [np.flatnonzero(~(masks[j] & used).any(1)) for j in range(lvl, k_e)]
         if any(not len(f) for f in free):
             return
-        below = [float(sc[lvl + 1 + j][f[0]]) for j, f in enumerate(free[1:])]  # each level's best free set
-        rest = (max(below) if below else -math.inf) if worst else float(sum(below))
+        rest = empty
+        for j, f in enumerate(free[1:]):  # each level below at its best free set
+            rest = join(rest, (float(sc[lvl + 1 + j][f[0], 0]), float(sc[lvl + 1 + j][f[0], 1])))
         for i in free[0]:
-            v = float(sc[lvl][i])
-            total = max(partial, v) if worst else partial + v
-            if not (max(total, rest) if worst else total + rest) < best_v:
-                return  # ascending: every later set is worse
+            total = join(partial, (float(sc[lvl][i, 0]), float(sc[lvl][i, 1])))
+            if not join(total, rest) < best_v:
+                return  # ascending: every later set is no better
             nodes += 1
             if nodes > max_nodes:
                 finished = False
@@ -258,11 +298,17 @@ def _branch_and_bound(sets: list[NDArray[np.intp]], scores: list[FloatArray], m:
             if not finished:
                 return
 
-    visit(0, np.zeros(words, dtype=np.uint64), -math.inf if worst else 0.0)
+    visit(0, np.zeros(words, dtype=np.uint64), empty)
     out = np.empty((k_e,) + incumbent.shape[1:], dtype=np.intp)
     for lvl, e in enumerate(order):
         out[e] = best[lvl]
-    return out, (best_v if worst else best_v / k_e), finished
+    return out, (best_v[0] / (1 if worst else k_e), best_v[1] / k_e), finished
+
+
+def _count(name: str, v: object) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+    return int(v)
 
 
 def allocate_sets(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike, channel: str = "single",
@@ -275,8 +321,10 @@ def allocate_sets(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike
         positions: (..., M, 3) m, the UAVs (M = ``cfg.n_uavs``).
         emitters: (..., K, 3) m, where each emitter is believed to be (a prediction, not the truth).
         channel: ``"single"`` (disjoint sets) or ``"multi"`` (sets may share UAVs).
-        objective: ``"mean"`` (mean log10 GDOP) or ``"worst"`` (largest GDOP, m).
-        step: the step, for clocks whose known offset std grows (:func:`sigma_toa_for`).
+        objective: ``"mean"`` (mean log10 GDOP) or ``"worst"`` (largest GDOP, m; its ties, as
+            when one emitter's every set is degenerate, go to the others' mean log10 GDOP).
+        step: the step, an int >= 0 shared by the batch, for clocks whose known offset std
+            grows (:func:`sigma_toa_for`).
         pool: candidate sets per emitter (all C(M, k) when there are at most this many).
         max_nodes: the single-channel search's budget of visited sets (its result is then the
             best found and ``optimal`` is False).
@@ -284,13 +332,18 @@ def allocate_sets(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike
             (:func:`greedy_allocation`'s, for comparison).
 
     Returns:
-        An :class:`Allocation`. Rows are independent: a batch gives each row what it gives alone.
+        An :class:`Allocation`. A degenerate set counts as a GDOP of ``DEGENERATE_GDOP`` (1e12 m)
+        in the search, so the other emitters' sets are still chosen; the reported ``gdop`` and
+        ``value`` are then inf and ``optimal`` is False. Rows are independent: a batch gives
+        each row what it gives alone.
     """
     if method not in ("exact", "greedy"):
         raise ValueError(f"method must be 'exact' or 'greedy', got {method!r}")
-    for name, v in (("pool", pool), ("max_nodes", max_nodes)):
-        if not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+    pool, max_nodes = _count("pool", pool), _count("max_nodes", max_nodes)
+    if step is not None:
+        if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, np.integer)) or step < 0:
+            raise ValueError(f"step must be None or an int >= 0 (one step for the batch), got {step!r}")
+        step = int(step)
     p, x = _check(cfg, positions, emitters, channel, objective)
     lead = np.broadcast_shapes(np.shape(positions)[:-2], np.shape(emitters)[:-2])
     k_e = x.shape[1]
@@ -308,27 +361,32 @@ def allocate_sets(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike
             out_sets[r], out_opt[r] = alloc, False
             continue
         g0 = scenario_gdop(cfg, p[r][alloc], x[r], alloc, step)
-        v0 = float(_combine(_score(g0, objective), objective))
-        alloc, found, finished = _branch_and_bound(sets, scores, cfg.n_uavs, objective, alloc, v0, max_nodes)
+        v0 = _combine(_score(g0, objective), objective)
+        alloc, found, finished = _branch_and_bound(sets, scores, cfg.n_uavs, objective, alloc,
+                                                   (float(v0[0]), float(v0[1])), max_nodes)
         out_sets[r] = np.sort(alloc, axis=-1)
         out_opt[r] = finished and (complete or _certified(scores, found, objective))
     g = scenario_gdop(cfg, np.take_along_axis(p[:, None], out_sets[..., None], axis=2), x, out_sets, step)
-    value = _combine(_score(g, objective), objective)
+    value = _value(g, objective)
+    out_opt &= np.isfinite(value)
     return Allocation(sets=out_sets.reshape(lead + (k_e, cfg.n_select)), gdop=g.reshape(lead + (k_e,)),
                       value=value.reshape(lead), optimal=out_opt.reshape(lead))
 
 
-def _certified(scores: list[FloatArray], value: float, objective: str) -> bool:
+def _certified(scores: list[FloatArray], value: Pair, objective: str) -> bool:
     """Whether no allocation using a set outside some emitter's pool can beat ``value``: that
-    emitter's term at least its pool's worst, the others' at their best."""
+    emitter's terms at least its pool's worst (the pool holds the best by the first term, and
+    the second grows with it), the others' at their best."""
     k_e = len(scores)
-    mins = np.array([s[0] for s in scores])
+    mins = np.array([s[0] for s in scores])  # (K, 2)
     for e in range(k_e):
-        others = np.delete(mins, e)
+        others = np.delete(mins, e, axis=0)
+        last = scores[e][-1]
+        second = (float(last[1]) + float(others[:, 1].sum())) / k_e
         if objective == "worst":
-            floor = max(float(scores[e][-1]), float(others.max()) if len(others) else -math.inf)
+            floor = (max(float(last[0]), float(others[:, 0].max()) if len(others) else -math.inf), second)
         else:
-            floor = (float(scores[e][-1]) + float(others.sum())) / k_e
+            floor = ((float(last[0]) + float(others[:, 0].sum())) / k_e, second)
         if floor < value:
             return False
     return True

@@ -314,17 +314,18 @@ def scenario_crlb(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray,
 
 
 def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: FloatArray, top: int,
-                          table: SubsetTable | NDArray[np.intp], step: ArrayLike | None = None
-                          ) -> tuple[NDArray[np.intp], FloatArray]:
+                          table: SubsetTable | NDArray[np.intp], step: ArrayLike | None = None,
+                          among: NDArray[np.intp] | None = None) -> tuple[NDArray[np.intp], FloatArray]:
     """The ``top`` best sets (..., top, k) of the whole swarm's receivers (..., M, 3) at emitters
     (..., 3) by :func:`scenario_gdop`, and their GDOP (m): ``table`` all sets or per-swarm lists
-    (..., C, k). ``step`` as :func:`sigma_toa_for`."""
-    m = positions.shape[-2]
-    everyone = np.arange(m)
-    if step is not None and np.ndim(step):
-        everyone = np.broadcast_to(everyone, np.shape(step) + (m,))
-    return unchecked_best_subsets(positions, emitter, top, sigma_toa_for(cfg, positions, emitter, everyone, step),
-                                  sigma_pos_for(cfg, positions, emitter), table, sigma_altitude=cfg.sigma_altitude)
+    (..., C, k). ``step`` as :func:`sigma_toa_for`. ``among``: (n,) UAV indices, the sets of
+    these UAVs only (``table`` then over n receivers; the result in UAV indices)."""
+    uavs = np.arange(positions.shape[-2]) if among is None else np.asarray(among)
+    sub = positions if among is None else positions[..., uavs, :]
+    members = np.broadcast_to(uavs, np.shape(step) + uavs.shape) if step is not None and np.ndim(step) else uavs
+    idx, g = unchecked_best_subsets(sub, emitter, top, sigma_toa_for(cfg, sub, emitter, members, step),
+                                    sigma_pos_for(cfg, sub, emitter), table, sigma_altitude=cfg.sigma_altitude)
+    return (idx if among is None else uavs[idx]), g
 
 
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
