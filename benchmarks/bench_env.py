@@ -131,10 +131,17 @@ def vmas_rate(n_envs: int, seconds: float) -> float | None:
 
 
 def main() -> None:
+    # the paper's v0 id is measured (the same task as the earlier figures): its deprecation notice is not news
+    warnings.filterwarnings("ignore", message=".*is out of date.*")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="time per measurement")
     parser.add_argument("--num-envs", default="1,64,1024", help="comma-separated N of the batched envs")
+    parser.add_argument("--single", action="store_true",
+                        help="one env only: the best of 3 measurements (to compare commits in turn)")
     args = parser.parse_args()
+    if args.single:
+        print(f"TdoaSwarmEnv, M = 20: {max(single_env_rate(args.seconds) for _ in range(3)):.0f} steps/s")
+        return
     sizes = [int(x) for x in args.num_envs.split(",")]
 
     def line(label: str, per_env: float, agents: int, unit: str = "steps/s") -> None:
