@@ -53,21 +53,26 @@ def single_env_rate(seconds: float) -> float:
     return rate(run, seconds)
 
 
-def vector_rate(vec: gym.vector.VectorEnv, seconds: float) -> float:
-    """env-steps/s (N per batched step)."""
-    n = vec.num_envs
-    acts = np.random.default_rng(0).uniform(-1, 1, (16,) + vec.action_space.shape).astype(np.float32)
-    vec.reset(seed=0)
+def batched_rate(step: Any, acts: list[Any], n: int, seconds: float) -> float:
+    """env-steps/s of ``step(action)`` over N envs at once, cycling through the drawn ``acts``
+    (at least 64 env steps a call, so that N = 1 is not timer-bound)."""
     state = {"k": 0}
     reps = max(1, 64 // n)
 
     def run() -> int:
         for _ in range(reps):
-            vec.step(acts[state["k"] % 16])
+            step(acts[state["k"] % len(acts)])
             state["k"] += 1
         return reps * n
 
     return rate(run, seconds)
+
+
+def vector_rate(vec: gym.vector.VectorEnv, seconds: float) -> float:
+    """env-steps/s (N per batched step)."""
+    acts = np.random.default_rng(0).uniform(-1, 1, (16,) + vec.action_space.shape).astype(np.float32)
+    vec.reset(seed=0)
+    return batched_rate(vec.step, list(acts), vec.num_envs, seconds)
 
 
 def mpe_module() -> Any | None:
@@ -118,16 +123,7 @@ def vmas_rate(n_envs: int, seconds: float) -> float | None:
     gen = torch.Generator().manual_seed(0)
     acts = [[torch.rand((n_envs, env.get_agent_action_size(a)), generator=gen) * 2 - 1 for a in env.agents]
             for _ in range(4)]
-    state = {"k": 0}
-    reps = max(1, 64 // n_envs)
-
-    def run() -> int:
-        for _ in range(reps):
-            env.step(acts[state["k"] % 4])
-            state["k"] += 1
-        return reps * n_envs
-
-    return rate(run, seconds)
+    return batched_rate(env.step, acts, n_envs, seconds)
 
 
 def main() -> None:
