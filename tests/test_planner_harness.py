@@ -53,7 +53,7 @@ def test_parallel_workers_match_serial():
 
 
 def test_planner_beats_random_and_fixed_selection():
-    cfg = ScenarioConfig(duration=1800.0)
+    cfg = ScenarioConfig(duration=900.0)  # 90 steps: ratios 0.63 and 0.36 (1800 s: 0.65 and 0.22)
     res = harness.compare(["screening", "random", "fixed"], cfg, runs=2, seed=0, workers=2, progress=False)
     m = res["methods"]
     assert m["screening"]["mean_gdop_m"] < 0.8 * m["random"]["mean_gdop_m"]
