@@ -51,6 +51,7 @@ DEFAULT_MAX_NODES = 20_000
 DEGENERATE_GDOP = 1e12  # m: what a degenerate set (GDOP inf) counts as in the search
 
 FloatArray = NDArray[np.float64]
+Pair = tuple[float, float]  # an objective's two terms, compared in order (_score)
 
 
 @dataclass(frozen=True)
@@ -160,10 +161,10 @@ def _pools(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, pool: int
 
 
 def _greedy_row(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, objective: str, step: int | None,
-                sets: list[NDArray[np.intp]], scores: list[FloatArray]) -> NDArray[np.intp]:
+                sets: list[NDArray[np.intp]], scores: list[FloatArray]) -> tuple[NDArray[np.intp], Pair]:
     """Hardest first: the emitter whose best set among the free UAVs is worst takes it; repeat.
     Then single swaps (a member for a free UAV, or two emitters' members for each other) while
-    one improves the objective."""
+    one improves the objective. The allocation (K, k) and its objective pair."""
     m, k_e = cfg.n_uavs, len(emitters)
     used = np.zeros(m, dtype=bool)
     chosen: dict[int, NDArray[np.intp]] = {}
@@ -201,7 +202,7 @@ def _best_free(cfg: ScenarioConfig, pos: FloatArray, emitter: FloatArray, used: 
 
 
 def _local_search(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, alloc: NDArray[np.intp],
-                  objective: str, step: int | None) -> NDArray[np.intp]:
+                  objective: str, step: int | None) -> tuple[NDArray[np.intp], Pair]:
     m, k_e, k = cfg.n_uavs, len(emitters), cfg.n_select
 
     def pairs(a: NDArray[np.intp]) -> FloatArray:  # allocations (..., K, k) -> objective pairs (..., 2)
@@ -234,7 +235,7 @@ def _local_search(cfg: ScenarioConfig, pos: FloatArray, emitters: FloatArray, al
         if not _better((float(vals[i, 0]), float(vals[i, 1])), current):
             break
         alloc, current = cand[i], (float(vals[i, 0]), float(vals[i, 1]))
-    return np.sort(alloc, axis=-1)
+    return alloc, current  # every set's members ascending: the pools', _best_free's and the moves' sorted
 
 
 def _masks(sets: NDArray[np.intp], words: int) -> NDArray[np.uint64]:
@@ -244,9 +245,6 @@ def _masks(sets: NDArray[np.intp], words: int) -> NDArray[np.uint64]:
         bit = np.left_shift(np.uint64(1), (col % 64).astype(np.uint64))
         np.bitwise_or.at(out, (np.arange(len(sets)), col // 64), bit)
     return out
-
-
-Pair = tuple[float, float]
 
 
 def _branch_and_bound(sets: list[NDArray[np.intp]], scores: list[FloatArray], m: int, objective: str,
@@ -351,19 +349,16 @@ def allocate_sets(cfg: ScenarioConfig, positions: ArrayLike, emitters: ArrayLike
     out_opt = np.empty(len(p), dtype=bool)
     for r in range(len(p)):
         sets, gd, complete = _pools(cfg, p[r], x[r], pool, step)
-        scores = [_score(g, objective) for g in gd]
         if channel == "multi":
             out_sets[r] = np.stack([s[0] for s in sets])
             out_opt[r] = True
             continue
-        alloc = _greedy_row(cfg, p[r], x[r], objective, step, sets, scores)
+        scores = [_score(g, objective) for g in gd]
+        alloc, v0 = _greedy_row(cfg, p[r], x[r], objective, step, sets, scores)
         if method == "greedy":
             out_sets[r], out_opt[r] = alloc, False
             continue
-        g0 = scenario_gdop(cfg, p[r][alloc], x[r], alloc, step)
-        v0 = _combine(_score(g0, objective), objective)
-        alloc, found, finished = _branch_and_bound(sets, scores, cfg.n_uavs, objective, alloc,
-                                                   (float(v0[0]), float(v0[1])), max_nodes)
+        alloc, found, finished = _branch_and_bound(sets, scores, cfg.n_uavs, objective, alloc, v0, max_nodes)
         out_sets[r] = np.sort(alloc, axis=-1)
         out_opt[r] = finished and (complete or _certified(scores, found, objective))
     g = scenario_gdop(cfg, np.take_along_axis(p[:, None], out_sets[..., None], axis=2), x, out_sets, step)
