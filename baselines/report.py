@@ -62,6 +62,7 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "median_gdop_2n_km": km(e.get("median_gdop_after_first_m")),
             "median_decision_s": e["median_decision_s"],
             "mean_return": e.get("mean_return"),
+            "mean_set_size": e.get("mean_set_size"),
             "error_vs_fixed": _ratio(e["mean_error_m"], fixed),
             "gdop_vs_lower_bound": _ratio(e["mean_gdop_m"], bound),
             "gdop_2n_vs_lower_bound": _ratio(e.get("mean_gdop_after_first_m"), bound_2n),
@@ -86,6 +87,9 @@ def markdown_table(results: dict[str, Any]) -> str:
              "median GDOP (km)", "mean GDOP 2..N (km)", "median GDOP 2..N (km)", "median decision (s)",
              "mean return", "error / fixed", "GDOP / lower bound", "GDOP 2..N / bound", "comm viol. / run",
              "sep. viol. / run", "no-fly viol. / run"]
+    if results.get("scenario", {}).get("n_select_max"):  # the set size is chosen per step
+        cols.insert(cols.index("mean_return") + 1, "mean_set_size")
+        heads.insert(heads.index("mean return") + 1, "mean receivers")
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []

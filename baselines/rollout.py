@@ -79,7 +79,8 @@ def fly(
     everyone = np.arange(b)
     batch.reset(everyone)
     policy.reset(cfg, batch.table, np.random.default_rng([seeds[0], 1]) if policy_rng is None else policy_rng)
-    keys = ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward", "cost") + VIOLATION_KEYS
+    keys = ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward", "cost",
+            "set_size") + VIOLATION_KEYS
     out = [{key: np.empty(n) for key in keys} for _ in range(b)]
     assert batch.state is not None
     pos = [batch.state.uav_pos.copy()]
@@ -110,6 +111,7 @@ def fly(
             ep["v_error"][t] = abs(miss[2]) if math.isfinite(err) else np.nan
             ep["track_error"][t] = float(info["track_error_m"][i])
             ep["gdop"][t] = float(info["gdop"][i])
+            ep["set_size"][t] = info["set_size"][i]
             for key in VIOLATION_KEYS:
                 ep[key][t] = info[key][i]
         if record:
@@ -132,7 +134,8 @@ def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig, seed: int, rec
     ``gdop`` (m), ``decision_s``, the fix error's horizontal and vertical parts ``h_error`` and
     ``v_error`` (m; NaN where no fix), ``reward`` (the accuracy term, the v1 ids' team reward,
     ``reward="accuracy"`` of :func:`tdoa_env.envs.interface.rewards`), ``cost`` (the step's
-    ``info["cost"]``), and the UAVs violating each constraint after the step,
+    ``info["cost"]``), ``set_size`` (the receivers that measured), and the UAVs violating each
+    constraint after the step,
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
@@ -154,7 +157,7 @@ def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
     gd = np.array([reachable_lower_bound(cfg, start, e, t + 1, rng) for t, e in enumerate(emitter)])
     nan = np.full(cfg.n_steps, np.nan)
     return {"error": nan, "track_error": nan, "gdop": gd, "decision_s": nan, "h_error": nan, "v_error": nan,
-            "reward": nan, "cost": nan} | {key: nan for key in VIOLATION_KEYS}
+            "reward": nan, "cost": nan, "set_size": nan} | {key: nan for key in VIOLATION_KEYS}
 
 
 def _task(args: tuple[MethodLike, ScenarioConfig, int, bool]) -> tuple[str, int, dict[str, Any]]:

@@ -35,6 +35,7 @@ from tdoa_env.core import (
     SwarmView,
     action_towards,
     bid_set,
+    member_mask,
     pairwise_distances,
     uav_step,
 )
@@ -127,15 +128,15 @@ def shield_actions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, b: int
 
 def members_of(policy_selection: str, action: np.ndarray, view: SwarmView, k: int) -> np.ndarray:
     """(B, M) bool: the localisation set each episode's step will use as far as the policy
-    decides it (its k highest bids with ``selection="action"``; else the current set)."""
+    decides it (its k highest bids with ``selection="action"``; else the current set and its
+    support)."""
     bn, m = view.uav_speed.shape
     mask = np.zeros((bn, m), dtype=bool)
     if policy_selection == "action":  # the env clips the bids to [-1, 1] before choosing
         top = bid_set(np.clip(action[..., 3], -1.0, 1.0), k)
-    else:
-        top = view.selected
-    np.put_along_axis(mask, top, True, axis=-1)
-    return mask
+        np.put_along_axis(mask, top, True, axis=-1)
+        return mask
+    return member_mask(view.selected, view.support, m)
 
 
 class Shielded:

@@ -51,7 +51,9 @@ def summarise(
     counted in ``missing_fixes``), ``mean_return`` and ``run_return`` (the episode's summed
     accuracy term, the return of the v1 ids (``reward="accuracy"``): its mean over runs and one
     per run; null for the lower bound), ``mean_cost`` and ``run_cost`` (the episode's summed
-    ``info["cost"]``, the same way), ``mean_v_error_m``, ``median_v_error_m``, ``per_step_h_error_m``,
+    ``info["cost"]``, the same way), ``mean_set_size`` (the receivers that measured, per step;
+    ``n_select`` unless ``n_select_max`` lets it grow; null for the lower bound), ``mean_v_error_m``,
+    ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
     communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
@@ -70,6 +72,7 @@ def summarise(
         verr = np.array([eps[s].get("v_error", nan) for s in order])
         ret = np.array([np.sum(eps[s].get("reward", nan)) for s in order])
         cost = np.array([np.sum(eps[s].get("cost", nan)) for s in order])
+        size = np.array([eps[s].get("set_size", nan) for s in order])
         with warnings.catch_warnings():  # nanmean of an all-NaN step (the lower bound's errors)
             warnings.simplefilter("ignore", RuntimeWarning)
             gd_finite = np.where(np.isfinite(gd), gd, np.nan)
@@ -100,6 +103,7 @@ def summarise(
                 "run_return": _listing(ret),
                 "mean_cost": _mean(cost),
                 "run_cost": _listing(cost),
+                "mean_set_size": _mean(size),
                 "violations_per_run": {key.removeprefix("violations_"): _mean(
                     np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }

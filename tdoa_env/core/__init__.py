@@ -58,16 +58,29 @@ from .motion import (
 )
 from .names import closest, unknown_name
 from .nlos import draw_nlos_bias, locate_robust
-from .receivers import advance_clocks, beacon_on, clock_known_std, clocks_on, nlos_bias, since_sync, uav_timing_std
+from .receivers import (
+    advance_clocks,
+    beacon_on,
+    clock_known_std,
+    clocks_on,
+    nlos_bias,
+    nlos_link_probability,
+    since_sync,
+    uav_timing_std,
+)
+from .redundancy import failure_probability, set_value, tolerated_outliers
 from .sim import (
     SELECTIONS,
     Preview,
     StepOutput,
     SwarmState,
     SwarmView,
+    augment_sets,
     bid_set,
     draw_reset,
     draw_step,
+    measuring_sets,
+    member_mask,
     plan_state,
     pool_size,
     preview_step,
@@ -88,6 +101,8 @@ __all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_set
     "draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
     "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
+    "nlos_link_probability", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
+    "measuring_sets", "member_mask",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

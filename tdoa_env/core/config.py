@@ -111,6 +111,8 @@ LOCATORS = ("ordinary", "robust")
 """The fusion centre's fix (``ScenarioConfig.locator``): ``"ordinary"``, :func:`~tdoa_env.core.locate.locate`
 on every receiver of the set; ``"robust"``, :func:`~tdoa_env.core.nlos.locate_robust`'s consensus
 over subsets of 4, which drops NLOS outliers when the set has 5 or more receivers."""
+MAX_SET_SIZE = 8  # n_select_max: the robust locator's C(8, 4) = 70 candidates per fix
+MAX_RECEIVER_COST = 10.0  # decades per receiver: far beyond any GDOP gain
 MAX_CLOCK_STD = 1.0  # s (or s/sqrt(s), (s/s)/sqrt(s)): any physical clock lies far inside
 
 
@@ -248,6 +250,15 @@ class ScenarioConfig:
             from the emitter, above or below): ``p + (1 - p) exp(-|elevation| / scale)``, rad (0:
             no growth; in [0, pi/2]).
         locator: one of :data:`LOCATORS` ("ordinary").
+        n_select_max: the set size chosen per step (docs/errors.md, "The set size chosen per
+            step"): 0 (the default) keeps every set at ``n_select``; a value in (n_select,
+            min(n_uavs, 8)] lets each step's set grow to that many receivers: the
+            ``n_select`` of the selection (the core, ``selected``) and up to ``n_select_max -
+            n_select`` support receivers (``support``) added where they pay
+            (:func:`~tdoa_env.core.redundancy.augment_sets`).
+        receiver_cost: the price of each receiver beyond ``n_select``, in decades of error
+            (log10 m) per receiver, in [0, 10] (0): what the set-size choice weighs a support
+            receiver's gain against, and what the reward subtracts for it.
 
     Tracker: ``tracker`` is a :class:`TrackerConfig`.
 
@@ -311,6 +322,8 @@ class ScenarioConfig:
     nlos_mean_bias: float = 500.0
     nlos_elevation_scale: float = 0.0
     locator: str = "ordinary"
+    n_select_max: int = 0
+    receiver_cost: float = 0.0
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     # ------------------------------------------------------------------ validation
@@ -329,7 +342,7 @@ class ScenarioConfig:
         if not isinstance(self.tracker, TrackerConfig):
             raise ValueError(f"tracker must be a TrackerConfig, got {type(self.tracker).__name__}")
 
-        for name in ("n_uavs", "n_select", "screen_pool", "screen_period"):
+        for name in ("n_uavs", "n_select", "screen_pool", "screen_period", "n_select_max"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ValueError(f"{name} must be an int, got {v!r}")
@@ -374,7 +387,7 @@ class ScenarioConfig:
             "clock_std": (0.0, MAX_CLOCK_STD, False), "clock_drift_std": (0.0, MAX_CLOCK_STD, False),
             "sync_interval": (0.0, 1e12, False), "beacon_sigma": (0.0, MAX_SCENARIO_SIGMA, True),
             "nlos_probability": (0.0, 1.0, False), "nlos_mean_bias": (0.0, MAX_SCENARIO_SIGMA, True),
-            "nlos_elevation_scale": (0.0, math.pi / 2, False),
+            "nlos_elevation_scale": (0.0, math.pi / 2, False), "receiver_cost": (0.0, MAX_RECEIVER_COST, False),
         }
         assert set(ranges) == set(floats), set(floats) ^ set(ranges)
         for name, (lo, hi, lo_open) in ranges.items():
@@ -432,6 +445,12 @@ class ScenarioConfig:
         _clock_model("", self.clock, self.clock_std, self.clock_drift_std)
         if self.locator not in LOCATORS:
             raise ValueError(f"locator must be one of {LOCATORS}, got {self.locator!r}")
+        if self.n_select_max and not self.n_select < self.n_select_max <= min(self.n_uavs, MAX_SET_SIZE):
+            raise ValueError(f"n_select_max must be 0 (sets of n_select) or in (n_select, min(n_uavs, {MAX_SET_SIZE})] "
+                             f"= ({self.n_select}, {min(self.n_uavs, MAX_SET_SIZE)}], got {self.n_select_max}")
+        if self.receiver_cost and not self.n_select_max:
+            raise ValueError("receiver_cost prices the receivers beyond n_select: it needs n_select_max > n_select "
+                             f"(got receiver_cost = {self.receiver_cost:g} with n_select_max = 0)")
         counted = sum(c.count for c in self.receivers)
         if counted > self.n_uavs:
             raise ValueError(f"receivers: the classes count {counted} UAVs, more than n_uavs ({self.n_uavs})")
@@ -480,6 +499,16 @@ class ScenarioConfig:
     def sigma_altitude(self) -> float | None:
         """The estimator's altitude std, m: ``altitude_std`` with the constraint, None without."""
         return self.altitude_std if self.altitude_constraint else None
+
+    @property
+    def set_size_max(self) -> int:
+        """The most receivers a step's set holds: ``n_select_max``, or ``n_select`` when 0."""
+        return self.n_select_max or self.n_select
+
+    @property
+    def n_support(self) -> int:
+        """E, the support slots of a step's set: ``set_size_max - n_select`` (0: fixed sets)."""
+        return self.set_size_max - self.n_select
 
     @property
     def sigma_eff(self) -> float:

@@ -7,7 +7,8 @@ scenario's measurement errors only through these functions:
 - :func:`since_sync` and :func:`clock_known_std`: what the fusion centre knows of each UAV's
   clock offset at a step, its std as range, m (:func:`~tdoa_env.core.clocks.offset_std`).
 - :func:`advance_clocks`: the clocks' true offsets at a step, from draws made beforehand.
-- :func:`nlos_bias`: each link's NLOS bias, m, from draws made beforehand.
+- :func:`nlos_bias`: each link's NLOS bias, m, from draws made beforehand;
+  :func:`nlos_link_probability` the probability it draws with.
 
 Every UAV has its own clock (a group of one, in the terms of
 :func:`~tdoa_env.core.clocks.clock_crlb`), so an offset of known std ``s_i`` is white timing
@@ -25,8 +26,8 @@ from numpy.typing import NDArray
 from .clocks import ClockModel, advance_clock, offset_std
 from .config import ScenarioConfig
 
-__all__ = ["uav_timing_std", "since_sync", "clock_known_std", "advance_clocks", "nlos_bias", "clocks_on",
-           "beacon_on"]
+__all__ = ["uav_timing_std", "since_sync", "clock_known_std", "advance_clocks", "nlos_bias", "nlos_link_probability",
+           "clocks_on", "beacon_on"]
 
 FloatArray = NDArray[np.float64]
 
@@ -104,16 +105,24 @@ def advance_clocks(cfg: ScenarioConfig, state: FloatArray, step: NDArray[np.int6
     return offsets, new
 
 
-def nlos_bias(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray, uniform: FloatArray,
-              exponential: FloatArray) -> FloatArray:
-    """(..., n) each link's NLOS bias, m, for receivers (..., n, 3) and the true emitter (..., 3):
-    a link is NLOS where ``uniform`` (..., n) falls below its probability, ``nlos_probability``
-    grown at grazing angles (``p + (1 - p) exp(-|elevation| / nlos_elevation_scale)``, the
-    link's angle to the horizontal, the UAV seen from the emitter: above or below it alike), and
-    then late by ``nlos_mean_bias * exponential`` (standard exponential draws)."""
+def nlos_link_probability(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray) -> FloatArray:
+    """(..., n) each link's probability of being NLOS, for receivers (..., n, 3) and an emitter
+    (..., 3): ``nlos_probability`` grown at grazing angles (``p + (1 - p) exp(-|elevation| /
+    nlos_elevation_scale)``, the link's angle to the horizontal, the UAV seen from the emitter:
+    above or below it alike)."""
     p = np.full(sensors.shape[:-1], cfg.nlos_probability)
     if cfg.nlos_elevation_scale > 0:
         d = sensors - emitter[..., None, :]
         elevation = np.arctan2(np.abs(d[..., 2]), np.hypot(d[..., 0], d[..., 1]))
         p = p + (1.0 - p) * np.exp(-elevation / cfg.nlos_elevation_scale)
+    return p
+
+
+def nlos_bias(cfg: ScenarioConfig, sensors: FloatArray, emitter: FloatArray, uniform: FloatArray,
+              exponential: FloatArray) -> FloatArray:
+    """(..., n) each link's NLOS bias, m, for receivers (..., n, 3) and the true emitter (..., 3):
+    a link is NLOS where ``uniform`` (..., n) falls below its probability
+    (:func:`nlos_link_probability`), and then late by ``nlos_mean_bias * exponential`` (standard
+    exponential draws)."""
+    p = nlos_link_probability(cfg, sensors, emitter)
     return np.where(uniform < p, cfg.nlos_mean_bias * exponential, 0.0)

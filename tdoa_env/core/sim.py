@@ -19,6 +19,8 @@ One step (``cfg.dt`` seconds):
     swaps are ranked, ``screen_pool + 1 + k (M - k)`` sets, so the step costs O(M) instead
     of O(M^k); its gap to "best" is measured in ``benchmarks/bench_scale.py``), ``"scores"``
     (the n_select UAVs with the highest scores) or ``"fixed"`` (the set chosen at reset);
+    with ``n_select_max`` the set then takes its support receivers (:func:`augment_sets` for
+    "best" and "screened", the next bids above 0 for "scores", none for "fixed"; none at reset);
  5. the set measures TDOA from the true emitter, the fusion centre solves the fix from the
     receivers' believed positions with the prediction as prior, and the tracker is updated
     with the fix's CRLB (evaluated at the fix, as the swarm cannot know the truth);
@@ -53,7 +55,16 @@ from .locate import unchecked_locate
 from .measurement import tdoa_from_noise
 from .motion import constraint_violations, sample_start, uav_step
 from .nlos import locate_robust, on_inliers
-from .receivers import advance_clocks, beacon_on, clock_known_std, clocks_on, nlos_bias, uav_timing_std
+from .receivers import (
+    advance_clocks,
+    beacon_on,
+    clock_known_std,
+    clocks_on,
+    nlos_bias,
+    nlos_link_probability,
+    uav_timing_std,
+)
+from .redundancy import failure_probability, set_value, tolerated_outliers
 from .tracker import kf_init, kf_predict, kf_update
 
 __all__ = [
@@ -78,6 +89,10 @@ __all__ = [
     "SwarmView",
     "view_of",
     "bid_set",
+    "measuring_sets",
+    "member_mask",
+    "augment_sets",
+    "RECEIVER_DRAWS",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -85,6 +100,9 @@ SELECTIONS = ("best", "screened", "scores", "fixed")
 ROBUST_ACQUISITION_SUBSETS = 70
 """The robust locator's acquisition fix (all M receivers) searches this many sets of 4 (as many
 as all C(8, 4) of a set of 8): C(20, 4) = 4,845 would cost ~1 s per reset."""
+RECEIVER_DRAWS = ("toa", "pos_noise", "beacon", "nlos_uniform", "nlos_exponential")
+"""The keys of a step's draws made per receiver ((B, K, ...), K = ``cfg.set_size_max``): a set of
+n receivers uses the first n."""
 
 @dataclass(frozen=True)
 class SwarmState:
@@ -100,7 +118,10 @@ class SwarmState:
         the swarm can compute of its own accuracy). pool: (B, P, k) int the sets kept by the last
         full ranking for ``selection="screened"``, best first (P = min(screen_pool, C(M, k))).
         clock_state: (B, M, 2) each UAV's clock (offset s, drift s/s; zeros with synchronised
-        clocks), :func:`~tdoa_env.core.receivers.advance_clocks`.
+        clocks), :func:`~tdoa_env.core.receivers.advance_clocks`. support: (B, E) int, the
+        support receivers measuring beside ``selected`` (E = ``cfg.n_support``, 0 unless
+        ``n_select_max`` is set; the used ones first, ascending, the rest -1; see
+        :func:`measuring_sets`).
     """
 
     step: NDArray[np.int64]
@@ -119,6 +140,7 @@ class SwarmState:
     gdop_estimate: FloatArray
     pool: NDArray[np.intp]
     clock_state: FloatArray
+    support: NDArray[np.intp]
 
     def replace(self, **changes: object) -> SwarmState:
         return dataclasses.replace(self, **changes)
@@ -146,7 +168,7 @@ class SwarmView:
 
     Planners and heuristics take this, so the truth cannot leak into a decision. Fields as in
     :class:`SwarmState` (``step``, ``uav_*``, ``track_mean``, ``track_cov``, ``selected``,
-    ``fixed_set``, ``fix``, ``gdop_estimate``).
+    ``fixed_set``, ``fix``, ``gdop_estimate``, ``support``).
     """
 
     step: NDArray[np.int64]
@@ -160,6 +182,7 @@ class SwarmView:
     fixed_set: NDArray[np.intp]
     fix: FloatArray
     gdop_estimate: FloatArray
+    support: NDArray[np.intp]
 
     @property
     def batch_size(self) -> int:
@@ -186,8 +209,9 @@ class StepOutput:
             can compute), m.
         fix_error: (B,) |fix - truth|, m (+inf when no fix). track_error: (B,) |track - truth|, m.
         fix_accepted: (B,) bool, the tracker took the fix.
-        selected: (B, k) the set that measured.
+        selected: (B, k) the set that measured (with ``support``, where ``n_select_max`` is set).
         violations: dict of (B, M) bool: ``separation``, ``comm``, ``no_fly``.
+        support: (B, E) the support receivers that measured beside ``selected`` (-1: none).
     """
 
     gdop: FloatArray
@@ -197,6 +221,12 @@ class StepOutput:
     fix_accepted: NDArray[np.bool_]
     selected: NDArray[np.intp]
     violations: dict[str, NDArray[np.bool_]]
+    support: NDArray[np.intp]
+
+    @property
+    def set_size(self) -> NDArray[np.intp]:
+        """(B,) the receivers that measured: k plus the support used."""
+        return self.selected.shape[-1] + (self.support >= 0).sum(-1)
 
 
 def subset_table(cfg: ScenarioConfig) -> SubsetTable:
@@ -360,8 +390,9 @@ def _error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int) -> dict[
 
 
 def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
-    """All random draws of one episode's step, from its generator (fixed order)."""
-    k = cfg.n_select
+    """All random draws of one episode's step, from its generator (fixed order): the receivers'
+    draws for the largest set, ``cfg.set_size_max`` (a smaller set uses the first ones)."""
+    k = cfg.set_size_max
     z = rng.standard_normal(k * 4 + 1 + int(cfg.altitude_constraint))
     out = {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
     if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
@@ -436,6 +467,115 @@ def _measure(
     return fix, cov, sensors
 
 
+def measuring_sets(selected: NDArray[np.intp], support: NDArray[np.intp]) -> NDArray[np.intp]:
+    """(B, k + E) the receivers that measure: the set ``selected`` (B, k), reference first, then
+    its ``support`` (B, E) (the used ones first; -1 pads the rest, so a row of n receivers is
+    its first n entries)."""
+    return np.concatenate([selected, support], -1)
+
+
+def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int) -> NDArray[np.bool_]:
+    """(B, M) true for the UAVs that measure: the set ``selected`` (B, k) and its used ``support``
+    (B, E, -1 pads), of swarms of ``m`` UAVs."""
+    mask = np.zeros(selected.shape[:-1] + (m,), dtype=bool)
+    np.put_along_axis(mask, selected, True, axis=-1)
+    if support.shape[-1]:
+        rows, slots = np.nonzero(support >= 0)
+        mask[rows, support[rows, slots]] = True
+    return mask
+
+
+def _size_groups(full: NDArray[np.intp]) -> list[tuple[int, NDArray[np.intp]]]:
+    """The rows of ``full`` (B, K) grouped by their receiver count n: [(n, rows)], n ascending."""
+    size = (full >= 0).sum(-1)
+    return [(int(n), np.flatnonzero(size == n)) for n in np.unique(size)]
+
+
+def _measure_sets(cfg: ScenarioConfig, uav_pos: FloatArray, selected: NDArray[np.intp], support: NDArray[np.intp],
+                  emitter: FloatArray, prior: FloatArray, draws: dict[str, FloatArray], step: NDArray[np.int64],
+                  offsets: FloatArray | None) -> tuple[FloatArray, FloatArray]:
+    """:func:`_measure` of the sets with their support (B, k + E): the rows of each size n
+    solved together, on the first n of their receiver draws. (fix (B, 3), covariance (B, 3, 3))."""
+    if support.shape[-1] == 0:
+        fix, cov, _ = _measure(cfg, uav_pos, selected, emitter, prior, draws, step, offsets)
+        return fix, cov
+    full = measuring_sets(selected, support)
+    b = full.shape[0]
+    fix, cov = np.empty((b, 3)), np.empty((b, 3, 3))
+    for n, rows in _size_groups(full):
+        sub = {key: np.asarray(v)[rows, :n] if key in RECEIVER_DRAWS else np.asarray(v)[rows]
+               for key, v in draws.items()}
+        fix[rows], cov[rows], _ = _measure(cfg, uav_pos[rows], full[rows, :n], emitter[rows], prior[rows], sub,
+                                           step[rows], None if offsets is None else offsets[rows])
+    return fix, cov
+
+
+def _set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, sets: NDArray[np.intp],
+                step: NDArray[np.int64]) -> FloatArray:
+    """(B, C) :func:`~tdoa_env.core.redundancy.set_value` of sets (B, C, n) of the swarms (B, M, 3)
+    at emitters (B, 3) at ``step`` (B,)."""
+    b, c, n = sets.shape
+    sensors = uav_pos[np.arange(b)[:, None, None], sets]
+    at = np.broadcast_to(emitter[:, None, :], (b, c, 3))
+    st = step[:, None]
+    g = scenario_gdop(cfg, sensors, at, sets, st)
+    failure: FloatArray | float = 0.0
+    sigma: FloatArray | float = cfg.sigma_eff
+    if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
+        failure = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated_outliers(n, cfg.locator))
+        sig = np.hypot(sigma_toa_for(cfg, sensors, at, sets, st), sigma_pos_for(cfg, sensors, at))
+        sigma = np.mean(np.asarray(sig) * np.ones((b, c, n)), -1)
+    return set_value(g, failure, n - cfg.n_select, cfg.nlos_mean_bias, sigma, cfg.receiver_cost)
+
+
+def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, selected: NDArray[np.intp],
+                 step: ArrayLike) -> tuple[NDArray[np.intp], FloatArray]:
+    """The support (B, E) that each set ``selected`` (B, k) takes at emitters (B, 3) (the
+    tracker's prediction), and the value of the set it makes (B,), decades of m: the set size
+    chosen per step (docs/errors.md).
+
+    Greedy, as sensor selection commonly is: the set grows by the receiver whose addition gives
+    the lowest :func:`~tdoa_env.core.redundancy.set_value` (GDOP, the NLOS failures it survives,
+    the receiver's price), one at a time up to ``cfg.set_size_max``, and the size of lowest value
+    along that chain is kept (ties to the smaller set). The value may rise and fall again along
+    the chain (with the robust locator a set of 5 survives no more outliers than one of 4, a set
+    of 6 one more), so the chain is always built to the end. Each row's support is ascending,
+    -1 padded; E = ``cfg.n_support`` (0: nothing to choose, an empty (B, 0) array)."""
+    b, m = uav_pos.shape[:2]
+    st = np.broadcast_to(np.asarray(step, dtype=np.int64), (b,))
+    e_max = cfg.n_support
+    members = np.asarray(selected)
+    best = _set_values(cfg, uav_pos, emitter, members[:, None, :], st)[:, 0]
+    chain = np.full((b, e_max), -1, dtype=np.intp)
+    keep = np.zeros(b, dtype=np.intp)
+    rows = np.arange(b)
+    for e in range(e_max):
+        n = members.shape[-1]
+        inside = np.zeros((b, m), dtype=bool)
+        inside[rows[:, None], members] = True
+        outside = np.argsort(inside, axis=1, kind="stable")[:, : m - n]  # (B, M - n) non-members, ascending
+        cand = np.concatenate([np.broadcast_to(members[:, None, :], (b, m - n, n)), outside[..., None]], -1)
+        values = _set_values(cfg, uav_pos, emitter, cand, st)
+        j = np.argmin(values, -1)
+        members, chain[:, e] = cand[rows, j], outside[rows, j]
+        v = values[rows, j]
+        better = v < best
+        best, keep = np.where(better, v, best), np.where(better, e + 1, keep)
+    used = np.arange(e_max) < keep[:, None]
+    support = np.sort(np.where(used, chain, m), -1)
+    return np.where(support < m, support, -1), best
+
+
+def _bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:
+    """(B, E) the support that bids choose: after the k highest, the next ones that bid above 0
+    (at most E), ascending, -1 padded."""
+    order = bid_set(scores, k + e_max)[..., k:]
+    bids = np.take_along_axis(np.asarray(scores), order, -1)
+    m = np.shape(scores)[-1]
+    support = np.sort(np.where(bids > 0, order, m), -1)
+    return np.where(support < m, support, -1)
+
+
 def pool_size(cfg: ScenarioConfig) -> int:
     """P, the sets a full ranking keeps for ``selection="screened"``: min(screen_pool, C(M, k))."""
     return min(cfg.screen_pool, math.comb(cfg.n_uavs, cfg.n_select))
@@ -476,6 +616,29 @@ def _select(
     step: NDArray[np.int64],
     scores: FloatArray | None,
     table: SubsetTable,
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """The set measuring at ``step`` (B, k), the screened selection's pool (B, P, k) and the
+    set's support (B, E): chosen by :func:`augment_sets` for "best" and "screened", by the bids
+    for "scores" (:func:`_bid_support`), none for "fixed"."""
+    selected, pool = _core_select(cfg, selection, state, uav_pos, predicted, step, scores, table)
+    e_max = cfg.n_support
+    if e_max == 0 or selection == "fixed":
+        return selected, pool, np.full((selected.shape[0], e_max), -1, dtype=np.intp)
+    if selection == "scores":
+        assert scores is not None
+        return selected, pool, _bid_support(scores, cfg.n_select, e_max)
+    return selected, pool, augment_sets(cfg, uav_pos, predicted, selected, step)[0]
+
+
+def _core_select(
+    cfg: ScenarioConfig,
+    selection: str,
+    state: SwarmState,
+    uav_pos: FloatArray,
+    predicted: FloatArray,
+    step: NDArray[np.int64],
+    scores: FloatArray | None,
+    table: SubsetTable,
 ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """The set measuring at ``step`` (B, k) and the screened selection's pool (B, P, k)."""
     if selection == "best":
@@ -505,12 +668,25 @@ def _select(
     raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
 
 
+def _set_gdop(cfg: ScenarioConfig, uav_pos: FloatArray, selected: NDArray[np.intp], support: NDArray[np.intp],
+              points: FloatArray, step: NDArray[np.int64]) -> FloatArray:
+    """(L, B) the GDOP (m) of each measuring set (its ``selected`` and ``support``) at emitters
+    ``points`` (L, B, 3): the rows of each set size together."""
+    if support.shape[-1] == 0:
+        return scenario_gdop(cfg, gather_rows(uav_pos, selected), points, selected, step)
+    full = measuring_sets(selected, support)
+    out = np.empty(points.shape[:-1])
+    for n, rows in _size_groups(full):
+        members = full[rows, :n]
+        out[:, rows] = scenario_gdop(cfg, gather_rows(uav_pos[rows], members), points[:, rows], members, step[rows])
+    return out
+
+
 def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, accepted: NDArray[np.bool_]) -> StepOutput:
-    sensors = gather_rows(state.uav_pos, state.selected)
     truth = state.emitter_pos
     # GDOP at the truth and at the prediction in one batched call: (2, B).
     both = np.stack([truth, predicted])
-    g_true, g_est = scenario_gdop(cfg, sensors, both, state.selected, state.step)
+    g_true, g_est = _set_gdop(cfg, state.uav_pos, state.selected, state.support, both, state.step)
     with np.errstate(invalid="ignore"):
         fix_err = norm(state.fix - truth)
     fix_err = np.where(np.isfinite(fix_err), fix_err, np.inf)
@@ -523,6 +699,7 @@ def _outputs(cfg: ScenarioConfig, state: SwarmState, predicted: FloatArray, acce
         fix_accepted=accepted,
         selected=state.selected,
         violations=constraint_violations(cfg, state.uav_pos),
+        support=state.support,
     )
 
 
@@ -572,6 +749,7 @@ class Preview:
         (B, M) m/s, rad, m/s: the UAVs after the action. track_mean (B, 6), track_cov (B, 6, 6):
         the tracker predicted to the step's time (m, m/s). selected: (B, k) the set that
         measures, ascending receiver indices. pool: (B, P, k) the screened selection's pool.
+        support: (B, E) the support receivers that measure beside ``selected`` (-1 pads).
     """
 
     step: NDArray[np.int64]
@@ -583,6 +761,7 @@ class Preview:
     track_cov: FloatArray
     selected: NDArray[np.intp]
     pool: NDArray[np.intp]
+    support: NDArray[np.intp]
 
 
 def preview_step(
@@ -601,9 +780,9 @@ def preview_step(
                                           state.uav_climb, action)
     step = state.step + 1
     mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, cfg.tracker.accel_std)
-    selected, pool = _select(cfg, selection, state, pos, mean[:, :3], step, scores, table)
+    selected, pool, support = _select(cfg, selection, state, pos, mean[:, :3], step, scores, table)
     return Preview(step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb,
-                   track_mean=mean, track_cov=cov, selected=selected, pool=pool)
+                   track_mean=mean, track_cov=cov, selected=selected, pool=pool, support=support)
 
 
 def plan_state(
@@ -638,7 +817,7 @@ def plan_state(
         emitter_pos=np.full((b, 3), np.nan), emitter_heading=np.full(b, np.nan),
         track_mean=track_mean, track_cov=track_cov, track_misses=np.zeros(b, dtype=np.int64),
         selected=first, fixed_set=first.copy(), fix=np.full((b, 3), np.inf), gdop_estimate=g_est, pool=pool,
-        clock_state=np.zeros((b, m, 2)))
+        clock_state=np.zeros((b, m, 2)), support=np.full((b, cfg.n_support), -1, dtype=np.intp))
 
 
 def step_state(
@@ -673,7 +852,7 @@ def step_state(
     clock_state, offsets = state.clock_state, None
     if "clock" in draws:
         offsets, clock_state = advance_clocks(cfg, state.clock_state, step, np.asarray(draws["clock"]))
-    fix, fix_cov, _ = _measure(cfg, pos, selected, e_pos, predicted, draws, step, offsets)
+    fix, fix_cov = _measure_sets(cfg, pos, selected, ahead.support, e_pos, predicted, draws, step, offsets)
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
     misses = np.where(accepted, 0, state.track_misses + 1)
     # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
@@ -702,6 +881,7 @@ def step_state(
         gdop_estimate=state.gdop_estimate,
         pool=pool,
         clock_state=clock_state,
+        support=ahead.support,
     )
     out = _outputs(cfg, new_state, predicted, accepted)
     return new_state.replace(gdop_estimate=out.gdop_estimate), out

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core import ScenarioConfig, StepOutput, SwarmState
+from ..core import ScenarioConfig, StepOutput, SwarmState, member_mask
 from .rewards import costs
 
 __all__ = ["INFO_KEYS", "infos", "info_row"]
@@ -16,7 +16,10 @@ INFO_KEYS: dict[str, str] = {
             "(+inf for a degenerate set; the altitude-constrained CRLB with the scenario's altitude_constraint)",
     "gdop_estimate": "(,) m: the same at the tracker's prediction, what the swarm can compute (+inf: degenerate)",
     "selected": "(k,) int: the localisation set, reference first",
-    "selected_mask": "(M,) int8: 1 for the members of the set",
+    "selected_mask": "(M,) int8: 1 for the UAVs that measured: the set and its support",
+    "support": "(E,) int: the support receivers that measured beside the set, ascending, -1 for unused slots "
+               "(E = n_select_max - n_select; (0,) with sets of n_select)",
+    "set_size": "(,) int: the receivers that measured (n_select plus the support used)",
     "fix": "(3,) m: the fix (+inf where none)",
     "fix_error_m": "(,) m: |fix - truth| (+inf where no fix)",
     "track_error_m": "(,) m: |track - truth|",
@@ -37,13 +40,14 @@ def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, 
     """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies);
     ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info)."""
     v = out.violations
-    mask = np.zeros(state.uav_speed.shape, dtype=np.int8)
-    np.put_along_axis(mask, out.selected, 1, axis=-1)
+    mask = member_mask(out.selected, out.support, state.uav_speed.shape[-1]).astype(np.int8)
     return {
         "gdop": np.array(out.gdop),
         "gdop_estimate": np.array(out.gdop_estimate),
         "selected": np.array(out.selected),
         "selected_mask": mask,
+        "support": np.array(out.support),
+        "set_size": np.array(out.set_size),
         "fix": np.array(state.fix),
         "fix_error_m": np.array(out.fix_error),
         "track_error_m": np.array(out.track_error),

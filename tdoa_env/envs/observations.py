@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import ScenarioConfig, SwarmView, pairwise_distances, sigma_pos_for, sigma_toa_for
+from ..core import ScenarioConfig, SwarmView, member_mask, pairwise_distances, sigma_pos_for, sigma_toa_for
 
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
@@ -47,7 +47,7 @@ def observation_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
 def uav_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     """(B, M, 8): position relative to the emitter estimate / length_scale (x, y), altitude mapped
     to [-1, 1] over [z_min, z_max], speed / v_max, cos and sin of heading, climb / vz_max, and
-    1 for members of the current localisation set."""
+    1 for the UAVs that measure (the current localisation set and its support)."""
     est = view.track_mean[:, None, :3]
     rel = (view.uav_pos[..., :2] - est[..., :2]) / cfg.length_scale
     z = (2.0 * (view.uav_pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
@@ -136,10 +136,8 @@ def _nearest(view: SwarmView, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _membership(view: SwarmView) -> np.ndarray:
-    """(B, M) 1.0 for the members of the current set."""
-    sel = np.zeros(view.uav_speed.shape)
-    np.put_along_axis(sel, view.selected, 1.0, axis=-1)
-    return sel
+    """(B, M) 1.0 for the UAVs that measure: the current set and its support."""
+    return member_mask(view.selected, view.support, view.uav_speed.shape[-1]).astype(np.float64)
 
 
 def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:

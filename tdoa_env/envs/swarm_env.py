@@ -97,7 +97,9 @@ class TdoaSwarmEnv(gym.Env):
     | ``gdop`` | float, m | sqrt trace CRLB of the set at the truth: the predicted RMS fix error (+inf: degenerate) |
     | ``gdop_estimate`` | float, m | the same at the tracker's estimate (what the swarm can compute) |
     | ``selected`` | (k,) int | the localisation set, reference first |
-    | ``selected_mask`` | (M,) int8 | 1 for the set's members |
+    | ``selected_mask`` | (M,) int8 | 1 for the UAVs that measured: the set's members and its support |
+    | ``support`` | (E,) int | the support receivers beside the set (``n_select_max``; -1: unused; (0,) without) |
+    | ``set_size`` | int | the receivers that measured: ``n_select`` plus the support used |
     | ``fix`` | (3,) m | the fix (+inf when none) |
     | ``fix_error_m``, ``track_error_m`` | float, m | distance of the fix / the track to the truth |
     | ``track`` | (6,) m, m/s | the tracker's state |
