@@ -25,6 +25,7 @@ from tdoa_env import (
     ScenarioConfig,
     check_action,
     check_covariance,
+    measuring_sets,
     plan_state,
     preview_step,
     real_array,
@@ -51,8 +52,9 @@ class Plan:
         next_positions: (M, 3) the UAVs one step (``cfg.dt``) later, m.
         speed, heading, climb: (M,) their commanded speed (m/s), heading (rad, from +x towards
             +y) and climb rate (m/s) over that step.
-        selected: (k,) the receivers that measure at that step, ascending (the first is the
-            TDOA reference).
+        selected: (n,) the receivers that measure at that step: the set, ascending (the first
+            is the TDOA reference), then its support where ``n_select_max`` lets the set grow
+            (n = k plus the support used).
         predicted_emitter: (3,) the tracker's prediction for that step, m.
         gdop_m: the predicted RMS fix error of ``selected`` at ``predicted_emitter``, m (GDOP with
             the scenario's noise; inf for degenerate geometry).
@@ -166,7 +168,8 @@ def plan(
     motion, scores = split_action(action[None], selection)
     ahead = preview_step(cfg, state, motion, CORE_SELECTION[selection], scores, table)
     predicted = ahead.track_mean[0, :3]
-    selected = ahead.selected[0]
+    full = measuring_sets(ahead.selected, ahead.support)[0]
+    selected = full[full >= 0]
     g = float(scenario_gdop(cfg, ahead.uav_pos[0][selected][None], predicted[None], selected[None], ahead.step[:1])[0])
     return Plan(method=getattr(policy, "name", str(method)), selection=selection, action=action,
                 next_positions=ahead.uav_pos[0], speed=ahead.uav_speed[0], heading=ahead.uav_heading[0],

@@ -300,3 +300,14 @@ def test_the_env_reports_the_set_and_charges_its_price():
 def test_a_planner_flies_a_task_with_the_set_size_chosen():
     res = harness.run_episode("substitute-safe", NLOS.replace(duration=600.0), seed=1)
     assert np.isfinite(res["error"]).all()
+
+
+def test_plan_names_every_receiver_that_will_measure():
+    from baselines.planning import plan
+    cfg = ScenarioConfig.from_spec("paper-ground").replace(n_select_max=7)
+    pos = np.asarray(draw_reset(cfg, np.random.default_rng(0))["uav_pos"])
+    p = plan("greedy-gradient", pos, [80_000.0, 20_000.0, 0.0], scenario=cfg)
+    assert len(p.selected) == 7 and len(set(p.selected.tolist())) == 7
+    g = scenario_gdop(cfg, p.next_positions[p.selected][None], p.predicted_emitter[None], p.selected[None],
+                      np.ones(1, dtype=np.int64))[0]
+    assert p.gdop_m == pytest.approx(g, rel=1e-12)
