@@ -152,14 +152,14 @@ def _rollout_objective(
     """
     total = np.zeros(pos.shape[0])
     p, s, h, c = pos, speed, heading, climb
+    pair_i, pair_j = np.triu_indices(pos.shape[1], 1)  # the members' pairs, for the separation penalty
     for ahead, e in enumerate(emitter_path):
         p, s, h, c = uav_step(cfg, p, s, h, c, actions)
         g = scenario_gdop(cfg, p, e, members, step + ahead + 1) / cfg.sigma_eff
         total += gamma ** (ahead + 1) * np.where(np.isfinite(g), g, 1e6)
         if cfg.min_separation > 0:
             d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))
-            k = p.shape[1]
-            close = (d[:, np.triu_indices(k, 1)[0], np.triu_indices(k, 1)[1]] < cfg.min_separation).sum(-1)
+            close = (d[:, pair_i, pair_j] < cfg.min_separation).sum(-1)
             if others is not None and others.shape[1]:
                 do = np.sqrt(((p[:, :, None, :] - others[ahead][None, None]) ** 2).sum(-1))
                 close = close + (do < cfg.min_separation).sum((-1, -2))
