@@ -38,6 +38,8 @@ from tdoa_env.core import (
     SubsetTable,
     SwarmView,
     action_towards,
+    augment_sets,
+    bid_set,
     scenario_best_subsets,
     scenario_gdop,
     subset_table,
@@ -301,7 +303,23 @@ class ScreeningPlanner:
             if self.config.move_non_members:
                 others, sub = substitute_actions(self.cfg, view, sol.members, b, member_actions=sol.action)
                 out[b, others, :3] = sub
+        if width == 4 and self.cfg.n_support:
+            self._bid_support(view, out)
         return out
+
+    def _bid_support(self, view: SwarmView, out: np.ndarray) -> None:
+        """With ``n_select_max``: bid 0.5 (above 0, below the set's 1) for the support that
+        :func:`~tdoa_env.core.augment_sets` chooses for the planned set at the planned positions
+        and the one-step prediction, so that the planner's set grows as the "best" selection's
+        does (docs/errors.md, "The set size chosen per step")."""
+        cfg = self.cfg
+        pos = uav_step(cfg, view.uav_pos, view.uav_speed, view.uav_heading, view.uav_climb,
+                       np.clip(out[..., :3], -1.0, 1.0))[0]
+        predicted = view.track_mean[:, :3] + cfg.dt * view.track_mean[:, 3:]
+        core = np.sort(bid_set(out[..., 3], cfg.n_select), -1)
+        support, _ = augment_sets(cfg, pos, predicted, core, view.step + 1)
+        rows, slots = np.nonzero(support >= 0)
+        out[rows, support[rows, slots], 3] = 0.5
 
     def _inherited(self, kept: list[_Solution], members: np.ndarray) -> tuple | None:
         for sol in kept:

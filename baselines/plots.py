@@ -68,6 +68,11 @@ def trajectories(traj: dict[str, Any], method: str) -> Any:
     chosen = pos[steps[:, None], sel]  # (T, k, 3)
     ax.scatter(chosen[..., 0].ravel(), chosen[..., 1].ravel(), chosen[..., 2].ravel(), s=3, color="tab:red",
                label="localisation set")
+    sup = np.asarray(t.get("support", np.zeros((len(sel), 0), dtype=int)))
+    if (sup >= 0).any():  # the support receivers of a set size chosen per step
+        when, slot = np.nonzero(sup >= 0)
+        extra = pos[steps[when], sup[when, slot]]
+        ax.scatter(extra[:, 0], extra[:, 1], extra[:, 2], s=3, color="tab:purple", label="support receivers")
     em = t["emitter"] / 1e3
     ax.plot(em[:, 0], em[:, 1], em[:, 2], color="k", lw=2, label="emitter")
     ax.set_xlabel("x (km)")

@@ -84,7 +84,7 @@ def fly(
     out = [{key: np.empty(n) for key in keys} for _ in range(b)]
     assert batch.state is not None
     pos = [batch.state.uav_pos.copy()]
-    emitter, selected = [batch.state.emitter_pos.copy()], []
+    emitter, selected, support = [batch.state.emitter_pos.copy()], [], []
     for t in range(n):
         t0 = time.perf_counter()
         action = np.asarray(policy.act(batch.view()))
@@ -118,10 +118,11 @@ def fly(
             pos.append(batch.state.uav_pos.copy())
             emitter.append(batch.state.emitter_pos.copy())
             selected.append(np.array(step.selected))
+            support.append(np.array(step.support))
     if record:
         for i, ep in enumerate(out):
             ep.update(uav_pos=np.array([p[i] for p in pos]), emitter=np.array([e[i] for e in emitter]),
-                      selected=np.array([s[i] for s in selected]))
+                      selected=np.array([s[i] for s in selected]), support=np.array([s[i] for s in support]))
     return out
 
 
@@ -138,7 +139,7 @@ def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig, seed: int, rec
     constraint after the step,
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
-    (T + 1, 3), ``selected`` (T, k) for the trajectory plot.
+    (T + 1, 3), ``selected`` (T, k) and ``support`` (T, E; -1 pads) for the trajectory plot.
     """
     return fly(method, cfg, [seed], record=record)[0]
 

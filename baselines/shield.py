@@ -35,6 +35,7 @@ from tdoa_env.core import (
     SwarmView,
     action_towards,
     bid_set,
+    bid_support,
     member_mask,
     pairwise_distances,
     uav_step,
@@ -126,16 +127,14 @@ def shield_actions(cfg: ScenarioConfig, view: SwarmView, act: np.ndarray, b: int
     return act
 
 
-def members_of(policy_selection: str, action: np.ndarray, view: SwarmView, k: int) -> np.ndarray:
-    """(B, M) bool: the localisation set each episode's step will use as far as the policy
-    decides it (its k highest bids with ``selection="action"``; else the current set and its
-    support)."""
-    bn, m = view.uav_speed.shape
-    mask = np.zeros((bn, m), dtype=bool)
+def members_of(policy_selection: str, action: np.ndarray, view: SwarmView, k: int, n_support: int = 0) -> np.ndarray:
+    """(B, M) bool: the UAVs that each episode's step will measure with as far as the policy
+    decides it (with ``selection="action"`` its k highest bids and the support its bids choose,
+    at most ``n_support``; else the current set and its support)."""
+    m = view.uav_speed.shape[-1]
     if policy_selection == "action":  # the env clips the bids to [-1, 1] before choosing
-        top = bid_set(np.clip(action[..., 3], -1.0, 1.0), k)
-        np.put_along_axis(mask, top, True, axis=-1)
-        return mask
+        bids = np.clip(action[..., 3], -1.0, 1.0)
+        return member_mask(bid_set(bids, k), bid_support(bids, k, n_support), m)
     return member_mask(view.selected, view.support, m)
 
 
@@ -163,7 +162,7 @@ class Shielded:
     def act(self, view: SwarmView) -> np.ndarray:
         a = np.array(self.policy.act(view), dtype=np.float64)
         a[..., :3] = np.clip(a[..., :3], -1.0, 1.0)
-        free = ~members_of(self.selection, a, view, self.cfg.n_select)
+        free = ~members_of(self.selection, a, view, self.cfg.n_select, self.cfg.n_support)
         for b in range(a.shape[0]):
             motion = relay_actions(self.cfg, view, a[b, :, :3], free[b], b, self.relay_margin)
             a[b, :, :3] = shield_actions(self.cfg, view, motion, b, self.hard_margin)

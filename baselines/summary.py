@@ -110,7 +110,7 @@ def summarise(
         out["methods"][m] = entry
         first = eps[order[0]]
         if "uav_pos" in first:
-            trajectories[m] = {k: first[k] for k in ("uav_pos", "emitter", "selected")}
+            trajectories[m] = {k: first[k] for k in ("uav_pos", "emitter", "selected", "support") if k in first}
     out["_trajectories"] = trajectories
     return out
 

@@ -55,7 +55,8 @@ def value(cfg: ScenarioConfig, pos: np.ndarray, em: np.ndarray, sets: np.ndarray
     g = scenario_gdop(cfg, sensors, at, sets, np.zeros(c, dtype=np.int64))
     q, sigma = np.zeros(c), cfg.sigma_eff
     if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
-        q = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated_outliers(n, cfg.locator))
+        tolerated = tolerated_outliers(n, cfg.locator, cfg.altitude_constraint)
+        q = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated)
     return set_value(g, q, n - cfg.n_select, cfg.nlos_mean_bias, sigma, cfg.receiver_cost)
 
 

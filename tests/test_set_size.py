@@ -66,7 +66,10 @@ def test_the_fields_round_trip_through_toml(tmp_path):
 # ---------------------------------------------------------------- the value of a receiver
 def test_tolerated_outliers():
     assert [tolerated_outliers(n, "robust") for n in range(4, 9)] == [0, 0, 1, 2, 3]
-    assert [tolerated_outliers(n, "ordinary") for n in range(4, 9)] == [0] * 5
+    assert [tolerated_outliers(n, "robust", ground=True) for n in range(4, 9)] == [0, 1, 2, 3, 4]
+    assert [tolerated_outliers(n, "ordinary", True) for n in range(4, 9)] == [0] * 5
+    with pytest.raises(ValueError, match="ground"):
+        tolerated_outliers(6, "robust", 1)
     for bad in (3, 5.0, True):
         with pytest.raises(ValueError, match="n must"):
             tolerated_outliers(bad, "robust")
@@ -187,7 +190,7 @@ def _value(cfg, pos, em, members):
     sigma = cfg.sigma_eff
     if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
         p = nlos_link_probability(cfg, sensors, em)
-        q = failure_probability(p, tolerated_outliers(len(members), cfg.locator))
+        q = failure_probability(p, tolerated_outliers(len(members), cfg.locator, cfg.altitude_constraint))
     return float(set_value(g, q, len(members) - cfg.n_select, cfg.nlos_mean_bias, sigma, cfg.receiver_cost))
 
 
@@ -218,7 +221,7 @@ def _run(cfg, seeds, steps, selection="best", scores=None):
 
 
 def test_a_batch_of_several_set_sizes_gives_each_episode_what_it_gives_alone():
-    cfg = NLOS.replace(duration=600.0, receiver_cost=0.26)  # a price at which these swarms take 4 or 8
+    cfg = NLOS.replace(duration=600.0, receiver_cost=0.15)  # a price at which these swarms take 7 or 8
     seeds = [0, 1, 2, 3, 4, 5]
     _, batched = _run(cfg, seeds, 6)
     sizes = np.array([o.set_size for o in batched])
@@ -311,3 +314,62 @@ def test_plan_names_every_receiver_that_will_measure():
     g = scenario_gdop(cfg, p.next_positions[p.selected][None], p.predicted_emitter[None], p.selected[None],
                       np.ones(1, dtype=np.int64))[0]
     assert p.gdop_m == pytest.approx(g, rel=1e-12)
+
+
+def test_a_price_no_receiver_is_worth_gives_the_episode_without_the_field():
+    """The support's draws come after every other: a step without support draws what the
+    scenario without n_select_max draws (common random numbers across set-size settings)."""
+    for preset in ("nlos", "clocks", "manoeuvring"):
+        base = ScenarioConfig.from_spec(preset).replace(n_select=4, duration=480.0, beacon=(), sync_interval=0.0)
+        never = base.replace(n_select_max=7, receiver_cost=10.0)
+        a, b = harness.run_episode("greedy-gradient", base, seed=5), harness.run_episode("greedy-gradient", never,
+                                                                                          seed=5)
+        assert (b["set_size"] == 4).all()
+        for key in ("error", "track_error", "gdop", "reward"):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{preset} {key}")
+
+
+def test_the_first_draws_of_a_step_are_those_without_the_field():
+    base = ScenarioConfig.from_spec("nlos").replace(n_select=4)
+    a = draw_step(base, np.random.default_rng(3))
+    b = draw_step(base.replace(n_select_max=8), np.random.default_rng(3))
+    for key, v in a.items():
+        np.testing.assert_array_equal(np.asarray(b[key])[: np.shape(v)[0]] if np.ndim(v) else b[key], v, err_msg=key)
+    assert b["toa"].shape == (8,) and b["pos_noise"].shape == (8, 3) and b["nlos_uniform"].shape == (8,)
+
+
+def test_member_mask_takes_any_leading_axes():
+    sel = np.array([[[0, 1, 2, 3], [4, 5, 6, 7]]] * 2)  # (2, 2, 4)
+    sup = np.array([[[5, -1], [-1, -1]], [[8, 9], [0, -1]]])
+    mask = member_mask(sel, sup, 10)
+    assert mask.shape == (2, 2, 10)
+    np.testing.assert_array_equal(mask.sum(-1), [[5, 4], [6, 5]])
+    assert member_mask(np.array([0, 1, 2, 3]), np.array([5, -1]), 8).sum() == 5
+
+
+def test_the_paper_planner_bids_for_the_support_and_the_shield_keeps_it():
+    from baselines.shield import members_of
+    cfg = NLOS.replace(duration=300.0, receiver_cost=0.1)
+    for method in ("screening", "screening+"):
+        res = harness.run_episode(method, cfg, seed=1)
+        assert (res["set_size"] > 4).all(), (method, res["set_size"])
+    view_pos = np.zeros((1, 8, 3))
+    from tdoa_env import SwarmView
+    view = SwarmView(step=np.zeros(1, dtype=np.int64), uav_pos=view_pos, uav_speed=np.zeros((1, 8)),
+                     uav_heading=np.zeros((1, 8)), uav_climb=np.zeros((1, 8)), track_mean=np.zeros((1, 6)),
+                     track_cov=np.eye(6)[None], selected=np.arange(4)[None], fixed_set=np.arange(4)[None],
+                     fix=np.zeros((1, 3)), gdop_estimate=np.ones(1), support=np.full((1, 2), -1))
+    action = np.zeros((1, 8, 4))
+    action[0, :, 3] = [1, 1, 1, 1, 0.5, -1, 0.5, -1]
+    np.testing.assert_array_equal(members_of("action", action, view, 4, 2)[0], [1, 1, 1, 1, 1, 0, 1, 0])
+    np.testing.assert_array_equal(members_of("action", action, view, 4)[0], [1, 1, 1, 1, 0, 0, 0, 0])
+
+
+def test_the_price_never_takes_the_reward_below_its_floor():
+    from tdoa_env.envs.rewards import REWARD_FLOOR, rewards
+    cfg = NLOS.replace(receiver_cost=2.0)
+    state, outs = _run(cfg.replace(receiver_cost=0.0), [0], 1)
+    out = outs[-1]
+    import dataclasses
+    degenerate = dataclasses.replace(out, gdop=np.array([np.inf]), support=np.array([[3, 5, 6, 7]]))
+    assert rewards(cfg, degenerate, "accuracy").team[0] == REWARD_FLOOR

@@ -89,6 +89,7 @@ __all__ = [
     "SwarmView",
     "view_of",
     "bid_set",
+    "bid_support",
     "measuring_sets",
     "member_mask",
     "augment_sets",
@@ -381,6 +382,14 @@ def _error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int) -> dict[
     out = {}
     if clocks_on(cfg):
         out["clock"] = rng.standard_normal((cfg.n_uavs, 2))  # every UAV's clock runs, measuring or not
+    out.update(_receiver_error_draws(cfg, rng, n))
+    return out
+
+
+def _receiver_error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int) -> dict[str, FloatArray]:
+    """The measurement errors' draws made per receiver, for ``n`` receivers (the beacon's timing
+    noise, the NLOS links')."""
+    out = {}
     if beacon_on(cfg):
         out["beacon"] = rng.standard_normal(n)
     if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
@@ -390,14 +399,27 @@ def _error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int) -> dict[
 
 
 def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
-    """All random draws of one episode's step, from its generator (fixed order): the receivers'
-    draws for the largest set, ``cfg.set_size_max`` (a smaller set uses the first ones)."""
-    k = cfg.set_size_max
+    """All random draws of one episode's step, from its generator (fixed order). With
+    ``n_select_max`` the receivers' draws (:data:`RECEIVER_DRAWS`) are made for the largest set,
+    ``cfg.set_size_max`` (a smaller set uses the first ones): those of the set of ``n_select``
+    from ``rng`` as without the field, the support's from a child generator spawned from it
+    (``Generator.spawn``: its seed sequence's next child, which leaves ``rng``'s own stream
+    where it was), so that an episode draws from ``rng`` exactly what the scenario without the
+    field draws: the emitter's path and the set of ``n_select``'s noise are common random
+    numbers across set-size settings."""
+    k = cfg.n_select
     z = rng.standard_normal(k * 4 + 1 + int(cfg.altitude_constraint))
     out = {"toa": z[:k], "pos_noise": z[k : 4 * k].reshape(k, 3), "turn": z[4 * k]}
     if cfg.altitude_constraint:  # the terrain-model error of the altitude pseudo-measurement
         out["altitude"] = z[4 * k + 1]
     out.update(_error_draws(cfg, rng, k))
+    e = cfg.n_support
+    if e:
+        child = rng.spawn(1)[0]
+        extra = child.standard_normal(4 * e)
+        more = {"toa": extra[:e], "pos_noise": extra[e:].reshape(e, 3)} | _receiver_error_draws(cfg, child, e)
+        for key, v in more.items():
+            out[key] = np.concatenate([out[key], v])
     return out
 
 
@@ -475,13 +497,12 @@ def measuring_sets(selected: NDArray[np.intp], support: NDArray[np.intp]) -> NDA
 
 
 def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int) -> NDArray[np.bool_]:
-    """(B, M) true for the UAVs that measure: the set ``selected`` (B, k) and its used ``support``
-    (B, E, -1 pads), of swarms of ``m`` UAVs."""
+    """(..., M) true for the UAVs that measure: the sets ``selected`` (..., k) and their used
+    ``support`` (..., E; -1 pads), of swarms of ``m`` UAVs."""
     mask = np.zeros(selected.shape[:-1] + (m,), dtype=bool)
     np.put_along_axis(mask, selected, True, axis=-1)
-    if support.shape[-1]:
-        rows, slots = np.nonzero(support >= 0)
-        mask[rows, support[rows, slots]] = True
+    if support.shape[-1]:  # an unused slot marks the reference again
+        np.put_along_axis(mask, np.where(support >= 0, support, selected[..., :1]), True, axis=-1)
     return mask
 
 
@@ -522,7 +543,8 @@ def _set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, s
     failure: FloatArray | float = 0.0
     sigma: FloatArray | float = cfg.sigma_eff
     if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
-        failure = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated_outliers(n, cfg.locator))
+        tolerated = tolerated_outliers(n, cfg.locator, cfg.altitude_constraint)
+        failure = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated)
         sig = np.hypot(sigma_toa_for(cfg, sensors, at, sets, st), sigma_pos_for(cfg, sensors, at))
         sigma = np.mean(np.asarray(sig) * np.ones((b, c, n)), -1)
     return set_value(g, failure, n - cfg.n_select, cfg.nlos_mean_bias, sigma, cfg.receiver_cost)
@@ -566,9 +588,10 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
     return np.where(support < m, support, -1), best
 
 
-def _bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:
-    """(B, E) the support that bids choose: after the k highest, the next ones that bid above 0
-    (at most E), ascending, -1 padded."""
+def bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:
+    """(..., E) the support that bids (..., M) choose (``selection="scores"``, the envs'
+    ``"action"``, with ``n_select_max``): after the k highest (:func:`bid_set`), the next ones
+    that bid above 0, at most ``e_max``; ascending, -1 padded."""
     order = bid_set(scores, k + e_max)[..., k:]
     bids = np.take_along_axis(np.asarray(scores), order, -1)
     m = np.shape(scores)[-1]
@@ -619,14 +642,14 @@ def _select(
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
     """The set measuring at ``step`` (B, k), the screened selection's pool (B, P, k) and the
     set's support (B, E): chosen by :func:`augment_sets` for "best" and "screened", by the bids
-    for "scores" (:func:`_bid_support`), none for "fixed"."""
+    for "scores" (:func:`bid_support`), none for "fixed"."""
     selected, pool = _core_select(cfg, selection, state, uav_pos, predicted, step, scores, table)
     e_max = cfg.n_support
     if e_max == 0 or selection == "fixed":
         return selected, pool, np.full((selected.shape[0], e_max), -1, dtype=np.intp)
     if selection == "scores":
         assert scores is not None
-        return selected, pool, _bid_support(scores, cfg.n_select, e_max)
+        return selected, pool, bid_support(scores, cfg.n_select, e_max)
     return selected, pool, augment_sets(cfg, uav_pos, predicted, selected, step)[0]
 
 

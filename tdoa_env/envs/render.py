@@ -84,6 +84,9 @@ class SwarmRenderer:
             sel = cur["selected"]
             ax.scatter(p[:, 0], p[:, 1], s=14, color="tab:blue", label="UAVs")
             ax.scatter(p[sel, 0], p[sel, 1], s=40, color="tab:red", label="localisation set")
+            sup = cur.get("support", np.zeros(0, dtype=int))
+            if (sup >= 0).any():  # the support receivers of a set size chosen per step
+                ax.scatter(p[sup[sup >= 0], 0], p[sup[sup >= 0], 1], s=40, color="tab:purple", label="support")
             ax.scatter(p[sel[:1], 0], p[sel[:1], 1], s=120, facecolors="none", edgecolors="tab:red")
             ax.scatter(*cur["emitter"][:2] / 1e3, marker="*", s=150, color="k")
             ax.set_xlabel("x (km)")
@@ -215,7 +218,8 @@ def record_episode_gif(
 def snapshot(state: SwarmState, b: int = 0) -> dict[str, Any]:
     """Copies of what the renderer draws of episode b at this step."""
     return {"uav_pos": state.uav_pos[b].copy(), "emitter": state.emitter_pos[b].copy(), "fix": state.fix[b].copy(),
-            "track": state.track_mean[b, :3].copy(), "selected": state.selected[b].copy(), "step": int(state.step[b])}
+            "track": state.track_mean[b, :3].copy(), "selected": state.selected[b].copy(),
+            "support": state.support[b].copy(), "step": int(state.step[b])}
 
 
 class Recorder:

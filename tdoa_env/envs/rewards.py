@@ -74,10 +74,10 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised") -> 
     own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
     ``agent_costs`` are the same in both. With ``n_select_max`` and a ``receiver_cost``, the
     accuracy term pays ``receiver_cost`` for every receiver beyond ``n_select`` (the price the
-    set-size choice weighs, docs/errors.md)."""
+    set-size choice weighs, docs/errors.md), down to :data:`REWARD_FLOOR`."""
     shared = gdop_reward(cfg, out.gdop)
     if cfg.receiver_cost:  # the price of the support receivers (n_select_max): decades per receiver
-        shared = shared - cfg.receiver_cost * (out.set_size - cfg.n_select)
+        shared = np.maximum(shared - cfg.receiver_cost * (out.set_size - cfg.n_select), REWARD_FLOOR)
     per_uav = costs(cfg, out)
     team_cost = per_uav.sum(-1)
     if check_reward(reward) == "accuracy":
