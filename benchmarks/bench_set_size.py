@@ -26,16 +26,12 @@ from tdoa_env import (
     augment_sets,
     draw_reset,
     draw_step,
-    failure_probability,
-    nlos_link_probability,
     reset_state,
     scenario_best_subsets,
-    scenario_gdop,
-    set_value,
+    scenario_set_values,
     stack_draws,
     step_state,
     subset_table,
-    tolerated_outliers,
 )
 
 
@@ -49,15 +45,7 @@ def swarms(cfg: ScenarioConfig, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def value(cfg: ScenarioConfig, pos: np.ndarray, em: np.ndarray, sets: np.ndarray) -> np.ndarray:
     """(C,) the value of sets (C, n) of one swarm (M, 3) at ``em`` (3,)."""
-    c, n = sets.shape
-    sensors = pos[sets]
-    at = np.broadcast_to(em, (c, 3))
-    g = scenario_gdop(cfg, sensors, at, sets, np.zeros(c, dtype=np.int64))
-    q, sigma = np.zeros(c), cfg.sigma_eff
-    if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
-        tolerated = tolerated_outliers(n, cfg.locator, cfg.altitude_constraint)
-        q = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated)
-    return set_value(g, q, n - cfg.n_select, cfg.nlos_mean_bias, sigma, cfg.receiver_cost)
+    return scenario_set_values(cfg, pos[None], em[None], sets[None], np.zeros(1, dtype=np.int64))[0]
 
 
 def chain(cfg: ScenarioConfig, pos: np.ndarray, em: np.ndarray, core: np.ndarray) -> list[float]:

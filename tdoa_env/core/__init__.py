@@ -89,6 +89,7 @@ from .sim import (
     scenario_best_subsets,
     scenario_crlb,
     scenario_gdop,
+    scenario_set_values,
     sigma_pos_for,
     sigma_toa_for,
     stack_draws,
@@ -103,7 +104,7 @@ __all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_set
     "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
     "nlos_link_probability", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
-    "measuring_sets", "member_mask", "bid_support",
+    "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

@@ -93,6 +93,7 @@ __all__ = [
     "measuring_sets",
     "member_mask",
     "augment_sets",
+    "scenario_set_values",
     "RECEIVER_DRAWS",
 ]
 
@@ -531,10 +532,12 @@ def _measure_sets(cfg: ScenarioConfig, uav_pos: FloatArray, selected: NDArray[np
     return fix, cov
 
 
-def _set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, sets: NDArray[np.intp],
+def scenario_set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, sets: NDArray[np.intp],
                 step: NDArray[np.int64]) -> FloatArray:
-    """(B, C) :func:`~tdoa_env.core.redundancy.set_value` of sets (B, C, n) of the swarms (B, M, 3)
-    at emitters (B, 3) at ``step`` (B,)."""
+    """(B, C) the scenario's :func:`~tdoa_env.core.redundancy.set_value` (decades of m) of sets
+    (B, C, n) of UAV indices of the swarms (B, M, 3) at emitters (B, 3) at ``step`` (B,): the
+    value :func:`augment_sets` compares (the GDOP by :func:`scenario_gdop`, the NLOS failures
+    the set survives, ``receiver_cost`` per receiver beyond ``n_select``)."""
     b, c, n = sets.shape
     sensors = uav_pos[np.arange(b)[:, None, None], sets]
     at = np.broadcast_to(emitter[:, None, :], (b, c, 3))
@@ -567,7 +570,7 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
     st = np.broadcast_to(np.asarray(step, dtype=np.int64), (b,))
     e_max = cfg.n_support
     members = np.asarray(selected)
-    best = _set_values(cfg, uav_pos, emitter, members[:, None, :], st)[:, 0]
+    best = scenario_set_values(cfg, uav_pos, emitter, members[:, None, :], st)[:, 0]
     chain = np.full((b, e_max), -1, dtype=np.intp)
     keep = np.zeros(b, dtype=np.intp)
     rows = np.arange(b)
@@ -577,7 +580,7 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
         inside[rows[:, None], members] = True
         outside = np.argsort(inside, axis=1, kind="stable")[:, : m - n]  # (B, M - n) non-members, ascending
         cand = np.concatenate([np.broadcast_to(members[:, None, :], (b, m - n, n)), outside[..., None]], -1)
-        values = _set_values(cfg, uav_pos, emitter, cand, st)
+        values = scenario_set_values(cfg, uav_pos, emitter, cand, st)
         j = np.argmin(values, -1)
         members, chain[:, e] = cand[rows, j], outside[rows, j]
         v = values[rows, j]
