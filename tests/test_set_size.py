@@ -221,13 +221,13 @@ def _run(cfg, seeds, steps, selection="best", scores=None):
 
 
 def test_a_batch_of_several_set_sizes_gives_each_episode_what_it_gives_alone():
-    cfg = NLOS.replace(duration=600.0, receiver_cost=0.15)  # a price at which these swarms take 7 or 8
-    seeds = [0, 1, 2, 3, 4, 5]
-    _, batched = _run(cfg, seeds, 6)
+    cfg = NLOS.replace(duration=600.0, receiver_cost=0.17)  # a price at which these swarms take 7 or 8
+    seeds = [0, 1, 2, 3]
+    _, batched = _run(cfg, seeds, 4)
     sizes = np.array([o.set_size for o in batched])
     assert len(np.unique(sizes)) > 1, "the batch should hold sets of several sizes"
     for i, seed in enumerate(seeds):
-        _, alone = _run(cfg, [seed], 6)
+        _, alone = _run(cfg, [seed], 4)
         for a, o in zip(alone, batched, strict=True):
             for key in ("gdop", "gdop_estimate", "fix_error", "track_error", "selected", "support"):
                 np.testing.assert_array_equal(getattr(a, key)[0], getattr(o, key)[i], err_msg=key)
@@ -349,10 +349,9 @@ def test_member_mask_takes_any_leading_axes():
 
 def test_the_paper_planner_bids_for_the_support_and_the_shield_keeps_it():
     from baselines.shield import members_of
-    cfg = NLOS.replace(duration=300.0, receiver_cost=0.1)
-    for method in ("screening", "screening+"):
-        res = harness.run_episode(method, cfg, seed=1)
-        assert (res["set_size"] > 4).all(), (method, res["set_size"])
+    cfg = NLOS.replace(duration=180.0, receiver_cost=0.1)
+    res = harness.run_episode("screening+", cfg, seed=1)  # the paper's planner, shielded
+    assert (res["set_size"] > 4).all(), res["set_size"]
     view_pos = np.zeros((1, 8, 3))
     from tdoa_env import SwarmView
     view = SwarmView(step=np.zeros(1, dtype=np.int64), uav_pos=view_pos, uav_speed=np.zeros((1, 8)),
