@@ -8,7 +8,9 @@
   first, or the ``(R,)`` relative or ``(L,)`` local features), action ``(3,)`` (``(4,)`` with
   ``selection="action"``: the last entry the agent's bid for the set), reward the team term
   minus the agent's own cost (``reward="penalised"``, the default) or the team term alone
-  (``reward="accuracy"``), and the agent's own ``cost`` in its info; with ``central_critic=True``
+  (``reward="accuracy"``), or with ``credit="difference"`` each agent's difference reward in place
+  of the team term (:func:`tdoa_env.envs.interface.difference_rewards`; the logged episode
+  return stays the shared one), and the agent's own ``cost`` in its info; with ``central_critic=True``
   each agent's observation is followed by the centralised state (:func:`tdoa_env.envs.interface.observe_with_state`, for
   :class:`agents.nets.CentralCriticPolicy`).
 
@@ -36,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from tdoa_env.core import ScenarioConfig, check_action
+from tdoa_env.core import ScenarioConfig, check_action, held_course_gdop
 from tdoa_env.envs import interface as api
 
 __all__ = ["CentralVecEnv", "ParallelVecEnv"]
@@ -49,12 +51,17 @@ class _BatchVecEnv(VecEnv):
 
     def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
                  observation: str = "slots", selection: str = "best",
-                 observation_space: spaces.Box | None = None, reward: str = "penalised") -> None:
+                 observation_space: spaces.Box | None = None, reward: str = "penalised",
+                 credit: str = "shared") -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.config = api.check_config(config)
         self.selection = api.check_selection(selection)
         self.reward = api.check_reward(reward)
+        self.credit = api.check_credit(credit)
+        if self.credit != "shared" and not self.per_agent:
+            raise ValueError(f"credit={credit!r} is a per-agent signal: the centralised env has one reward (use "
+                             "ParallelVecEnv)")
         self._width = api.action_width(self.selection)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, self.per_agent)
@@ -100,12 +107,16 @@ class _BatchVecEnv(VecEnv):
         assert self._actions is not None
         motion, scores = api.split_action(self._motion(self._actions), self.selection)
         everyone = np.arange(self.n_copies)
+        before = self._batch.state
         out = self._batch.step(everyone, motion, scores)
         step_rewards = api.rewards(self.config, out, self.reward)
-        rewards, step_costs = self._rewards(step_rewards)
+        logged = self._rewards(step_rewards)[0]  # the episode return logged: the shared one
         state = self._batch.state
+        if self.credit == "difference":
+            step_rewards = api.rewards(self.config, out, self.reward, held_course_gdop(self.config, before, state))
+        rewards, step_costs = self._rewards(step_rewards)
         done_copy = state.step >= self.config.n_steps
-        self._episode_return += self._copy_reward(rewards)
+        self._episode_return += self._copy_reward(logged)
         self._episode_length += 1
         obs = self._observe()
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
@@ -191,10 +202,10 @@ class CentralVecEnv(_BatchVecEnv):
     """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc."""
 
     def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots",
-                 selection: str = "best", reward: str = "penalised") -> None:
+                 selection: str = "best", reward: str = "penalised", credit: str = "shared") -> None:
         cfg = api.check_config(config)
         act = api.central_action_space(cfg, api.check_selection(selection), False)
-        super().__init__(n_envs, cfg, n_envs, act, observation, selection, reward=reward)
+        super().__init__(n_envs, cfg, n_envs, act, observation, selection, reward=reward, credit=credit)
 
     def _copy_of(self, i: int) -> int:
         return i
@@ -219,7 +230,8 @@ class ParallelVecEnv(_BatchVecEnv):
     per_agent = True
 
     def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots",
-                 selection: str = "best", central_critic: bool = False, reward: str = "penalised") -> None:
+                 selection: str = "best", central_critic: bool = False, reward: str = "penalised",
+                 credit: str = "shared") -> None:
         cfg = api.check_config(config)
         act = spaces.Box(-1.0, 1.0, (api.action_width(api.check_selection(selection)),), dtype=np.float32)
         self.n_agents = cfg.n_uavs
@@ -228,7 +240,7 @@ class ParallelVecEnv(_BatchVecEnv):
         self.central_critic = central_critic
         # own observation, then the centralised state (observe_with_state)
         space = api.observation_space_of(cfg, observation, True, with_state=True) if central_critic else None
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space, reward)
+        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space, reward, credit)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents

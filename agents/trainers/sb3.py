@@ -23,6 +23,7 @@ import numpy as np
 
 from baselines.fileio import atomic_path, atomic_write
 from tdoa_env import ScenarioConfig
+from tdoa_env.envs.interface import CREDITS
 
 from ..runs import model_meta, plot_training_curve, truncate_log, write_meta
 from ..validation import EvalLog
@@ -72,6 +73,9 @@ class PPOParams(_FromSource):
     epochs: int = option(10, "passes over each rollout (SB3's n_epochs)", low=1)
     central_critic: bool = option(False, "a centralised critic (MAPPO-style, --env parallel: the critic also sees "
                                          "the swarm's state, the shared actor only each UAV's own observation)")
+    credit: str = option("shared", "each agent's learning signal with --env parallel: shared (the team's accuracy "
+                                   "term) or difference (the term minus what it would have been had the UAV held "
+                                   "its course)", choices=CREDITS)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -79,7 +83,8 @@ class PPOParams(_FromSource):
             raise ValueError("--central-critic trains from scratch (no --init-from or --normalize-obs)")
 
     def tags(self) -> str:
-        return super().tags() + ("-cc" if self.central_critic else "")
+        return super().tags() + ("-cc" if self.central_critic else "") + (
+            "" if self.credit == "shared" else f"-{self.credit}")
 
 
 @dataclass(frozen=True)
@@ -109,7 +114,9 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> Any:
 
     scen = cfg.scenario_config() if scen is None else scen
     cls = CentralVecEnv if cfg.env == "central" else ParallelVecEnv
-    extra = {"central_critic": True} if cfg.get("central_critic") else {}
+    extra: dict[str, Any] = {"central_critic": True} if cfg.get("central_critic") else {}
+    if cfg.get("credit", "shared") != "shared":
+        extra["credit"] = cfg.get("credit")
     venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection, reward=cfg.reward, **extra)
     venv.seed(cfg.seed)
     return venv
@@ -425,6 +432,8 @@ class PPOTrainer(SB3Trainer):
         if cfg.get("central_critic") and cfg.env != "parallel":
             raise ValueError("--central-critic trains PPO with --env parallel on the sb3 backend, from scratch "
                              "(no --init-from or --normalize-obs)")
+        if cfg.get("credit") != "shared" and cfg.env != "parallel":
+            raise ValueError(f"--credit {cfg.get('credit')} is a per-agent signal: it trains PPO with --env parallel")
 
     def cli_defaults(self, explicit: dict[str, Any], resume: bool) -> dict[str, Any]:
         return dict(FINE_TUNE_DEFAULTS) if explicit.get("init_from") is not None and not resume else {}

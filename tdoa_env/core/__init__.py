@@ -80,6 +80,7 @@ from .sim import (
     bid_support,
     draw_reset,
     draw_step,
+    held_course_gdop,
     measuring_sets,
     member_mask,
     plan_state,
@@ -105,6 +106,7 @@ __all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_set
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
     "nlos_link_probability", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
     "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
+    "held_course_gdop",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

@@ -92,6 +92,7 @@ __all__ = [
     "bid_support",
     "measuring_sets",
     "member_mask",
+    "held_course_gdop",
     "augment_sets",
     "scenario_set_values",
     "RECEIVER_DRAWS",
@@ -589,6 +590,32 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
     used = np.arange(e_max) < keep[:, None]
     support = np.sort(np.where(used, chain, m), -1)
     return np.where(support < m, support, -1), best
+
+
+def held_course_gdop(cfg: ScenarioConfig, before: SwarmState, after: SwarmState) -> FloatArray:
+    """(B, M) the GDOP (m) at the true emitter of each step's measuring set (``after``'s set and
+    support) had UAV i held its course: its position after a zero action from ``before`` (speed,
+    heading and climb rate kept, within the limits), the set and every other UAV as they are in
+    ``after``. For a UAV outside the set it is the set's own GDOP. One GDOP evaluation per
+    member: the counterfactual of the difference reward (:func:`~tdoa_env.envs.rewards.rewards`
+    with ``held``)."""
+    held = uav_step(cfg, before.uav_pos, before.uav_speed, before.uav_heading, before.uav_climb,
+                    np.zeros(before.uav_pos.shape))[0]
+    b, m = after.uav_pos.shape[:2]
+    own = _set_gdop(cfg, after.uav_pos, after.selected, after.support, after.emitter_pos[None], after.step)[0]
+    out = np.repeat(own[:, None], m, 1)
+    for n, rows in _size_groups(measuring_sets(after.selected, after.support)):
+        members = measuring_sets(after.selected, after.support)[rows, :n]  # (R, n)
+        sensors = gather_rows(after.uav_pos[rows], members)
+        moved = gather_rows(held[rows], members)
+        each = np.repeat(sensors[:, None], n, 1)  # (R, n, n, 3): row j has member j held
+        diag = np.arange(n)
+        each[:, diag, diag] = moved
+        r = len(rows)
+        g = scenario_gdop(cfg, each, np.broadcast_to(after.emitter_pos[rows][:, None], (r, n, 3)),
+                          np.broadcast_to(members[:, None], (r, n, n)), after.step[rows][:, None])
+        out[rows[:, None], members] = g
+    return out
 
 
 def bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:

@@ -70,7 +70,20 @@ from .observations import (
     symlog,
     uav_features,
 )
-from .rewards import COST_KEYS, REWARD_FLOOR, REWARDS, Rewards, check_reward, costs, gdop_reward, penalties, rewards
+from .rewards import (
+    COST_KEYS,
+    CREDITS,
+    REWARD_FLOOR,
+    REWARDS,
+    Rewards,
+    check_credit,
+    check_reward,
+    costs,
+    difference_rewards,
+    gdop_reward,
+    penalties,
+    rewards,
+)
 
 __all__ = [
     "OBS_BOUND", "UAV_FEATURES", "GLOBAL_FEATURES", "PRIVILEGED_FEATURES", "LAYOUTS", "OBSERVATIONS",
@@ -82,5 +95,5 @@ __all__ = [
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
-    "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action",
+    "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action", "CREDITS", "check_credit", "difference_rewards",
 ]

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from ..core import ScenarioConfig, SwarmView
+from ..core import ScenarioConfig, SwarmView, held_course_gdop
 from . import interface as api
 from .render import Recorder
 
@@ -58,6 +58,12 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     benchmark scores is the single env's: the sum over steps of the accuracy term (any agent's
     return with ``reward="accuracy"``) with the team cost (the sum of the agents') beside it.
 
+    ``credit="difference"`` (the default is ``"shared"``): each agent's accuracy term is instead its
+    difference reward, the shared term minus what it would have been had this UAV held its
+    course (one GDOP evaluation per member of the set; 0 for a UAV outside it;
+    ``tdoa_env.envs.interface.difference_rewards``), a per-agent learning signal; the team's
+    reward, the costs and the infos are unchanged.
+
     ## Info (per agent)
 
     The single env's info entries (flat and numeric, fixed shapes; see its table and
@@ -72,6 +78,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
     ## Arguments
 
     ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation``, ``reward`` as for the single env;
+    ``credit``: ``"shared"`` or ``"difference"`` (above);
     ``reset`` accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
     the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
     ``options={"options": 1}``.
@@ -88,10 +95,12 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         observation: str = "slots",
         reward: str = "penalised",
+        credit: str = "shared",
     ) -> None:
         self.config, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.reward = api.check_reward(reward)
+        self.credit = api.check_credit(credit)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, per_agent=True)
         m = self.config.n_uavs
@@ -138,12 +147,14 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         a = np.stack([api.check_env_action(actions[ag], (self._width,), self.selection, name=f"actions[{ag!r}]")
                       for ag in self.possible_agents])
         motion, scores = api.split_action(a[None], self.selection)
+        before = self._batch.state
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
-        assert state is not None
+        assert state is not None and before is not None
         self._recorder.record(state)
         obs = self._observe(self._layout)
-        step_rewards = api.rewards(self.config, out, self.reward)
+        held = held_course_gdop(self.config, before, state) if self.credit == "difference" else None
+        step_rewards = api.rewards(self.config, out, self.reward, held)
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
         info = api.info_row(api.infos(self.config, state, out), 0)

@@ -9,7 +9,7 @@ import numpy as np
 from ..core import ScenarioConfig, StepOutput
 
 __all__ = ["REWARDS", "COST_KEYS", "REWARD_FLOOR", "check_reward", "Rewards", "gdop_reward", "costs", "penalties",
-           "rewards"]
+           "rewards", "CREDITS", "check_credit", "difference_rewards"]
 
 REWARDS = ("penalised", "accuracy")
 """The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
@@ -20,8 +20,29 @@ algorithms that cannot use costs; the weights are the scenario's ``penalty_*`` f
 COST_KEYS = ("separation", "comm", "no_fly")
 """The constraints that cost, in the order of :func:`costs`' weights (``penalty_separation``,
 ``penalty_comm``, ``penalty_no_fly``) and of the ``violations_*`` infos."""
+CREDITS = ("shared", "difference")
+"""The per-agent learning signal (the envs' and trainers' ``credit``): ``"shared"``, every agent
+gets the team's accuracy term; ``"difference"``, each agent gets the difference reward
+(:func:`difference_rewards`): the accuracy term minus what it would have been had this UAV held
+its course. The team reward is the task's in both."""
 REWARD_FLOOR = -6.0
 """Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
+
+
+def check_credit(credit: str) -> str:
+    """``credit`` if it is one of :data:`CREDITS`, else ``ValueError``."""
+    if credit not in CREDITS:
+        raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
+    return credit
+
+
+def difference_rewards(cfg: ScenarioConfig, out: StepOutput, held: np.ndarray) -> np.ndarray:
+    """(B, M) each agent's difference reward: the step's accuracy term (:func:`gdop_reward` of
+    ``out.gdop``) minus the term of ``held`` (B, M), the set's GDOP had the agent held its course
+    (:func:`~tdoa_env.core.sim.held_course_gdop`). 0 for a UAV outside the set, whose motion this
+    step's accuracy does not see; positive where the agent's own move improved the set. The
+    receivers' price is the same on both sides and cancels."""
+    return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, held)
 
 
 def check_reward(reward: str) -> str:
@@ -68,19 +89,23 @@ penalties = costs
 """The same per-UAV weights: what ``reward="penalised"`` subtracts (the name of the v0 docs)."""
 
 
-def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised") -> Rewards:
+def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", held: np.ndarray | None = None
+            ) -> Rewards:
     """The rewards and costs of a step. ``reward="penalised"``: ``team`` = accuracy term minus
     every UAV's cost (the v0 central env's reward), ``agents`` = accuracy term minus the agent's
     own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
     ``agent_costs`` are the same in both. With ``n_select_max`` and a ``receiver_cost``, the
     accuracy term pays ``receiver_cost`` for every receiver beyond ``n_select`` (the price the
-    set-size choice weighs, docs/errors.md), down to :data:`REWARD_FLOOR`."""
+    set-size choice weighs, docs/errors.md), down to :data:`REWARD_FLOOR`. With ``held`` (B, M)
+    (``credit="difference"``, :func:`~tdoa_env.core.sim.held_course_gdop`), ``agents``' accuracy
+    term is each agent's :func:`difference_rewards` instead of the shared one; ``team`` is
+    unchanged."""
     shared = gdop_reward(cfg, out.gdop)
     if cfg.receiver_cost:  # the price of the support receivers (n_select_max): decades per receiver
         shared = np.maximum(shared - cfg.receiver_cost * (out.set_size - cfg.n_select), REWARD_FLOOR)
     per_uav = costs(cfg, out)
     team_cost = per_uav.sum(-1)
+    own = np.repeat(shared[:, None], per_uav.shape[-1], -1) if held is None else difference_rewards(cfg, out, held)
     if check_reward(reward) == "accuracy":
-        return Rewards(team=shared, agents=np.repeat(shared[:, None], per_uav.shape[-1], -1), cost=team_cost,
-                       agent_costs=per_uav)
-    return Rewards(team=shared - team_cost, agents=shared[:, None] - per_uav, cost=team_cost, agent_costs=per_uav)
+        return Rewards(team=shared, agents=own, cost=team_cost, agent_costs=per_uav)
+    return Rewards(team=shared - team_cost, agents=own - per_uav, cost=team_cost, agent_costs=per_uav)

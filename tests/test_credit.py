@@ -1,0 +1,115 @@
+"""The difference reward (``credit="difference"``): each agent's accuracy term minus what it would
+have been had the UAV held its course; the counterfactual against a brute-force recomputation."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import tdoa_env
+from tdoa_env import (
+    ScenarioConfig,
+    draw_reset,
+    draw_step,
+    held_course_gdop,
+    measuring_sets,
+    reset_state,
+    scenario_gdop,
+    stack_draws,
+    step_state,
+    subset_table,
+    uav_step,
+)
+from tdoa_env.envs.rewards import difference_rewards, gdop_reward, rewards
+
+SMALL = ScenarioConfig(n_uavs=8, duration=600.0)
+
+
+def _step(cfg, seeds, action):
+    rngs = [np.random.default_rng(s) for s in seeds]
+    table = subset_table(cfg)
+    before, _ = reset_state(cfg, stack_draws([draw_reset(cfg, r) for r in rngs]), table)
+    for _ in range(2):  # under way, so that a held course differs from a stop
+        before, _ = step_state(cfg, before, np.full_like(action, 0.5), stack_draws([draw_step(cfg, r) for r in rngs]),
+                               "best", None, table)
+    after, out = step_state(cfg, before, action, stack_draws([draw_step(cfg, r) for r in rngs]), "best", None, table)
+    return before, after, out
+
+
+@pytest.mark.parametrize("cfg", [SMALL, SMALL.replace(n_select_max=6, receiver_cost=0.03),
+                                 ScenarioConfig.from_spec("mixed-swarm").replace(n_uavs=8, receivers=())],
+                         ids=["sets-of-4", "set-size-chosen", "clocks"])
+def test_the_held_course_gdop_against_a_brute_force_step(cfg):
+    """For each UAV: step the swarm with that UAV's action zeroed (every other as given) and
+    take the GDOP of the step's measuring set at the truth from those positions."""
+    rng = np.random.default_rng(0)
+    action = rng.uniform(-1, 1, (3, cfg.n_uavs, 3))
+    before, after, out = _step(cfg, [0, 1, 2], action)
+    held = held_course_gdop(cfg, before, after)
+    full = measuring_sets(after.selected, after.support)
+    for b in range(3):
+        members = full[b][full[b] >= 0]
+        for i in range(cfg.n_uavs):
+            a = action[b:b + 1].copy()
+            a[0, i] = 0.0
+            pos = uav_step(cfg, before.uav_pos[b:b + 1], before.uav_speed[b:b + 1], before.uav_heading[b:b + 1],
+                           before.uav_climb[b:b + 1], a)[0][0]
+            want = scenario_gdop(cfg, pos[members][None], after.emitter_pos[b][None], members[None],
+                                 after.step[b:b + 1])[0]
+            assert held[b, i] == pytest.approx(want, rel=1e-12), (b, i, i in members)
+            if i not in members:
+                assert held[b, i] == pytest.approx(out.gdop[b], rel=1e-12)
+
+
+def test_difference_rewards_are_zero_outside_the_set_and_for_a_held_course():
+    cfg = SMALL
+    action = np.random.default_rng(1).uniform(-1, 1, (2, cfg.n_uavs, 3))
+    action[:, 0] = 0.0  # UAV 0 holds its course
+    before, after, out = _step(cfg, [3, 4], action)
+    d = difference_rewards(cfg, out, held_course_gdop(cfg, before, after))
+    inside = np.zeros((2, cfg.n_uavs), dtype=bool)
+    np.put_along_axis(inside, after.selected, True, -1)
+    assert (d[~inside] == 0).all() and (d[:, 0] == 0).all()
+    np.testing.assert_array_equal(d, gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, held_course_gdop(
+        cfg, before, after)))
+    shared = rewards(cfg, out, "accuracy")
+    credited = rewards(cfg, out, "accuracy", held_course_gdop(cfg, before, after))
+    np.testing.assert_array_equal(shared.team, credited.team)  # the team's reward is the task's
+    np.testing.assert_array_equal(credited.agents, d)
+    penalised = rewards(cfg, out, "penalised", held_course_gdop(cfg, before, after))
+    np.testing.assert_array_equal(penalised.agents, d - penalised.agent_costs)
+
+
+def test_the_pettingzoo_env_with_difference_credit():
+    parallel_api_test(tdoa_env.parallel_env(config=SMALL, credit="difference"), num_cycles=10)
+    shared = tdoa_env.parallel_env(config=SMALL, reward="accuracy")
+    diff = tdoa_env.parallel_env(config=SMALL, reward="accuracy", credit="difference")
+    shared.reset(seed=5)
+    diff.reset(seed=5)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        acts = {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in shared.agents}
+        _, r_s, _, _, i_s = shared.step(acts)
+        _, r_d, _, _, i_d = diff.step(acts)
+        for a in shared.possible_agents:
+            assert i_s[a]["gdop"] == i_d[a]["gdop"] and i_s[a]["cost"] == i_d[a]["cost"]
+        members = np.flatnonzero(i_s["uav_0"]["selected_mask"])
+        assert all(r_d[f"uav_{i}"] == 0.0 for i in range(SMALL.n_uavs) if i not in members)
+    with pytest.raises(ValueError, match="credit"):
+        tdoa_env.parallel_env(config=SMALL, credit="personal")
+
+
+def test_the_sb3_vec_env_and_the_trainer_take_the_credit():
+    from agents.config import TrainConfig
+    from agents.vec_env import CentralVecEnv, ParallelVecEnv
+
+    venv = ParallelVecEnv(2, SMALL, credit="difference", reward="accuracy")
+    venv.seed(0)
+    venv.reset()
+    _, rewards_, _, _ = venv.step(np.zeros((venv.num_envs, 3)))
+    assert (rewards_ == 0).all()  # every UAV held its course: nobody changed the set's accuracy
+    with pytest.raises(ValueError, match="credit"):
+        CentralVecEnv(2, SMALL, credit="difference")
+    cfg = TrainConfig("ppo", env="parallel", credit="difference", scenario="swarm8")
+    assert "-difference" in cfg.run_name
+    with pytest.raises(ValueError, match="credit"):
+        TrainConfig("ppo", env="central", credit="difference")
