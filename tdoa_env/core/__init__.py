@@ -65,6 +65,7 @@ from .receivers import (
     clocks_on,
     nlos_bias,
     nlos_link_probability,
+    nlos_on,
     since_sync,
     uav_timing_std,
 )
@@ -104,7 +105,7 @@ __all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_set
     "draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
     "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
-    "nlos_link_probability", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
+    "nlos_link_probability", "nlos_on", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
     "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
     "held_course_gdop",
 

@@ -255,7 +255,7 @@ class ScenarioConfig:
             min(n_uavs, 8)] lets each step's set grow to that many receivers: the
             ``n_select`` of the selection (the core, ``selected``) and up to ``n_select_max -
             n_select`` support receivers (``support``) added where they pay
-            (:func:`~tdoa_env.core.redundancy.augment_sets`).
+            (:func:`~tdoa_env.core.sim.augment_sets`).
         receiver_cost: the price of each receiver beyond ``n_select``, in decades of error
             (log10 m) per receiver, in [0, 10] (0): what the set-size choice weighs a support
             receiver's gain against, and what the reward subtracts for it.

@@ -27,7 +27,7 @@ from .clocks import ClockModel, advance_clock, offset_std
 from .config import ScenarioConfig
 
 __all__ = ["uav_timing_std", "since_sync", "clock_known_std", "advance_clocks", "nlos_bias", "nlos_link_probability",
-           "clocks_on", "beacon_on"]
+           "clocks_on", "beacon_on", "nlos_on"]
 
 FloatArray = NDArray[np.float64]
 
@@ -51,6 +51,11 @@ def beacon_on(cfg: ScenarioConfig) -> bool:
     """True when the fusion centre calibrates with the beacon: there is one and a clock to
     correct (with synchronised clocks the beacon would only add its noise)."""
     return bool(cfg.beacon) and clocks_on(cfg)
+
+
+def nlos_on(cfg: ScenarioConfig) -> bool:
+    """True when some link may be NLOS (``nlos_probability`` or its growth at grazing angles)."""
+    return cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0
 
 
 def uav_timing_std(cfg: ScenarioConfig) -> FloatArray:

@@ -62,6 +62,7 @@ from .receivers import (
     clocks_on,
     nlos_bias,
     nlos_link_probability,
+    nlos_on,
     uav_timing_std,
 )
 from .redundancy import failure_probability, set_value, tolerated_outliers
@@ -394,7 +395,7 @@ def _receiver_error_draws(cfg: ScenarioConfig, rng: np.random.Generator, n: int)
     out = {}
     if beacon_on(cfg):
         out["beacon"] = rng.standard_normal(n)
-    if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
+    if nlos_on(cfg):
         out["nlos_uniform"] = rng.random(n)
         out["nlos_exponential"] = rng.standard_exponential(n)
     return out
@@ -534,7 +535,7 @@ def _measure_sets(cfg: ScenarioConfig, uav_pos: FloatArray, selected: NDArray[np
 
 
 def scenario_set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, sets: NDArray[np.intp],
-                step: NDArray[np.int64]) -> FloatArray:
+                        step: NDArray[np.int64]) -> FloatArray:
     """(B, C) the scenario's :func:`~tdoa_env.core.redundancy.set_value` (decades of m) of sets
     (B, C, n) of UAV indices of the swarms (B, M, 3) at emitters (B, 3) at ``step`` (B,): the
     value :func:`augment_sets` compares (the GDOP by :func:`scenario_gdop`, the NLOS failures
@@ -546,7 +547,7 @@ def scenario_set_values(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: Float
     g = scenario_gdop(cfg, sensors, at, sets, st)
     failure: FloatArray | float = 0.0
     sigma: FloatArray | float = cfg.sigma_eff
-    if cfg.nlos_probability > 0 or cfg.nlos_elevation_scale > 0:
+    if nlos_on(cfg):
         tolerated = tolerated_outliers(n, cfg.locator, cfg.altitude_constraint)
         failure = failure_probability(nlos_link_probability(cfg, sensors, at), tolerated)
         sig = np.hypot(sigma_toa_for(cfg, sensors, at, sets, st), sigma_pos_for(cfg, sensors, at))
@@ -577,9 +578,7 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
     rows = np.arange(b)
     for e in range(e_max):
         n = members.shape[-1]
-        inside = np.zeros((b, m), dtype=bool)
-        inside[rows[:, None], members] = True
-        outside = np.argsort(inside, axis=1, kind="stable")[:, : m - n]  # (B, M - n) non-members, ascending
+        outside = _non_members(m, members)  # (B, M - n)
         cand = np.concatenate([np.broadcast_to(members[:, None, :], (b, m - n, n)), outside[..., None]], -1)
         values = scenario_set_values(cfg, uav_pos, emitter, cand, st)
         j = np.argmin(values, -1)
@@ -587,9 +586,7 @@ def augment_sets(cfg: ScenarioConfig, uav_pos: FloatArray, emitter: FloatArray, 
         v = values[rows, j]
         better = v < best
         best, keep = np.where(better, v, best), np.where(better, e + 1, keep)
-    used = np.arange(e_max) < keep[:, None]
-    support = np.sort(np.where(used, chain, m), -1)
-    return np.where(support < m, support, -1), best
+    return _padded(chain, np.arange(e_max) < keep[:, None], m), best
 
 
 def held_course_gdop(cfg: ScenarioConfig, before: SwarmState, after: SwarmState) -> FloatArray:
@@ -604,8 +601,9 @@ def held_course_gdop(cfg: ScenarioConfig, before: SwarmState, after: SwarmState)
     b, m = after.uav_pos.shape[:2]
     own = _set_gdop(cfg, after.uav_pos, after.selected, after.support, after.emitter_pos[None], after.step)[0]
     out = np.repeat(own[:, None], m, 1)
-    for n, rows in _size_groups(measuring_sets(after.selected, after.support)):
-        members = measuring_sets(after.selected, after.support)[rows, :n]  # (R, n)
+    full = measuring_sets(after.selected, after.support)
+    for n, rows in _size_groups(full):
+        members = full[rows, :n]  # (R, n)
         sensors = gather_rows(after.uav_pos[rows], members)
         moved = gather_rows(held[rows], members)
         each = np.repeat(sensors[:, None], n, 1)  # (R, n, n, 3): row j has member j held
@@ -624,9 +622,7 @@ def bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:
     that bid above 0, at most ``e_max``; ascending, -1 padded."""
     order = bid_set(scores, k + e_max)[..., k:]
     bids = np.take_along_axis(np.asarray(scores), order, -1)
-    m = np.shape(scores)[-1]
-    support = np.sort(np.where(bids > 0, order, m), -1)
-    return np.where(support < m, support, -1)
+    return _padded(order, bids > 0, np.shape(scores)[-1])
 
 
 def pool_size(cfg: ScenarioConfig) -> int:
@@ -641,13 +637,26 @@ def _rank(cfg: ScenarioConfig, uav_pos: FloatArray, predicted: FloatArray, top: 
     return scenario_best_subsets(cfg, uav_pos, predicted, top, table, step)[0]
 
 
+def _non_members(m: int, members: NDArray[np.intp]) -> NDArray[np.intp]:
+    """(B, M - k) the UAVs outside each set ``members`` (B, k) of distinct indices, ascending."""
+    b, k = members.shape
+    inside = np.zeros((b, m), dtype=bool)
+    inside[np.arange(b)[:, None], members] = True
+    return np.argsort(inside, axis=1, kind="stable")[:, : m - k]
+
+
+def _padded(indices: NDArray[np.intp], used: NDArray[np.bool_], m: int) -> NDArray[np.intp]:
+    """(..., E) the ``used`` entries of ``indices`` (..., E) (UAV indices below ``m``) ascending,
+    then -1 for the rest: a support row."""
+    ordered = np.sort(np.where(used, indices, m), -1)
+    return np.where(ordered < m, ordered, -1)
+
+
 def _swaps(m: int, current: NDArray[np.intp]) -> NDArray[np.intp]:
     """(B, k (M - k), k) the sets that replace one member of each current set (B, k) by a
     non-member (members then sorted ascending)."""
     b, k = current.shape
-    member = np.zeros((b, m), dtype=bool)
-    member[np.arange(b)[:, None], current] = True
-    outside = np.argsort(member, axis=1, kind="stable")[:, : m - k]  # (B, M - k) non-members, ascending
+    outside = _non_members(m, current)  # (B, M - k) non-members, ascending
     sets = np.broadcast_to(current[:, None, None, :], (b, k, m - k, k)).copy()  # (B, k, M - k, k)
     for i in range(k):
         sets[:, i, :, i] = outside
@@ -661,29 +670,6 @@ def bid_set(scores: FloatArray, k: int) -> NDArray[np.intp]:
 
 
 def _select(
-    cfg: ScenarioConfig,
-    selection: str,
-    state: SwarmState,
-    uav_pos: FloatArray,
-    predicted: FloatArray,
-    step: NDArray[np.int64],
-    scores: FloatArray | None,
-    table: SubsetTable,
-) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """The set measuring at ``step`` (B, k), the screened selection's pool (B, P, k) and the
-    set's support (B, E): chosen by :func:`augment_sets` for "best" and "screened", by the bids
-    for "scores" (:func:`bid_support`), none for "fixed"."""
-    selected, pool = _core_select(cfg, selection, state, uav_pos, predicted, step, scores, table)
-    e_max = cfg.n_support
-    if e_max == 0 or selection == "fixed":
-        return selected, pool, np.full((selected.shape[0], e_max), -1, dtype=np.intp)
-    if selection == "scores":
-        assert scores is not None
-        return selected, pool, bid_support(scores, cfg.n_select, e_max)
-    return selected, pool, augment_sets(cfg, uav_pos, predicted, selected, step)[0]
-
-
-def _core_select(
     cfg: ScenarioConfig,
     selection: str,
     state: SwarmState,
@@ -719,6 +705,20 @@ def _core_select(
         order = bid_set(scores, cfg.n_select)
         return np.sort(order, axis=-1), state.pool
     raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+
+
+def _support(cfg: ScenarioConfig, selection: str, uav_pos: FloatArray, predicted: FloatArray,
+             step: NDArray[np.int64], scores: FloatArray | None, selected: NDArray[np.intp]) -> NDArray[np.intp]:
+    """The support (B, E) that the set ``selected`` (B, k) takes at ``step``: chosen by
+    :func:`augment_sets` for "best" and "screened", by the bids for "scores"
+    (:func:`bid_support`), none for "fixed" (nor when E = ``cfg.n_support`` is 0)."""
+    e_max = cfg.n_support
+    if e_max == 0 or selection == "fixed":
+        return np.full((selected.shape[0], e_max), -1, dtype=np.intp)
+    if selection == "scores":
+        assert scores is not None  # _select has refused "scores" without them
+        return bid_support(scores, cfg.n_select, e_max)
+    return augment_sets(cfg, uav_pos, predicted, selected, step)[0]
 
 
 def _set_gdop(cfg: ScenarioConfig, uav_pos: FloatArray, selected: NDArray[np.intp], support: NDArray[np.intp],
@@ -833,7 +833,8 @@ def preview_step(
                                           state.uav_climb, action)
     step = state.step + 1
     mean, cov = kf_predict(state.track_mean, state.track_cov, cfg.dt, cfg.tracker.accel_std)
-    selected, pool, support = _select(cfg, selection, state, pos, mean[:, :3], step, scores, table)
+    selected, pool = _select(cfg, selection, state, pos, mean[:, :3], step, scores, table)
+    support = _support(cfg, selection, pos, mean[:, :3], step, scores, selected)
     return Preview(step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb,
                    track_mean=mean, track_cov=cov, selected=selected, pool=pool, support=support)
 
