@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.checks import load_scenario
-from tdoa_env import ScenarioConfig, closest
+from tdoa_env import ScenarioConfig, ScenarioDistribution, closest
 from tdoa_env.envs.interface import OBSERVATIONS, REWARDS, SELECTION_MODES, check_reward
 
 from .trainers import BACKEND_LABELS, TRAINERS, Params, Trainer, check_field, field_type, option
@@ -210,7 +210,8 @@ class TrainConfig:
     def run_dir(self) -> Path:
         return Path(self.out) / self.run_name
 
-    def scenario_config(self) -> ScenarioConfig:
+    def scenario_config(self) -> ScenarioConfig | ScenarioDistribution:
+        """The run's scenario: a config, or a distribution each episode draws from."""
         return load_scenario(self.scenario)
 
     def n_envs(self, n_uavs: int) -> int:

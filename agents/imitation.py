@@ -43,7 +43,7 @@ import numpy as np
 
 from baselines import harness
 from baselines.rollout import fly
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution
 from tdoa_env.envs import interface as api
 
 from .policy import as_method
@@ -106,7 +106,7 @@ def _returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
 
 def collect(
     expert: Any,
-    cfg: ScenarioConfig,
+    cfg: ScenarioConfig | ScenarioDistribution,
     n_copies: int,
     waves: int,
     seed: int,
@@ -126,27 +126,36 @@ def collect(
     policy = harness.make_policy(as_method(expert) if isinstance(expert, str) else expert)  # once; reset every wave
     for w in range(waves):
         seeds = [seed + w * n_copies + i for i in range(n_copies)]
-        obs_w, act_w, rew_w = _wave(policy, cfg, seeds, [seed, w], layout, per_agent, beta, learner)
-        obs_rows.append(np.stack(obs_w))
-        act_rows.append(np.stack(act_w))
-        ret_rows.append(_returns(np.stack(rew_w), gamma))
+        # a distribution's episodes each draw their own scenario (and swarm size): one at a time
+        groups = [([s], [seed, w, j]) for j, s in enumerate(seeds)] if isinstance(cfg, ScenarioDistribution) else [
+            (seeds, [seed, w])]
+        for group, key in groups:
+            obs_w, act_w, rew_w = _wave(policy, cfg, group, key, layout, per_agent, beta, learner)
+            obs_rows.append(np.stack(obs_w))
+            act_rows.append(np.stack(act_w))
+            ret_rows.append(_returns(np.stack(rew_w), gamma))
     cat = lambda xs: np.concatenate([x.reshape(-1, *x.shape[2:]) for x in xs])  # noqa: E731
     return Demonstrations(cat(obs_rows).astype(np.float32), cat(act_rows).astype(np.float32),
                           cat(ret_rows).astype(np.float32)), waves * n_copies * cfg.n_steps
 
 
-def _wave(policy: Any, cfg: ScenarioConfig, seeds: list[int], key: list[int], layout: str, per_agent: bool,
-          beta: float, learner: Callable[[np.ndarray], np.ndarray] | None
+def _wave(policy: Any, cfg: ScenarioConfig | ScenarioDistribution, seeds: list[int], key: list[int], layout: str,
+          per_agent: bool, beta: float, learner: Callable[[np.ndarray], np.ndarray] | None
           ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-    """One wave of whole episodes (env seeds ``seeds``) through the harness's rollout: per step the
-    learner's observation rows, the expert's actions and the rewards (per agent or the team's)."""
-    b, m = len(seeds), cfg.n_uavs
+    """One wave of whole episodes (env seeds ``seeds``; one seed of a distribution) through the
+    harness's rollout: per step the learner's observation rows, the expert's actions and the
+    rewards (per agent or the team's)."""
+    b = len(seeds)
     mix = np.random.default_rng([*key, 2])
     obs_w: list[np.ndarray] = []
     act_w: list[np.ndarray] = []
     rew_w: list[np.ndarray] = []
+    flown_cfg: list[ScenarioConfig] = []  # the episodes' scenario (a distribution's draw), seen at step 0
 
     def label(t: int, batch: api.EpisodeBatch, action: np.ndarray) -> np.ndarray:
+        if t == 0:
+            flown_cfg[:] = [batch.cfg]
+        m = batch.cfg.n_uavs
         target = np.clip(np.asarray(action, dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
         obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
         rows = obs.reshape(b * m, *obs.shape[2:]) if per_agent else obs  # the learner's obs rows
@@ -161,7 +170,7 @@ def _wave(policy: Any, cfg: ScenarioConfig, seeds: list[int], key: list[int], la
         return flown
 
     def reward(t: int, out: Any) -> None:
-        r = api.rewards(cfg, out)
+        r = api.rewards(flown_cfg[0], out)
         rew_w.append(r.agents.reshape(-1) if per_agent else r.team)
 
     fly(policy, cfg, seeds, selection="best", policy_rng=np.random.default_rng([*key, 1]), before=label, after=reward)
@@ -207,7 +216,7 @@ def fit(policy: Any, data: Demonstrations, epochs: int, batch_size: int, lr: flo
     return last
 
 
-def imitate(model: Any, cfg: Any, scen: ScenarioConfig, per_agent: bool,
+def imitate(model: Any, cfg: Any, scen: ScenarioConfig | ScenarioDistribution, per_agent: bool,
             on_round: Callable[[int, int, float], None] | None = None) -> int:
     """Train ``model`` (a PPO model on the run's VecEnv) by BC (no ``rounds`` parameter: one round)
     or DAgger (its ``rounds``) on ``cfg.timesteps`` expert-labelled env steps, rounded up

@@ -21,7 +21,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["Standardize", "set_standardizer", "deterministic_actions", "transfer_weights", "set_log_std",
+__all__ = ["Standardize", "SetEncoder", "set_standardizer", "deterministic_actions", "transfer_weights", "set_log_std",
            "SplitMlp", "CentralCriticPolicy"]
 
 
@@ -40,6 +40,71 @@ class Standardize(BaseFeaturesExtractor):
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         x = observations.reshape(observations.shape[0], -1)
         return torch.clamp((x - self.mean) / self.std, -10.0, 10.0)
+
+
+class SetEncoder(Standardize):
+    """A permutation-invariant features extractor over the relative observation (deep sets).
+
+    The observation (R = 16 + 8 k + 5 n, :func:`tdoa_env.envs.interface.relative_features`) is
+    standardised (frozen statistics, as :class:`Standardize`, tied across the slots of a set so
+    that no slot is special), then split into the UAV's own 16 features, the k set members' rows
+    of 8 and the n nearest neighbours' rows of 5. Each member row and each neighbour row goes
+    through its own shared MLP (``width`` units, two layers); the members are pooled by mean and
+    max, the neighbours by the mean and max over the rows that are UAVs (a row's 5th entry, the
+    padding flag, read before standardising). Features: own MLP, member mean and max, neighbour
+    mean and max: ``5 width`` in all. Reordering the members or the neighbours leaves them
+    unchanged (a property test checks both); the MLP over the flat vector sees each slot as
+    its own input.
+
+    ``ValueError`` for an observation that is not the relative layout (its length must be
+    16 + 8 k + 5 n for the envs' n, :data:`~tdoa_env.envs.interface.RELATIVE_NEIGHBOURS`)."""
+
+    EGO = 16
+    MEMBER = 8
+    NEIGHBOUR = 5
+
+    def __init__(self, observation_space: spaces.Box, width: int = 64) -> None:
+        from tdoa_env.envs.interface import RELATIVE_NEIGHBOURS
+
+        dim = int(np.prod(observation_space.shape))
+        n = RELATIVE_NEIGHBOURS
+        k, rest = divmod(dim - self.EGO - self.NEIGHBOUR * n, self.MEMBER)
+        if len(observation_space.shape) != 1 or k < 1 or rest:
+            raise ValueError(f"the set encoder reads the relative observation (16 + 8 k + {5 * n} features), got "
+                             f"shape {observation_space.shape}: train it with --env parallel --observation relative")
+        BaseFeaturesExtractor.__init__(self, observation_space, 5 * width)
+        self.k, self.n = k, n
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+        def mlp(inputs: int) -> nn.Sequential:
+            return nn.Sequential(nn.Linear(inputs, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU())
+
+        self.ego = mlp(self.EGO)
+        self.member = mlp(self.MEMBER)
+        self.neighbour = mlp(self.NEIGHBOUR)
+
+    def _tied(self, v: torch.Tensor) -> torch.Tensor:
+        """``v`` (R,) with each set's slots given their mean over the slots."""
+        e, k, n = self.EGO, self.k, self.n
+        mid = e + self.MEMBER * k
+        members = v[e:mid].reshape(k, self.MEMBER).mean(0).repeat(k)
+        neighbours = v[mid:].reshape(n, self.NEIGHBOUR).mean(0).repeat(n)
+        return torch.cat([v[:e], members, neighbours])
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        raw = observations.reshape(observations.shape[0], -1)
+        x = torch.clamp((raw - self._tied(self.mean)) / self._tied(self.std), -10.0, 10.0)
+        b, e, k, n = x.shape[0], self.EGO, self.k, self.n
+        mid = e + self.MEMBER * k
+        own = self.ego(x[:, :e])
+        members = self.member(x[:, e:mid].reshape(b, k, self.MEMBER))  # (B, k, W)
+        nb = self.neighbour(x[:, mid:].reshape(b, n, self.NEIGHBOUR))  # (B, n, W)
+        real = (raw[:, mid:].reshape(b, n, self.NEIGHBOUR)[..., 4:5] > 0.5).to(nb.dtype)  # (B, n, 1)
+        count = real.sum(1).clamp(min=1.0)
+        nb_mean = (nb * real).sum(1) / count
+        nb_max = torch.where(real > 0, nb, torch.zeros_like(nb)).amax(1)  # ReLU outputs: 0 is the floor
+        return torch.cat([own, members.mean(1), members.amax(1), nb_mean, nb_max], -1)
 
 
 def _standardizers(policy: Any) -> list[Standardize]:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from baselines.harness import Method, MethodLike
-from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
+from tdoa_env import ScenarioConfig, ScenarioDistribution, SubsetTable, SwarmView, scenario_from_dict
 from tdoa_env.envs.interface import (
     OBSERVATION_SPECS,
     OBSERVATIONS,
@@ -76,7 +76,7 @@ class ModelPolicy:
         self = cls.__new__(cls)
         self.meta, self.model = dict(meta), model
         self._take_layout("the model's metadata")
-        self.scenario = ScenarioConfig.from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
+        self.scenario = scenario_from_dict(self.meta["scenario"]) if "scenario" in self.meta else None
         self.name = str(self.meta.get("name", "model"))
         return self
 
@@ -134,13 +134,13 @@ class ModelPolicy:
                              f"{', '.join(MODEL_SELECTIONS)})")
         self.central_critic = self.meta.get("central_critic", False) is True
 
-    def _scenario(self, meta_file: Path) -> ScenarioConfig | None:
-        """The scenario the model was trained on (None for metadata without one)."""
+    def _scenario(self, meta_file: Path) -> ScenarioConfig | ScenarioDistribution | None:
+        """The scenario (or distribution) the model was trained on (None for metadata without one)."""
         data = self.meta.get("scenario")
         if data is None:
             return None
         try:
-            return ScenarioConfig.from_dict(data)
+            return scenario_from_dict(data)
         except (ValueError, TypeError, OverflowError) as exc:
             raise ValueError(f"unreadable scenario in model metadata {meta_file}: {exc}") from exc
 
@@ -150,7 +150,7 @@ class ModelPolicy:
                                           with_state=self.central_critic).shape)
         have = tuple(self.model.observation_space.shape)
         if have != want:
-            trained = self.scenario.n_uavs if self.scenario is not None else "?"
+            trained = self.scenario.n_uavs if self.scenario is not None else "?"  # a distribution's largest
             any_size = ("" if self.kind == "parallel" and OBSERVATION_SPECS[self.observation].size_agnostic
                         and not self.central_critic else
                         "; its critic's input holds the state of every UAV: it fixes the swarm size" if
@@ -162,8 +162,11 @@ class ModelPolicy:
                              + any_size)
         spec = OBSERVATION_SPECS[self.observation]
         if spec.size_agnostic and self.scenario is not None:  # a fixed-slot model's scenario is its shape's
-            moved = [f"{k} {_shown(getattr(self.scenario, k))} -> {_shown(getattr(cfg, k))}" for k in spec.scales
-                     if getattr(self.scenario, k) != getattr(cfg, k)]
+            # trained on a distribution: the fields it drew are no change; the rest are its base's
+            dist = self.scenario if isinstance(self.scenario, ScenarioDistribution) else None
+            trained_cfg = self.scenario.base if isinstance(self.scenario, ScenarioDistribution) else self.scenario
+            moved = [f"{k} {_shown(getattr(trained_cfg, k))} -> {_shown(getattr(cfg, k))}" for k in spec.scales
+                     if getattr(trained_cfg, k) != getattr(cfg, k) and not (dist is not None and dist.varies(k))]
             if moved:
                 warnings.warn(f"{self.name}: this scenario scales the relative features otherwise than the one it "
                               f"was trained on ({', '.join(moved)})", UserWarning, stacklevel=2)

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from baselines.fileio import atomic_path, atomic_write, move_aside
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution
 
 if TYPE_CHECKING:
     from .config import TrainConfig
@@ -171,7 +171,7 @@ def resume_config(cfg: TrainConfig, explicit: dict[str, Any] | None = None) -> T
         raise ValueError(f"cannot resume {run}: unreadable config.json ({exc})") from exc
 
 
-def config_diff(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> list[str]:
+def config_diff(cfg: TrainConfig, scen: ScenarioConfig | ScenarioDistribution | None = None) -> list[str]:
     """What differs between ``cfg`` and the config.json of its run folder (the fields a resume
     may not change, and the scenario's values), one ``field=saved (not now)`` per difference;
     ``ValueError`` for an unreadable config.json."""

@@ -52,7 +52,7 @@ class EvalLog:
         self.start = time.perf_counter()
 
     def meta(self, timesteps: int) -> dict[str, Any]:
-        return model_meta(self.cfg, self.venv.config, self.venv.observation_space.shape, self.venv.action_space.shape,
+        return model_meta(self.cfg, self.venv.scenario, self.venv.observation_space.shape, self.venv.action_space.shape,
                           timesteps, sb3_class=getattr(self.cfg.trainer, "model_class", None))
 
     def __call__(self, model: Any, timesteps: int) -> float:
@@ -66,7 +66,7 @@ class EvalLog:
         t0 = time.perf_counter()
         wall = self.offset + t0 - self.start
         policy = ModelPolicy.from_model(model, self.meta(timesteps))
-        scen, runs = self.venv.config, self.runs
+        scen, runs = self.venv.scenario, self.runs  # a distribution: each seed's episode draws its scenario
         seeds = [VALIDATION_SEED + r for r in range(runs)]
         # one seed at a time: a batch would change the float32 rounding of a central model's
         # actions, and eval.csv is to equal evaluate --model ... --seed 20000 on the same seeds

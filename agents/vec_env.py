@@ -31,31 +31,36 @@ checkpoint and resume.
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from tdoa_env.core import ScenarioConfig, check_action, held_course_gdop
+from tdoa_env.core import ScenarioDistribution, check_action, held_course_gdop
 from tdoa_env.envs import interface as api
 
 __all__ = ["CentralVecEnv", "ParallelVecEnv"]
 
 
 class _BatchVecEnv(VecEnv):
-    """Shared machinery: a batch of episode copies, SB3 autoreset and seeding."""
+    """Shared machinery: a batch of episode copies, SB3 autoreset and seeding.
+
+    The copies run in parts (:class:`~tdoa_env.envs.interface.EpisodeBatch` each): one part of
+    every copy for one scenario; one part per copy for a scenario distribution, each copy
+    drawing its own scenario at its resets."""
 
     per_agent = False
 
-    def __init__(self, n_copies: int, config: ScenarioConfig | None, num_envs: int, action_space: spaces.Space,
+    def __init__(self, n_copies: int, config: Any, num_envs: int, action_space: spaces.Space,
                  observation: str = "slots", selection: str = "best",
                  observation_space: spaces.Box | None = None, reward: str = "penalised",
                  credit: str = "shared") -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
-        self.config = api.check_config(config)
+        self.scenario = api.check_scenario(config, sizes=True)
+        self.config = self.scenario.space_config  # the spaces' (a distribution's largest swarm)
         self.selection = api.check_selection(selection)
         self.reward = api.check_reward(reward)
         self.credit = api.check_credit(credit)
@@ -68,13 +73,30 @@ class _BatchVecEnv(VecEnv):
         if observation_space is None:
             observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
         self.n_copies = n_copies
-        self._batch = api.EpisodeBatch(self.config, n_copies, self.selection)
+        if self.distribution:
+            self._parts = [(api.EpisodeBatch(self.scenario, 1, self.selection), np.array([i]))
+                           for i in range(n_copies)]
+        else:
+            self._parts = [(api.EpisodeBatch(self.config, n_copies, self.selection), np.arange(n_copies))]
         self._pending_seeds: list[int | None] = [None] * n_copies
         self._episode_return = np.zeros(n_copies)
         self._episode_length = np.zeros(n_copies, dtype=np.int64)
         self._actions: np.ndarray | None = None
         self.render_mode = None
         super().__init__(num_envs, observation_space, action_space)
+
+    @property
+    def distribution(self) -> bool:
+        """Whether the copies draw their scenarios from a distribution."""
+        return isinstance(self.scenario, ScenarioDistribution)
+
+    def _part_of(self, c: int) -> tuple[api.EpisodeBatch, int]:
+        """The part holding copy ``c`` and the copy's row in it."""
+        return (self._parts[c][0], 0) if self.distribution else (self._parts[0][0], c)
+
+    @property
+    def started(self) -> bool:
+        return all(batch.state is not None for batch, _ in self._parts)
 
     # -- seeding and reset ----------------------------------------------------------------
     def seed(self, seed: int | None = None) -> Sequence[None | int]:
@@ -84,47 +106,60 @@ class _BatchVecEnv(VecEnv):
             self._pending_seeds = [int(seed) + i for i in range(self.n_copies)]
         return [None if s is None else s for s in self._pending_seeds]
 
-    def _apply_seeds(self, copies: Iterable[int]) -> None:
-        for i in copies:
-            if self._pending_seeds[i] is not None or self._batch.state is None:
-                self._batch.seed(i, self._pending_seeds[i])
-                self._pending_seeds[i] = None
+    def _reset_copies(self, copies: np.ndarray) -> None:
+        """Reseed (where a seed is pending or the copy never ran) and reset ``copies``."""
+        for batch, members in self._parts:
+            rows = np.flatnonzero(np.isin(members, copies))
+            if not len(rows):
+                continue
+            for r in rows:
+                c = int(members[r])
+                if self._pending_seeds[c] is not None or batch.state is None:
+                    batch.seed(int(r), self._pending_seeds[c])
+                    self._pending_seeds[c] = None
+            batch.reset(rows)
+        self._episode_return[copies] = 0.0
+        self._episode_length[copies] = 0
 
     def reset(self) -> np.ndarray:
-        everyone = np.arange(self.n_copies)
-        self._apply_seeds(everyone)
-        self._batch.reset(everyone)
-        self._episode_return[:] = 0.0
-        self._episode_length[:] = 0
+        self._reset_copies(np.arange(self.n_copies))
         return self._observe()
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
     def step_wait(self):
-        if self._batch.state is None:
+        if not self.started:
             raise RuntimeError("call reset() before step()")
         assert self._actions is not None
         motion, scores = api.split_action(self._motion(self._actions), self.selection)
-        everyone = np.arange(self.n_copies)
-        before = self._batch.state
-        out = self._batch.step(everyone, motion, scores)
-        step_rewards = api.rewards(self.config, out, self.reward)
-        logged = self._rewards(step_rewards)[0]  # the episode return logged: the shared one
-        state = self._batch.state
-        if self.credit == "difference":
-            step_rewards = api.rewards(self.config, out, self.reward, held_course_gdop(self.config, before, state))
-        rewards, step_costs = self._rewards(step_rewards)
-        done_copy = state.step >= self.config.n_steps
-        self._episode_return += self._copy_reward(logged)
+        rewards = np.zeros(self.num_envs)
+        costs = np.zeros(self.num_envs)
+        logged = np.zeros(self.n_copies)
+        done_copy = np.zeros(self.n_copies, dtype=bool)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for batch, members in self._parts:
+            cfg, m = batch.cfg, batch.cfg.n_uavs
+            rows = np.arange(len(members))
+            before = batch.state
+            out = batch.step(rows, motion[members][:, :m], None if scores is None else scores[members][:, :m])
+            step_rewards = api.rewards(cfg, out, self.reward)
+            logged[members] = self._copy_reward(self._rewards(step_rewards)[0], m)  # the shared one
+            state = batch.state
+            if self.credit == "difference":
+                step_rewards = api.rewards(cfg, out, self.reward, held_course_gdop(cfg, before, state))
+            part_rewards, part_costs = self._rewards(step_rewards)
+            subs = self._subs(members, m)
+            rewards[subs], costs[subs] = part_rewards, part_costs
+            done_copy[members] = state.step >= cfg.n_steps
+            batched = api.infos(cfg, state, out)
+            for r, c in enumerate(members):
+                for i in self._subs(np.array([c])):
+                    infos[i].update(gdop=float(batched["gdop"][r]), fix_error_m=float(batched["fix_error_m"][r]),
+                                    cost=float(costs[i]))
+        self._episode_return += logged
         self._episode_length += 1
         obs = self._observe()
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        batched = api.infos(self.config, state, out)
-        for i in range(self.num_envs):
-            c = self._copy_of(i)
-            infos[i].update(gdop=float(batched["gdop"][c]), fix_error_m=float(batched["fix_error_m"][c]),
-                            cost=float(step_costs[i]))
         dones = np.repeat(done_copy, self.num_envs // self.n_copies)
         if done_copy.any():
             finished = np.flatnonzero(done_copy)
@@ -133,27 +168,28 @@ class _BatchVecEnv(VecEnv):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = True
                 infos[i]["episode"] = {"r": float(self._episode_return[c]), "l": int(self._episode_length[c])}
-            self._apply_seeds(finished)
-            self._batch.reset(finished)
-            self._episode_return[finished] = 0.0
-            self._episode_length[finished] = 0
+            self._reset_copies(finished)
             obs = self._observe()
         return obs, rewards.astype(np.float32), dones, infos
 
     # -- checkpointing ---------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
-        """Everything needed to continue exactly (picklable)."""
+        """Everything needed to continue exactly (picklable): each part's state, its episodes'
+        scenarios and their generators whole (a generator's pickle keeps its seed sequence's
+        spawn count, which the drawn scenarios and the support draws follow)."""
         return copy.deepcopy({
-            "state": self._batch.state, "last": self._batch.last,
-            "rngs": [g.bit_generator.state for g in self._batch.rngs],
+            "parts": [{"state": b.state, "last": b.last, "cfg": b.cfg, "rngs": b.rngs} for b, _ in self._parts],
             "pending": self._pending_seeds, "ret": self._episode_return, "len": self._episode_length,
         })
 
     def set_state(self, saved: dict[str, Any]) -> None:
         saved = copy.deepcopy(saved)
-        self._batch.state, self._batch.last = saved["state"], saved["last"]
-        for g, s in zip(self._batch.rngs, saved["rngs"], strict=True):
-            g.bit_generator.state = s
+        if "parts" not in saved:  # a checkpoint of before the parts: one batch, the generators' states
+            saved["parts"] = [{"state": saved["state"], "last": saved["last"], "cfg": self._parts[0][0].cfg,
+                               "rngs": [_generator(st) for st in saved["rngs"]]}]
+        for (batch, _), part in zip(self._parts, saved["parts"], strict=True):
+            batch.state, batch.last, batch.cfg = part["state"], part["last"], part["cfg"]
+            batch.rngs = list(part["rngs"])
         self._pending_seeds = saved["pending"]
         self._episode_return, self._episode_length = saved["ret"], saved["len"]
 
@@ -184,6 +220,10 @@ class _BatchVecEnv(VecEnv):
     def _copy_of(self, i: int) -> int:
         raise NotImplementedError
 
+    def _subs(self, copies: np.ndarray, m: int | None = None) -> np.ndarray:
+        """The sub-env indices of ``copies`` (of their first ``m`` agents; all with None)."""
+        raise NotImplementedError
+
     def _observe(self) -> np.ndarray:
         raise NotImplementedError
 
@@ -191,27 +231,39 @@ class _BatchVecEnv(VecEnv):
         raise NotImplementedError
 
     def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
-        """(rewards, costs) per sub-env."""
+        """(rewards, costs) per sub-env of a part."""
         raise NotImplementedError
 
-    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
+    def _copy_reward(self, rewards: np.ndarray, m: int) -> np.ndarray:
         raise NotImplementedError
+
+
+def _generator(state: dict[str, Any]) -> np.random.Generator:
+    """A generator in a saved bit-generator ``state`` (a checkpoint's older form)."""
+    g = np.random.default_rng()
+    g.bit_generator.state = state
+    return g
 
 
 class CentralVecEnv(_BatchVecEnv):
-    """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc."""
+    """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc. A scenario
+    distribution may not vary the swarm size here (the action is (M, 3))."""
 
-    def __init__(self, n_envs: int = 8, config: ScenarioConfig | None = None, observation: str = "slots",
+    def __init__(self, n_envs: int = 8, config: Any = None, observation: str = "slots",
                  selection: str = "best", reward: str = "penalised", credit: str = "shared") -> None:
-        cfg = api.check_config(config)
+        scenario = api.check_scenario(config)
+        cfg = scenario.space_config
         act = api.central_action_space(cfg, api.check_selection(selection), False)
-        super().__init__(n_envs, cfg, n_envs, act, observation, selection, reward=reward, credit=credit)
+        super().__init__(n_envs, scenario, n_envs, act, observation, selection, reward=reward, credit=credit)
 
     def _copy_of(self, i: int) -> int:
         return i
 
+    def _subs(self, copies: np.ndarray, m: int | None = None) -> np.ndarray:
+        return np.asarray(copies)
+
     def _observe(self) -> np.ndarray:
-        return self._batch.observe(self._layout)
+        return np.concatenate([batch.observe(self._layout) for batch, _ in self._parts])
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         return check_action(actions, (self.n_copies, self.config.n_uavs, self._width), name="actions")
@@ -219,20 +271,32 @@ class CentralVecEnv(_BatchVecEnv):
     def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
         return r.team, r.cost
 
-    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
+    def _copy_reward(self, rewards: np.ndarray, m: int) -> np.ndarray:
         return rewards
 
 
 class ParallelVecEnv(_BatchVecEnv):
     """Parameter sharing: every agent of ``n_copies`` PettingZoo-env copies is one sub-env
-    (index ``copy * M + agent``); see the module doc."""
+    (index ``copy * M + agent``); see the module doc.
+
+    With a scenario distribution that varies the swarm size (a size-agnostic observation only),
+    every copy has the largest size's M sub-envs (:attr:`ScenarioDistribution.n_uavs`) and a
+    copy of a smaller swarm pads: its sub-envs past its own M observe zeros, get reward 0 and
+    cost 0, and their actions are dropped (SB3's buffers keep them: a padded step teaches
+    nothing but costs its share of the batch)."""
 
     per_agent = True
 
-    def __init__(self, n_copies: int = 2, config: ScenarioConfig | None = None, observation: str = "slots",
+    def __init__(self, n_copies: int = 2, config: Any = None, observation: str = "slots",
                  selection: str = "best", central_critic: bool = False, reward: str = "penalised",
                  credit: str = "shared") -> None:
-        cfg = api.check_config(config)
+        scenario = api.check_scenario(config, sizes=True)
+        cfg = scenario.space_config
+        if scenario.varies("n_uavs") and (
+                not api.OBSERVATION_SPECS[api.check_observation(observation)].size_agnostic or central_critic):
+            raise ValueError(f"config: a distribution over n_uavs needs a size-agnostic observation without "
+                             f"central_critic (every swarm size in one network), got observation={observation!r}"
+                             + (", central_critic=True" if central_critic else ""))
         act = spaces.Box(-1.0, 1.0, (api.action_width(api.check_selection(selection)),), dtype=np.float32)
         self.n_agents = cfg.n_uavs
         if not isinstance(central_critic, bool):
@@ -240,15 +304,27 @@ class ParallelVecEnv(_BatchVecEnv):
         self.central_critic = central_critic
         # own observation, then the centralised state (observe_with_state)
         space = api.observation_space_of(cfg, observation, True, with_state=True) if central_critic else None
-        super().__init__(n_copies, cfg, n_copies * cfg.n_uavs, act, observation, selection, space, reward, credit)
+        super().__init__(n_copies, scenario, n_copies * cfg.n_uavs, act, observation, selection, space, reward,
+                         credit)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents
 
+    def _subs(self, copies: np.ndarray, m: int | None = None) -> np.ndarray:
+        agents = np.arange(self.n_agents if m is None else m)
+        return (np.asarray(copies)[:, None] * self.n_agents + agents).reshape(-1)
+
     def _observe(self) -> np.ndarray:
-        if self.central_critic:
-            return api.observe_with_state(self.config, self._batch.view(), self.observation).reshape(self.num_envs, -1)
-        return self._batch.observe(self._layout).reshape(self.num_envs, -1)
+        shape = self.observation_space.shape
+        assert shape is not None
+        obs = np.zeros((self.n_copies, self.n_agents, *shape), dtype=np.float32)
+        for batch, members in self._parts:
+            if self.central_critic:
+                part = api.observe_with_state(batch.cfg, batch.view(), self.observation)
+            else:
+                part = batch.observe(self._layout)
+            obs[members, :part.shape[1]] = part.reshape(len(members), part.shape[1], -1)
+        return obs.reshape(self.num_envs, -1)
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:
         a = check_action(actions, (self.num_envs, self._width), name="actions")
@@ -257,5 +333,5 @@ class ParallelVecEnv(_BatchVecEnv):
     def _rewards(self, r: api.Rewards) -> tuple[np.ndarray, np.ndarray]:
         return r.agents.reshape(-1), r.agent_costs.reshape(-1)
 
-    def _copy_reward(self, rewards: np.ndarray) -> np.ndarray:
-        return rewards.reshape(self.n_copies, self.n_agents).mean(1)
+    def _copy_reward(self, rewards: np.ndarray, m: int) -> np.ndarray:
+        return rewards.reshape(-1, m).mean(1)

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution, load_scenario_spec
 
 __all__ = ["UsageError", "check_int", "check_real", "parse_names", "load_scenario", "check_out_dir"]
 
@@ -52,11 +52,12 @@ def parse_names(spec: str | None, name: str, default: Sequence[str] = ()) -> lis
     return names
 
 
-def load_scenario(spec: str) -> ScenarioConfig:
-    """:meth:`ScenarioConfig.from_spec` (a preset name such as ``"paper"``, or a TOML file) for
-    command-line input: every failure is a :class:`UsageError` naming the scenario."""
+def load_scenario(spec: str) -> ScenarioConfig | ScenarioDistribution:
+    """:func:`~tdoa_env.core.distribution.load_scenario_spec` (a preset name such as
+    ``"paper"``, a TOML file, or a TOML file of a scenario distribution) for command-line input:
+    every failure is a :class:`UsageError` naming the scenario."""
     try:
-        return ScenarioConfig.from_spec(spec)
+        return load_scenario_spec(spec)
     except (ValueError, OverflowError, TypeError, RecursionError) as exc:  # a 400-digit number, say
         raise UsageError(str(exc) if str(spec) in str(exc) else f"scenario {spec}: {exc}") from exc
 

@@ -10,12 +10,12 @@ from typing import Any
 
 import numpy as np
 
-from tdoa_env import ScenarioConfig, StepOutput, TdoaSwarmEnv
+from tdoa_env import ScenarioConfig, ScenarioDistribution, StepOutput, TdoaSwarmEnv
 from tdoa_env.envs.interface import (
     EpisodeBatch,
     action_width,
-    check_config,
     check_env_action,
+    check_scenario,
     check_selection,
     infos,
     rewards,
@@ -41,7 +41,7 @@ AfterHook = Callable[[int, StepOutput], None]
 
 def fly(
     method: MethodLike | Policy,
-    cfg: ScenarioConfig,
+    cfg: ScenarioConfig | ScenarioDistribution,
     seeds: Sequence[int],
     record: bool = False,
     selection: str | None = None,
@@ -63,21 +63,28 @@ def fly(
     policy's bids (a fourth action entry) are dropped. ``before`` / ``after`` see every step
     (:data:`StepHook`, :data:`AfterHook`).
 
+    With a :class:`~tdoa_env.core.distribution.ScenarioDistribution` each episode draws its own
+    scenario from its seed (as ``env.reset(seed=s)`` does) and flies alone, one after another.
+
     Returns one dict per episode, as :func:`run_episode` documents; ``decision_s`` is the step's
     decision time divided by the batch size."""
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must name at least one episode")
     policy = make_policy(method)
-    cfg = check_config(cfg)
+    scenario = check_scenario(cfg, sizes=True)
+    if isinstance(scenario, ScenarioDistribution) and len(seeds) > 1:  # each episode draws its own scenario
+        return [fly(policy, scenario, [s], record, selection, policy_rng, before, after)[0] for s in seeds]
     env_selection = check_selection(policy.selection if selection is None else selection)
     width = action_width(env_selection)
-    b, n, m = len(seeds), cfg.n_steps, cfg.n_uavs
-    batch = EpisodeBatch(cfg, b, env_selection)
+    b = len(seeds)
+    batch = EpisodeBatch(scenario, b, env_selection)
     for i, s in enumerate(seeds):
         batch.seed(i, s)
     everyone = np.arange(b)
     batch.reset(everyone)
+    cfg = batch.cfg  # the scenario (drawn from a distribution by the episode's seed)
+    n, m = cfg.n_steps, cfg.n_uavs
     policy.reset(cfg, batch.table, np.random.default_rng([seeds[0], 1]) if policy_rng is None else policy_rng)
     keys = ("error", "track_error", "gdop", "decision_s", "h_error", "v_error", "reward", "cost",
             "set_size") + VIOLATION_KEYS
@@ -126,7 +133,8 @@ def fly(
     return out
 
 
-def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig, seed: int, record: bool = False) -> dict[str, Any]:
+def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig | ScenarioDistribution, seed: int,
+                record: bool = False) -> dict[str, Any]:
     """Fly one episode of ``method`` (a name or a :class:`~baselines.policy.Policy`) with env
     seed ``seed``: every method through this one loop (:func:`fly`, a batch of one),
     ``policy.act(view)`` on what the swarm knows.
@@ -144,11 +152,14 @@ def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig, seed: int, rec
     return fly(method, cfg, [seed], record=record)[0]
 
 
-def lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any]:
+def lower_bound_episode(cfg: ScenarioConfig | ScenarioDistribution, seed: int) -> dict[str, Any]:
     """The per-step reachable-set bound for the start of episode ``seed`` (GDOP only, m).
 
     The emitter's path is the simulation's own (its motion does not depend on the UAVs):
-    episode ``seed`` flown with zero actions, its ``emitter_true`` read step by step."""
+    episode ``seed`` flown with zero actions, its ``emitter_true`` read step by step (of a
+    distribution: the scenario the episode draws, whose path is the episode's)."""
+    if isinstance(cfg, ScenarioDistribution):
+        cfg = cfg.for_seed(seed)
     env = TdoaSwarmEnv(cfg)
     env.reset(seed=seed)
     start = env.swarm_view().uav_pos[0]

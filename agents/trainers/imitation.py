@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from tdoa_env import ScenarioConfig
 
 from .base import Params, option
-from .sb3 import SB3Params, SB3Trainer, Session
+from .sb3 import SB3Params, SB3Trainer, Session, check_extractor
 
 if TYPE_CHECKING:
     from ..config import TrainConfig
@@ -31,7 +31,7 @@ class BCParams(SB3Params):
 
     def tags(self) -> str:
         assert self.expert is not None
-        return f"-{self.expert.partition(':')[0]}"
+        return f"-{self.expert.partition(':')[0]}" + self.extractor_tag()
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ class BCTrainer(SB3Trainer):
     rounds_of: ClassVar[int | None] = 1
 
     def validate(self, cfg: TrainConfig) -> None:
+        check_extractor(cfg)
         if cfg.selection != "best":
             raise ValueError(f"--selection {cfg.selection} trains with ppo or sac on the sb3 backend (the imitation "
                              "experts and the RLlib runner fly with the best set)")
@@ -73,7 +74,7 @@ class BCTrainer(SB3Trainer):
 
         evals = self._evals(cfg, session, resume, always=True)
         model = session.model
-        return imitate(model, cfg, session.venv.config, cfg.env == "parallel",
+        return imitate(model, cfg, session.venv.scenario, cfg.env == "parallel",
                        on_round=lambda r, steps, loss: evals(model, steps) if evals else None)
 
 

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from baselines.fileio import atomic_write
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution
 from tdoa_env.envs.interface import observation_space_of
 
 from ..runs import model_meta, replace_folder, truncate_log, write_meta
@@ -57,8 +57,10 @@ class RLlibPPOParams(Params):
     num_env_runners: int = option(0, "RLlib env runners (0: sampling in the driver)", low=0)
 
 
-def _check_rllib(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> None:
+def _check_rllib(cfg: TrainConfig, scen: ScenarioConfig | ScenarioDistribution | None = None) -> None:
     """What RLlib runs here, refused before anything is created (``ValueError``, one line)."""
+    if isinstance(scen, ScenarioDistribution):
+        raise ValueError("--backend rllib trains on one scenario; a scenario distribution trains with --backend sb3")
     try:
         import ray.rllib  # noqa: F401
     except ImportError:

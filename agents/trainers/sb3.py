@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from baselines.fileio import atomic_path, atomic_write
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution
 from tdoa_env.envs.interface import CREDITS
 
 from ..runs import model_meta, plot_training_curve, truncate_log, write_meta
@@ -36,6 +36,12 @@ __all__ = ["SB3Params", "PPOParams", "SACParams", "PPOTrainer", "SACTrainer", "S
            "make_model", "load_source", "save_checkpoint", "load_checkpoint", "latest_checkpoint", "SB3Trainer"]
 
 
+EXTRACTORS = ("mlp", "set")
+"""The policies' features extractors (``--extractor``): ``mlp`` (the observation flattened,
+standardised for the imitation trainers and with ``--normalize-obs``) or ``set``
+(:class:`agents.nets.SetEncoder`)."""
+
+
 @dataclass(frozen=True)
 class SB3Params(Params):
     """What every SB3-trained run takes (PPO, SAC and the imitation trainers)."""
@@ -47,6 +53,13 @@ class SB3Params(Params):
                                 "best kept as best_model.zip (0: none; bc/dagger: after every round)", low=0,
                              resumable=True)
     eval_runs: int = option(5, "validation episodes per evaluation", low=1, resumable=True)
+    extractor: str = option("mlp", "the policy's features extractor: mlp (the flat observation) or set (a "
+                                   "permutation-invariant deep-sets encoder over the set members and the neighbours; "
+                                   "--env parallel --observation relative)", choices=EXTRACTORS)
+
+    def extractor_tag(self) -> str:
+        """``-set`` for the set encoder (the run name's), else ``""``."""
+        return "" if self.extractor == "mlp" else f"-{self.extractor}"
 
 
 @dataclass(frozen=True)
@@ -64,7 +77,7 @@ class _FromSource(SB3Params):
                              "standardiser, if it has one) is taken over")
 
     def tags(self) -> str:
-        return "-init" if self.init_from else ""
+        return ("-init" if self.init_from else "") + self.extractor_tag()
 
 
 @dataclass(frozen=True)
@@ -108,7 +121,7 @@ class Session:
     evals: EvalLog | None = None
 
 
-def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | None = None) -> Any:
+def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | ScenarioDistribution | None = None) -> Any:
     """The run's SB3 VecEnv (``n_copies`` episodes; parameter sharing with ``env="parallel"``), seeded."""
     from ..vec_env import CentralVecEnv, ParallelVecEnv
 
@@ -142,6 +155,17 @@ def load_source(cfg: TrainConfig, venv: Any) -> Any:
     return source.model
 
 
+def check_extractor(cfg: TrainConfig) -> None:
+    """``--extractor set`` reads the relative observation of one agent (``ValueError`` otherwise)."""
+    if cfg.get("extractor", "mlp") == "set":
+        if cfg.env != "parallel" or cfg.observation != "relative":
+            raise ValueError("--extractor set reads one agent's relative observation: --env parallel --observation "
+                             f"relative (got --env {cfg.env} --observation {cfg.observation})")
+        if cfg.get("central_critic") or cfg.get("init_from") is not None:
+            raise ValueError("--extractor set trains from scratch with the actor-critic's own critic (no "
+                             "--central-critic or --init-from: an --init-from run takes its source's extractor)")
+
+
 def std_init(cfg: TrainConfig) -> float | None:
     """The log std to start with (None: keep the ``init_from`` source's, or SAC's own head)."""
     given = cfg.get("log_std_init")
@@ -159,14 +183,16 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None) -> Any:
     import stable_baselines3
     from torch import nn
 
-    from ..nets import Standardize, set_log_std, transfer_weights
+    from ..nets import SetEncoder, Standardize, set_log_std, transfer_weights
 
     trainer = cfg.trainer
     if not isinstance(trainer, SB3Trainer):
         raise ValueError(f"make_model builds stable-baselines3 models, not --backend {cfg.backend}")
     standardized = bool(cfg.get("normalize_obs")) or trainer.standardized
     policy_kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
-    if standardized:
+    if cfg.get("extractor", "mlp") == "set":  # standardising inside it, identity until set
+        policy_kwargs["features_extractor_class"] = SetEncoder
+    elif standardized:
         policy_kwargs["features_extractor_class"] = Standardize
     if source is not None:
         skw = dict(source.policy_kwargs)
@@ -205,13 +231,14 @@ def make_model(cfg: TrainConfig, venv: Any, source: Any = None) -> Any:
 def _warmup_observations(cfg: TrainConfig, venv: Any) -> np.ndarray:
     """The observations of one mission flown with zero actions on fresh copies (the
     standardiser's statistics for an RL run from scratch); ``venv`` is left untouched."""
-    probe = make_vec_env(cfg, venv.config)
+    probe = make_vec_env(cfg, venv.scenario)
     obs = [probe.reset()]
     zero = np.zeros((probe.num_envs, *probe.action_space.shape), dtype=np.float32)
     for _ in range(venv.config.n_steps - 1):
         o, *_ = probe.step(zero)
         obs.append(o)
-    return np.concatenate(obs)
+    rows = np.concatenate(obs)
+    return rows[np.any(rows != 0, axis=1)] if probe.distribution else rows  # not a smaller swarm's padding
 
 
 def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) -> Path:
@@ -353,7 +380,7 @@ class SB3Trainer(TrainerBase):
     """Observations always standardised inside the policy (the imitation trainers)."""
 
     def validate(self, cfg: TrainConfig) -> None:
-        return None
+        check_extractor(cfg)
 
     def check(self, cfg: TrainConfig, scenario: ScenarioConfig, resume: bool) -> Any:
         if resume:
@@ -415,7 +442,7 @@ class SB3Trainer(TrainerBase):
         path = run / "model.zip"
         with atomic_path(path) as tmp:
             session.model.save(tmp)
-        write_meta(run / "model.tdoa.json", model_meta(cfg, venv.config, venv.observation_space.shape,
+        write_meta(run / "model.tdoa.json", model_meta(cfg, venv.scenario, venv.observation_space.shape,
                                                        venv.action_space.shape, timesteps,
                                                        sb3_class=self.model_class))
         plot_training_curve(run)
@@ -429,6 +456,7 @@ class PPOTrainer(SB3Trainer):
     description: ClassVar[str] = "(PPO)"
 
     def validate(self, cfg: TrainConfig) -> None:
+        check_extractor(cfg)
         if cfg.get("central_critic") and cfg.env != "parallel":
             raise ValueError("--central-critic trains PPO with --env parallel on the sb3 backend, from scratch "
                              "(no --init-from or --normalize-obs)")

@@ -27,6 +27,14 @@ from .clocks import (
     offset_std,
 )
 from .config import LOCATORS, SCENARIO_PRESETS, ReceiverClass, ScenarioConfig, TrackerConfig
+from .distribution import (
+    HELDOUT_SCENARIOS,
+    SCENARIO_DISTRIBUTIONS,
+    FieldDraw,
+    ScenarioDistribution,
+    load_scenario_spec,
+    scenario_from_dict,
+)
 from .emitter import EMITTER_MODELS, EmitterModel, emitter_start, emitter_step
 from .geometry import (
     SubsetTable,
@@ -101,7 +109,9 @@ from .sim import (
 )
 from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
-__all__ = ["ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_sets", "greedy_allocation",
+__all__ = ["FieldDraw", "ScenarioDistribution", "load_scenario_spec", "scenario_from_dict", "SCENARIO_DISTRIBUTIONS",
+           "HELDOUT_SCENARIOS",
+           "ALLOCATION_OBJECTIVES", "CHANNEL_MODES", "Allocation", "allocate_sets", "greedy_allocation",
     "draw_nlos_bias", "locate_robust", "CLOCK_KINDS", "ClockModel", "clock_crlb", "clock_gdop",
     "draw_clock_offsets", "advance_clock", "offset_std", "beacon_correction", "LOCATORS", "ReceiverClass",
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",

@@ -24,7 +24,8 @@ from typing import Any
 from .clocks import CLOCK_KINDS, ClockModel
 from .names import closest, unknown_name
 
-__all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "SCENARIO_PRESETS", "EMITTER_MOTIONS", "LOCATORS"]
+__all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "SCENARIO_PRESETS", "EMITTER_MOTIONS", "LOCATORS",
+           "read_scenario_table", "toml_value"]
 
 _KMH = 1000.0 / 3600.0
 
@@ -530,6 +531,23 @@ class ScenarioConfig:
         return float(math.hypot(x1 - x0, y1 - y0) + math.hypot(ex - cx, ey - cy)
                      + self.v_max * self.duration)
 
+    # ---------------------------------------------- what a ScenarioDistribution answers too
+    @property
+    def space_config(self) -> ScenarioConfig:
+        """The config front-ends build their spaces from: this one (a distribution's: its base
+        at the largest swarm)."""
+        return self
+
+    def for_seed(self, seed: int) -> ScenarioConfig:
+        """The scenario of the episode of env seed ``seed``: this one (a distribution draws)."""
+        return self
+
+    def varies(self, name: str) -> bool:
+        """Whether the field ``name`` is drawn per episode: never (a distribution's may be)."""
+        if name not in self.__dataclass_fields__:
+            raise ValueError(unknown_name("scenario key", name, self.__dataclass_fields__, listing=False))
+        return False
+
     # ------------------------------------------------------------------ I/O
     def replace(self, **changes: Any) -> ScenarioConfig:
         """A copy with ``changes`` applied (validated again)."""
@@ -561,6 +579,10 @@ class ScenarioConfig:
             if key not in known:
                 raise ValueError(unknown_name("scenario key", key, known, " (every key: docs/scenarios.md)",
                                               listing=False))
+            if key != "tracker" and isinstance(value, dict) and len(value) == 1 and next(iter(value)) in (
+                    "range", "choice"):
+                raise ValueError(f"{key} is a {next(iter(value))}: that makes a scenario distribution, not one "
+                                 "scenario (tdoa_env.load_scenario_spec reads it; docs/scenarios.md)")
             typ = known[key].type
             if typ in ("int", int) and (not isinstance(value, int) or isinstance(value, bool)):
                 raise ValueError(f"{key} must be an int, got {value!r}")
@@ -601,16 +623,7 @@ class ScenarioConfig:
         A ``[scenario]`` table holding the fields is accepted too. Raises ``ValueError`` for
         malformed TOML, unknown keys, wrong types and impossible values.
         """
-        try:
-            with open(path, "rb") as fh:
-                data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"malformed TOML in {path}: {exc}") from exc
-        except UnicodeDecodeError as exc:
-            raise ValueError(f"{path} is not a UTF-8 TOML file: {exc}") from exc
-        if set(data) == {"scenario"} and isinstance(data["scenario"], dict):
-            data = data["scenario"]
-        return cls.from_dict(data)
+        return cls.from_dict(read_scenario_table(path))
 
     def to_toml(self, path: str | Path) -> None:
         """Write the scenario as TOML that :meth:`from_toml` reads back to an equal config."""
@@ -621,14 +634,29 @@ class ScenarioConfig:
         tracker = d.pop("tracker")
         receivers = d.pop("receivers")
         lines = ["# tdoa-swarm scenario (SI units: m, s, m/s, rad)"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in d.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in d.items()]
         if not receivers:
             lines += ["receivers = []"]
         lines += ["", "[tracker]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in tracker.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in tracker.items()]
         for c in receivers:
-            lines += ["", "[[receivers]]"] + [f"{k} = {_toml_value(v)}" for k, v in c.items()]
+            lines += ["", "[[receivers]]"] + [f"{k} = {toml_value(v)}" for k, v in c.items()]
         return "\n".join(lines) + "\n"
+
+
+def read_scenario_table(path: str | Path) -> dict[str, Any]:
+    """A scenario TOML file's table (its ``[scenario]`` table if that is all it holds);
+    ``ValueError`` for malformed TOML or a file that is not UTF-8."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"malformed TOML in {path}: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path} is not a UTF-8 TOML file: {exc}") from exc
+    if set(data) == {"scenario"} and isinstance(data["scenario"], dict):
+        data = data["scenario"]
+    return data
 
 
 def _preset(name: str) -> Any:
@@ -702,7 +730,8 @@ def _receiver_classes(value: Any) -> tuple[ReceiverClass, ...]:
     return tuple(out)
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """One value as TOML (bools, ints, floats with inf, strings, lists)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):
@@ -714,5 +743,5 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {v!r} as TOML")

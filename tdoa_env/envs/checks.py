@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from ..core import ScenarioConfig, check_action
+from ..core import ScenarioConfig, ScenarioDistribution, check_action, load_scenario_spec
 
-__all__ = ["SELECTION_MODES", "CORE_SELECTION", "check_selection", "check_config", "check_common", "action_width",
+__all__ = ["SELECTION_MODES", "CORE_SELECTION", "check_selection", "check_config", "check_scenario", "check_common",
+           "action_width",
            "action_hint", "check_env_action", "split_action", "central_action_space"]
 
 SELECTION_MODES = ("best", "screened", "action", "fixed")
@@ -28,24 +29,42 @@ def check_selection(selection: str) -> str:
 def check_config(config: ScenarioConfig | str | None) -> ScenarioConfig:
     """The paper scenario for None, the config itself, a preset name or TOML path
     (:meth:`~tdoa_env.core.config.ScenarioConfig.from_spec`: what the versioned ids pass), or
-    ``ValueError``."""
+    ``ValueError`` (a scenario distribution too: this caller runs one scenario)."""
+    scenario = check_scenario(config, sizes=True)
+    if isinstance(scenario, ScenarioDistribution):
+        raise ValueError("config is a scenario distribution; this takes one scenario (the envs, the "
+                         "ParallelVecEnv, the harness and training take a distribution)")
+    return scenario
+
+
+def check_scenario(config: Any, sizes: bool = False) -> ScenarioConfig | ScenarioDistribution:
+    """:func:`check_config` that also takes a :class:`~tdoa_env.core.distribution.ScenarioDistribution`
+    (or a TOML file of one, :func:`~tdoa_env.core.distribution.load_scenario_spec`); one whose
+    swarm size varies only with ``sizes`` (a front-end with a place for every size), else
+    ``ValueError`` naming ``n_uavs``."""
     if config is None:
         return ScenarioConfig()
-    if isinstance(config, str):
-        return ScenarioConfig.from_spec(config)
-    if not isinstance(config, ScenarioConfig):
+    if isinstance(config, (str, ScenarioDistribution)):
+        config = load_scenario_spec(config)
+    if not isinstance(config, (ScenarioConfig, ScenarioDistribution)):
         raise ValueError(f"config must be a ScenarioConfig, a preset name or a TOML path, got "
                          f"{type(config).__name__}")
+    if isinstance(config, ScenarioDistribution) and config.varies("n_uavs") and not sizes:
+        raise ValueError("config: this scenario distribution varies n_uavs, and this env's spaces follow the swarm "
+                         "size; draw a fixed n_uavs, or train on it with agents.vec_env.ParallelVecEnv and a "
+                         "size-agnostic observation")
     return config
 
 
 def check_common(
-    config: ScenarioConfig | None, selection: str, privileged: bool, render_mode: str | None, render_modes: list[str]
-) -> tuple[ScenarioConfig, str, bool, str | None]:
-    """The arguments every front-end takes, validated: (config, selection, privileged, render_mode)."""
+    config: ScenarioConfig | ScenarioDistribution | str | None, selection: str, privileged: bool,
+    render_mode: str | None, render_modes: list[str]
+) -> tuple[ScenarioConfig | ScenarioDistribution, str, bool, str | None]:
+    """The arguments every front-end takes, validated: (scenario, selection, privileged,
+    render_mode); the scenario a config or a distribution of a fixed swarm size (:func:`check_scenario`)."""
     if render_mode is not None and render_mode not in render_modes:
         raise ValueError(f"render_mode must be one of {render_modes} or None, got {render_mode!r}")
-    return check_config(config), check_selection(selection), bool(privileged), render_mode
+    return check_scenario(config), check_selection(selection), bool(privileged), render_mode
 
 
 def action_width(selection: str) -> int:

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from ..core import (
     ScenarioConfig,
+    ScenarioDistribution,
     StepOutput,
     SubsetTable,
     SwarmState,
@@ -39,10 +40,23 @@ class EpisodeBatch:
     randomness from its own generator in a fixed order and run the batched core once, so B
     episodes here equal B single-episode batches draw for draw. ``state`` and ``last`` hold the
     current :class:`~tdoa_env.core.sim.SwarmState` and :class:`~tdoa_env.core.sim.StepOutput`.
+
+    ``cfg`` may be a :class:`~tdoa_env.core.distribution.ScenarioDistribution` for a batch of one
+    (``ValueError`` for more: one batch runs one scenario): every reset then draws the episode's
+    scenario from a child of its generator (``rng.spawn(1)[0]``, before the episode's own draws),
+    so an episode's scenario follows from its seed; ``cfg`` is the drawn config from then on
+    (before the first reset, the distribution's :attr:`space_config`) and ``scenario`` the
+    distribution.
     """
 
-    def __init__(self, cfg: ScenarioConfig, batch: int, selection: str) -> None:
-        self.cfg = cfg
+    def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str) -> None:
+        self.scenario = cfg
+        if isinstance(cfg, ScenarioDistribution):
+            if batch != 1:
+                raise ValueError(f"a scenario distribution runs in batches of one episode (each draws its own "
+                                 f"scenario), got batch={batch}")
+            cfg = cfg.space_config
+        self.cfg: ScenarioConfig = cfg
         self.batch = batch
         self.selection = check_selection(selection)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
@@ -97,6 +111,8 @@ class EpisodeBatch:
         """Reset the episodes at ``indices`` (all on the first call). Unknown option keys raise
         ``ValueError``, or only warn with ``strict=False`` (the PettingZoo front-ends: its API
         tests reset with arbitrary options)."""
+        if isinstance(self.scenario, ScenarioDistribution):
+            self.cfg = self.scenario.draw(self.rngs[0].spawn(1)[0])
         draws = self._reset_draws(indices, options, strict)
         new, out = reset_state(self.cfg, draws, self.table)
         if self.state is None or len(indices) == self.batch:

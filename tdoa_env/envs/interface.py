@@ -38,6 +38,7 @@ from .checks import (
     check_common,
     check_config,
     check_env_action,
+    check_scenario,
     check_selection,
     split_action,
 )
@@ -92,7 +93,8 @@ __all__ = [
     "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim", "observe_with_state",
     "observation_space_of",
     "observation_layout", "central_action_space", "symlog",
-    "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_selection",
+    "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_scenario",
+    "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
     "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action", "CREDITS", "check_credit", "difference_rewards",

@@ -97,8 +97,9 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         reward: str = "penalised",
         credit: str = "shared",
     ) -> None:
-        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
+        self.scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection)
         self.reward = api.check_reward(reward)
         self.credit = api.check_credit(credit)
         self.observation = api.check_observation(observation)
@@ -112,8 +113,13 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         dim = api.observation_dim(self.config, self.privileged)
         self._act_space = spaces.Box(-1.0, 1.0, (self._width,), dtype=np.float32)
         self.state_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
-        self._batch = api.EpisodeBatch(self.config, 1, self.selection)
         self._recorder = Recorder(self.config, self.render_mode)
+
+    @property
+    def config(self) -> ScenarioConfig:
+        """The episode's scenario: the one given, or the one drawn at the last reset from a
+        distribution (before the first reset, its :attr:`~ScenarioDistribution.space_config`)."""
+        return self._batch.cfg
 
     @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
     def observation_space(self, agent: str) -> spaces.Box:
@@ -128,7 +134,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
             self._batch.seed(0, seed)
         out = self._batch.reset(np.array([0]), options, strict=False)
         self.agents = list(self.possible_agents)
-        self._recorder.clear()
+        self._recorder.clear(self.config)
         self._recorder.record(self._batch.state)
         obs = self._observe(self._layout)
         info = api.info_row(api.infos(self.config, self._batch.state, out), 0)

@@ -232,8 +232,14 @@ class Recorder:
         self.history: list[dict[str, Any]] = []
         self._renderer: Any = None
 
-    def clear(self) -> None:
+    def clear(self, cfg: ScenarioConfig | None = None) -> None:
+        """Forget the history; with ``cfg`` (a new episode's scenario, drawn from a distribution)
+        the renderer draws that scenario's limits from now on."""
         self.history = []
+        if cfg is not None and cfg != self.cfg:
+            self.cfg = cfg
+            if self._renderer is not None:
+                self._renderer.cfg = cfg
 
     def record(self, state: SwarmState | None) -> None:
         if self.render_mode is not None and state is not None:

@@ -142,23 +142,29 @@ class TdoaSwarmEnv(gym.Env):
         flat_action: bool = False,
         reward: str = "penalised",
     ) -> None:
-        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
+        self.scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection)
         self.reward = api.check_reward(reward)
         self.observation = api.check_observation(observation)
         self.action_space = api.central_action_space(self.config, self.selection, flat_action)
         self._action_shape = (self.config.n_uavs, api.action_width(self.selection))
         self.observation_space = api.observation_space_of(self.config, self.observation, False, self.privileged)
         self._layout = api.observation_layout(self.observation, per_agent=False)
-        self._batch = api.EpisodeBatch(self.config, 1, self.selection)
         self._recorder = Recorder(self.config, self.render_mode)
+
+    @property
+    def config(self) -> ScenarioConfig:
+        """The episode's scenario: the one given, or the one drawn at the last reset from a
+        distribution (before the first reset, its :attr:`~ScenarioDistribution.space_config`)."""
+        return self._batch.cfg
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._batch.rngs[0] = self.np_random
         out = self._batch.reset(np.array([0]), options)
-        self._recorder.clear()
+        self._recorder.clear(self.config)
         self._recorder.record(self._batch.state)
         if self.render_mode == "human":
             self.render()

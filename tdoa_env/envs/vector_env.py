@@ -64,8 +64,9 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        self.config, self.selection, self.privileged, self.render_mode = api.check_common(
+        scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
+        self.config = api.check_config(scenario)  # one scenario for every copy (a distribution: ParallelVecEnv)
         self.reward = api.check_reward(reward)
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps) if max_episode_steps is not None else self.config.n_steps
