@@ -122,6 +122,10 @@ def collect(
     the expert with probability ``beta``, else by ``learner`` (obs rows -> action rows). Returns
     the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
     layout = api.observation_layout(observation, per_agent)
+    if cfg.varies("n_uavs") and not (per_agent and api.OBSERVATION_SPECS[observation].size_agnostic):
+        raise ValueError("n_uavs: a distribution over the swarm size is imitated per agent (--env parallel) with a "
+                         f"size-agnostic observation (relative or local), not observation={observation!r}"
+                         + ("" if per_agent else " with one central controller"))
     obs_rows, act_rows, ret_rows = [], [], []
     policy = harness.make_policy(as_method(expert) if isinstance(expert, str) else expert)  # once; reset every wave
     for w in range(waves):

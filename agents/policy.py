@@ -144,8 +144,18 @@ class ModelPolicy:
         except (ValueError, TypeError, OverflowError) as exc:
             raise ValueError(f"unreadable scenario in model metadata {meta_file}: {exc}") from exc
 
-    def check(self, cfg: ScenarioConfig) -> None:
-        """Raise ``ValueError`` when the scenario's observation differs from the model's."""
+    def check(self, cfg: ScenarioConfig | ScenarioDistribution) -> None:
+        """Raise ``ValueError`` when the scenario's observation differs from the model's. A
+        distribution is checked at its largest swarm (:attr:`~ScenarioDistribution.space_config`)
+        and, where it varies the swarm size, refused unless the model flies any size; each
+        episode's drawn scenario is checked again at its reset."""
+        if isinstance(cfg, ScenarioDistribution):
+            any_size = self.kind == "parallel" and OBSERVATION_SPECS[self.observation].size_agnostic
+            if cfg.varies("n_uavs") and not any_size:
+                raise ValueError("incompatible model: this scenario distribution varies n_uavs, and the model's "
+                                 "layout fixes the swarm size (a model for any size is trained with --env parallel "
+                                 "--observation relative or local)")
+            cfg = cfg.space_config
         want = tuple(observation_space_of(cfg, self.observation, self.kind == "parallel",
                                           with_state=self.central_critic).shape)
         have = tuple(self.model.observation_space.shape)

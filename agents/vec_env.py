@@ -163,11 +163,15 @@ class _BatchVecEnv(VecEnv):
         dones = np.repeat(done_copy, self.num_envs // self.n_copies)
         if done_copy.any():
             finished = np.flatnonzero(done_copy)
+            real = np.zeros(self.num_envs, dtype=bool)
+            for batch, members in self._parts:
+                real[self._subs(members, batch.cfg.n_uavs)] = True
             for i in np.flatnonzero(dones):
                 c = self._copy_of(i)
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = True
-                infos[i]["episode"] = {"r": float(self._episode_return[c]), "l": int(self._episode_length[c])}
+                if real[i]:  # a padded sub-env logs no episode: each copy weighs by its swarm's agents
+                    infos[i]["episode"] = {"r": float(self._episode_return[c]), "l": int(self._episode_length[c])}
             self._reset_copies(finished)
             obs = self._observe()
         return obs, rewards.astype(np.float32), dones, infos
@@ -184,9 +188,12 @@ class _BatchVecEnv(VecEnv):
 
     def set_state(self, saved: dict[str, Any]) -> None:
         saved = copy.deepcopy(saved)
-        if "parts" not in saved:  # a checkpoint of before the parts: one batch, the generators' states
-            saved["parts"] = [{"state": saved["state"], "last": saved["last"], "cfg": self._parts[0][0].cfg,
-                               "rngs": [_generator(st) for st in saved["rngs"]]}]
+        if "parts" not in saved:  # a checkpoint of before the parts: one batch, the generators' bit states set
+            batch = self._parts[0][0]  # into this env's own (their seed sequences as the old code kept them)
+            for g, st in zip(batch.rngs, saved["rngs"], strict=True):
+                g.bit_generator.state = st
+            saved["parts"] = [{"state": saved["state"], "last": saved["last"], "cfg": batch.cfg,
+                               "rngs": batch.rngs}]
         for (batch, _), part in zip(self._parts, saved["parts"], strict=True):
             batch.state, batch.last, batch.cfg = part["state"], part["last"], part["cfg"]
             batch.rngs = list(part["rngs"])
@@ -238,13 +245,6 @@ class _BatchVecEnv(VecEnv):
         raise NotImplementedError
 
 
-def _generator(state: dict[str, Any]) -> np.random.Generator:
-    """A generator in a saved bit-generator ``state`` (a checkpoint's older form)."""
-    g = np.random.default_rng()
-    g.bit_generator.state = state
-    return g
-
-
 class CentralVecEnv(_BatchVecEnv):
     """``n_envs`` centralised envs as one SB3 VecEnv; see the module doc. A scenario
     distribution may not vary the swarm size here (the action is (M, 3))."""
@@ -282,8 +282,10 @@ class ParallelVecEnv(_BatchVecEnv):
     With a scenario distribution that varies the swarm size (a size-agnostic observation only),
     every copy has the largest size's M sub-envs (:attr:`ScenarioDistribution.n_uavs`) and a
     copy of a smaller swarm pads: its sub-envs past its own M observe zeros, get reward 0 and
-    cost 0, and their actions are dropped (SB3's buffers keep them: a padded step teaches
-    nothing but costs its share of the batch)."""
+    cost 0, log no episode, and their actions are dropped. SB3's buffers keep their steps, and
+    they are not masked out of the losses: PPO's advantage normalisation counts them (advantage
+    ~0) and its value loss fits V of the zero observation on them, so they dilute each update
+    by their share of the batch (largest swarm 24: a copy of 8 is two thirds padding)."""
 
     per_agent = True
 

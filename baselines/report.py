@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tdoa_env import ScenarioConfig
+from tdoa_env import scenario_from_dict
 from tdoa_env.envs import PLOTS_INSTALL, has_matplotlib
 
 from .fileio import replaced_folder
@@ -134,7 +134,8 @@ def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
         "results.csv": csv.encode,
         "results.md": lambda: (markdown_table(results) + "\n").encode(),
     }
-    cfg = ScenarioConfig.from_dict(results["scenario"])
+    # a distribution's plots show the first episode's drawn scenario (its trajectories' episode)
+    cfg = scenario_from_dict(results["scenario"]).for_seed(int(results["seed"]))
     if has_matplotlib():
         for name, fig in plots.all_figures(results, trajectories, cfg).items():
             files[name] = functools.partial(plots.png_bytes, fig)

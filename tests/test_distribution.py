@@ -176,7 +176,7 @@ def test_the_parallel_vec_env_pads_smaller_swarms_and_each_copy_draws_from_its_s
     obs = venv.reset()
     sizes = [SIZES.for_seed(10 + c).n_uavs for c in range(3)]
     assert [b.cfg for b, _ in venv._parts] == [SIZES.for_seed(10 + c) for c in range(3)]
-    assert 6 in sizes or 9 in sizes
+    assert sorted(set(sizes)) == [6, 9]  # seeds 10-12 draw both sizes: a padded copy and a full one
     rng = np.random.default_rng(0)
     for t in range(SIZES.n_steps):
         obs, rew, done, infos = venv.step(rng.uniform(-1, 1, (venv.num_envs, 3)))
@@ -188,6 +188,9 @@ def test_the_parallel_vec_env_pads_smaller_swarms_and_each_copy_draws_from_its_s
             assert all(infos[i]["cost"] == 0.0 for i in range(c * 9 + m, (c + 1) * 9))
             assert np.isfinite(rew[c * 9:c * 9 + m]).all() and rew[c * 9:c * 9 + m].any()
     assert done.all() and all("terminal_observation" in i for i in infos)
+    # a padded sub-env logs no episode (each copy weighs by its own agents in SB3's ep_info_buffer)
+    logged = [i for i in range(venv.num_envs) if "episode" in infos[i]]
+    assert logged == [c * 9 + a for c, m in enumerate(sizes) for a in range(m)]
     # the next episodes continue each copy's generator: new draws
     assert [b.cfg for b, _ in venv._parts] != [SIZES.for_seed(10 + c) for c in range(3)]
 
@@ -295,3 +298,65 @@ def test_training_on_a_distribution_labels_the_drawn_swarms_and_keeps_the_distri
     assert policy.scenario == SIZES
     eps = fly(policy, SIZES, [30, 31])
     assert all(np.isfinite(e["gdop"]).all() for e in eps)
+
+
+def test_the_command_line_compares_and_evaluates_on_a_distribution(tmp_path, capsys):
+    """compare writes its outputs (the plots on the first episode's draw); evaluate flies a model
+    trained on a distribution on its own distribution by default, and a model refuses a
+    distribution over a swarm size its layout fixes."""
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    import torch
+
+    from agents.cli import main
+    from agents.policy import ModelPolicy
+    from agents.train import TrainConfig, train
+
+    torch.set_num_threads(1)
+    path = tmp_path / "sizes.toml"
+    path.write_text(SIZES.to_toml_string())
+    out = tmp_path / "cmp"
+    assert main(["compare", "--scenario", str(path), "--methods", "greedy-gradient,lower-bound", "--runs", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert scenario_from_dict(results["scenario"]) == SIZES and (out / "fig6_trajectories.png").is_file()
+    cfg = TrainConfig(algo="bc", expert="greedy-gradient", env="parallel", observation="relative", timesteps=10,
+                      n_copies=1, out=str(tmp_path), epochs=1, batch_size=100, net_arch=(16,), progress_bar=False,
+                      scenario=str(path), eval_runs=1)
+    model = train(cfg)
+    ev = tmp_path / "ev"
+    assert main(["evaluate", "--model", str(model), "--runs", "2", "--with", "greedy-gradient", "--out", str(ev)]) == 0
+    assert scenario_from_dict(json.loads((ev / "results.json").read_text())["scenario"]) == SIZES
+    slots = TrainConfig(algo="bc", expert="greedy-gradient", env="parallel", observation="slots", timesteps=10,
+                        n_copies=1, out=str(tmp_path / "slots"), epochs=1, batch_size=100, net_arch=(16,),
+                        progress_bar=False, scenario=str(path.with_name("fixed.toml")), eval_runs=1)
+    path.with_name("fixed.toml").write_text(FIXED_SIZE.to_toml_string())
+    with pytest.raises(ValueError, match="n_uavs"):
+        ModelPolicy(train(slots)).check(SIZES)
+    capsys.readouterr()
+
+
+def test_a_distribution_over_a_base_with_receiver_classes_writes_toml_that_reads_back(tmp_path):
+    dist = ScenarioDistribution(tdoa_env.SCENARIO_PRESETS["mixed-swarm"](),
+                                (FieldDraw("sigma_toa", "range", (20.0, 60.0)),))
+    path = tmp_path / "mixed.toml"
+    path.write_text(dist.to_toml_string())
+    assert load_scenario_spec(path) == dist
+
+
+def test_the_imitation_of_a_varying_swarm_needs_a_size_agnostic_per_agent_observation():
+    from agents.imitation import collect
+
+    for observation, per_agent in (("slots", True), ("relative", False)):
+        with pytest.raises(ValueError, match="n_uavs"):
+            collect("greedy-gradient", SIZES, 1, 1, 0, observation, per_agent, 0.95)
+
+
+def test_a_refused_reset_option_keeps_the_last_episodes_scenario():
+    env = TdoaSwarmEnv(FIXED_SIZE)
+    env.reset(seed=1)
+    before = env.config
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"teleport": 1})
+    assert env.config == before

@@ -238,7 +238,9 @@ def _warmup_observations(cfg: TrainConfig, venv: Any) -> np.ndarray:
         o, *_ = probe.step(zero)
         obs.append(o)
     rows = np.concatenate(obs)
-    return rows[np.any(rows != 0, axis=1)] if probe.distribution else rows  # not a smaller swarm's padding
+    if probe.distribution and probe.per_agent:  # not a smaller swarm's padded sub-envs
+        rows = rows[np.any(rows != 0, axis=tuple(range(1, rows.ndim)))]
+    return rows
 
 
 def save_checkpoint(model: Any, venv: Any, cfg: TrainConfig, directory: Path) -> Path:

@@ -2,7 +2,7 @@
 
 A :class:`ScenarioDistribution` is a base :class:`~tdoa_env.core.config.ScenarioConfig` and a
 tuple of :class:`FieldDraw`: one field each, drawn uniformly from a range (an int field: an
-integer in ``[low, high]``; a float field: a real in ``[low, high)``) or from a list of choices
+integer in ``[low, high]``; a float field: a real in ``[low, high)``, numpy's ``uniform``) or from a list of choices
 (any field's value: a swarm size, an emitter path, a motion model name). :meth:`draw` gives one
 validated config from a generator; every front-end draws an episode's config from a child of
 the episode's own generator at reset (:func:`tdoa_env.envs.interface.EpisodeBatch`), so an
@@ -246,9 +246,11 @@ class ScenarioDistribution:
         lines = ["# tdoa-swarm scenario distribution (SI units: m, s, m/s, rad)"]
         base = self.base.to_toml_string().splitlines()[1:]
         drawn = {d.name: d for d in self.draws}
+        top = True  # the scenario's own keys come before the first table ([tracker], [[receivers]])
         for line in base:
+            top = top and not line.startswith("[")
             key = line.split(" = ", 1)[0]
-            if key in drawn:
+            if top and key in drawn:
                 d = drawn[key]
                 lines.append(f"{key} = {{{d.kind} = {toml_value(d.to_toml_value()[d.kind])}}}")
             else:
@@ -325,8 +327,9 @@ HELDOUT_SCENARIOS: dict[str, Any] = _shipped("heldout", "heldout-")
 """The held-out test scenarios (``tdoa_env/scenarios/heldout/``), by name (``heldout-STEM``),
 each a function returning its :class:`~tdoa_env.core.config.ScenarioConfig`: the
 generalisation split of docs/learning.md. No training run or model selection of the project
-uses them; their values lie inside :data:`SCENARIO_DISTRIBUTIONS`' ranges in combinations no
-draw gives (new emitter paths, a new start box, swarms of 14 and 15)."""
+uses them; their values lie inside ``randomised-sizes``' ranges in combinations no draw gives
+(two new emitter paths, a new start box, swarms of 14 and 15; a test checks that none is a draw
+of either distribution)."""
 
 
 def load_scenario_spec(spec: Any) -> ScenarioConfig | ScenarioDistribution:

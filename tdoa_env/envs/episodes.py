@@ -111,9 +111,15 @@ class EpisodeBatch:
         """Reset the episodes at ``indices`` (all on the first call). Unknown option keys raise
         ``ValueError``, or only warn with ``strict=False`` (the PettingZoo front-ends: its API
         tests reset with arbitrary options)."""
-        if isinstance(self.scenario, ScenarioDistribution):
-            self.cfg = self.scenario.draw(self.rngs[0].spawn(1)[0])
-        draws = self._reset_draws(indices, options, strict)
+        if isinstance(self.scenario, ScenarioDistribution):  # refused options leave the last episode's config
+            last, self.cfg = self.cfg, self.scenario.draw(self.rngs[0].spawn(1)[0])
+            try:
+                draws = self._reset_draws(indices, options, strict)
+            except ValueError:
+                self.cfg = last
+                raise
+        else:
+            draws = self._reset_draws(indices, options, strict)
         new, out = reset_state(self.cfg, draws, self.table)
         if self.state is None or len(indices) == self.batch:
             self.state = new
