@@ -200,6 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=10_000, help="evaluation seeds start here (unseen in training)")
     p.add_argument("--with", dest="with_methods", default=None,
                    help="also run these methods (comma-separated) on the same episodes")
+    p.add_argument("--shield", action="store_true",
+                   help="fly the model through the safety shield, as the -safe reference methods fly (relays keep "
+                        "the network; separation and no-fly zones filtered); its row is labelled NAME-safe")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _backend_flags(p)
     p.set_defaults(func=_cmd_evaluate)

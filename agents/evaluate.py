@@ -37,7 +37,8 @@ def check_evaluate(args: argparse.Namespace) -> tuple[ModelPolicy, ScenarioConfi
     cfg = explicit if explicit is not None else policy.scenario if policy.scenario is not None else ScenarioConfig()
     policy.check(cfg)  # ValueError: other observation space
     label = model_label(policy.name, key, with_methods)
-    return policy, cfg, [model_method(args.model, label), *as_methods(with_methods)]
+    return policy, cfg, [model_method(args.model, label, shield=bool(getattr(args, "shield", False))),
+                         *as_methods(with_methods)]
 
 
 def main_evaluate(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines import Shielded
 from baselines.harness import Method, MethodLike
 from tdoa_env import ScenarioConfig, ScenarioDistribution, SubsetTable, SwarmView, scenario_from_dict
 from tdoa_env.envs.interface import (
@@ -208,14 +209,25 @@ MODEL_PREFIX = "model"
 the benchmark and ``--expert``."""
 
 
-def model_method(path: str | Path, name: str | None = None) -> Method:
+def model_method(path: str | Path, name: str | None = None, shield: bool = False) -> Method:
     """A trained model (a ``model.zip`` of ``tdoa-swarm train``, or an RLlib run folder) as a
     harness :class:`~baselines.harness.Method`: its row label (default ``model:PATH``) and a
-    factory that loads it in the worker that flies it; ``ValueError`` if the path is missing."""
+    factory that loads it in the worker that flies it; ``ValueError`` if the path is missing.
+    With ``shield`` the model flies through :class:`baselines.Shielded` (relays keep the
+    network, the filter keeps separation and the no-fly zones; its set choice untouched), as
+    the references' ``-safe`` methods do, and the label gains ``-safe``."""
     path = Path(path)
     if not (path.is_file() or path.is_dir()):
         raise ValueError(f"model file not found: {path}")
-    return Method(name or f"{MODEL_PREFIX}:{path}", functools.partial(ModelPolicy, str(path)))
+    label = name or f"{MODEL_PREFIX}:{path}"
+    if shield:
+        return Method(f"{label}-safe", functools.partial(_shielded_model, str(path)))
+    return Method(label, functools.partial(ModelPolicy, str(path)))
+
+
+def _shielded_model(path: str) -> Shielded:
+    """The model at ``path`` through the safety shield (module level: a worker unpickles it)."""
+    return Shielded(ModelPolicy(path))
 
 
 def as_method(name: str) -> MethodLike:

@@ -328,6 +328,12 @@ def test_the_command_line_compares_and_evaluates_on_a_distribution(tmp_path, cap
     ev = tmp_path / "ev"
     assert main(["evaluate", "--model", str(model), "--runs", "2", "--with", "greedy-gradient", "--out", str(ev)]) == 0
     assert scenario_from_dict(json.loads((ev / "results.json").read_text())["scenario"]) == SIZES
+    shielded = tmp_path / "ev-safe"  # the model through the references' safety shield
+    assert main(["evaluate", "--model", str(model), "--runs", "2", "--shield", "--out", str(shielded)]) == 0
+    rows = json.loads((shielded / "results.json").read_text())["methods"]
+    assert list(rows) == [f"{cfg.run_name}-safe"]
+    raw = json.loads((ev / "results.json").read_text())["methods"][cfg.run_name]
+    assert rows[f"{cfg.run_name}-safe"]["mean_cost"] <= raw["mean_cost"]
     slots = TrainConfig(algo="bc", expert="greedy-gradient", env="parallel", observation="slots", timesteps=10,
                         n_copies=1, out=str(tmp_path / "slots"), epochs=1, batch_size=100, net_arch=(16,),
                         progress_bar=False, scenario=str(path.with_name("fixed.toml")), eval_runs=1)
