@@ -90,10 +90,6 @@ class _BatchVecEnv(VecEnv):
         """Whether the copies draw their scenarios from a distribution."""
         return isinstance(self.scenario, ScenarioDistribution)
 
-    def _part_of(self, c: int) -> tuple[api.EpisodeBatch, int]:
-        """The part holding copy ``c`` and the copy's row in it."""
-        return (self._parts[c][0], 0) if self.distribution else (self._parts[0][0], c)
-
     @property
     def started(self) -> bool:
         return all(batch.state is not None for batch, _ in self._parts)

@@ -158,8 +158,7 @@ def lower_bound_episode(cfg: ScenarioConfig | ScenarioDistribution, seed: int) -
     The emitter's path is the simulation's own (its motion does not depend on the UAVs):
     episode ``seed`` flown with zero actions, its ``emitter_true`` read step by step (of a
     distribution: the scenario the episode draws, whose path is the episode's)."""
-    if isinstance(cfg, ScenarioDistribution):
-        cfg = cfg.for_seed(seed)
+    cfg = cfg.for_seed(seed)
     env = TdoaSwarmEnv(cfg)
     env.reset(seed=seed)
     start = env.swarm_view().uav_pos[0]

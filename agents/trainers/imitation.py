@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 from tdoa_env import ScenarioConfig
 
 from .base import Params, option
-from .sb3 import SB3Params, SB3Trainer, Session, check_extractor
+from .sb3 import SB3Params, SB3Trainer, Session
 
 if TYPE_CHECKING:
     from ..config import TrainConfig
@@ -50,7 +50,7 @@ class BCTrainer(SB3Trainer):
     rounds_of: ClassVar[int | None] = 1
 
     def validate(self, cfg: TrainConfig) -> None:
-        check_extractor(cfg)
+        super().validate(cfg)
         if cfg.selection != "best":
             raise ValueError(f"--selection {cfg.selection} trains with ppo or sac on the sb3 backend (the imitation "
                              "experts and the RLlib runner fly with the best set)")

@@ -458,7 +458,7 @@ class PPOTrainer(SB3Trainer):
     description: ClassVar[str] = "(PPO)"
 
     def validate(self, cfg: TrainConfig) -> None:
-        check_extractor(cfg)
+        super().validate(cfg)
         if cfg.get("central_critic") and cfg.env != "parallel":
             raise ValueError("--central-critic trains PPO with --env parallel on the sb3 backend, from scratch "
                              "(no --init-from or --normalize-obs)")

@@ -16,16 +16,20 @@ import dataclasses
 import functools
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .clocks import CLOCK_KINDS, ClockModel
+
+if TYPE_CHECKING:
+    import numpy as np
 from .names import closest, unknown_name
 
 __all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "SCENARIO_PRESETS", "EMITTER_MOTIONS", "LOCATORS",
-           "read_scenario_table", "toml_value"]
+           "read_scenario_table", "toml_value", "DRAW_KINDS", "is_distribution_table", "shipped_scenarios"]
 
 _KMH = 1000.0 / 3600.0
 
@@ -542,6 +546,11 @@ class ScenarioConfig:
         """The scenario of the episode of env seed ``seed``: this one (a distribution draws)."""
         return self
 
+    def episode_config(self, rng: np.random.Generator) -> ScenarioConfig:
+        """The scenario of the episode whose generator is ``rng``: this one, no draw (a
+        distribution draws from a child of ``rng``)."""
+        return self
+
     def varies(self, name: str) -> bool:
         """Whether the field ``name`` is drawn per episode: never (a distribution's may be)."""
         if name not in self.__dataclass_fields__:
@@ -579,8 +588,7 @@ class ScenarioConfig:
             if key not in known:
                 raise ValueError(unknown_name("scenario key", key, known, " (every key: docs/scenarios.md)",
                                               listing=False))
-            if key != "tracker" and isinstance(value, dict) and len(value) == 1 and next(iter(value)) in (
-                    "range", "choice"):
+            if key != "tracker" and is_distribution_table(value):
                 raise ValueError(f"{key} is a {next(iter(value))}: that makes a scenario distribution, not one "
                                  "scenario (tdoa_env.load_scenario_spec reads it; docs/scenarios.md)")
             typ = known[key].type
@@ -644,6 +652,17 @@ class ScenarioConfig:
         return "\n".join(lines) + "\n"
 
 
+DRAW_KINDS = ("range", "choice")
+"""How a scenario distribution draws a field (:mod:`~tdoa_env.core.distribution`): ``range``
+(uniform in ``[low, high]``; numbers only) or ``choice`` (uniform among the values given)."""
+
+
+def is_distribution_table(value: Any) -> bool:
+    """Whether a scenario field's TOML value is a ``{range = ...}`` or ``{choice = ...}`` table
+    (a field of a scenario distribution)."""
+    return isinstance(value, dict) and len(value) == 1 and next(iter(value)) in DRAW_KINDS
+
+
 def read_scenario_table(path: str | Path) -> dict[str, Any]:
     """A scenario TOML file's table (its ``[scenario]`` table if that is all it holds);
     ``ValueError`` for malformed TOML or a file that is not UTF-8."""
@@ -659,22 +678,26 @@ def read_scenario_table(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def _preset(name: str) -> Any:
-    def load() -> ScenarioConfig:
-        text = resources.files("tdoa_env.scenarios").joinpath(f"{name}.toml").read_text(encoding="utf-8")
-        return ScenarioConfig.from_dict(tomllib.loads(text))
+def shipped_scenarios(folder: str, parse: Callable[[dict[str, Any]], Any], prefix: str = "",
+                      first: str | None = None) -> dict[str, Callable[[], Any]]:
+    """``prefix + stem`` -> a loader (``parse`` of the file's table) of each TOML file in
+    ``tdoa_env/scenarios/FOLDER/`` (``""``: the folder itself), sorted, ``first`` first."""
+    root = resources.files("tdoa_env.scenarios")
+    root = root.joinpath(folder) if folder else root
+    where = f"tdoa_env/scenarios/{folder + '/' if folder else ''}"
 
-    load.__doc__ = f"The {name!r} scenario (tdoa_env/scenarios/{name}.toml)."
-    return load
+    def loader(name: str) -> Callable[[], Any]:
+        def load() -> Any:
+            return parse(tomllib.loads(root.joinpath(f"{name}.toml").read_text(encoding="utf-8")))
+
+        load.__doc__ = f"The {prefix + name!r} scenario ({where}{name}.toml)."
+        return load
+
+    names = sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
+    return {prefix + name: loader(name) for name in sorted(names, key=lambda n: n != first)}
 
 
-def _preset_names() -> list[str]:
-    """The stems of the TOML files in ``tdoa_env/scenarios/``, ``paper`` first."""
-    names = sorted(f.name[:-5] for f in resources.files("tdoa_env.scenarios").iterdir() if f.name.endswith(".toml"))
-    return sorted(names, key=lambda n: n != "paper")
-
-
-SCENARIO_PRESETS: dict[str, Any] = {name: _preset(name) for name in _preset_names()}
+SCENARIO_PRESETS: dict[str, Any] = shipped_scenarios("", lambda d: ScenarioConfig.from_dict(d), first="paper")
 """Scenario names accepted wherever a scenario is named (``ScenarioConfig.from_spec``), each a
 function returning the config of a TOML file shipped in ``tdoa_env/scenarios/``: ``paper`` (the
 paper's scenario, every field at its default), ``paper-ground`` (the same with the

@@ -32,23 +32,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .config import ScenarioConfig, read_scenario_table, toml_value
+from .config import (
+    DRAW_KINDS,
+    ScenarioConfig,
+    is_distribution_table,
+    read_scenario_table,
+    shipped_scenarios,
+    toml_value,
+)
 from .names import unknown_name
 
 __all__ = ["FieldDraw", "ScenarioDistribution", "DRAW_KINDS", "FIXED_FIELDS", "CHECK_DRAWS", "load_scenario_spec",
            "scenario_from_dict", "is_distribution_table", "SCENARIO_DISTRIBUTIONS", "HELDOUT_SCENARIOS"]
-
-DRAW_KINDS = ("range", "choice")
-"""How a field is drawn: ``range`` (uniform in ``[low, high]``; numbers only) or ``choice``
-(uniform among the values given)."""
 
 FIXED_FIELDS = ("n_select", "dt", "duration", "n_select_max", "tracker", "receivers")
 """The fields a distribution may not vary (see the module doc for why)."""
@@ -170,10 +171,16 @@ class ScenarioDistribution:
         base's. ``ValueError`` naming the drawn values if they make no valid scenario."""
         return self._build({d.name: d.draw(rng) for d in self.draws})
 
+    def episode_config(self, rng: np.random.Generator) -> ScenarioConfig:
+        """The scenario of the episode whose generator is ``rng``: drawn from its next child
+        (``rng.spawn(1)[0]``), which leaves ``rng``'s own stream where it was. Every front-end
+        draws an episode's scenario here, at its reset."""
+        return self.draw(rng.spawn(1)[0])
+
     def for_seed(self, seed: int) -> ScenarioConfig:
         """The scenario of the episode of env seed ``seed``: what ``env.reset(seed=seed)`` draws
-        (from the first child of ``np.random.default_rng(seed)``, the episode's generator)."""
-        return self.draw(np.random.default_rng(int(seed)).spawn(1)[0])
+        (:meth:`episode_config` of ``np.random.default_rng(seed)``, the episode's generator)."""
+        return self.episode_config(np.random.default_rng(int(seed)))
 
     def _build(self, changes: dict[str, Any]) -> ScenarioConfig:
         try:
@@ -195,8 +202,8 @@ class ScenarioDistribution:
     # ------------------------------------------------------------------ what front-ends size by
     def varies(self, name: str) -> bool:
         """Whether the field ``name`` can take more than one value (drawn from a range of two
-        ends or from two choices or more)."""
-        return any(d.name == name and len(set(d.values)) > 1 for d in self.draws)
+        ends or from two choices or more); ``ValueError`` for a name that is no field."""
+        return self.base.varies(name) or any(d.name == name and len(set(d.values)) > 1 for d in self.draws)
 
     @property
     def n_uavs(self) -> int:
@@ -262,11 +269,6 @@ class ScenarioDistribution:
         return dataclasses.replace(self, base=self.base.replace(**changes))
 
 
-def is_distribution_table(value: Any) -> bool:
-    """Whether a scenario field's TOML value is a ``{range = ...}`` or ``{choice = ...}`` table."""
-    return isinstance(value, dict) and len(value) == 1 and next(iter(value)) in DRAW_KINDS
-
-
 def _split(data: Any) -> tuple[dict[str, Any], list[FieldDraw]]:
     if not isinstance(data, dict):
         raise ValueError(f"scenario must be a table, got {type(data).__name__}")
@@ -301,29 +303,14 @@ def scenario_from_dict(data: dict[str, Any]) -> ScenarioConfig | ScenarioDistrib
     return ScenarioDistribution(ScenarioConfig.from_dict(fixed), tuple(draws))
 
 
-def _shipped(folder: str, prefix: str) -> dict[str, Any]:
-    """``prefix + stem`` -> a loader of each TOML file in ``tdoa_env/scenarios/FOLDER/``."""
-    root = resources.files("tdoa_env.scenarios").joinpath(folder)
-
-    def loader(name: str) -> Any:
-        def load() -> ScenarioConfig | ScenarioDistribution:
-            return scenario_from_dict(tomllib.loads(root.joinpath(f"{name}.toml").read_text(encoding="utf-8")))
-
-        load.__doc__ = f"The {prefix}{name} scenario (tdoa_env/scenarios/{folder}/{name}.toml)."
-        return load
-
-    names = sorted(f.name[:-5] for f in root.iterdir() if f.name.endswith(".toml"))
-    return {prefix + name: loader(name) for name in names}
-
-
-SCENARIO_DISTRIBUTIONS: dict[str, Any] = _shipped("distributions", "")
+SCENARIO_DISTRIBUTIONS: dict[str, Any] = shipped_scenarios("distributions", scenario_from_dict)
 """The shipped scenario distributions, by name (``tdoa_env/scenarios/distributions/``), each a
 function returning its :class:`ScenarioDistribution`: ``randomised`` (the paper's 20 UAVs;
 start box, altitudes, speeds and limits, emitter model, path and speed, timing noise and comm
 range drawn) and ``randomised-sizes`` (the same with 8 to 24 UAVs). Names are accepted wherever
 a scenario is named (:func:`load_scenario_spec`)."""
 
-HELDOUT_SCENARIOS: dict[str, Any] = _shipped("heldout", "heldout-")
+HELDOUT_SCENARIOS: dict[str, Any] = shipped_scenarios("heldout", scenario_from_dict, "heldout-")
 """The held-out test scenarios (``tdoa_env/scenarios/heldout/``), by name (``heldout-STEM``),
 each a function returning its :class:`~tdoa_env.core.config.ScenarioConfig`: the
 generalisation split of docs/learning.md. No training run or model selection of the project

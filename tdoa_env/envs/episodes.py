@@ -43,20 +43,19 @@ class EpisodeBatch:
 
     ``cfg`` may be a :class:`~tdoa_env.core.distribution.ScenarioDistribution` for a batch of one
     (``ValueError`` for more: one batch runs one scenario): every reset then draws the episode's
-    scenario from a child of its generator (``rng.spawn(1)[0]``, before the episode's own draws),
-    so an episode's scenario follows from its seed; ``cfg`` is the drawn config from then on
+    scenario from a child of its generator, before the episode's own draws
+    (:meth:`~tdoa_env.core.distribution.ScenarioDistribution.episode_config`), so an episode's
+    scenario follows from its seed; ``cfg`` is the drawn config from then on
     (before the first reset, the distribution's :attr:`space_config`) and ``scenario`` the
     distribution.
     """
 
     def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str) -> None:
         self.scenario = cfg
-        if isinstance(cfg, ScenarioDistribution):
-            if batch != 1:
-                raise ValueError(f"a scenario distribution runs in batches of one episode (each draws its own "
-                                 f"scenario), got batch={batch}")
-            cfg = cfg.space_config
-        self.cfg: ScenarioConfig = cfg
+        if isinstance(cfg, ScenarioDistribution) and batch != 1:
+            raise ValueError(f"a scenario distribution runs in batches of one episode (each draws its own "
+                             f"scenario), got batch={batch}")
+        self.cfg: ScenarioConfig = cfg.space_config
         self.batch = batch
         self.selection = check_selection(selection)
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
@@ -85,9 +84,9 @@ class EpisodeBatch:
         self.rngs[index], _ = seeding.np_random(seed)
 
     def _reset_draws(
-        self, indices: NDArray[np.intp], options: dict[str, Any] | None, strict: bool
+        self, cfg: ScenarioConfig, indices: NDArray[np.intp], options: dict[str, Any] | None, strict: bool
     ) -> dict[str, np.ndarray]:
-        draws = stack_draws([draw_reset(self.cfg, self.rngs[i]) for i in indices])
+        draws = stack_draws([draw_reset(cfg, self.rngs[i]) for i in indices])
         if options:
             unknown = set(options) - set(RESET_OPTIONS)
             if unknown:
@@ -97,10 +96,10 @@ class EpisodeBatch:
                 warnings.warn(msg + " (ignored)", UserWarning, stacklevel=4)
             if "uav_positions" in options:
                 pos = real_array("options['uav_positions']", options["uav_positions"])
-                m = self.cfg.n_uavs
+                m = cfg.n_uavs
                 if pos.shape != (m, 3) or not np.isfinite(pos).all():
                     raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
-                if (pos[:, 2] < self.cfg.z_min).any() or (pos[:, 2] > self.cfg.z_max).any():
+                if (pos[:, 2] < cfg.z_min).any() or (pos[:, 2] > cfg.z_max).any():
                     raise ValueError("options['uav_positions'] altitudes must lie in [z_min, z_max]")
                 draws["uav_pos"] = np.broadcast_to(pos, draws["uav_pos"].shape).copy()
         return draws
@@ -111,15 +110,9 @@ class EpisodeBatch:
         """Reset the episodes at ``indices`` (all on the first call). Unknown option keys raise
         ``ValueError``, or only warn with ``strict=False`` (the PettingZoo front-ends: its API
         tests reset with arbitrary options)."""
-        if isinstance(self.scenario, ScenarioDistribution):  # refused options leave the last episode's config
-            last, self.cfg = self.cfg, self.scenario.draw(self.rngs[0].spawn(1)[0])
-            try:
-                draws = self._reset_draws(indices, options, strict)
-            except ValueError:
-                self.cfg = last
-                raise
-        else:
-            draws = self._reset_draws(indices, options, strict)
+        cfg = self.scenario.episode_config(self.rngs[0])  # a distribution's draw; one scenario itself
+        draws = self._reset_draws(cfg, indices, options, strict)
+        self.cfg = cfg  # once the options passed: a refused reset leaves the last episode's
         new, out = reset_state(self.cfg, draws, self.table)
         if self.state is None or len(indices) == self.batch:
             self.state = new
