@@ -16,6 +16,11 @@ stack; the little needed is here. The learner is an SB3 ``ActorCriticPolicy`` (P
   (:func:`baselines.rollout.fly`, selection "best"), each step labelled with the expert's action on what the swarm knows
   (``policy.act(view)``), as rows of the learner's observation: one row per copy (central) or
   per UAV (parallel, parameter sharing).
+- Bids (the learner's env has ``selection="action"``, as the partially observed task): each
+  label also carries the expert's bid for the set, graded from the step's ranking so that the
+  k highest bids are the set the expert's "best" selection takes (:func:`bid_targets`), and the
+  episodes fly on the flown bids: decentralised set choice learned as the imitation of the
+  centralised best set.
 - BC: one round of expert-flown episodes. DAgger: ``rounds`` rounds; in round i a copy's step is
   flown by the expert with probability beta_i = 1 - i / (rounds - 1) (1 in the first round, 0 in
   the last), else by the current learner, and every state is labelled by the expert; the
@@ -44,13 +49,37 @@ import numpy as np
 from baselines import harness
 from baselines.rollout import fly
 from tdoa_env import ScenarioConfig, ScenarioDistribution
+from tdoa_env.core import SubsetTable, SwarmView, kf_predict, scenario_best_subsets, uav_step
 from tdoa_env.envs import interface as api
 
 from .policy import as_method
 
-__all__ = ["check_expert", "Demonstrations", "collect", "fit", "imitate"]
+__all__ = ["check_expert", "Demonstrations", "bid_targets", "collect", "fit", "imitate"]
 
 EXPERT_SELECTIONS = ("best", "action")
+BID_POOL = 32
+"""The sets ranked for the graded bid targets (:func:`bid_targets`)."""
+
+
+def bid_targets(cfg: ScenarioConfig, table: SubsetTable, view: SwarmView, motion: np.ndarray,
+                pool: int = BID_POOL) -> np.ndarray:
+    """(B, M) bids in [-1, 1] for the swarms of ``view`` under ``motion`` (B, M, 3): the labels of
+    decentralised set choice (``selection="action"``). The step's best sets are ranked as the
+    env's ``"best"`` selection ranks them (the UAVs moved, the tracker predicted to the step, the
+    scenario's GDOP at the prediction), the top P = min(``pool``, C(M, k)); UAV i bids
+    1 - 2 r_i / P, r_i the rank (0 = best) of the best of those sets that holds it (P where none
+    does). The best set's k members bid 1 and every other UAV less, so the env's bid selection
+    (the k highest bids) chooses exactly the set ``"best"`` would, and a UAV of the runner-up sets
+    bids more than one of no good set: a graded target, not a bare membership."""
+    pos, *_ = uav_step(cfg, view.uav_pos, view.uav_speed, view.uav_heading, view.uav_climb, motion)
+    mean, _ = kf_predict(view.track_mean, view.track_cov, cfg.dt, cfg.tracker.accel_std)
+    b, m = pos.shape[:2]
+    top = min(pool, math.comb(m, cfg.n_select))
+    sets, _ = scenario_best_subsets(cfg, pos, mean[:, :3], top, table, view.step + 1)
+    rank = np.full((b, m), top)
+    for r in range(top - 1, -1, -1):  # the better sets overwrite
+        np.put_along_axis(rank, sets[:, r], r, -1)
+    return 1.0 - 2.0 * rank / top
 
 
 def check_expert(name: Any, cfg: ScenarioConfig | None = None) -> str:
@@ -115,12 +144,18 @@ def collect(
     gamma: float,
     beta: float = 1.0,
     learner: Callable[[np.ndarray], np.ndarray] | None = None,
+    bids: bool = False,
 ) -> tuple[Demonstrations, int]:
     """Fly ``waves`` waves of ``n_copies`` whole episodes (episode j of the call: env seed
     ``seed + j``) and label every state with the expert's action (``expert``: a harness method
     name or a :class:`~baselines.policy.Policy`, made once and reset at every wave). Each copy's step is flown by
     the expert with probability ``beta``, else by ``learner`` (obs rows -> action rows). Returns
-    the demonstrations and the labelled env steps (``waves * n_copies * n_steps``)."""
+    the demonstrations and the labelled env steps (``waves * n_copies * n_steps``).
+
+    ``bids``: the learner also bids for the set (``selection="action"``): every label gets a
+    fourth entry, the expert's bid (:func:`bid_targets`, the set the expert's "best" selection
+    takes), and the episodes fly on the flown bids (the expert's, or the learner's own where the
+    learner flies the step), so DAgger also visits the states its own set choice leads to."""
     layout = api.observation_layout(observation, per_agent)
     if cfg.varies("n_uavs") and not (per_agent and api.OBSERVATION_SPECS[observation].size_agnostic):
         raise ValueError("n_uavs: a distribution over the swarm size is imitated per agent (--env parallel) with a "
@@ -134,7 +169,7 @@ def collect(
         groups = [([s], [seed, w, j]) for j, s in enumerate(seeds)] if isinstance(cfg, ScenarioDistribution) else [
             (seeds, [seed, w])]
         for group, key in groups:
-            obs_w, act_w, rew_w = _wave(policy, cfg, group, key, layout, per_agent, beta, learner)
+            obs_w, act_w, rew_w = _wave(policy, cfg, group, key, layout, per_agent, beta, learner, bids)
             obs_rows.append(np.stack(obs_w))
             act_rows.append(np.stack(act_w))
             ret_rows.append(_returns(np.stack(rew_w), gamma))
@@ -144,12 +179,13 @@ def collect(
 
 
 def _wave(policy: Any, cfg: ScenarioConfig | ScenarioDistribution, seeds: list[int], key: list[int], layout: str,
-          per_agent: bool, beta: float, learner: Callable[[np.ndarray], np.ndarray] | None
+          per_agent: bool, beta: float, learner: Callable[[np.ndarray], np.ndarray] | None, bids: bool = False
           ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """One wave of whole episodes (env seeds ``seeds``; one seed of a distribution) through the
     harness's rollout: per step the learner's observation rows, the expert's actions and the
     rewards (per agent or the team's)."""
     b = len(seeds)
+    width = 4 if bids else 3
     mix = np.random.default_rng([*key, 2])
     obs_w: list[np.ndarray] = []
     act_w: list[np.ndarray] = []
@@ -161,23 +197,26 @@ def _wave(policy: Any, cfg: ScenarioConfig | ScenarioDistribution, seeds: list[i
             flown_cfg[:] = [batch.cfg]
         m = batch.cfg.n_uavs
         target = np.clip(np.asarray(action, dtype=np.float64)[..., :3], -1.0, 1.0)  # (B, M, 3)
+        if bids:
+            target = np.concatenate([target, bid_targets(batch.cfg, batch.table, batch.view(), target)[..., None]], -1)
         obs = batch.observe(layout)  # (B, D) | (B, M, D) | (B, M, R)
         rows = obs.reshape(b * m, *obs.shape[2:]) if per_agent else obs  # the learner's obs rows
         flown = target
         if beta < 1.0:
             assert learner is not None
-            own = np.asarray(learner(rows), dtype=np.float64).reshape(b, m, 3)
+            own = np.asarray(learner(rows), dtype=np.float64).reshape(b, m, width)
             use_expert = mix.random(b) < beta
             flown = np.where(use_expert[:, None, None], target, own)
         obs_w.append(rows)
-        act_w.append(target.reshape(b * m, 3) if per_agent else target.reshape(b, m * 3))
+        act_w.append(target.reshape(b * m, width) if per_agent else target.reshape(b, m * width))
         return flown
 
     def reward(t: int, out: Any) -> None:
         r = api.rewards(flown_cfg[0], out)
         rew_w.append(r.agents.reshape(-1) if per_agent else r.team)
 
-    fly(policy, cfg, seeds, selection="best", policy_rng=np.random.default_rng([*key, 1]), before=label, after=reward)
+    fly(policy, cfg, seeds, selection="action" if bids else "best", policy_rng=np.random.default_rng([*key, 1]),
+        before=label, after=reward)
     return obs_w, act_w, rew_w
 
 
@@ -248,7 +287,7 @@ def imitate(model: Any, cfg: Any, scen: ScenarioConfig | ScenarioDistribution, p
         beta = 1.0 if rounds == 1 else 1.0 - r / (rounds - 1)
         t0 = time.perf_counter()
         new, steps = collect(cfg.get("expert"), scen, cfg.n_copies, waves, cfg.seed + 1_000_000 * r, cfg.observation,
-                             per_agent, cfg.gamma, beta, learner if beta < 1.0 else None)
+                             per_agent, cfg.gamma, beta, learner if beta < 1.0 else None, cfg.selection == "action")
         labelled += steps
         data = data.extend(new)
         if r == 0:

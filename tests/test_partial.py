@@ -126,4 +126,47 @@ def test_a_bidding_policy_trains_and_evaluates_with_its_own_bids(tmp_path):
     policy.reset(TINY, None, np.random.default_rng(0))
     assert policy.act(view).shape == (1, 20, 4)
     with pytest.raises(ValueError, match="selection"):
-        TrainConfig(algo="dagger", expert="substitute", selection="action")
+        TrainConfig(algo="dagger", expert="substitute", selection="fixed")
+
+
+def test_the_experts_bids_choose_the_set_that_the_best_selection_takes():
+    """The graded bid targets make the env's bid selection fly the expert's episode exactly as
+    the "best" selection flies it, in a batch of three (rows as alone)."""
+    from agents.imitation import bid_targets
+    from baselines.rollout import fly
+
+    bids_seen = []
+
+    def with_bids(t, batch, action):
+        motion = np.clip(np.asarray(action)[..., :3], -1.0, 1.0)
+        bids = bid_targets(batch.cfg, batch.table, batch.view(), motion)
+        bids_seen.append(bids)
+        return np.concatenate([motion, bids[..., None]], -1)
+
+    seeds = [4, 5, 6]
+    best = fly("greedy-gradient", TINY, seeds, selection="best")
+    bid = fly("greedy-gradient", TINY, seeds, selection="action", before=with_bids)
+    for a, b in zip(best, bid, strict=True):
+        np.testing.assert_array_equal(a["error"], b["error"])
+        np.testing.assert_array_equal(a["gdop"], b["gdop"])
+    for bids in bids_seen:  # the best set's k members bid 1, everyone else less, all in [-1, 1]
+        assert bids.shape == (3, TINY.n_uavs) and (np.abs(bids) <= 1.0).all()
+        assert ((bids == 1.0).sum(-1) == TINY.n_select).all()
+        assert (np.sort(bids, -1)[:, -TINY.n_select - 1] < 1.0).all()
+        assert len(np.unique(bids)) > 2  # graded, not a bare membership
+
+
+def test_dagger_learns_bids_on_the_partial_task(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from agents.cli import main
+    from agents.policy import ModelPolicy
+
+    scen = tmp_path / "tiny.toml"
+    TINY.to_toml(scen)
+    assert main(["train", "--algo", "dagger", "--expert", "greedy-gradient", "--env", "parallel", "--observation",
+                 "local", "--selection", "action", "--timesteps", "20", "--rounds", "2", "--n-copies", "2",
+                 "--eval-runs", "1", "--scenario", str(scen), "--out", str(tmp_path / "runs")]) == 0
+    policy = ModelPolicy(tmp_path / "runs" / "dagger-greedy-gradient-parallel-local-action-seed0" / "model.zip")
+    assert policy.selection == "action"
+    policy.reset(TINY, None, np.random.default_rng(0))
+    assert policy.act(_view(TINY, 1)).shape == (1, 20, 4)

@@ -51,9 +51,9 @@ class BCTrainer(SB3Trainer):
 
     def validate(self, cfg: TrainConfig) -> None:
         super().validate(cfg)
-        if cfg.selection != "best":
+        if cfg.selection not in ("best", "action"):
             raise ValueError(f"--selection {cfg.selection} trains with ppo or sac on the sb3 backend (the imitation "
-                             "experts and the RLlib runner fly with the best set)")
+                             "experts fly with the best set, or bid for it with --selection action)")
 
     def rounds(self, cfg: TrainConfig) -> int:
         return self.rounds_of if self.rounds_of is not None else int(cfg.get("rounds"))
