@@ -246,7 +246,7 @@ def plot_profiles(agg: dict[str, Any], path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     taus = np.linspace(-1.0, 2.0, 121)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")  # one draw (bbox_inches="tight" makes two)
     for label, x in agg["matrices"].items():
         ax.plot(taus, scoring.performance_profile(x, taus), label=label)
     ax.set_xlabel("normalised score tau (random = 0, reference = 1)")
@@ -255,7 +255,7 @@ def plot_profiles(agg: dict[str, Any], path: Path) -> Path | None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight", dpi=110)
+        fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return path
 

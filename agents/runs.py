@@ -203,7 +203,7 @@ def plot_training_curve(run: Path) -> Path | None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7, 4), dpi=100)
+    fig = Figure(figsize=(7, 4), dpi=100, layout="constrained")  # one draw (bbox_inches="tight" makes two)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(data[:, 0], data[:, 1], ".", ms=2, alpha=0.4, label="episodes")
@@ -217,5 +217,5 @@ def plot_training_curve(run: Path) -> Path | None:
     ax.legend()
     path = run / "training_curve.png"
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
+        fig.savefig(tmp, format="png")
     return path
