@@ -123,8 +123,8 @@ class TrainConfig:
                               choices=OBSERVATIONS)
     selection: str = option("best", "the env's set choice: best, screened (large swarms), action (every UAV also "
                                     "bids for the set: the partially observed task's) or fixed (the set chosen at "
-                                    "reset); other than best: ppo/sac on the sb3 backend (action: bc/dagger too, imitating the "
-                                    "expert's best set as bids)", choices=SELECTION_MODES)
+                                    "reset); other than best: ppo/sac on the sb3 backend (action: bc/dagger too, "
+                                    "imitating the expert's best set as bids)", choices=SELECTION_MODES)
     reward: str = option("penalised", "penalised: the accuracy term minus the constraint costs (for algorithms "
                                       "that cannot use costs); accuracy: the accuracy term alone, the v1 ids' reward",
                          choices=REWARDS)
