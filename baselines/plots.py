@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import io
+import warnings
 from typing import Any
 
 import numpy as np
@@ -33,7 +34,14 @@ def _figure(size: tuple[float, float]):
 
 def png_bytes(fig: Any) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("error", message="constrained_layout not applied")
+            fig.savefig(buf, format="png")
+    except UserWarning:  # labels larger than the figure (a long model name): the image grows around them
+        fig.set_layout_engine("none")
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight")
     return buf.getvalue()
 
 
