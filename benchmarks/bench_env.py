@@ -3,9 +3,10 @@
 Run: ``python benchmarks/bench_env.py`` (``make bench``; the peers come with the ``bench``
 extra). Prints, per env step and per agent step (an env step of M agents is M agent steps):
 
-- one ``TdoaSwarmEnv`` (M = 20, selection ``"best"``);
-- the native ``TdoaSwarmVectorEnv`` at N = 1, 64 and 1024 (``--num-envs``), and Gymnasium's
-  ``SyncVectorEnv`` of 64 single envs beside it;
+- one ``TdoaSwarmEnv`` (M = 20, selection ``"best"``), with the numpy step and with
+  ``compiled=True`` (the compiled step);
+- the native ``TdoaSwarmVectorEnv`` at N = 1, 64, 256 and 1024 (``--num-envs``), each step,
+  and Gymnasium's ``SyncVectorEnv`` of 64 single envs beside it;
 - MPE2's ``simple_spread`` parallel env, whichever version the installed MPE2 ships (named in
   the output), with its default 3 agents and with 20 (the swarm's count);
 - VMAS on CPU (``navigation``, 20 agents, torch on 1 thread), batched at the same N;
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import pkgutil
 import sys
 import warnings
@@ -36,8 +38,18 @@ import tdoa_env  # noqa: E402
 AGENTS = 20  # the paper swarm's UAVs
 
 
-def single_env_rate(seconds: float) -> float:
-    env = gym.make(tdoa_env.ENV_ID)
+def has_compiled() -> bool:
+    """Whether this tdoa_env has the compiled step (the envs' ``compiled`` argument): an older
+    commit, measured through ``compare_commits.sh``, has not."""
+    return "compiled" in inspect.signature(tdoa_env.TdoaSwarmEnv.__init__).parameters
+
+
+def compiled_kw(compiled: bool) -> dict[str, Any]:
+    return {"compiled": True} if compiled and has_compiled() else {}
+
+
+def single_env_rate(seconds: float, compiled: bool = False) -> float:
+    env = gym.make(tdoa_env.ENV_ID, **compiled_kw(compiled))
     acts = np.random.default_rng(0).uniform(-1, 1, (256,) + env.action_space.shape).astype(np.float32)
     env.reset(seed=0)
     state = {"k": 0}
@@ -131,12 +143,15 @@ def main() -> None:
     warnings.filterwarnings("ignore", message=".*is out of date.*")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="time per measurement")
-    parser.add_argument("--num-envs", default="1,64,1024", help="comma-separated N of the batched envs")
+    parser.add_argument("--num-envs", default="1,64,256,1024", help="comma-separated N of the batched envs")
     parser.add_argument("--single", action="store_true",
                         help="one env only: the best of 3 measurements (to compare commits in turn)")
     args = parser.parse_args()
     if args.single:
         print(f"TdoaSwarmEnv, M = 20: {max(single_env_rate(args.seconds) for _ in range(3)):.0f} steps/s")
+        if has_compiled():
+            best = max(single_env_rate(args.seconds, compiled=True) for _ in range(3))
+            print(f"TdoaSwarmEnv, M = 20, compiled=True: {best:.0f} steps/s")
         return
     sizes = [int(x) for x in args.num_envs.split(",")]
 
@@ -146,6 +161,13 @@ def main() -> None:
     print("environment throughput beside its peers (this machine, one process)")
     one = single_env_rate(args.seconds)
     line("TdoaSwarmEnv, M = 20, selection 'best'", one, AGENTS)
+    fast = None
+    if has_compiled():
+        fast = single_env_rate(args.seconds, compiled=True)
+        line("TdoaSwarmEnv, M = 20, compiled=True", fast, AGENTS)
+        print(f"    compiled / numpy step: {fast / one:.2f}x")
+    else:
+        print("  TdoaSwarmEnv, compiled=True: not in this tdoa_env")
     mpe = mpe_module()
     mpe_rates: dict[int, float] = {}
     if mpe is None:
@@ -156,14 +178,21 @@ def main() -> None:
             mpe_rates[n_agents] = mpe_rate(mpe, n_agents, args.seconds)
             line(f"MPE2 {name} parallel env, {n_agents} agents", mpe_rates[n_agents], n_agents)
         for n_agents, r in mpe_rates.items():
-            print(f"    TdoaSwarmEnv / MPE2 ({n_agents} agents): {one / r:.2f}x per env step, "
-                  f"{one * AGENTS / (r * n_agents):.2f}x per agent step")
+            for label, mine in (("TdoaSwarmEnv", one), ("TdoaSwarmEnv compiled", fast)):
+                if mine is not None:
+                    print(f"    {label} / MPE2 ({n_agents} agents): {mine / r:.2f}x per env step, "
+                          f"{mine * AGENTS / (r * n_agents):.2f}x per agent step")
 
     sync = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=64, vectorization_mode="sync"), args.seconds)
     line("SyncVectorEnv of 64 TdoaSwarmEnv", sync, AGENTS, "env-steps/s")
     for n in sizes:
         native = vector_rate(gym.make_vec(tdoa_env.ENV_ID, num_envs=n), args.seconds)
         line(f"TdoaSwarmVectorEnv, N = {n} (native batch)", native, AGENTS, "env-steps/s")
+        if has_compiled():
+            vec = gym.make_vec(tdoa_env.ENV_ID, num_envs=n, **compiled_kw(True))
+            fast_vec = vector_rate(vec, args.seconds)
+            line(f"TdoaSwarmVectorEnv, N = {n}, compiled=True", fast_vec, AGENTS, "env-steps/s")
+            print(f"    compiled / numpy step at N = {n}: {fast_vec / native:.2f}x")
         if n == 64:
             print(f"    native / sync at N = 64: {native / sync:.1f}x")
         peer = vmas_rate(n, args.seconds)

@@ -66,7 +66,7 @@ from .receivers import (
     uav_timing_std,
 )
 from .redundancy import failure_probability, set_value, tolerated_outliers
-from .tracker import kf_init, kf_predict, kf_update
+from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
 
 __all__ = [
     "SELECTIONS",
@@ -81,6 +81,7 @@ __all__ = [
     "stack_draws",
     "reset_state",
     "step_state",
+    "compiled_covers",
     "Preview",
     "preview_step",
     "plan_state",
@@ -874,6 +875,76 @@ def plan_state(
         clock_state=np.zeros((b, m, 2)), support=np.full((b, cfg.n_support), -1, dtype=np.intp))
 
 
+def compiled_covers(cfg: ScenarioConfig, selection: str = "best", table: SubsetTable | None = None) -> bool:
+    """Whether :func:`step_state` has a compiled step for ``cfg`` and ``selection``: sets of four
+    (no ``n_select_max``), synchronised clocks without NLOS or beacon, the ordinary locator, no
+    altitude constraint, selection "best" (on the complete table), "fixed" or "scores"
+    (docs/performance.md, "The compiled step")."""
+    return (cfg.n_select == 4 and cfg.n_support == 0 and not clocks_on(cfg) and not nlos_on(cfg)
+            and not beacon_on(cfg) and cfg.locator == "ordinary" and not cfg.altitude_constraint
+            and cfg.sigma_altitude is None and selection in ("best", "fixed", "scores")
+            and (selection != "best" or table is None or table.complete))
+
+
+def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, draws: dict[str, FloatArray],
+                   selection: str, scores: FloatArray | None) -> tuple[SwarmState, StepOutput]:
+    """:func:`step_state` by the kernels of :mod:`._step` (for what :func:`compiled_covers`)."""
+    from . import _step  # the compiled kernels (numba), loaded on first use
+
+    b = state.batch_size
+    base = uav_timing_std(cfg) if cfg.receivers else np.full(cfg.n_uavs, float(cfg.sigma_toa))
+    if selection == "scores":
+        if scores is None:
+            raise ValueError("selection 'scores' needs scores of shape (B, M)")
+        given, use_given = np.sort(bid_set(scores, cfg.n_select), axis=-1), True
+    elif selection == "fixed":
+        given, use_given = state.fixed_set, True
+    else:
+        given, use_given = state.selected, False
+    wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
+    seg = np.sqrt(((wps[1:] - wps[:-1]) ** 2).sum(-1))  # motion.waypoint_position's
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    t = cfg.tracker
+    rng_model = cfg.noise_model == "range"
+    ref, expo, sp = float(cfg.noise_reference_range), float(cfg.noise_range_exponent), float(cfg.sigma_pos)
+    f64 = np.ascontiguousarray
+    (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
+     near) = _step.advance(
+        f64(state.uav_pos, dtype=np.float64), f64(state.uav_speed, dtype=np.float64),
+        f64(state.uav_heading, dtype=np.float64), f64(state.uav_climb, dtype=np.float64),
+        state.step.astype(np.int64), f64(state.emitter_pos, dtype=np.float64),
+        f64(state.emitter_heading, dtype=np.float64), f64(state.track_mean, dtype=np.float64),
+        f64(state.track_cov, dtype=np.float64), f64(given, dtype=np.int64), use_given,
+        f64(action, dtype=np.float64), f64(np.reshape(draws["toa"], (b, -1)), dtype=np.float64),
+        f64(np.reshape(draws["pos_noise"], (b, -1, 3)), dtype=np.float64),
+        f64(np.reshape(draws["turn"], (b,)), dtype=np.float64), base, sp, rng_model, ref, expo, cfg.n_select,
+        float(cfg.dt), float(cfg.dv_max), float(cfg.v_min), float(cfg.v_max), float(cfg.dtheta_max),
+        float(cfg.dvz_max), float(cfg.vz_max), float(cfg.z_min), float(cfg.z_max),
+        cv_process_noise(cfg.dt, t.accel_std), EMITTER_CODES[cfg.emitter_motion], wps, cum, seg,
+        float(cfg.emitter_speed), float(cfg.emitter_turn_std))
+    if near.any():  # nearly coplanar sets: the numpy locator's refinement
+        fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
+    zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
+    (fix_cov, new_mean, new_cov, accepted, misses, g_true, g_est, fix_err, track_err, sep, comm,
+     nofly) = _step.finish(pos, mean, cov, state.track_misses.astype(np.int64), selected, e_pos, believed, fix, base,
+                           sp, rng_model, ref, expo, float(t.gate), int(t.max_misses), float(t.init_speed_std),
+                           float(cfg.min_separation), float(cfg.comm_range), zones)
+    selected = selected.astype(np.intp, copy=False)
+    new_state = SwarmState(
+        step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb, emitter_pos=e_pos,
+        emitter_heading=e_heading, track_mean=new_mean, track_cov=new_cov, track_misses=misses, selected=selected,
+        fixed_set=state.fixed_set, fix=fix, gdop_estimate=g_est, pool=state.pool, clock_state=state.clock_state,
+        support=state.support)
+    out = StepOutput(gdop=g_true, gdop_estimate=g_est, fix_error=fix_err, track_error=track_err,
+                     fix_accepted=accepted, selected=selected,
+                     violations={"separation": sep, "comm": comm, "no_fly": nofly}, support=state.support)
+    return new_state, out
+
+
+EMITTER_CODES = {"waypoints": 0, "static": 1, "random": 2}
+"""The compiled step's code of each emitter motion model (:data:`~tdoa_env.core.emitter.EMITTER_MODELS`)."""
+
+
 def step_state(
     cfg: ScenarioConfig,
     state: SwarmState,
@@ -882,6 +953,7 @@ def step_state(
     selection: str = "best",
     scores: FloatArray | None = None,
     table: SubsetTable | None = None,
+    compiled: bool = False,
 ) -> tuple[SwarmState, StepOutput]:
     """Advance B episodes one step.
 
@@ -892,10 +964,18 @@ def step_state(
         selection: "best", "screened", "scores" or "fixed" (see module doc). scores: (B, M) for
             "scores".
         table: ``subset_table(cfg)``, precomputed (built on the fly when omitted).
+        compiled: True: the compiled step (:mod:`._step`) where it covers the scenario and
+            selection (:func:`compiled_covers`), this numpy step elsewhere; False (default): this
+            numpy step, the reference. The two agree per step to ~1e-7 of each figure's scale
+            (the closed-form fix amplifies reordered roundings by its conditioning), so
+            episodes flown with each drift apart over many steps: recorded episodes and the
+            benchmark's constants are the numpy step's (docs/performance.md).
 
     Returns:
         the new state and its :class:`StepOutput`.
     """
+    if compiled and compiled_covers(cfg, selection, table):
+        return _compiled_step(cfg, state, action, draws, selection, scores)
     table = subset_table(cfg) if table is None else table
     ahead = preview_step(cfg, state, action, selection, scores, table)
     pos, speed, heading, climb = ahead.uav_pos, ahead.uav_speed, ahead.uav_heading, ahead.uav_climb

@@ -47,10 +47,16 @@ class EpisodeBatch:
     (:meth:`~tdoa_env.core.distribution.ScenarioDistribution.episode_config`), so an episode's
     scenario follows from its seed; ``cfg`` is the drawn config from then on
     (before the first reset, the distribution's :attr:`space_config`) and ``scenario`` the
-    distribution.
+    distribution. ``compiled``: step with the compiled step where it covers the scenario
+    (:func:`~tdoa_env.core.sim.step_state`'s ``compiled``; the numpy step, the reference, by
+    default).
     """
 
-    def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str) -> None:
+    def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str,
+                 compiled: bool = False) -> None:
+        if not isinstance(compiled, bool):
+            raise ValueError(f"compiled must be a bool, got {compiled!r}")
+        self.compiled = compiled
         self.scenario = cfg
         if isinstance(cfg, ScenarioDistribution) and batch != 1:
             raise ValueError(f"a scenario distribution runs in batches of one episode (each draws its own "
@@ -128,7 +134,8 @@ class EpisodeBatch:
         draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
         whole = len(indices) == self.batch
         sub = self.state if whole else self.state.take(indices)
-        new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table)
+        new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table,
+                              self.compiled)
         if whole:
             self.state, self.last = new, out
         else:

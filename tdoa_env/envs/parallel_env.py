@@ -77,7 +77,8 @@ class TdoaSwarmParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation``, ``reward`` as for the single env;
+    ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation``, ``reward``, ``compiled`` as for
+    the single env;
     ``credit``: ``"shared"`` or ``"difference"`` (above);
     ``reset`` accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
     the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
@@ -96,10 +97,11 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         observation: str = "slots",
         reward: str = "penalised",
         credit: str = "shared",
+        compiled: bool = False,
     ) -> None:
         self.scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
-        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection)
+        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection, compiled)
         self.reward = api.check_reward(reward)
         self.credit = api.check_credit(credit)
         self.observation = api.check_observation(observation)

@@ -125,6 +125,11 @@ class TdoaSwarmEnv(gym.Env):
     - ``reward``: ``"penalised"`` (default, the v0 ids) or ``"accuracy"`` (the v1 ids; see
       Rewards and costs).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
+    - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
+      (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models;
+      2.5-3x the steps/s here), else the numpy step. Default False: the numpy step, which the
+      recorded episodes and the benchmark's constants use; the two agree per step to ~1e-7 of
+      each figure's scale, and episodes drift apart over many steps (docs/performance.md).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
     key raises ``ValueError``.
@@ -141,10 +146,11 @@ class TdoaSwarmEnv(gym.Env):
         observation: str = "slots",
         flat_action: bool = False,
         reward: str = "penalised",
+        compiled: bool = False,
     ) -> None:
         self.scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
-        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection)
+        self._batch = api.EpisodeBatch(self.scenario, 1, self.selection, compiled)
         self.reward = api.check_reward(reward)
         self.observation = api.check_observation(observation)
         self.action_space = api.central_action_space(self.config, self.selection, flat_action)

@@ -41,8 +41,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
     ## Arguments
 
     - ``num_envs``: N >= 1.
-    - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``, ``reward``: as for the
-      single env.
+    - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``, ``reward``, ``compiled``: as
+      for the single env.
     - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
       default ``config.n_steps``). Copies also truncate when the mission ends.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
@@ -61,6 +61,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
         observation: str = "slots",
         flat_action: bool = False,
         reward: str = "penalised",
+        compiled: bool = False,
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
@@ -81,7 +82,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
                                                                  self.privileged)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection)
+        self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection, compiled)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._recorder = Recorder(self.config, self.render_mode)

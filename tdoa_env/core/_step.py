@@ -1,0 +1,467 @@
+"""The compiled (numba) simulation step: :func:`tdoa_env.core.sim.step_state` for B swarms in two
+kernel calls instead of ~150 numpy calls, for the scenarios it covers (:func:`covers`).
+
+The numpy step in :mod:`~tdoa_env.core.sim` is the definition and stays the reference; this is
+the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled step"):
+
+- :func:`advance` (stages 1-5 up to the fix): the UAVs' motion and limits, the tracker's
+  prediction, the set ("best": the ranking kernels of :mod:`._rank` at the prediction, the very
+  code the numpy path calls; a given set for "fixed" and "scores"), the emitter's motion, the
+  TDOA measurement from the pre-drawn noise and the closed-form fix of four receivers with its
+  choice of root by the prior. A set within ``_NEAR_COPLANAR`` of coplanar is flagged: the
+  caller solves those rows with the numpy locator (its refinement of nearly coplanar sets).
+- :func:`finish` (stages 5-6): the fix's CRLB, the Kalman update with its gate and restart, the
+  GDOP at the truth and at the prediction, the errors and the per-UAV constraint flags.
+
+Covered: sets of four (no ``n_select_max``), synchronised clocks without NLOS or beacon, the
+ordinary locator, no altitude constraint; constant or range noise, receiver classes, every
+emitter motion, selections "best", "fixed" and "scores". Every other scenario (and selection
+"screened") runs the numpy step. Where the operations are the same the results are the same;
+sums of products (the information matrix, the Kalman gain) are reordered, and the 3x3 inverse
+of the innovation covariance is the adjugate, not LAPACK's LU: those agree to ~1e-12 relative
+(``tests/test_compiled_step.py`` checks 10^4 random steps of every covered variant).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._rank import features, njit, rank_all
+from ._util import DEGENERATE_ATOL, DEGENERATE_RTOL
+
+_RTOL = DEGENERATE_RTOL
+_ATOL = DEGENERATE_ATOL
+_COPLANAR_RTOL = 1e-8  # locate's: below it the numpy locator takes the in-plane solve
+_NEAR_COPLANAR = 1e-5  # locate's: below it the numpy locator refines the roots (flagged here)
+_MAX_SIGMA = 1e6  # config.MAX_SCENARIO_SIGMA
+
+
+@njit(inline="always")
+def _wrap(a: float) -> float:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+@njit(inline="always")
+def _clip(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+@njit(inline="always")
+def _norm3(x: float, y: float, z: float) -> float:
+    return np.sqrt(x * x + y * y + z * z)
+
+
+@njit(inline="always")
+def _timing(base: float, dist: float, range_model: bool, ref: float, exponent: float) -> float:
+    """A receiver's timing std (m) at range ``dist``: ``sim._timing_std`` for one receiver."""
+    if not range_model:
+        return base
+    ratio = (max(dist, 1e-9) / ref) ** exponent
+    v = base * ratio if base > 0 else 0.0
+    return min(v, _MAX_SIGMA)
+
+
+@njit()
+def _set_info(s: np.ndarray, x: np.ndarray, base: np.ndarray, sigma_pos: float, range_model: bool,
+              ref: float, exponent: float, out: np.ndarray) -> tuple[float, float, bool]:
+    """Adjugate (xx, yy, zz, xy, xz, yz) into ``out``, determinant and degeneracy of the relative
+    information of receivers ``s`` (n, 3) seeing ``x`` (3,), with timing bases ``base`` (n,):
+    geometry._prepare, _info_elements and _inverse_parts. Returns (det, scale, degenerate)."""
+    n = s.shape[0]
+    u = np.empty((n, 3))
+    var = np.empty(n)
+    coincident = False
+    for j in range(n):
+        dx = x[0] - s[j, 0]
+        dy = x[1] - s[j, 1]
+        dz = x[2] - s[j, 2]
+        r = _norm3(dx, dy, dz)
+        if r == 0.0:
+            coincident = True
+            rr = 1.0
+        else:
+            rr = r
+        u[j, 0], u[j, 1], u[j, 2] = dx / rr, dy / rr, dz / rr
+        st = _timing(base[j], r, range_model, ref, exponent)
+        var[j] = st * st + sigma_pos * sigma_pos
+    scale = var.max()
+    w = np.empty(n)
+    for j in range(n):
+        w[j] = (scale / (var[j] if var[j] > 0 else 1.0)) if scale > 0 else 1.0
+    sw = 0.0
+    bx = by = bz = 0.0
+    for j in range(n):
+        sw += w[j]
+        bx += w[j] * u[j, 0]
+        by += w[j] * u[j, 1]
+        bz += w[j] * u[j, 2]
+    bx, by, bz = bx / sw, by / sw, bz / sw
+    gxx = gyy = gzz = gxy = gxz = gyz = 0.0
+    for j in range(n):
+        cx, cy, cz = u[j, 0] - bx, u[j, 1] - by, u[j, 2] - bz
+        gxx += w[j] * cx * cx
+        gyy += w[j] * cy * cy
+        gzz += w[j] * cz * cz
+        gxy += w[j] * cx * cy
+        gxz += w[j] * cx * cz
+        gyz += w[j] * cy * cz
+    axx = gyy * gzz - gyz * gyz
+    ayy = gxx * gzz - gxz * gxz
+    azz = gxx * gyy - gxy * gxy
+    axy = gxz * gyz - gxy * gzz
+    axz = gxy * gyz - gxz * gyy
+    ayz = gxy * gxz - gxx * gyz
+    det = gxx * axx + gxy * axy + gxz * axz
+    t = (gxx + gyy + gzz) * (1.0 / 3.0)
+    threshold = (t * _RTOL + _ATOL) * t * t
+    degenerate = not (det > threshold) or det == np.inf or coincident
+    out[0], out[1], out[2], out[3], out[4], out[5] = axx, ayy, azz, axy, axz, ayz
+    return det, scale, degenerate
+
+
+@njit()
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b of small matrices, in the loops of the textbook product."""
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for r in range(a.shape[0]):
+        for c in range(b.shape[1]):
+            acc = 0.0
+            for j in range(a.shape[1]):
+                acc += a[r, j] * b[j, c]
+            out[r, c] = acc
+    return out
+
+
+@njit()
+def _gdop(s: np.ndarray, x: np.ndarray, base: np.ndarray, sigma_pos: float, range_model: bool, ref: float,
+          exponent: float, adj: np.ndarray) -> float:
+    det, scale, degenerate = _set_info(s, x, base, sigma_pos, range_model, ref, exponent, adj)
+    if degenerate:
+        return np.inf
+    tr = (adj[0] + adj[1] + adj[2]) / det
+    return np.sqrt(max(tr, 0.0) * scale)
+
+
+@njit()
+def _locate4(b: np.ndarray, dr: np.ndarray, prior: np.ndarray, out: np.ndarray) -> bool:
+    """The fix of four believed receivers ``b`` (4, 3) from ``dr`` (3,) with the prior (3,) into
+    ``out`` (3,) (+inf: none), as locate.unchecked_locate computes it for a set that is not nearly
+    coplanar; returns True (``out`` untouched) for a nearly coplanar set, which the caller solves."""
+    s = np.empty((3, 3))
+    scale = 0.0
+    for i in range(3):
+        for c in range(3):
+            s[i, c] = b[i + 1, c] - b[0, c]
+            scale = max(scale, abs(s[i, c]))
+    drmax = max(abs(dr[0]), max(abs(dr[1]), abs(dr[2])))
+    tol = 1e-9 * (scale + drmax) + 1e-9
+    a00, a01, a02 = s[0, 0], s[0, 1], s[0, 2]
+    a10, a11, a12 = s[1, 0], s[1, 1], s[1, 2]
+    a20, a21, a22 = s[2, 0], s[2, 1], s[2, 2]
+    adj = np.empty((3, 3))
+    adj[0, 0] = a11 * a22 - a12 * a21
+    adj[1, 0] = a12 * a20 - a10 * a22
+    adj[2, 0] = a10 * a21 - a11 * a20
+    adj[0, 1] = a02 * a21 - a01 * a22
+    adj[1, 1] = a00 * a22 - a02 * a20
+    adj[2, 1] = a01 * a20 - a00 * a21
+    adj[0, 2] = a01 * a12 - a02 * a11
+    adj[1, 2] = a02 * a10 - a00 * a12
+    adj[2, 2] = a00 * a11 - a01 * a10
+    det = a00 * adj[0, 0] + a01 * adj[1, 0] + a02 * adj[2, 0]
+    prod = _norm3(a00, a01, a02) * _norm3(a10, a11, a12) * _norm3(a20, a21, a22)
+    if abs(det) <= _NEAR_COPLANAR * prod or not (abs(det) <= np.inf):
+        return True
+    d = np.empty(3)
+    for i in range(3):
+        d[i] = 0.5 * ((s[i, 0] * s[i, 0] + s[i, 1] * s[i, 1] + s[i, 2] * s[i, 2]) - dr[i] * dr[i])
+    nv = np.empty(3)
+    mv = np.empty(3)
+    for i in range(3):
+        nv[i] = (adj[i, 0] * dr[0] + adj[i, 1] * dr[1] + adj[i, 2] * dr[2]) / det
+        mv[i] = (adj[i, 0] * d[0] + adj[i, 1] * d[1] + adj[i, 2] * d[2]) / det
+    q0 = (nv[0] * nv[0] + nv[1] * nv[1] + nv[2] * nv[2]) - 1.0
+    q1 = 2.0 * (nv[0] * mv[0] + nv[1] * mv[1] + nv[2] * mv[2])
+    q2 = mv[0] * mv[0] + mv[1] * mv[1] + mv[2] * mv[2]
+    disc = q1 * q1 - 4.0 * q0 * q2
+    sq = np.sqrt(max(disc, 0.0))
+    quad = abs(q0) > 1e-12 * (abs(q1) + 1e-300) / (np.sqrt(abs(q2)) + 1e-300)
+    q = -0.5 * (q1 + math.copysign(sq, q1))
+    if quad:
+        r_a = q / q0
+        r_b = q2 / q
+        if disc < 0:
+            r_a = -0.5 * q1 / q0
+            r_b = r_a
+    else:
+        r_a = -q2 / q1
+        r_b = r_a
+    best = -1
+    best_score = np.inf
+    cand = np.empty((2, 3))
+    usable = np.zeros(2, dtype=np.bool_)
+    finite = np.zeros(2, dtype=np.bool_)
+    for c in range(2):
+        root = r_a if c == 0 else r_b
+        ok = root >= -tol and np.isfinite(root)
+        for i in range(3):
+            cand[c, i] = nv[i] * root + mv[i] + b[0, i]
+            ok = ok and (root - dr[i]) >= -tol
+        finite[c] = np.isfinite(cand[c, 0]) and np.isfinite(cand[c, 1]) and np.isfinite(cand[c, 2])
+        usable[c] = ok and finite[c]
+    if not (usable[0] or usable[1]):
+        usable[0], usable[1] = finite[0], finite[1]
+    for c in range(2):
+        score = _norm3(cand[c, 0] - prior[0], cand[c, 1] - prior[1], cand[c, 2] - prior[2])
+        if usable[c] and np.isfinite(score) and score < best_score:
+            best_score = score
+            best = c
+    if best < 0:  # numpy's argmin of two infinite scores
+        best = 0
+    if not (usable[0] or usable[1]) or not finite[best]:
+        out[:] = np.inf
+    else:
+        out[:] = cand[best]
+    return False
+
+
+@njit()
+def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given, use_given, action, toa,
+            pos_noise, turn, base, sigma_pos, range_model, ref, exponent, k,
+            dt, dv_max, v_min, v_max, dtheta_max, dvz_max, vz_max, z_min, z_max, q,
+            e_model, waypoints, cum, seg, e_speed, turn_std):
+    """Stages 1-5 up to the fix for B swarms (shapes as :class:`~tdoa_env.core.sim.SwarmState`;
+    ``given`` (B, k) the set when ``use_given``, else the best at the prediction). Returns the
+    moved UAVs (pos, speed, heading, climb), the step, the predicted track (mean, cov), the set,
+    the emitter (pos, heading), the believed receivers (B, k, 3), the range differences
+    (B, k - 1), the fix (B, 3) and the rows (B,) bool whose set is nearly coplanar (fix unset)."""
+    nb, m, _ = pos.shape
+    n_pos = np.empty_like(pos)
+    n_speed = np.empty_like(speed)
+    n_heading = np.empty_like(heading)
+    n_climb = np.empty_like(climb)
+    n_step = step + 1
+    n_mean = np.empty_like(mean)
+    n_cov = np.empty_like(cov)
+    for b in range(nb):
+        for i in range(m):
+            s = _clip(speed[b, i] + action[b, i, 0] * dv_max, v_min, v_max)
+            h = _wrap(heading[b, i] + action[b, i, 1] * dtheta_max)
+            c = _clip(climb[b, i] + action[b, i, 2] * dvz_max, -vz_max, vz_max)
+            n_pos[b, i, 0] = pos[b, i, 0] + dt * (s * np.cos(h))
+            n_pos[b, i, 1] = pos[b, i, 1] + dt * (s * np.sin(h))
+            z = pos[b, i, 2] + dt * c
+            if z < z_min or z > z_max:
+                c = 0.0
+            n_pos[b, i, 2] = _clip(z, z_min, z_max)
+            n_speed[b, i] = s
+            n_heading[b, i] = h
+            n_climb[b, i] = c
+        for j in range(3):
+            n_mean[b, j] = mean[b, j] + dt * mean[b, j + 3]
+            n_mean[b, j + 3] = mean[b, j + 3]
+        p = cov[b].copy()
+        for r in range(3):
+            for c in range(6):
+                p[r, c] += dt * p[r + 3, c]
+        for r in range(6):
+            for c in range(3):
+                p[r, c] += dt * p[r, c + 3]
+        for r in range(6):
+            for c in range(6):
+                n_cov[b, r, c] = p[r, c] + q[r, c]
+    if use_given:
+        sel = given.copy()
+    else:
+        pred = np.ascontiguousarray(n_mean[:, :3])
+        w = np.empty((nb, m))
+        for b in range(nb):
+            vmax = 0.0
+            for i in range(m):
+                dist = _norm3(pred[b, 0] - n_pos[b, i, 0], pred[b, 1] - n_pos[b, i, 1], pred[b, 2] - n_pos[b, i, 2])
+                st = _timing(base[i], dist, range_model, ref, exponent)
+                w[b, i] = st * st + sigma_pos * sigma_pos
+                vmax = max(vmax, w[b, i])
+            for i in range(m):
+                w[b, i] = (vmax / (w[b, i] if w[b, i] > 0 else 1.0)) if vmax > 0 else 1.0
+        feats, bad = features(n_pos, pred, w)
+        sets, _ = rank_all(feats, bad, np.zeros(nb), k, 1)
+        sel = sets[:, 0, :].copy()
+    n_epos = np.empty_like(e_pos)
+    n_ehead = e_heading.copy()
+    believed = np.empty((nb, k, 3))
+    dr = np.empty((nb, k - 1))
+    fix = np.empty((nb, 3))
+    near = np.zeros(nb, dtype=np.bool_)
+    r = np.empty(k)
+    sens = np.empty((k, 3))
+    for b in range(nb):
+        if e_model == 0:  # waypoints
+            wn = waypoints.shape[0]
+            if wn == 1:
+                for j in range(3):
+                    n_epos[b, j] = waypoints[0, j]
+            else:
+                dist = _clip(e_speed * (n_step[b] * dt), 0.0, cum[wn - 1])
+                kk = np.searchsorted(cum, dist, side="right") - 1
+                kk = min(max(kk, 0), wn - 2)
+                frac = (dist - cum[kk]) / seg[kk] if seg[kk] > 0 else 0.0
+                for j in range(3):
+                    n_epos[b, j] = waypoints[kk, j] + frac * (waypoints[kk + 1, j] - waypoints[kk, j])
+        elif e_model == 1:  # static
+            for j in range(3):
+                n_epos[b, j] = waypoints[0, j]
+        else:  # random
+            h = _wrap(e_heading[b] + turn_std * turn[b])
+            n_ehead[b] = h
+            n_epos[b, 0] = e_pos[b, 0] + e_speed * dt * np.cos(h)
+            n_epos[b, 1] = e_pos[b, 1] + e_speed * dt * np.sin(h)
+            n_epos[b, 2] = e_pos[b, 2]
+        for j in range(k):
+            u = sel[b, j]
+            for c in range(3):
+                sens[j, c] = n_pos[b, u, c]
+            dist = _norm3(n_epos[b, 0] - sens[j, 0], n_epos[b, 1] - sens[j, 1], n_epos[b, 2] - sens[j, 2])
+            r[j] = dist + _timing(base[u], dist, range_model, ref, exponent) * toa[b, j]
+            for c in range(3):
+                believed[b, j, c] = sens[j, c] + sigma_pos * pos_noise[b, j, c]
+        for j in range(k - 1):
+            dr[b, j] = r[0] - r[j + 1]
+        near[b] = _locate4(believed[b], dr[b], n_mean[b, :3], fix[b])
+    return n_pos, n_speed, n_heading, n_climb, n_step, n_mean, n_cov, sel, n_epos, n_ehead, believed, dr, fix, near
+
+
+@njit()
+def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, sigma_pos, range_model, ref, exponent,
+           gate, max_misses, init_speed_std, min_sep, comm_range, zones):
+    """Stages 5-6 from the fix: the fix covariance (its CRLB at the fix), the Kalman update, the
+    track restart, the GDOP at the truth and at the prediction ``mean[:, :3]`` (taken before the
+    update), the errors and the per-UAV (separation, comm, no-fly) flags. Returns (fix_cov,
+    new mean, new cov, accepted, misses, gdop at truth, gdop at prediction, fix error, track
+    error, separation, comm, no_fly)."""
+    nb, m, _ = pos.shape
+    k = sel.shape[1]
+    fix_cov = np.empty((nb, 3, 3))
+    o_mean = mean.copy()
+    o_cov = cov.copy()
+    accepted = np.zeros(nb, dtype=np.bool_)
+    o_misses = misses.copy()
+    g_true = np.empty(nb)
+    g_est = np.empty(nb)
+    fix_err = np.empty(nb)
+    track_err = np.empty(nb)
+    sep = np.zeros((nb, m), dtype=np.bool_)
+    comm = np.zeros((nb, m), dtype=np.bool_)
+    nofly = np.zeros((nb, m), dtype=np.bool_)
+    adj = np.empty(6)
+    mb = np.empty(k)
+    sens = np.empty((k, 3))
+    at = np.empty(3)
+    for b in range(nb):
+        for j in range(k):
+            mb[j] = base[sel[b, j]]
+            for c in range(3):
+                sens[j, c] = pos[b, sel[b, j], c]
+        ok = np.isfinite(fix[b, 0]) and np.isfinite(fix[b, 1]) and np.isfinite(fix[b, 2])
+        if ok:
+            at[:] = fix[b]
+        else:  # the believed receivers' centroid, 1 m down
+            for c in range(3):
+                acc = 0.0
+                for j in range(k):
+                    acc += believed[b, j, c]
+                at[c] = acc / k
+            at[2] += -1.0
+        det, scale, degenerate = _set_info(believed[b], at, mb, sigma_pos, range_model, ref, exponent, adj)
+        rc = np.empty((3, 3))
+        if not ok:
+            rc[:] = np.inf
+        elif degenerate:
+            rc[:] = 0.0
+            for c in range(3):
+                rc[c, c] = np.inf
+        else:
+            f = scale / det
+            rc[0, 0], rc[1, 1], rc[2, 2] = adj[0] * f, adj[1] * f, adj[2] * f
+            rc[0, 1] = rc[1, 0] = adj[3] * f
+            rc[0, 2] = rc[2, 0] = adj[4] * f
+            rc[1, 2] = rc[2, 1] = adj[5] * f
+        fix_cov[b] = rc
+        # the Kalman update (tracker.kf_update), Joseph form
+        finite = ok
+        for r in range(3):
+            for c in range(3):
+                finite = finite and np.isfinite(rc[r, c])
+        p = cov[b]
+        z = np.empty(3)
+        rs = np.empty((3, 3))
+        for r in range(3):
+            z[r] = fix[b, r] if finite else mean[b, r]
+            for c in range(3):
+                rs[r, c] = rc[r, c] if finite else (1.0 if r == c else 0.0)
+        innov = np.empty(3)
+        for r in range(3):
+            innov[r] = z[r] - mean[b, r]
+        s = np.empty((3, 3))
+        for r in range(3):
+            for c in range(3):
+                s[r, c] = p[r, c] + rs[r, c]
+        si = np.linalg.inv(s)  # LAPACK's LU, as numpy's kf_update
+        nis = 0.0
+        for r in range(3):
+            for c in range(3):
+                nis += innov[r] * si[r, c] * innov[c]
+        acc_b = finite and nis <= gate
+        if acc_b:
+            kg = np.zeros((6, 3))
+            for r in range(6):
+                for c in range(3):
+                    for j in range(3):
+                        kg[r, c] += p[r, j] * si[j, c]
+            for r in range(6):
+                o_mean[b, r] = mean[b, r] + (kg[r, 0] * innov[0] + kg[r, 1] * innov[1] + kg[r, 2] * innov[2])
+            ikh = np.eye(6)
+            for r in range(6):
+                for c in range(3):
+                    ikh[r, c] -= kg[r, c]
+            np_ = _mul(_mul(ikh, p), ikh.T) + _mul(_mul(kg, rs), kg.T)
+            for r in range(6):
+                for c in range(6):
+                    o_cov[b, r, c] = 0.5 * (np_[r, c] + np_[c, r])
+        o_misses[b] = 0 if acc_b else misses[b] + 1
+        if o_misses[b] >= max_misses and ok:
+            fin = True
+            for r in range(3):
+                for c in range(3):
+                    fin = fin and np.isfinite(rc[r, c])
+            if fin:  # the track restarts from this fix (tracker.kf_init)
+                o_mean[b, :] = 0.0
+                o_cov[b, :, :] = 0.0
+                for r in range(3):
+                    o_mean[b, r] = fix[b, r]
+                    for c in range(3):
+                        o_cov[b, r, c] = rc[r, c]
+                    o_cov[b, r + 3, r + 3] = init_speed_std * init_speed_std
+                o_misses[b] = 0
+                acc_b = True
+        accepted[b] = acc_b
+        # outputs: the GDOP of the set's true receivers at the truth and at the prediction
+        g_true[b] = _gdop(sens, e_pos[b], mb, sigma_pos, range_model, ref, exponent, adj)
+        g_est[b] = _gdop(sens, mean[b, :3], mb, sigma_pos, range_model, ref, exponent, adj)
+        fe = _norm3(fix[b, 0] - e_pos[b, 0], fix[b, 1] - e_pos[b, 1], fix[b, 2] - e_pos[b, 2])
+        fix_err[b] = fe if np.isfinite(fe) else np.inf
+        track_err[b] = _norm3(o_mean[b, 0] - e_pos[b, 0], o_mean[b, 1] - e_pos[b, 1], o_mean[b, 2] - e_pos[b, 2])
+        for i in range(m):
+            nearest = np.inf
+            for j in range(m):
+                if j != i:
+                    d = _norm3(pos[b, i, 0] - pos[b, j, 0], pos[b, i, 1] - pos[b, j, 1], pos[b, i, 2] - pos[b, j, 2])
+                    nearest = min(nearest, d)
+            sep[b, i] = nearest < min_sep
+            comm[b, i] = nearest > comm_range
+            for zi in range(zones.shape[0]):
+                if math.hypot(pos[b, i, 0] - zones[zi, 0], pos[b, i, 1] - zones[zi, 1]) < zones[zi, 2]:
+                    nofly[b, i] = True
+    return (fix_cov, o_mean, o_cov, accepted, o_misses, g_true, g_est, fix_err, track_err, sep, comm, nofly)

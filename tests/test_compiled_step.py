@@ -1,0 +1,192 @@
+"""Issue "Speed": the compiled simulation step (tdoa_env.core._step) against the numpy step, its
+reference: every covered variant and selection over 10^4 random steps from the same states,
+degenerate geometry, nearly coplanar sets, mixed batches, and what it refuses."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import tdoa_env
+from tdoa_env.core import sim
+
+# Where the two compute the same operations in the same order the results are equal; sums of
+# products (the information matrix, the Kalman gain and the Joseph form) are reordered, and the
+# closed-form fix of four receivers amplifies a rounding by its conditioning (a set of small
+# solid angle: 1e-16 becomes ~1e-10 of the swarm's extent). So floats agree to RTOL of the
+# field's scale in the batch (its largest magnitude), sets and flags exactly.
+RTOL = 1e-6
+
+COVERED = {  # every covered preset, and the cases no preset has (receiver classes, a static emitter)
+    **{name: tdoa_env.SCENARIO_PRESETS[name]() for name in
+       ("paper", "manoeuvring", "range-noise", "no-fly", "no-fly-wall", "partial", "relay", "swarm8", "swarm12")},
+    "classes": tdoa_env.SCENARIO_PRESETS["paper"]().replace(
+        receivers=({"count": 8, "sigma_toa": 20.0}, {"count": 12, "sigma_toa": 90.0})),
+    "static-range": tdoa_env.SCENARIO_PRESETS["range-noise"]().replace(emitter_motion="static"),
+}
+
+
+def _start(cfg, b, seed):
+    rngs = [np.random.default_rng([seed, i]) for i in range(b)]
+    state, _ = sim.reset_state(cfg, sim.stack_draws([sim.draw_reset(cfg, r) for r in rngs]), sim.subset_table(cfg))
+    return state, rngs
+
+
+def _assert_same(a, b, what):
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, dict):
+            for key in x:
+                np.testing.assert_array_equal(x[key], y[key], err_msg=f"{what}: {f.name}[{key}]")
+            continue
+        assert x.shape == y.shape and x.dtype.kind == y.dtype.kind, (what, f.name)
+        if x.dtype.kind != "f":
+            np.testing.assert_array_equal(x, y, err_msg=f"{what}: {f.name}")
+            continue
+        fin = np.isfinite(x)
+        np.testing.assert_array_equal(fin, np.isfinite(y), err_msg=f"{what}: {f.name} finite")
+        assert not np.isnan(y).any(), (what, f.name)
+        np.testing.assert_array_equal(x[~fin], y[~fin], err_msg=f"{what}: {f.name} inf")
+        if fin.any():
+            scale = np.abs(x[fin]).max() + 1.0
+            np.testing.assert_allclose(y[fin], x[fin], rtol=0, atol=RTOL * scale, err_msg=f"{what}: {f.name}")
+
+
+def _both(cfg, state, action, draws, selection, scores):
+    table = sim.subset_table(cfg)
+    ref = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=False)
+    got = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=True)
+    return ref, got
+
+
+@pytest.mark.parametrize("name", sorted(COVERED))
+def test_the_compiled_step_agrees_with_numpy_on_random_steps(name):
+    """11 variants x 3 selections x 8 episodes x 40 steps: 10,560 steps, each from the numpy
+    step's own state, with random actions (and random bids for "scores")."""
+    cfg = COVERED[name].replace(duration=40 * 60.0)
+    assert sim.compiled_covers(cfg, "best") and sim.compiled_covers(cfg, "fixed") and sim.compiled_covers(cfg, "scores")
+    for k, selection in enumerate(("best", "fixed", "scores")):
+        state, rngs = _start(cfg, 8, k)
+        act = np.random.default_rng([k, 7])
+        for t in range(cfg.n_steps):
+            action = act.uniform(-1, 1, (8, cfg.n_uavs, 3))
+            scores = act.standard_normal((8, cfg.n_uavs)) if selection == "scores" else None
+            draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+            (s1, o1), (s2, o2) = _both(cfg, state, action, draws, selection, scores)
+            _assert_same(s1, s2, f"{name} {selection} step {t}")
+            _assert_same(o1, o2, f"{name} {selection} step {t} output")
+            state = s1
+
+
+def test_degenerate_geometry_gives_inf_never_nan_in_both_steps():
+    """Every UAV on one line, flying along it: each set is collinear, its GDOP and CRLB infinite,
+    its fix none (+inf), in both steps alike."""
+    cfg = COVERED["paper"]
+    state, rngs = _start(cfg, 3, 0)
+    m = cfg.n_uavs
+    line = np.zeros((3, m, 3))
+    line[:, :, 0] = np.arange(m) * 3_000.0
+    line[:, :, 2] = 5_000.0
+    state = state.replace(uav_pos=line, uav_heading=np.zeros((3, m)), uav_speed=np.full((3, m), cfg.v_min),
+                          uav_climb=np.zeros((3, m)))
+    for _ in range(3):
+        draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+        (s1, o1), (s2, o2) = _both(cfg, state, np.zeros((3, m, 3)), draws, "best", None)
+        _assert_same(s1, s2, "collinear")
+        _assert_same(o1, o2, "collinear output")
+        assert np.isinf(o2.gdop).all() and np.isinf(o2.gdop_estimate).all()
+        state = s1
+
+
+def test_nearly_coplanar_sets_take_the_numpy_locators_refinement(monkeypatch):
+    """UAVs that hold the start altitude (no climb) keep every set coplanar: the compiled step
+    hands those fixes to the numpy locator and still agrees with the numpy step."""
+    from tdoa_env.core import _step
+
+    flagged = []
+    advance = _step.advance
+
+    def spy(*args):
+        out = advance(*args)
+        flagged.append(int(out[-1].sum()))
+        return out
+
+    monkeypatch.setattr(_step, "advance", spy)
+    cfg = COVERED["paper"]
+    state, rngs = _start(cfg, 4, 1)
+    act = np.random.default_rng(3)
+    for t in range(6):
+        action = act.uniform(-1, 1, (4, cfg.n_uavs, 3))
+        action[..., 2] = 0.0
+        draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+        (s1, o1), (s2, o2) = _both(cfg, state, action, draws, "best", None)
+        _assert_same(s1, s2, f"coplanar step {t}")
+        _assert_same(o1, o2, f"coplanar step {t} output")
+        state = s1
+    assert sum(flagged) > 0  # the refinement's rows were there, and agreed
+    flat = np.zeros((1, 4, 3))
+    flat[0, 1:, :2] = [[1e4, 0.0], [0.0, 1e4], [1e4, 1e4]]
+    fix = np.zeros(3)
+    assert _step._locate4(flat[0], np.array([10.0, 20.0, 30.0]), np.zeros(3), fix)  # flagged, not solved
+
+
+def test_a_mixed_batch_gives_each_row_what_it_gives_alone():
+    cfg = COVERED["range-noise"]
+    state, rngs = _start(cfg, 5, 2)
+    act = np.random.default_rng(4)
+    for _ in range(5):
+        action = act.uniform(-1, 1, (5, cfg.n_uavs, 3))
+        draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+        whole, out = sim.step_state(cfg, state, action, draws, compiled=True)
+        for i in range(5):
+            row = np.array([i])
+            alone, out_i = sim.step_state(cfg, state.take(row), action[row], {k: v[row] for k, v in draws.items()},
+                                          compiled=True)
+            for f in dataclasses.fields(alone):
+                np.testing.assert_array_equal(getattr(alone, f.name), getattr(whole, f.name)[row], err_msg=f.name)
+            np.testing.assert_array_equal(out_i.fix_error, out.fix_error[row])
+        state = whole
+
+
+@pytest.mark.parametrize("name", ["clocks", "mixed-swarm", "nlos", "paper-ground"])
+def test_what_it_does_not_cover_runs_the_numpy_step(name):
+    cfg = tdoa_env.SCENARIO_PRESETS[name]().replace(duration=180.0)
+    assert not sim.compiled_covers(cfg)
+    state, rngs = _start(cfg, 2, 0)
+    draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+    action = np.random.default_rng(0).uniform(-1, 1, (2, cfg.n_uavs, 3))
+    (s1, o1), (s2, o2) = _both(cfg, state, action, draws, "best", None)
+    for f in dataclasses.fields(s1):
+        np.testing.assert_array_equal(getattr(s1, f.name), getattr(s2, f.name))
+
+
+def test_what_compiled_covers():
+    paper = COVERED["paper"]
+    assert sim.compiled_covers(paper) and not sim.compiled_covers(paper, "screened")
+    assert not sim.compiled_covers(paper.replace(n_select=5))
+    assert not sim.compiled_covers(paper.replace(n_select_max=6))
+    assert not sim.compiled_covers(paper, "best", sim.SubsetTable.from_indices(np.array([[0, 1, 2, 3]]), 20))
+
+
+def test_envs_with_the_compiled_step_pass_the_checkers_and_replay_their_seed():
+    from gymnasium.utils.env_checker import check_env
+    from pettingzoo.test import parallel_api_test
+
+    from tdoa_env import TdoaSwarmEnv, TdoaSwarmParallelEnv
+
+    short = COVERED["paper"].replace(duration=600.0)
+    check_env(TdoaSwarmEnv(short, compiled=True), skip_render_check=True)
+    parallel_api_test(TdoaSwarmParallelEnv(short, compiled=True), num_cycles=12)
+    runs = []
+    for _ in range(2):
+        env = TdoaSwarmEnv(short, compiled=True)
+        obs, _ = env.reset(seed=11)
+        rng = np.random.default_rng(0)
+        trace = [obs]
+        for _ in range(short.n_steps):
+            obs, reward, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+            trace.append(np.append(obs, reward))
+        runs.append(np.concatenate(trace))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    with pytest.raises(ValueError, match="compiled"):
+        TdoaSwarmEnv(short, compiled="yes")
