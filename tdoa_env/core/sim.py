@@ -429,6 +429,8 @@ def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatA
 
 def stack_draws(draws: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
     """Stack per-episode draws into batched arrays (leading axis B)."""
+    if len(draws) == 1:  # one episode (the single envs' every step): a leading axis, no stacking
+        return {key: np.asarray(v)[None].copy() for key, v in draws[0].items()}
     return {key: np.stack([np.asarray(d[key]) for d in draws]) for key in draws[0]}
 
 
@@ -503,11 +505,14 @@ def measuring_sets(selected: NDArray[np.intp], support: NDArray[np.intp]) -> NDA
 def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int) -> NDArray[np.bool_]:
     """(..., M) true for the UAVs that measure: the sets ``selected`` (..., k) and their used
     ``support`` (..., E; -1 pads), of swarms of ``m`` UAVs."""
-    mask = np.zeros(selected.shape[:-1] + (m,), dtype=bool)
-    np.put_along_axis(mask, selected, True, axis=-1)
+    lead = selected.shape[:-1]
+    flat = np.zeros((int(np.prod(lead)), m), dtype=bool)
+    rows = np.arange(flat.shape[0])[:, None]
+    flat[rows, selected.reshape(flat.shape[0], -1)] = True  # fancy indexing: put_along_axis's cost is its index set-up
     if support.shape[-1]:  # an unused slot marks the reference again
-        np.put_along_axis(mask, np.where(support >= 0, support, selected[..., :1]), True, axis=-1)
-    return mask
+        used = np.where(support >= 0, support, selected[..., :1]).reshape(flat.shape[0], -1)
+        flat[rows, used] = True
+    return flat.reshape(lead + (m,))
 
 
 def _size_groups(full: NDArray[np.intp]) -> list[tuple[int, NDArray[np.intp]]]:
