@@ -16,7 +16,8 @@
 
 The observations are the envs' own (:func:`tdoa_env.envs.interface.observe`, the layout named
 by ``observation``: ``"slots"``, ``"relative"`` or ``"local"``); ``selection`` is the envs'
-(``"best"`` by default, ``"screened"``, or ``"action"``; ``"fixed"`` too).
+(``"best"`` by default, ``"screened"``, or ``"action"``; ``"fixed"`` too). ``compiled=True``
+steps with the compiled simulation step where it covers the scenario (the envs' ``compiled``).
 
 Both follow SB3's conventions: ``reset()`` returns observations only; ``step`` returns
 ``(obs, rewards, dones, infos)``; a copy whose mission ends is reset at once, every one of its
@@ -56,7 +57,7 @@ class _BatchVecEnv(VecEnv):
     def __init__(self, n_copies: int, config: Any, num_envs: int, action_space: spaces.Space,
                  observation: str = "slots", selection: str = "best",
                  observation_space: spaces.Box | None = None, reward: str = "penalised",
-                 credit: str = "shared") -> None:
+                 credit: str = "shared", compiled: bool = False) -> None:
         if not isinstance(n_copies, int) or n_copies < 1:
             raise ValueError(f"n_copies must be an int >= 1, got {n_copies!r}")
         self.scenario = api.check_scenario(config, sizes=True)
@@ -74,10 +75,10 @@ class _BatchVecEnv(VecEnv):
             observation_space = api.observation_space_of(self.config, self.observation, self.per_agent)
         self.n_copies = n_copies
         if self.distribution:
-            self._parts = [(api.EpisodeBatch(self.scenario, 1, self.selection), np.array([i]))
+            self._parts = [(api.EpisodeBatch(self.scenario, 1, self.selection, compiled), np.array([i]))
                            for i in range(n_copies)]
         else:
-            self._parts = [(api.EpisodeBatch(self.config, n_copies, self.selection), np.arange(n_copies))]
+            self._parts = [(api.EpisodeBatch(self.config, n_copies, self.selection, compiled), np.arange(n_copies))]
         self._pending_seeds: list[int | None] = [None] * n_copies
         self._episode_return = np.zeros(n_copies)
         self._episode_length = np.zeros(n_copies, dtype=np.int64)
@@ -246,11 +247,13 @@ class CentralVecEnv(_BatchVecEnv):
     distribution may not vary the swarm size here (the action is (M, 3))."""
 
     def __init__(self, n_envs: int = 8, config: Any = None, observation: str = "slots",
-                 selection: str = "best", reward: str = "penalised", credit: str = "shared") -> None:
+                 selection: str = "best", reward: str = "penalised", credit: str = "shared",
+                 compiled: bool = False) -> None:
         scenario = api.check_scenario(config)
         cfg = scenario.space_config
         act = api.central_action_space(cfg, api.check_selection(selection), False)
-        super().__init__(n_envs, scenario, n_envs, act, observation, selection, reward=reward, credit=credit)
+        super().__init__(n_envs, scenario, n_envs, act, observation, selection, reward=reward, credit=credit,
+                         compiled=compiled)
 
     def _copy_of(self, i: int) -> int:
         return i
@@ -287,7 +290,7 @@ class ParallelVecEnv(_BatchVecEnv):
 
     def __init__(self, n_copies: int = 2, config: Any = None, observation: str = "slots",
                  selection: str = "best", central_critic: bool = False, reward: str = "penalised",
-                 credit: str = "shared") -> None:
+                 credit: str = "shared", compiled: bool = False) -> None:
         scenario = api.check_scenario(config, sizes=True)
         cfg = scenario.space_config
         if scenario.varies("n_uavs") and (
@@ -303,7 +306,7 @@ class ParallelVecEnv(_BatchVecEnv):
         # own observation, then the centralised state (observe_with_state)
         space = api.observation_space_of(cfg, observation, True, with_state=True) if central_critic else None
         super().__init__(n_copies, scenario, n_copies * cfg.n_uavs, act, observation, selection, space, reward,
-                         credit)
+                         credit, compiled)
 
     def _copy_of(self, i: int) -> int:
         return i // self.n_agents

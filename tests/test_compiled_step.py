@@ -190,3 +190,20 @@ def test_envs_with_the_compiled_step_pass_the_checkers_and_replay_their_seed():
     np.testing.assert_array_equal(runs[0], runs[1])
     with pytest.raises(ValueError, match="compiled"):
         TdoaSwarmEnv(short, compiled="yes")
+
+
+def test_training_can_run_on_the_compiled_step():
+    pytest.importorskip("stable_baselines3")
+    from agents.train import TrainConfig
+    from agents.trainers.sb3 import make_vec_env
+
+    short = COVERED["paper"].replace(duration=300.0)
+    cfg = TrainConfig(algo="ppo", env="parallel", observation="relative", n_copies=2, compiled=True,
+                      progress_bar=False)
+    venv = make_vec_env(cfg, short)
+    assert all(batch.compiled for batch, _ in venv._parts)
+    venv.reset()
+    obs, rewards, dones, infos = venv.step(np.zeros((venv.num_envs, 3), dtype=np.float32))
+    assert np.isfinite(obs).all() and np.isfinite(rewards).all()
+    plain = TrainConfig(algo="ppo", env="parallel", observation="relative", n_copies=2, progress_bar=False)
+    assert not any(batch.compiled for batch, _ in make_vec_env(plain, short)._parts)  # the default: numpy

@@ -56,6 +56,10 @@ class SB3Params(Params):
     extractor: str = option("mlp", "the policy's features extractor: mlp (the flat observation) or set (a "
                                    "permutation-invariant deep-sets encoder over the set members and the neighbours; "
                                    "--env parallel --observation relative)", choices=EXTRACTORS)
+    compiled: bool = option(False, "train on the compiled simulation step where it covers the scenario "
+                                   "(tdoa_env.core.compiled_covers; ~3x the env's steps/s; its episodes agree with "
+                                   "the numpy step's per step to ~1e-7 and drift apart over a mission; evaluations "
+                                   "fly the numpy step)", resumable=True)
 
     def extractor_tag(self) -> str:
         """``-set`` for the set encoder (the run name's), else ``""``."""
@@ -130,6 +134,8 @@ def make_vec_env(cfg: TrainConfig, scen: ScenarioConfig | ScenarioDistribution |
     extra: dict[str, Any] = {"central_critic": True} if cfg.get("central_critic") else {}
     if cfg.get("credit", "shared") != "shared":
         extra["credit"] = cfg.get("credit")
+    if cfg.get("compiled", False):
+        extra["compiled"] = True
     venv = cls(cfg.n_copies, scen, observation=cfg.observation, selection=cfg.selection, reward=cfg.reward, **extra)
     venv.seed(cfg.seed)
     return venv
