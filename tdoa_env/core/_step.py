@@ -227,16 +227,34 @@ def _locate4(b: np.ndarray, dr: np.ndarray, prior: np.ndarray, out: np.ndarray) 
     return False
 
 
+ADVANCE_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_range_exponent", "dt", "dv_max",
+                  "v_min", "v_max", "dtheta_max", "dvz_max", "vz_max", "z_min", "z_max", "emitter_speed",
+                  "emitter_turn_std", "q_pos", "q_cross", "q_vel")
+"""The scalars of :func:`advance`, in the order of its ``par`` array (one argument: a numba call
+pays per argument); ``q_*``: the process noise's blocks (tracker.cv_process_noise)."""
+FINISH_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_range_exponent", "gate", "max_misses",
+                 "init_speed_std", "min_separation", "comm_range")
+"""The scalars of :func:`finish`, in the order of its ``par`` array."""
+
+
 @njit()
 def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given, use_given, action, toa,
-            pos_noise, turn, base, sigma_pos, range_model, ref, exponent, k,
-            dt, dv_max, v_min, v_max, dtheta_max, dvz_max, vz_max, z_min, z_max, q,
-            e_model, waypoints, cum, seg, e_speed, turn_std):
+            pos_noise, turn, base, k, e_model, waypoints, cum, seg, par):
     """Stages 1-5 up to the fix for B swarms (shapes as :class:`~tdoa_env.core.sim.SwarmState`;
-    ``given`` (B, k) the set when ``use_given``, else the best at the prediction). Returns the
-    moved UAVs (pos, speed, heading, climb), the step, the predicted track (mean, cov), the set,
-    the emitter (pos, heading), the believed receivers (B, k, 3), the range differences
-    (B, k - 1), the fix (B, 3) and the rows (B,) bool whose set is nearly coplanar (fix unset)."""
+    ``given`` (B, k) the set when ``use_given``, else the best at the prediction; ``par`` the
+    scalars of :data:`ADVANCE_PARAMS`). Returns the moved UAVs (pos, speed, heading, climb), the
+    step, the predicted track (mean, cov), the set, the emitter (pos, heading), the believed
+    receivers (B, k, 3), the range differences (B, k - 1), the fix (B, 3) and the rows (B,) bool
+    whose set is nearly coplanar (fix unset)."""
+    sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
+    dt, dv_max, v_min, v_max, dtheta_max, dvz_max, vz_max = par[4], par[5], par[6], par[7], par[8], par[9], par[10]
+    z_min, z_max, e_speed, turn_std = par[11], par[12], par[13], par[14]
+    q = np.zeros((6, 6))
+    for j in range(3):
+        q[j, j] = par[15]
+        q[j, j + 3] = par[16]
+        q[j + 3, j] = par[16]
+        q[j + 3, j + 3] = par[17]
     nb, m, _ = pos.shape
     n_pos = np.empty_like(pos)
     n_speed = np.empty_like(speed)
@@ -334,13 +352,14 @@ def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given
 
 
 @njit()
-def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, sigma_pos, range_model, ref, exponent,
-           gate, max_misses, init_speed_std, min_sep, comm_range, zones):
+def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
     """Stages 5-6 from the fix: the fix covariance (its CRLB at the fix), the Kalman update, the
     track restart, the GDOP at the truth and at the prediction ``mean[:, :3]`` (taken before the
-    update), the errors and the per-UAV (separation, comm, no-fly) flags. Returns (fix_cov,
-    new mean, new cov, accepted, misses, gdop at truth, gdop at prediction, fix error, track
-    error, separation, comm, no_fly)."""
+    update), the errors and the per-UAV (separation, comm, no-fly) flags (``par`` the scalars of
+    :data:`FINISH_PARAMS`). Returns (fix_cov, new mean, new cov, accepted, misses, gdop at truth,
+    gdop at prediction, fix error, track error, separation, comm, no_fly)."""
+    sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
+    gate, max_misses, init_speed_std, min_sep, comm_range = par[4], par[5], par[6], par[7], par[8]
     nb, m, _ = pos.shape
     k = sel.shape[1]
     fix_cov = np.empty((nb, 3, 3))

@@ -66,7 +66,7 @@ from .receivers import (
     uav_timing_std,
 )
 from .redundancy import failure_probability, set_value, tolerated_outliers
-from .tracker import cv_process_noise, kf_init, kf_predict, kf_update
+from .tracker import kf_init, kf_predict, kf_update
 
 __all__ = [
     "SELECTIONS",
@@ -910,8 +910,13 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
     seg = np.sqrt(((wps[1:] - wps[:-1]) ** 2).sum(-1))  # motion.waypoint_position's
     cum = np.concatenate([[0.0], np.cumsum(seg)])
     t = cfg.tracker
-    rng_model = cfg.noise_model == "range"
-    ref, expo, sp = float(cfg.noise_reference_range), float(cfg.noise_range_exponent), float(cfg.sigma_pos)
+    dt, acc2 = float(cfg.dt), float(t.accel_std) ** 2
+    noise = [float(cfg.sigma_pos), float(cfg.noise_model == "range"), float(cfg.noise_reference_range),
+             float(cfg.noise_range_exponent)]
+    # the process noise's blocks as tracker.cv_process_noise computes them
+    par = np.array(noise + [dt, cfg.dv_max, cfg.v_min, cfg.v_max, cfg.dtheta_max, cfg.dvz_max, cfg.vz_max, cfg.z_min,
+                            cfg.z_max, cfg.emitter_speed, cfg.emitter_turn_std, 0.25 * dt**4 * acc2,
+                            0.5 * dt**3 * acc2, dt**2 * acc2], dtype=np.float64)
     f64 = np.ascontiguousarray
     (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
      near) = _step.advance(
@@ -922,18 +927,16 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         f64(state.track_cov, dtype=np.float64), f64(given, dtype=np.int64), use_given,
         f64(action, dtype=np.float64), f64(np.reshape(draws["toa"], (b, -1)), dtype=np.float64),
         f64(np.reshape(draws["pos_noise"], (b, -1, 3)), dtype=np.float64),
-        f64(np.reshape(draws["turn"], (b,)), dtype=np.float64), base, sp, rng_model, ref, expo, cfg.n_select,
-        float(cfg.dt), float(cfg.dv_max), float(cfg.v_min), float(cfg.v_max), float(cfg.dtheta_max),
-        float(cfg.dvz_max), float(cfg.vz_max), float(cfg.z_min), float(cfg.z_max),
-        cv_process_noise(cfg.dt, t.accel_std), EMITTER_CODES[cfg.emitter_motion], wps, cum, seg,
-        float(cfg.emitter_speed), float(cfg.emitter_turn_std))
+        f64(np.reshape(draws["turn"], (b,)), dtype=np.float64), base, cfg.n_select, EMITTER_CODES[cfg.emitter_motion],
+        wps, cum, seg, par)
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
     zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
+    fin = np.array(noise + [t.gate, t.max_misses, t.init_speed_std, cfg.min_separation, cfg.comm_range],
+                   dtype=np.float64)
     (fix_cov, new_mean, new_cov, accepted, misses, g_true, g_est, fix_err, track_err, sep, comm,
      nofly) = _step.finish(pos, mean, cov, state.track_misses.astype(np.int64), selected, e_pos, believed, fix, base,
-                           sp, rng_model, ref, expo, float(t.gate), int(t.max_misses), float(t.init_speed_std),
-                           float(cfg.min_separation), float(cfg.comm_range), zones)
+                           zones, fin)
     selected = selected.astype(np.intp, copy=False)
     new_state = SwarmState(
         step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb, emitter_pos=e_pos,
