@@ -39,6 +39,23 @@ _ATOL = DEGENERATE_ATOL
 
 
 @njit(inline="always")
+def sym3_adjugate(gxx: float, gyy: float, gzz: float, gxy: float, gxz: float, gyz: float
+                  ) -> tuple[float, float, float, float, float, float, float, float]:
+    """The adjugate (xx, yy, zz, xy, xz, yz), determinant and rank threshold of a symmetric 3x3
+    matrix from its six elements: geometry._inverse_parts and _degenerate for one matrix (rank
+    deficient where not det > threshold)."""
+    axx = gyy * gzz - gyz * gyz
+    ayy = gxx * gzz - gxz * gxz
+    azz = gxx * gyy - gxy * gxy
+    axy = gxz * gyz - gxy * gzz
+    axz = gxy * gyz - gxz * gyy
+    ayz = gxy * gxz - gxx * gyz
+    det = gxx * axx + gxy * axy + gxz * axz
+    t = (gxx + gyy + gzz) * (1.0 / 3.0)
+    return axx, ayy, azz, axy, axz, ayz, det, (t * _RTOL + _ATOL) * t * t
+
+
+@njit(inline="always")
 def _set_parts(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: float, szz: float, sxy: float,
                sxz: float, syz: float, zinfo: float) -> tuple[float, float]:
     """trace(G^-1) (unitless, relative weights) of one set as (numerator, det) from its summed
@@ -56,14 +73,8 @@ def _set_parts(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: floa
     gxy = sxy - sx * my
     gxz = sxz - sx * mz
     gyz = syz - sy * mz
-    axx = gyy * gzz - gyz * gyz
-    ayy = gxx * gzz - gxz * gxz
-    azz = gxx * gyy - gxy * gxy
-    axy = gxz * gyz - gxy * gzz
-    axz = gxy * gyz - gxz * gyy
-    det = gxx * axx + gxy * axy + gxz * axz
+    axx, ayy, azz, axy, axz, _, det, threshold = sym3_adjugate(gxx, gyy, gzz, gxy, gxz, gyz)
     t = (gxx + gyy + gzz) * (1.0 / 3.0)
-    threshold = (t * _RTOL + _ATOL) * t * t
     # rank deficient, or not positive definite at all (rounding of a degenerate set: a PD matrix
     # has positive diagonal, adjugate diagonal and determinant): no fix, GDOP inf
     if not (det > threshold and det > 0.0 and det < np.inf and t > 0.0 and axx > 0.0 and ayy > 0.0

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from ._rank import features, njit, rank_all
+from ._rank import features, njit, rank_all, sym3_adjugate
 from ._util import DEGENERATE_ATOL, DEGENERATE_RTOL
 
 _RTOL = DEGENERATE_RTOL
@@ -107,15 +107,7 @@ def _set_info(s: np.ndarray, x: np.ndarray, base: np.ndarray, sigma_pos: float, 
         gxy += w[j] * cx * cy
         gxz += w[j] * cx * cz
         gyz += w[j] * cy * cz
-    axx = gyy * gzz - gyz * gyz
-    ayy = gxx * gzz - gxz * gxz
-    azz = gxx * gyy - gxy * gxy
-    axy = gxz * gyz - gxy * gzz
-    axz = gxy * gyz - gxz * gyy
-    ayz = gxy * gxz - gxx * gyz
-    det = gxx * axx + gxy * axy + gxz * axz
-    t = (gxx + gyy + gzz) * (1.0 / 3.0)
-    threshold = (t * _RTOL + _ATOL) * t * t
+    axx, ayy, azz, axy, axz, ayz, det, threshold = sym3_adjugate(gxx, gyy, gzz, gxy, gxz, gyz)
     degenerate = not (det > threshold) or det == np.inf or coincident
     out[0], out[1], out[2], out[3], out[4], out[5] = axx, ayy, azz, axy, axz, ayz
     return det, scale, degenerate
