@@ -49,14 +49,15 @@ def uav_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     to [-1, 1] over [z_min, z_max], speed / v_max, cos and sin of heading, climb / vz_max, and
     1 for the UAVs that measure (the current localisation set and its support)."""
     est = view.track_mean[:, None, :3]
-    rel = (view.uav_pos[..., :2] - est[..., :2]) / cfg.length_scale
-    z = (2.0 * (view.uav_pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
-    sel = _membership(view)
-    return np.concatenate(
-        [rel, z[..., None], (view.uav_speed / cfg.v_max)[..., None], np.cos(view.uav_heading)[..., None],
-         np.sin(view.uav_heading)[..., None], (view.uav_climb / cfg.vz_max)[..., None], sel[..., None]],
-        axis=-1,
-    )
+    out = np.empty(view.uav_pos.shape[:-1] + (UAV_FEATURES,))  # filled column by column: no temporaries to join
+    out[..., :2] = (view.uav_pos[..., :2] - est[..., :2]) / cfg.length_scale
+    out[..., 2] = (2.0 * (view.uav_pos[..., 2] - cfg.z_min) / (cfg.z_max - cfg.z_min)) - 1.0
+    out[..., 3] = view.uav_speed / cfg.v_max
+    out[..., 4] = np.cos(view.uav_heading)
+    out[..., 5] = np.sin(view.uav_heading)
+    out[..., 6] = view.uav_climb / cfg.vz_max
+    out[..., 7] = _membership(view)
+    return out
 
 
 def global_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
@@ -66,14 +67,18 @@ def global_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     sigma_eff) / 4."""
     cx, cy = cfg.start_centre
     est = view.track_mean
-    pos = np.stack([(est[:, 0] - cx), (est[:, 1] - cy), est[:, 2]], -1) / cfg.length_scale
-    vel = est[:, 3:] / max(cfg.emitter_speed, cfg.v_max)
+    scale, sigma = cfg.length_scale, cfg.sigma_eff
+    out = np.empty((est.shape[0], GLOBAL_FEATURES))  # filled column by column: no temporaries to join
+    out[:, 0] = (est[:, 0] - cx) / scale
+    out[:, 1] = (est[:, 1] - cy) / scale
+    out[:, 2] = est[:, 2] / scale
+    out[:, 3:6] = est[:, 3:] / max(cfg.emitter_speed, cfg.v_max)
     std = np.sqrt(np.maximum(np.diagonal(view.track_cov, axis1=-2, axis2=-1)[:, :3], 1e-12))
     with np.errstate(divide="ignore"):
-        logstd = np.log10(std / cfg.sigma_eff) / 4.0
-        lg = np.log10(np.asarray(view.gdop_estimate) / cfg.sigma_eff) / 4.0
-    t = (view.step / cfg.n_steps)[:, None]
-    return np.concatenate([pos, vel, logstd, t, lg[:, None]], -1)
+        out[:, 6:9] = np.log10(std / sigma) / 4.0
+        out[:, 10] = np.log10(np.asarray(view.gdop_estimate) / sigma) / 4.0
+    out[:, 9] = view.step / cfg.n_steps
+    return out
 
 
 def relative_dim(cfg: ScenarioConfig, privileged: bool = False) -> int:
@@ -292,8 +297,10 @@ def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
 
 
 def _finish(x: np.ndarray) -> np.ndarray:
-    return np.clip(np.nan_to_num(x, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND), -OBS_BOUND, OBS_BOUND).astype(
-        np.float32)
+    """float32 in [-OBS_BOUND, OBS_BOUND]: +-inf at the bounds, NaN at 0."""
+    out = np.clip(x, -OBS_BOUND, OBS_BOUND)  # +-inf to the bounds; NaN stays NaN ...
+    out[np.isnan(out)] = 0.0  # ... and becomes 0
+    return out.astype(np.float32)
 
 
 def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth: np.ndarray | None = None
