@@ -28,8 +28,9 @@ def v0_ids() -> list[str]:
     return sorted(i for i in tdoa_env.VARIANTS if i.endswith("-v0"))
 
 
-def episode(env_id: str, seed: int = 7) -> dict:
-    env = gym.make(env_id)
+def episode(env_id: str, seed: int = 7, **env_kwargs) -> dict:
+    """``env_kwargs`` (such as ``compiled=True``) go to both makes: the episode must not change."""
+    env = gym.make(env_id, **env_kwargs)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     out: dict = {"obs": [_digest(obs)], "reward": [], "gdop": [], "fix_error_m": []}
@@ -39,7 +40,7 @@ def episode(env_id: str, seed: int = 7) -> dict:
         out["reward"].append(float(r))
         out["gdop"].append(float(info["gdop"]))
         out["fix_error_m"].append(float(info["fix_error_m"]))
-    par = pettingzoo.make("parallel", env_id)
+    par = pettingzoo.make("parallel", env_id, **env_kwargs)
     pobs, _ = par.reset(seed=seed)
     rng = np.random.default_rng(seed)
     out["agent_reward"] = []

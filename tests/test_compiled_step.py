@@ -1,6 +1,7 @@
 """Issue "Speed": the compiled simulation step (tdoa_env.core._step) against the numpy step, its
 reference: every covered variant and selection over 10^4 random steps from the same states,
-degenerate geometry, nearly coplanar sets, mixed batches, and what it refuses."""
+degenerate geometry, nearly coplanar sets, mixed batches, the recorded v0 episodes, and what it
+refuses."""
 
 import dataclasses
 
@@ -10,12 +11,12 @@ import pytest
 import tdoa_env
 from tdoa_env.core import sim
 
-# Where the two compute the same operations in the same order the results are equal; sums of
-# products (the information matrix, the Kalman gain and the Joseph form) are reordered, and the
-# closed-form fix of four receivers amplifies a rounding by its conditioning (a set of small
-# solid angle: 1e-16 becomes ~1e-10 of the swarm's extent). So floats agree to RTOL of the
-# field's scale in the batch (its largest magnitude), sets and flags exactly.
-RTOL = 1e-6
+# The compiled step does the numpy step's operations in its order (sums in numpy's einsum order,
+# products and solves through the same BLAS and LAPACK), so every field is equal, bit for bit:
+# the tolerance is 0. (Any reordering would not stay small: the closed-form fix of four
+# receivers amplifies a rounding by its conditioning, a set of small solid angle turning 1e-16
+# into ~1e-7 of the fix, and a rounding decides branches such as a discriminant's sign.)
+RTOL = 0.0
 
 COVERED = {  # every covered preset, and the cases no preset has (receiver classes, a static emitter)
     **{name: tdoa_env.SCENARIO_PRESETS[name]() for name in
@@ -207,3 +208,28 @@ def test_training_can_run_on_the_compiled_step():
     assert np.isfinite(obs).all() and np.isfinite(rewards).all()
     plain = TrainConfig(algo="ppo", env="parallel", observation="relative", n_copies=2, progress_bar=False)
     assert not any(batch.compiled for batch, _ in make_vec_env(plain, short)._parts)  # the default: numpy
+
+
+def test_the_recorded_v0_episodes_replay_on_the_compiled_step():
+    """The golden episodes of every v0 id (Gymnasium and PettingZoo; the ones the compiled step
+    covers fly it) equal the recorded ones with compiled=True."""
+    import json
+
+    from golden_v0 import PATH, episode, v0_ids
+
+    recorded = json.loads(PATH.read_text())
+    for env_id in v0_ids():
+        assert episode(env_id, compiled=True) == recorded[env_id], env_id
+
+
+def test_an_empty_batch_and_a_bad_fixed_set():
+    cfg = COVERED["paper"]
+    state, rngs = _start(cfg, 2, 0)
+    draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+    none = np.array([], dtype=np.intp)
+    empty, out = sim.step_state(cfg, state.take(none), np.zeros((0, cfg.n_uavs, 3)),
+                                {k: v[none] for k, v in draws.items()}, compiled=True)  # the numpy step's
+    assert empty.batch_size == 0 and out.gdop.shape == (0,)
+    bad = state.replace(fixed_set=np.array([[0, 1, 2, cfg.n_uavs]] * 2))
+    with pytest.raises(ValueError, match="fixed_set"):
+        sim.step_state(cfg, bad, np.zeros((2, cfg.n_uavs, 3)), draws, "fixed", compiled=True)

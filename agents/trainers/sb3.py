@@ -57,9 +57,8 @@ class SB3Params(Params):
                                    "permutation-invariant deep-sets encoder over the set members and the neighbours; "
                                    "--env parallel --observation relative)", choices=EXTRACTORS)
     compiled: bool = option(False, "train on the compiled simulation step where it covers the scenario "
-                                   "(tdoa_env.core.compiled_covers; ~3x the env's steps/s; its episodes agree with "
-                                   "the numpy step's per step to ~1e-7 and drift apart over a mission; evaluations "
-                                   "fly the numpy step)", resumable=True)
+                                   "(tdoa_env.core.compiled_covers): the same episodes bit for bit, ~3x the env's "
+                                   "steps/s (the env's share of a run: docs/learning.md)", resumable=True)
 
     def extractor_tag(self) -> str:
         """``-set`` for the set encoder (the run name's), else ``""``."""

@@ -16,10 +16,16 @@ the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled
 Covered: sets of four (no ``n_select_max``), synchronised clocks without NLOS or beacon, the
 ordinary locator, no altitude constraint; constant or range noise, receiver classes, every
 emitter motion, selections "best", "fixed" and "scores". Every other scenario (and selection
-"screened") runs the numpy step. Where the operations are the same the results are the same;
-sums of products (the information matrix, the Kalman gain) are reordered, and the 3x3 inverse
-of the innovation covariance is the adjugate, not LAPACK's LU: those agree to ~1e-12 relative
-(``tests/test_compiled_step.py`` checks 10^4 random steps of every covered variant).
+"screened") runs the numpy step.
+
+The operations are the numpy step's, in its order: sums of three in the order numpy's einsum
+takes here, (0 + 2) + 1 (:func:`_dot3`, so :func:`_norm3` is ``_util.norm``), sums over the
+receivers in sequence, the Kalman gain and the Joseph form through BLAS (numba's ``@``, the
+kernels numpy's matmul calls) and the innovation's inverse as numpy computes it (a LAPACK gesv
+solve against the identity). So the compiled step gives the numpy step's bits: every field of
+10^4 random steps of every covered variant, and the recorded episodes, are equal
+(``tests/test_compiled_step.py``). The orders are this numpy's (2.x, on x86-64): a numpy that
+sums otherwise would move both steps' results in the last bit, and the test would say so.
 """
 
 from __future__ import annotations
@@ -49,8 +55,16 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 @njit(inline="always")
+def _dot3(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> float:
+    """A dot product of length 3 in the order numpy's einsum sums one here, (0 + 2) + 1, so that
+    the compiled step rounds as the numpy step does (tests/test_compiled_step.py)."""
+    return (a0 * b0 + a2 * b2) + a1 * b1
+
+
+@njit(inline="always")
 def _norm3(x: float, y: float, z: float) -> float:
-    return np.sqrt(x * x + y * y + z * z)
+    """``_util.norm`` of one vector: sqrt of the einsum-ordered sum of squares."""
+    return np.sqrt(_dot3(x, y, z, x, y, z))
 
 
 @njit(inline="always")
@@ -114,19 +128,6 @@ def _set_info(s: np.ndarray, x: np.ndarray, base: np.ndarray, sigma_pos: float, 
 
 
 @njit()
-def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a @ b of small matrices, in the loops of the textbook product."""
-    out = np.zeros((a.shape[0], b.shape[1]))
-    for r in range(a.shape[0]):
-        for c in range(b.shape[1]):
-            acc = 0.0
-            for j in range(a.shape[1]):
-                acc += a[r, j] * b[j, c]
-            out[r, c] = acc
-    return out
-
-
-@njit()
 def _gdop(s: np.ndarray, x: np.ndarray, base: np.ndarray, sigma_pos: float, range_model: bool, ref: float,
           exponent: float, adj: np.ndarray) -> float:
     det, scale, degenerate = _set_info(s, x, base, sigma_pos, range_model, ref, exponent, adj)
@@ -168,15 +169,15 @@ def _locate4(b: np.ndarray, dr: np.ndarray, prior: np.ndarray, out: np.ndarray) 
         return True
     d = np.empty(3)
     for i in range(3):
-        d[i] = 0.5 * ((s[i, 0] * s[i, 0] + s[i, 1] * s[i, 1] + s[i, 2] * s[i, 2]) - dr[i] * dr[i])
+        d[i] = 0.5 * (_dot3(s[i, 0], s[i, 1], s[i, 2], s[i, 0], s[i, 1], s[i, 2]) - dr[i] * dr[i])
     nv = np.empty(3)
     mv = np.empty(3)
     for i in range(3):
-        nv[i] = (adj[i, 0] * dr[0] + adj[i, 1] * dr[1] + adj[i, 2] * dr[2]) / det
-        mv[i] = (adj[i, 0] * d[0] + adj[i, 1] * d[1] + adj[i, 2] * d[2]) / det
-    q0 = (nv[0] * nv[0] + nv[1] * nv[1] + nv[2] * nv[2]) - 1.0
-    q1 = 2.0 * (nv[0] * mv[0] + nv[1] * mv[1] + nv[2] * mv[2])
-    q2 = mv[0] * mv[0] + mv[1] * mv[1] + mv[2] * mv[2]
+        nv[i] = _dot3(adj[i, 0], adj[i, 1], adj[i, 2], dr[0], dr[1], dr[2]) / det
+        mv[i] = _dot3(adj[i, 0], adj[i, 1], adj[i, 2], d[0], d[1], d[2]) / det
+    q0 = _dot3(nv[0], nv[1], nv[2], nv[0], nv[1], nv[2]) - 1.0
+    q1 = 2.0 * _dot3(nv[0], nv[1], nv[2], mv[0], mv[1], mv[2])
+    q2 = _dot3(mv[0], mv[1], mv[2], mv[0], mv[1], mv[2])
     disc = q1 * q1 - 4.0 * q0 * q2
     sq = np.sqrt(max(disc, 0.0))
     quad = abs(q0) > 1e-12 * (abs(q1) + 1e-300) / (np.sqrt(abs(q2)) + 1e-300)
@@ -419,25 +420,21 @@ def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
         for r in range(3):
             for c in range(3):
                 s[r, c] = p[r, c] + rs[r, c]
-        si = np.linalg.inv(s)  # LAPACK's LU, as numpy's kf_update
+        si = np.linalg.solve(s, np.eye(3))  # numpy's inv is this gesv solve: the same LAPACK, the same bits
         nis = 0.0
         for r in range(3):
             for c in range(3):
                 nis += innov[r] * si[r, c] * innov[c]
         acc_b = finite and nis <= gate
-        if acc_b:
-            kg = np.zeros((6, 3))
+        if acc_b:  # the products through BLAS, as numpy's matmul: the same kernels, the same bits
+            kg = np.ascontiguousarray(p[:, :3]) @ si
             for r in range(6):
-                for c in range(3):
-                    for j in range(3):
-                        kg[r, c] += p[r, j] * si[j, c]
-            for r in range(6):
-                o_mean[b, r] = mean[b, r] + (kg[r, 0] * innov[0] + kg[r, 1] * innov[1] + kg[r, 2] * innov[2])
+                o_mean[b, r] = mean[b, r] + _dot3(kg[r, 0], kg[r, 1], kg[r, 2], innov[0], innov[1], innov[2])
             ikh = np.eye(6)
             for r in range(6):
                 for c in range(3):
                     ikh[r, c] -= kg[r, c]
-            np_ = _mul(_mul(ikh, p), ikh.T) + _mul(_mul(kg, rs), kg.T)
+            np_ = (ikh @ np.ascontiguousarray(p)) @ np.ascontiguousarray(ikh.T) + (kg @ rs) @ np.ascontiguousarray(kg.T)
             for r in range(6):
                 for c in range(6):
                     o_cov[b, r, c] = 0.5 * (np_[r, c] + np_[c, r])

@@ -904,8 +904,11 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         given, use_given = np.sort(bid_set(scores, cfg.n_select), axis=-1), True
     elif selection == "fixed":
         given, use_given = state.fixed_set, True
+        if given.size and (given.min() < 0 or given.max() >= cfg.n_uavs):  # the kernel reads them unchecked
+            raise ValueError(f"state.fixed_set must hold UAV indices in [0, {cfg.n_uavs}), got {given.tolist()}")
     else:
         given, use_given = state.selected, False
+    action = np.broadcast_to(action, (b, cfg.n_uavs, 3))  # as numpy broadcasts an (M, 3) action of one episode
     wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
     seg = np.sqrt(((wps[1:] - wps[:-1]) ** 2).sum(-1))  # motion.waypoint_position's
     cum = np.concatenate([[0.0], np.cumsum(seg)])
@@ -949,6 +952,13 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
     return new_state, out
 
 
+def _float64_state(state: SwarmState) -> bool:
+    """Every float field float64 (the simulation's own states): the compiled step computes in
+    float64 and would not return another dtype as the numpy step does."""
+    return all(getattr(state, f.name).dtype == np.float64 for f in dataclasses.fields(state)
+               if getattr(state, f.name).dtype.kind == "f")
+
+
 EMITTER_CODES = {"waypoints": 0, "static": 1, "random": 2}
 """The compiled step's code of each emitter motion model (:data:`~tdoa_env.core.emitter.EMITTER_MODELS`)."""
 
@@ -973,16 +983,17 @@ def step_state(
             "scores".
         table: ``subset_table(cfg)``, precomputed (built on the fly when omitted).
         compiled: True: the compiled step (:mod:`._step`) where it covers the scenario and
-            selection (:func:`compiled_covers`), this numpy step elsewhere; False (default): this
-            numpy step, the reference. The two agree per step to ~1e-7 of each figure's scale
-            (the closed-form fix amplifies reordered roundings by its conditioning), so
-            episodes flown with each drift apart over many steps: recorded episodes and the
-            benchmark's constants are the numpy step's (docs/performance.md).
+            selection (:func:`compiled_covers`), this numpy step elsewhere (and for an empty
+            batch or a state of other than float64 fields); False (default): this numpy step,
+            the reference. The compiled step does the same operations in the same order (its
+            sums in numpy's einsum order, its products and solves through the same BLAS and
+            LAPACK), so here it gives the same bits: ``tests/test_compiled_step.py`` checks 10^4
+            random steps and the recorded episodes (docs/performance.md).
 
     Returns:
         the new state and its :class:`StepOutput`.
     """
-    if compiled and compiled_covers(cfg, selection, table):
+    if compiled and state.batch_size and compiled_covers(cfg, selection, table) and _float64_state(state):
         return _compiled_step(cfg, state, action, draws, selection, scores)
     table = subset_table(cfg) if table is None else table
     ahead = preview_step(cfg, state, action, selection, scores, table)

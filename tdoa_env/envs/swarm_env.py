@@ -126,10 +126,10 @@ class TdoaSwarmEnv(gym.Env):
       Rewards and costs).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
     - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
-      (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models;
-      2.5-3x the steps/s here), else the numpy step. Default False: the numpy step, which the
-      recorded episodes and the benchmark's constants use; the two agree per step to ~1e-7 of
-      each figure's scale, and episodes drift apart over many steps (docs/performance.md).
+      (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models), else
+      the numpy step. The same episodes bit for bit (the recorded ones are tested), ~3x the
+      steps/s; its kernels compile once (~25 s, then cached on disk). Default False
+      (docs/performance.md).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
     key raises ``ValueError``.
