@@ -1,5 +1,6 @@
-"""The compiled (numba) simulation step: :func:`tdoa_env.core.sim.step_state` for B swarms in two
-kernel calls instead of ~150 numpy calls, for the scenarios it covers (:func:`covers`).
+"""The compiled (numba) simulation step: :func:`tdoa_env.core.sim.step_state` for B swarms in three
+kernel calls and the numpy Kalman update instead of ~150 numpy calls, for the scenarios it
+covers (:func:`tdoa_env.core.sim.compiled_covers`). numba alone: nothing here needs SciPy.
 
 The numpy step in :mod:`~tdoa_env.core.sim` is the definition and stays the reference; this is
 the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled step"):
@@ -10,8 +11,11 @@ the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled
   TDOA measurement from the pre-drawn noise and the closed-form fix of four receivers with its
   choice of root by the prior. A set within ``_NEAR_COPLANAR`` of coplanar is flagged: the
   caller solves those rows with the numpy locator (its refinement of nearly coplanar sets).
-- :func:`finish` (stages 5-6): the fix's CRLB, the Kalman update with its gate and restart, the
-  GDOP at the truth and at the prediction, the errors and the per-UAV constraint flags.
+- :func:`fix_covariance` (stage 5): the fix's CRLB. The Kalman update with its gate and restart
+  stays numpy's (``sim._track_update``, the numpy step's own code): its products and inverse are
+  BLAS and LAPACK calls, which numba makes only through SciPy, not a core dependency.
+- :func:`outputs` (stage 6): the GDOP at the truth and at the prediction, the errors and the
+  per-UAV constraint flags.
 
 Covered: sets of four (no ``n_select_max``), synchronised clocks without NLOS or beacon, the
 ordinary locator, no altitude constraint; constant or range noise, receiver classes, every
@@ -20,12 +24,11 @@ emitter motion, selections "best", "fixed" and "scores". Every other scenario (a
 
 The operations are the numpy step's, in its order: sums of three in the order numpy's einsum
 takes here, (0 + 2) + 1 (:func:`_dot3`, so :func:`_norm3` is ``_util.norm``), sums over the
-receivers in sequence, the Kalman gain and the Joseph form through BLAS (numba's ``@``, the
-kernels numpy's matmul calls) and the innovation's inverse as numpy computes it (a LAPACK gesv
-solve against the identity). So the compiled step gives the numpy step's bits: every field of
-10^4 random steps of every covered variant, and the recorded episodes, are equal
-(``tests/test_compiled_step.py``). The orders are this numpy's (2.x, on x86-64): a numpy that
-sums otherwise would move both steps' results in the last bit, and the test would say so.
+receivers in sequence, and the Kalman update is the numpy step's own. So the compiled step
+gives the numpy step's bits: every field of 10^4 random steps of every covered variant, and
+the recorded episodes, are equal (``tests/test_compiled_step.py``). The orders are this
+numpy's (2.x, on x86-64): a numpy that sums otherwise would move both steps' results in the
+last bit, and the test would say so.
 """
 
 from __future__ import annotations
@@ -225,9 +228,9 @@ ADVANCE_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_ra
                   "emitter_turn_std", "q_pos", "q_cross", "q_vel")
 """The scalars of :func:`advance`, in the order of its ``par`` array (one argument: a numba call
 pays per argument); ``q_*``: the process noise's blocks (tracker.cv_process_noise)."""
-FINISH_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_range_exponent", "gate", "max_misses",
-                 "init_speed_std", "min_separation", "comm_range")
-"""The scalars of :func:`finish`, in the order of its ``par`` array."""
+FINISH_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_range_exponent", "min_separation",
+                 "comm_range")
+"""The scalars of :func:`fix_covariance` and :func:`outputs`, in the order of their ``par`` array."""
 
 
 @njit()
@@ -345,37 +348,19 @@ def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given
 
 
 @njit()
-def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
-    """Stages 5-6 from the fix: the fix covariance (its CRLB at the fix), the Kalman update, the
-    track restart, the GDOP at the truth and at the prediction ``mean[:, :3]`` (taken before the
-    update), the errors and the per-UAV (separation, comm, no-fly) flags (``par`` the scalars of
-    :data:`FINISH_PARAMS`). Returns (fix_cov, new mean, new cov, accepted, misses, gdop at truth,
-    gdop at prediction, fix error, track error, separation, comm, no_fly)."""
+def fix_covariance(sel, believed, fix, base, par):
+    """The fix covariance (B, 3, 3): the CRLB of the believed receivers at the fix (at their
+    centroid 1 m down where there is none, then +inf), as sim._measure builds it (``par`` the
+    scalars of :data:`FINISH_PARAMS`)."""
     sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
-    gate, max_misses, init_speed_std, min_sep, comm_range = par[4], par[5], par[6], par[7], par[8]
-    nb, m, _ = pos.shape
-    k = sel.shape[1]
+    nb, k = sel.shape
     fix_cov = np.empty((nb, 3, 3))
-    o_mean = mean.copy()
-    o_cov = cov.copy()
-    accepted = np.zeros(nb, dtype=np.bool_)
-    o_misses = misses.copy()
-    g_true = np.empty(nb)
-    g_est = np.empty(nb)
-    fix_err = np.empty(nb)
-    track_err = np.empty(nb)
-    sep = np.zeros((nb, m), dtype=np.bool_)
-    comm = np.zeros((nb, m), dtype=np.bool_)
-    nofly = np.zeros((nb, m), dtype=np.bool_)
     adj = np.empty(6)
     mb = np.empty(k)
-    sens = np.empty((k, 3))
     at = np.empty(3)
     for b in range(nb):
         for j in range(k):
             mb[j] = base[sel[b, j]]
-            for c in range(3):
-                sens[j, c] = pos[b, sel[b, j], c]
         ok = np.isfinite(fix[b, 0]) and np.isfinite(fix[b, 1]) and np.isfinite(fix[b, 2])
         if ok:
             at[:] = fix[b]
@@ -387,7 +372,7 @@ def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
                 at[c] = acc / k
             at[2] += -1.0
         det, scale, degenerate = _set_info(believed[b], at, mb, sigma_pos, range_model, ref, exponent, adj)
-        rc = np.empty((3, 3))
+        rc = fix_cov[b]
         if not ok:
             rc[:] = np.inf
         elif degenerate:
@@ -400,67 +385,38 @@ def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
             rc[0, 1] = rc[1, 0] = adj[3] * f
             rc[0, 2] = rc[2, 0] = adj[4] * f
             rc[1, 2] = rc[2, 1] = adj[5] * f
-        fix_cov[b] = rc
-        # the Kalman update (tracker.kf_update), Joseph form
-        finite = ok
-        for r in range(3):
+    return fix_cov
+
+
+@njit()
+def outputs(pos, predicted, track, sel, e_pos, fix, base, zones, par):
+    """Stage 6: the GDOP (m) of the set's true receivers at the truth and at ``predicted`` (B, 3),
+    the fix and track (B, 6) errors, and the per-UAV (separation, comm, no_fly) flags (``par``
+    the scalars of :data:`FINISH_PARAMS`)."""
+    sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
+    min_sep, comm_range = par[4], par[5]
+    nb, m, _ = pos.shape
+    k = sel.shape[1]
+    g_true = np.empty(nb)
+    g_est = np.empty(nb)
+    fix_err = np.empty(nb)
+    track_err = np.empty(nb)
+    sep = np.zeros((nb, m), dtype=np.bool_)
+    comm = np.zeros((nb, m), dtype=np.bool_)
+    nofly = np.zeros((nb, m), dtype=np.bool_)
+    adj = np.empty(6)
+    mb = np.empty(k)
+    sens = np.empty((k, 3))
+    for b in range(nb):
+        for j in range(k):
+            mb[j] = base[sel[b, j]]
             for c in range(3):
-                finite = finite and np.isfinite(rc[r, c])
-        p = cov[b]
-        z = np.empty(3)
-        rs = np.empty((3, 3))
-        for r in range(3):
-            z[r] = fix[b, r] if finite else mean[b, r]
-            for c in range(3):
-                rs[r, c] = rc[r, c] if finite else (1.0 if r == c else 0.0)
-        innov = np.empty(3)
-        for r in range(3):
-            innov[r] = z[r] - mean[b, r]
-        s = np.empty((3, 3))
-        for r in range(3):
-            for c in range(3):
-                s[r, c] = p[r, c] + rs[r, c]
-        si = np.linalg.solve(s, np.eye(3))  # numpy's inv is this gesv solve: the same LAPACK, the same bits
-        nis = 0.0
-        for r in range(3):
-            for c in range(3):
-                nis += innov[r] * si[r, c] * innov[c]
-        acc_b = finite and nis <= gate
-        if acc_b:  # the products through BLAS, as numpy's matmul: the same kernels, the same bits
-            kg = np.ascontiguousarray(p[:, :3]) @ si
-            for r in range(6):
-                o_mean[b, r] = mean[b, r] + _dot3(kg[r, 0], kg[r, 1], kg[r, 2], innov[0], innov[1], innov[2])
-            ikh = np.eye(6)
-            for r in range(6):
-                for c in range(3):
-                    ikh[r, c] -= kg[r, c]
-            np_ = (ikh @ np.ascontiguousarray(p)) @ np.ascontiguousarray(ikh.T) + (kg @ rs) @ np.ascontiguousarray(kg.T)
-            for r in range(6):
-                for c in range(6):
-                    o_cov[b, r, c] = 0.5 * (np_[r, c] + np_[c, r])
-        o_misses[b] = 0 if acc_b else misses[b] + 1
-        if o_misses[b] >= max_misses and ok:
-            fin = True
-            for r in range(3):
-                for c in range(3):
-                    fin = fin and np.isfinite(rc[r, c])
-            if fin:  # the track restarts from this fix (tracker.kf_init)
-                o_mean[b, :] = 0.0
-                o_cov[b, :, :] = 0.0
-                for r in range(3):
-                    o_mean[b, r] = fix[b, r]
-                    for c in range(3):
-                        o_cov[b, r, c] = rc[r, c]
-                    o_cov[b, r + 3, r + 3] = init_speed_std * init_speed_std
-                o_misses[b] = 0
-                acc_b = True
-        accepted[b] = acc_b
-        # outputs: the GDOP of the set's true receivers at the truth and at the prediction
+                sens[j, c] = pos[b, sel[b, j], c]
         g_true[b] = _gdop(sens, e_pos[b], mb, sigma_pos, range_model, ref, exponent, adj)
-        g_est[b] = _gdop(sens, mean[b, :3], mb, sigma_pos, range_model, ref, exponent, adj)
+        g_est[b] = _gdop(sens, predicted[b], mb, sigma_pos, range_model, ref, exponent, adj)
         fe = _norm3(fix[b, 0] - e_pos[b, 0], fix[b, 1] - e_pos[b, 1], fix[b, 2] - e_pos[b, 2])
         fix_err[b] = fe if np.isfinite(fe) else np.inf
-        track_err[b] = _norm3(o_mean[b, 0] - e_pos[b, 0], o_mean[b, 1] - e_pos[b, 1], o_mean[b, 2] - e_pos[b, 2])
+        track_err[b] = _norm3(track[b, 0] - e_pos[b, 0], track[b, 1] - e_pos[b, 1], track[b, 2] - e_pos[b, 2])
         for i in range(m):
             nearest = np.inf
             for j in range(m):
@@ -472,4 +428,4 @@ def finish(pos, mean, cov, misses, sel, e_pos, believed, fix, base, zones, par):
             for zi in range(zones.shape[0]):
                 if math.hypot(pos[b, i, 0] - zones[zi, 0], pos[b, i, 1] - zones[zi, 1]) < zones[zi, 2]:
                     nofly[b, i] = True
-    return (fix_cov, o_mean, o_cov, accepted, o_misses, g_true, g_est, fix_err, track_err, sep, comm, nofly)
+    return g_true, g_est, fix_err, track_err, sep, comm, nofly

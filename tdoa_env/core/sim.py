@@ -934,12 +934,12 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         wps, cum, seg, par)
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
+    fin = np.array(noise + [cfg.min_separation, cfg.comm_range], dtype=np.float64)
+    fix_cov = _step.fix_covariance(selected, believed, fix, base, fin)
+    new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
     zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
-    fin = np.array(noise + [t.gate, t.max_misses, t.init_speed_std, cfg.min_separation, cfg.comm_range],
-                   dtype=np.float64)
-    (fix_cov, new_mean, new_cov, accepted, misses, g_true, g_est, fix_err, track_err, sep, comm,
-     nofly) = _step.finish(pos, mean, cov, state.track_misses.astype(np.int64), selected, e_pos, believed, fix, base,
-                           zones, fin)
+    g_true, g_est, fix_err, track_err, sep, comm, nofly = _step.outputs(
+        pos, np.ascontiguousarray(mean[:, :3]), new_mean, selected, e_pos, fix, base, zones, fin)
     selected = selected.astype(np.intp, copy=False)
     new_state = SwarmState(
         step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb, emitter_pos=e_pos,
@@ -950,6 +950,27 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
                      fix_accepted=accepted, selected=selected,
                      violations={"separation": sep, "comm": comm, "no_fly": nofly}, support=state.support)
     return new_state, out
+
+
+def _track_update(cfg: ScenarioConfig, mean: FloatArray, cov: FloatArray, fix: FloatArray, fix_cov: FloatArray,
+                  misses: NDArray[np.int64]) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
+    """The tracker takes the step's fixes (B, 3) with their covariances (B, 3, 3): the gated
+    Kalman update of the predicted track ``mean`` (B, 6), ``cov`` (B, 6, 6), and a restart from
+    the fix of a track that rejected ``max_misses`` fixes in a row. Returns the new mean, cov,
+    accepted (B,) and consecutive misses (B,)."""
+    t = cfg.tracker
+    new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
+    misses = np.where(accepted, 0, misses + 1)
+    # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
+    restart = (misses >= t.max_misses) & np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
+    if restart.any():
+        rm, rc = kf_init(np.where(restart[:, None], fix, 0.0),
+                         np.where(restart[:, None, None], fix_cov, np.eye(3)), t.init_speed_std)
+        new_mean = np.where(restart[:, None], rm, new_mean)
+        new_cov = np.where(restart[:, None, None], rc, new_cov)
+        misses = np.where(restart, 0, misses)
+        accepted = accepted | restart
+    return new_mean, new_cov, accepted, misses
 
 
 def _float64_state(state: SwarmState) -> bool:
@@ -1001,22 +1022,11 @@ def step_state(
     step, mean, cov, selected, pool = ahead.step, ahead.track_mean, ahead.track_cov, ahead.selected, ahead.pool
     predicted = mean[:, :3]
     e_pos, e_heading = emitter_step(cfg, step, state.emitter_pos, state.emitter_heading, draws["turn"])
-    t = cfg.tracker
     clock_state, offsets = state.clock_state, None
     if "clock" in draws:
         offsets, clock_state = advance_clocks(cfg, state.clock_state, step, np.asarray(draws["clock"]))
     fix, fix_cov = _measure_sets(cfg, pos, selected, ahead.support, e_pos, predicted, draws, step, offsets)
-    new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
-    misses = np.where(accepted, 0, state.track_misses + 1)
-    # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
-    restart = (misses >= t.max_misses) & np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
-    if restart.any():
-        rm, rc = kf_init(np.where(restart[:, None], fix, 0.0),
-                         np.where(restart[:, None, None], fix_cov, np.eye(3)), t.init_speed_std)
-        new_mean = np.where(restart[:, None], rm, new_mean)
-        new_cov = np.where(restart[:, None, None], rc, new_cov)
-        misses = np.where(restart, 0, misses)
-        accepted = accepted | restart
+    new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
     new_state = SwarmState(
         step=step,
         uav_pos=pos,
