@@ -40,6 +40,7 @@ from tdoa_env.core import (
     action_towards,
     augment_sets,
     bid_set,
+    rollout_gdop,
     scenario_best_subsets,
     scenario_gdop,
     subset_table,
@@ -153,11 +154,13 @@ def _rollout_objective(
         (N,) objective, unitless (GDOP / sigma_eff).
     """
     total = np.zeros(pos.shape[0])
-    p, s, h, c = pos, speed, heading, climb
     pair_i, pair_j = np.triu_indices(pos.shape[1], 1)  # the members' pairs, for the separation penalty
-    for ahead, e in enumerate(emitter_path):
-        p, s, h, c = uav_step(cfg, p, s, h, c, actions)
-        g = scenario_gdop(cfg, p, e, members, step + ahead + 1) / cfg.sigma_eff
+    # the motion and the GDOP over the horizon in one call (compiled where it covers the scenario:
+    # the same bits as the numpy loop), then the terms summed in the loop's order
+    path_p, path_g = rollout_gdop(cfg, pos, speed, heading, climb, actions, emitter_path, members, step)
+    for ahead in range(len(emitter_path)):
+        p = path_p[ahead]
+        g = path_g[ahead] / cfg.sigma_eff
         total += gamma ** (ahead + 1) * np.where(np.isfinite(g), g, 1e6)
         if cfg.min_separation > 0:
             d = np.sqrt(((p[:, :, None, :] - p[:, None, :, :]) ** 2).sum(-1))

@@ -233,3 +233,22 @@ def test_an_empty_batch_and_a_bad_fixed_set():
     bad = state.replace(fixed_set=np.array([[0, 1, 2, cfg.n_uavs]] * 2))
     with pytest.raises(ValueError, match="fixed_set"):
         sim.step_state(cfg, bad, np.zeros((2, cfg.n_uavs, 3)), draws, "fixed", compiled=True)
+
+
+@pytest.mark.parametrize("name", ["paper", "range-noise", "classes", "no-fly"])
+def test_the_planners_rollout_gives_the_numpy_loops_bits(name):
+    """rollout_gdop's kernel (what the screening planners' objective calls) against its numpy
+    loop: positions and GDOP of 24 candidate sets over a 10-step horizon, random commands."""
+    cfg = COVERED[name]
+    state, _ = _start(cfg, 1, 5)
+    rng = np.random.default_rng(9)
+    members = np.sort(np.stack([rng.choice(cfg.n_uavs, 4, replace=False) for _ in range(24)]), -1)
+    pos, spd = state.uav_pos[0, members], state.uav_speed[0, members]
+    hdg, clb = state.uav_heading[0, members], state.uav_climb[0, members]
+    actions = rng.uniform(-1, 1, (24, 4, 3))
+    path = state.track_mean[0, :3] + np.arange(1, 11)[:, None] * cfg.dt * np.array([12.0, 3.0, 0.0])
+    want = sim.rollout_gdop(cfg, pos, spd, hdg, clb, actions, path, members, 3, compiled=False)
+    got = sim.rollout_gdop(cfg, pos, spd, hdg, clb, actions, path, members, 3, compiled=True)
+    for a, b in zip(want, got, strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_array_equal(a, b)

@@ -223,6 +223,27 @@ def _locate4(b: np.ndarray, dr: np.ndarray, prior: np.ndarray, out: np.ndarray) 
     return False
 
 
+@njit(inline="always")
+def _move(p, s0, h0, c0, a, par, out_p, out_s, out_h, out_c, i):
+    """One UAV's step (motion.uav_step): the commands ``a`` (3,) on speed ``s0``, heading ``h0``
+    and climb ``c0`` from position ``p`` (3,) into ``out_p`` (3,) and ``out_s[0, i]``,
+    ``out_h[0, i]``, ``out_c[0, i]`` (``par``: the motion scalars of :data:`ADVANCE_PARAMS`)."""
+    dt, dv_max, v_min, v_max, dtheta_max, dvz_max, vz_max = par[4], par[5], par[6], par[7], par[8], par[9], par[10]
+    z_min, z_max = par[11], par[12]
+    s = _clip(s0 + a[0] * dv_max, v_min, v_max)
+    h = _wrap(h0 + a[1] * dtheta_max)
+    c = _clip(c0 + a[2] * dvz_max, -vz_max, vz_max)
+    out_p[0] = p[0] + dt * (s * np.cos(h))
+    out_p[1] = p[1] + dt * (s * np.sin(h))
+    z = p[2] + dt * c
+    if z < z_min or z > z_max:
+        c = 0.0
+    out_p[2] = _clip(z, z_min, z_max)
+    out_s[0, i] = s
+    out_h[0, i] = h
+    out_c[0, i] = c
+
+
 ADVANCE_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_range_exponent", "dt", "dv_max",
                   "v_min", "v_max", "dtheta_max", "dvz_max", "vz_max", "z_min", "z_max", "emitter_speed",
                   "emitter_turn_std", "q_pos", "q_cross", "q_vel")
@@ -243,8 +264,7 @@ def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given
     receivers (B, k, 3), the range differences (B, k - 1), the fix (B, 3) and the rows (B,) bool
     whose set is nearly coplanar (fix unset)."""
     sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
-    dt, dv_max, v_min, v_max, dtheta_max, dvz_max, vz_max = par[4], par[5], par[6], par[7], par[8], par[9], par[10]
-    z_min, z_max, e_speed, turn_std = par[11], par[12], par[13], par[14]
+    dt, e_speed, turn_std = par[4], par[13], par[14]
     q = np.zeros((6, 6))
     for j in range(3):
         q[j, j] = par[15]
@@ -261,18 +281,8 @@ def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given
     n_cov = np.empty_like(cov)
     for b in range(nb):
         for i in range(m):
-            s = _clip(speed[b, i] + action[b, i, 0] * dv_max, v_min, v_max)
-            h = _wrap(heading[b, i] + action[b, i, 1] * dtheta_max)
-            c = _clip(climb[b, i] + action[b, i, 2] * dvz_max, -vz_max, vz_max)
-            n_pos[b, i, 0] = pos[b, i, 0] + dt * (s * np.cos(h))
-            n_pos[b, i, 1] = pos[b, i, 1] + dt * (s * np.sin(h))
-            z = pos[b, i, 2] + dt * c
-            if z < z_min or z > z_max:
-                c = 0.0
-            n_pos[b, i, 2] = _clip(z, z_min, z_max)
-            n_speed[b, i] = s
-            n_heading[b, i] = h
-            n_climb[b, i] = c
+            _move(pos[b, i], speed[b, i], heading[b, i], climb[b, i], action[b, i], par, n_pos[b, i], n_speed[b:b + 1],
+                  n_heading[b:b + 1], n_climb[b:b + 1], i)
         for j in range(3):
             n_mean[b, j] = mean[b, j] + dt * mean[b, j + 3]
             n_mean[b, j + 3] = mean[b, j + 3]
@@ -429,3 +439,30 @@ def outputs(pos, predicted, track, sel, e_pos, fix, base, zones, par):
                 if math.hypot(pos[b, i, 0] - zones[zi, 0], pos[b, i, 1] - zones[zi, 1]) < zones[zi, 2]:
                     nofly[b, i] = True
     return g_true, g_est, fix_err, track_err, sep, comm, nofly
+
+
+@njit()
+def rollout(pos, speed, heading, climb, actions, path, base, par):
+    """The planners' rollout: N sets of k UAVs (pos (N, k, 3), speed, heading, climb (N, k))
+    holding their commands ``actions`` (N, k, 3) for H steps against the predicted emitter
+    ``path`` (H, 3). Returns the positions after each step (H, N, k, 3) and the sets' GDOP there
+    (H, N), m, ``base`` (N, k) the members' timing bases (``par``: :data:`ADVANCE_PARAMS`, as
+    :func:`sim.rollout_gdop` builds it)."""
+    sigma_pos, range_model, ref, exponent = par[0], par[1] > 0, par[2], par[3]
+    n, k, _ = pos.shape
+    horizon = path.shape[0]
+    out_p = np.empty((horizon, n, k, 3))
+    out_g = np.empty((horizon, n))
+    p = pos.copy()
+    s = speed.copy()
+    h = heading.copy()
+    c = climb.copy()
+    adj = np.empty(6)
+    for t in range(horizon):
+        for r in range(n):
+            for i in range(k):
+                _move(p[r, i], s[r, i], h[r, i], c[r, i], actions[r, i], par, out_p[t, r, i], s[r:r + 1], h[r:r + 1],
+                      c[r:r + 1], i)
+            out_g[t, r] = _gdop(out_p[t, r], path[t], base[r], sigma_pos, range_model, ref, exponent, adj)
+        p = out_p[t]
+    return out_p, out_g

@@ -82,6 +82,7 @@ __all__ = [
     "reset_state",
     "step_state",
     "compiled_covers",
+    "rollout_gdop",
     "Preview",
     "preview_step",
     "plan_state",
@@ -950,6 +951,43 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
                      fix_accepted=accepted, selected=selected,
                      violations={"separation": sep, "comm": comm, "no_fly": nofly}, support=state.support)
     return new_state, out
+
+
+def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, heading: FloatArray, climb: FloatArray,
+                 actions: FloatArray, path: FloatArray, members: NDArray[np.intp] | None = None, step: int = 0,
+                 compiled: bool = True) -> tuple[FloatArray, FloatArray]:
+    """The planners' rollout: N candidate sets of k UAVs (``pos`` (N, k, 3) m, ``speed``,
+    ``heading``, ``climb`` (N, k) m/s, rad, m/s) hold their commands ``actions`` (N, k, 3) for H
+    steps while the emitter follows ``path`` (H, 3) m. Returns the positions after each step
+    (H, N, k, 3) m and each set's :func:`scenario_gdop` there (H, N) m. ``members`` (N, k) the
+    sets' UAV indices (needed where the scenario's receivers differ), ``step`` the decision's step
+    (the path's steps are ``step + 1 ..``). ``compiled``: the compiled kernel (the same bits,
+    tested) where :func:`compiled_covers` covers the scenario, the numpy loop elsewhere."""
+    if compiled and compiled_covers(cfg, "fixed") and pos.shape[1] == cfg.n_select and len(pos):
+        from . import _step
+
+        n, k = pos.shape[:2]
+        idx = np.broadcast_to(np.arange(k) if members is None else members, (n, k))
+        base = (uav_timing_std(cfg)[idx] if cfg.receivers else np.full((n, k), float(cfg.sigma_toa)))
+        par = np.zeros(18)
+        par[:13] = [cfg.sigma_pos, float(cfg.noise_model == "range"), cfg.noise_reference_range,
+                    cfg.noise_range_exponent, cfg.dt, cfg.dv_max, cfg.v_min, cfg.v_max, cfg.dtheta_max, cfg.dvz_max,
+                    cfg.vz_max, cfg.z_min, cfg.z_max]
+        f64 = np.ascontiguousarray
+        return _step.rollout(f64(np.broadcast_to(pos, (n, k, 3)), dtype=np.float64),
+                             f64(np.broadcast_to(speed, (n, k)), dtype=np.float64),
+                             f64(np.broadcast_to(heading, (n, k)), dtype=np.float64),
+                             f64(np.broadcast_to(climb, (n, k)), dtype=np.float64),
+                             f64(np.broadcast_to(actions, (n, k, 3)), dtype=np.float64),
+                             f64(path, dtype=np.float64).reshape(-1, 3), f64(base, dtype=np.float64), par)
+    p, s, h, c = pos, speed, heading, climb
+    out_p, out_g = [], []
+    for ahead, e in enumerate(np.asarray(path, dtype=np.float64).reshape(-1, 3)):
+        p, s, h, c = uav_step(cfg, p, s, h, c, actions)
+        out_p.append(p)
+        out_g.append(scenario_gdop(cfg, p, e, members, step + ahead + 1))
+    n, k = np.shape(pos)[:2]
+    return (np.array(out_p).reshape(-1, n, k, 3), np.array(out_g).reshape(-1, n))
 
 
 def _track_update(cfg: ScenarioConfig, mean: FloatArray, cov: FloatArray, fix: FloatArray, fix_cov: FloatArray,
