@@ -38,13 +38,8 @@ import math
 import numpy as np
 
 from ._rank import features, njit, rank_all, sym3_adjugate
-from ._util import DEGENERATE_ATOL, DEGENERATE_RTOL
-
-_RTOL = DEGENERATE_RTOL
-_ATOL = DEGENERATE_ATOL
-_COPLANAR_RTOL = 1e-8  # locate's: below it the numpy locator takes the in-plane solve
-_NEAR_COPLANAR = 1e-5  # locate's: below it the numpy locator refines the roots (flagged here)
-_MAX_SIGMA = 1e6  # config.MAX_SCENARIO_SIGMA
+from .config import MAX_SCENARIO_SIGMA as _MAX_SIGMA
+from .locate import _NEAR_COPLANAR  # below it the numpy locator refines the roots (the rows flagged here)
 
 
 @njit(inline="always")

@@ -143,6 +143,14 @@ def constraint_violations(cfg: ScenarioConfig, position: ArrayLike) -> dict[str,
     return out
 
 
+def waypoint_legs(waypoints: NDArray[np.float64]) -> tuple[FloatArray, FloatArray]:
+    """The legs of a waypoint polyline (W, 3) m: their lengths (W - 1,) and the distance along
+    the path at each waypoint (W,), m (what :func:`waypoint_position` walks; the compiled step
+    walks them too)."""
+    seg = np.sqrt(((waypoints[1:] - waypoints[:-1]) ** 2).sum(-1))
+    return seg, np.concatenate([[0.0], np.cumsum(seg)])
+
+
 def waypoint_position(waypoints: ArrayLike, speed: float, t: ArrayLike) -> FloatArray:
     """Position along a waypoint polyline at constant speed, stopping at the last point.
 
@@ -156,8 +164,7 @@ def waypoint_position(waypoints: ArrayLike, speed: float, t: ArrayLike) -> Float
     t = np.asarray(t, dtype=np.float64)
     if len(w) == 1:
         return np.broadcast_to(w[0], t.shape + (3,)).copy()
-    seg = np.sqrt(((w[1:] - w[:-1]) ** 2).sum(-1))
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    seg, cum = waypoint_legs(w)
     dist = np.clip(speed * t, 0.0, cum[-1])
     k = np.clip(np.searchsorted(cum, dist, side="right") - 1, 0, len(w) - 2)
     frac = np.where(seg[k] > 0, (dist - cum[k]) / np.where(seg[k] > 0, seg[k], 1.0), 0.0)

@@ -53,7 +53,7 @@ from .geometry import (
 )
 from .locate import unchecked_locate
 from .measurement import tdoa_from_noise
-from .motion import constraint_violations, sample_start, uav_step
+from .motion import constraint_violations, sample_start, uav_step, waypoint_legs
 from .nlos import locate_robust, on_inliers
 from .receivers import (
     advance_clocks,
@@ -898,7 +898,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
     from . import _step  # the compiled kernels (numba), loaded on first use
 
     b = state.batch_size
-    base = uav_timing_std(cfg) if cfg.receivers else np.full(cfg.n_uavs, float(cfg.sigma_toa))
+    base = uav_timing_std(cfg)
     if selection == "scores":
         if scores is None:
             raise ValueError("selection 'scores' needs scores of shape (B, M)")
@@ -911,16 +911,8 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         given, use_given = state.selected, False
     action = np.broadcast_to(action, (b, cfg.n_uavs, 3))  # as numpy broadcasts an (M, 3) action of one episode
     wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
-    seg = np.sqrt(((wps[1:] - wps[:-1]) ** 2).sum(-1))  # motion.waypoint_position's
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    t = cfg.tracker
-    dt, acc2 = float(cfg.dt), float(t.accel_std) ** 2
-    noise = [float(cfg.sigma_pos), float(cfg.noise_model == "range"), float(cfg.noise_reference_range),
-             float(cfg.noise_range_exponent)]
-    # the process noise's blocks as tracker.cv_process_noise computes them
-    par = np.array(noise + [dt, cfg.dv_max, cfg.v_min, cfg.v_max, cfg.dtheta_max, cfg.dvz_max, cfg.vz_max, cfg.z_min,
-                            cfg.z_max, cfg.emitter_speed, cfg.emitter_turn_std, 0.25 * dt**4 * acc2,
-                            0.5 * dt**3 * acc2, dt**2 * acc2], dtype=np.float64)
+    seg, cum = waypoint_legs(wps)
+    par = _kernel_params(cfg)
     f64 = np.ascontiguousarray
     (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
      near) = _step.advance(
@@ -935,7 +927,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         wps, cum, seg, par)
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
-    fin = np.array(noise + [cfg.min_separation, cfg.comm_range], dtype=np.float64)
+    fin = np.append(par[:4], [cfg.min_separation, cfg.comm_range])  # the noise scalars, then the limits
     fix_cov = _step.fix_covariance(selected, believed, fix, base, fin)
     new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
     zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
@@ -967,12 +959,8 @@ def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, headin
         from . import _step
 
         n, k = pos.shape[:2]
-        idx = np.broadcast_to(np.arange(k) if members is None else members, (n, k))
-        base = (uav_timing_std(cfg)[idx] if cfg.receivers else np.full((n, k), float(cfg.sigma_toa)))
-        par = np.zeros(18)
-        par[:13] = [cfg.sigma_pos, float(cfg.noise_model == "range"), cfg.noise_reference_range,
-                    cfg.noise_range_exponent, cfg.dt, cfg.dv_max, cfg.v_min, cfg.v_max, cfg.dtheta_max, cfg.dvz_max,
-                    cfg.vz_max, cfg.z_min, cfg.z_max]
+        base = uav_timing_std(cfg)[np.broadcast_to(np.arange(k) if members is None else members, (n, k))]
+        par = _kernel_params(cfg)
         f64 = np.ascontiguousarray
         return _step.rollout(f64(np.broadcast_to(pos, (n, k, 3)), dtype=np.float64),
                              f64(np.broadcast_to(speed, (n, k)), dtype=np.float64),
@@ -988,6 +976,17 @@ def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, headin
         out_g.append(scenario_gdop(cfg, p, e, members, step + ahead + 1))
     n, k = np.shape(pos)[:2]
     return (np.array(out_p).reshape(-1, n, k, 3), np.array(out_g).reshape(-1, n))
+
+
+def _kernel_params(cfg: ScenarioConfig) -> FloatArray:
+    """The scalars of the compiled kernels, in the order of ``_step.ADVANCE_PARAMS``: the noise
+    model, the motion limits, the emitter's motion and the process noise's blocks as
+    :func:`~tdoa_env.core.tracker.cv_process_noise` computes them."""
+    dt, acc2 = float(cfg.dt), float(cfg.tracker.accel_std) ** 2
+    return np.array([cfg.sigma_pos, float(cfg.noise_model == "range"), cfg.noise_reference_range,
+                     cfg.noise_range_exponent, dt, cfg.dv_max, cfg.v_min, cfg.v_max, cfg.dtheta_max, cfg.dvz_max,
+                     cfg.vz_max, cfg.z_min, cfg.z_max, cfg.emitter_speed, cfg.emitter_turn_std,
+                     0.25 * dt**4 * acc2, 0.5 * dt**3 * acc2, dt**2 * acc2], dtype=np.float64)
 
 
 def _track_update(cfg: ScenarioConfig, mean: FloatArray, cov: FloatArray, fix: FloatArray, fix_cov: FloatArray,
@@ -1045,9 +1044,9 @@ def step_state(
             selection (:func:`compiled_covers`), this numpy step elsewhere (and for an empty
             batch or a state of other than float64 fields); False (default): this numpy step,
             the reference. The compiled step does the same operations in the same order (its
-            sums in numpy's einsum order, its products and solves through the same BLAS and
-            LAPACK), so here it gives the same bits: ``tests/test_compiled_step.py`` checks 10^4
-            random steps and the recorded episodes (docs/performance.md).
+            sums in numpy's einsum order; the Kalman update is this step's own numpy code), so
+            here it gives the same bits: ``tests/test_compiled_step.py`` checks 10^4 random
+            steps and the recorded episodes (docs/performance.md).
 
     Returns:
         the new state and its :class:`StepOutput`.
