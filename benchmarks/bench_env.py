@@ -48,8 +48,10 @@ def compiled_kw(compiled: bool) -> dict[str, Any]:
     return {"compiled": True} if compiled and has_compiled() else {}
 
 
-def single_env_rate(seconds: float, compiled: bool = False) -> float:
-    env = gym.make(tdoa_env.ENV_ID, **compiled_kw(compiled))
+def single_env_rate(seconds: float, compiled: bool = False, scenario: str | None = None) -> float:
+    """steps/s of one env: the paper's v0 id, or ``TdoaSwarmEnv`` on the preset ``scenario``."""
+    env = (gym.make(tdoa_env.ENV_ID, **compiled_kw(compiled)) if scenario is None else
+           tdoa_env.TdoaSwarmEnv(tdoa_env.ScenarioConfig.from_spec(scenario), **compiled_kw(compiled)))
     acts = np.random.default_rng(0).uniform(-1, 1, (256,) + env.action_space.shape).astype(np.float32)
     env.reset(seed=0)
     state = {"k": 0}
@@ -146,12 +148,16 @@ def main() -> None:
     parser.add_argument("--num-envs", default="1,64,256,1024", help="comma-separated N of the batched envs")
     parser.add_argument("--single", action="store_true",
                         help="one env only: the best of 3 measurements (to compare commits in turn)")
+    parser.add_argument("--scenario", default=None,
+                        help="with --single: a preset other than the paper's (a scenario not tuned on)")
     args = parser.parse_args()
     if args.single:
-        print(f"TdoaSwarmEnv, M = 20: {max(single_env_rate(args.seconds) for _ in range(3)):.0f} steps/s")
+        where = "" if args.scenario is None else f", {args.scenario}"
+        best = max(single_env_rate(args.seconds, scenario=args.scenario) for _ in range(3))
+        print(f"TdoaSwarmEnv{where}: {best:.0f} steps/s")
         if has_compiled():
-            best = max(single_env_rate(args.seconds, compiled=True) for _ in range(3))
-            print(f"TdoaSwarmEnv, M = 20, compiled=True: {best:.0f} steps/s")
+            best = max(single_env_rate(args.seconds, compiled=True, scenario=args.scenario) for _ in range(3))
+            print(f"TdoaSwarmEnv{where}, compiled=True: {best:.0f} steps/s")
         return
     sizes = [int(x) for x in args.num_envs.split(",")]
 

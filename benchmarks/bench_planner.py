@@ -7,6 +7,7 @@ episode state (the paper scenario after 12 steps of the default planner).
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import time
 from dataclasses import replace
@@ -18,7 +19,11 @@ from tdoa_env import ScenarioConfig, TdoaSwarmEnv
 
 
 def main() -> None:
-    cfg = ScenarioConfig()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default=None,
+                        help="the default preset only, on this scenario preset (one not tuned on)")
+    args = parser.parse_args()
+    cfg = ScenarioConfig() if args.scenario is None else ScenarioConfig.from_spec(args.scenario)
     env = TdoaSwarmEnv(cfg, selection="action")
     env.reset(seed=0)
     planner = ScreeningPlanner("default")
@@ -30,8 +35,11 @@ def main() -> None:
         times.append(time.perf_counter() - t0)
         env.step(act)
     view = env.swarm_view()
-    print(f"default preset: median decision {statistics.median(times):.3f} s over 12 steps "
+    where = "" if args.scenario is None else f" on {args.scenario}"
+    print(f"default preset{where}: median decision {statistics.median(times):.3f} s over 12 steps "
           f"(global searches at steps 0 and 10 included)")
+    if args.scenario is not None:
+        return
 
     paper = PRESETS["paper"]
     timed: dict[int, float] = {}
