@@ -128,7 +128,7 @@ class TdoaSwarmEnv(gym.Env):
     - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
       (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models), else
       the numpy step. The same episodes bit for bit (the recorded ones are tested), ~2.3x the
-      steps/s; its kernels compile once (~25 s, then cached on disk). Default False
+      steps/s; its kernels compile once (~12 s, then cached on disk). Default False
       (docs/performance.md).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
