@@ -11,12 +11,11 @@ import pytest
 import tdoa_env
 from tdoa_env.core import sim
 
-# The compiled step does the numpy step's operations in its order (sums in numpy's einsum order,
-# products and solves through the same BLAS and LAPACK), so every field is equal, bit for bit:
-# the tolerance is 0. (Any reordering would not stay small: the closed-form fix of four
-# receivers amplifies a rounding by its conditioning, a set of small solid angle turning 1e-16
-# into ~1e-7 of the fix, and a rounding decides branches such as a discriminant's sign.)
-RTOL = 0.0
+# The compiled step does the numpy step's operations in its order (sums in numpy's einsum order;
+# the Kalman update is the numpy step's own code), so every field is equal, bit for bit: no
+# tolerance. (Any reordering would not stay small: the closed-form fix of four receivers
+# amplifies a rounding by its conditioning, a set of small solid angle turning 1e-16 into ~1e-7
+# of the fix, and a rounding decides branches such as a discriminant's sign.)
 
 COVERED = {  # every covered preset, and the cases no preset has (receiver classes, a static emitter)
     **{name: tdoa_env.SCENARIO_PRESETS[name]() for name in
@@ -41,16 +40,8 @@ def _assert_same(a, b, what):
                 np.testing.assert_array_equal(x[key], y[key], err_msg=f"{what}: {f.name}[{key}]")
             continue
         assert x.shape == y.shape and x.dtype.kind == y.dtype.kind, (what, f.name)
-        if x.dtype.kind != "f":
-            np.testing.assert_array_equal(x, y, err_msg=f"{what}: {f.name}")
-            continue
-        fin = np.isfinite(x)
-        np.testing.assert_array_equal(fin, np.isfinite(y), err_msg=f"{what}: {f.name} finite")
-        assert not np.isnan(y).any(), (what, f.name)
-        np.testing.assert_array_equal(x[~fin], y[~fin], err_msg=f"{what}: {f.name} inf")
-        if fin.any():
-            scale = np.abs(x[fin]).max() + 1.0
-            np.testing.assert_allclose(y[fin], x[fin], rtol=0, atol=RTOL * scale, err_msg=f"{what}: {f.name}")
+        assert not (x.dtype.kind == "f" and np.isnan(y).any()), (what, f.name)
+        np.testing.assert_array_equal(y, x, err_msg=f"{what}: {f.name}")  # bit for bit, infs in place
 
 
 def _both(cfg, state, action, draws, selection, scores):
