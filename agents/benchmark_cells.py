@@ -28,7 +28,7 @@ class _Variants(Mapping[str, str]):
     import, :func:`tdoa_env.register_task`, is a variant too)."""
 
     def _names(self) -> dict[str, str]:
-        return {tdoa_env.TASKS[i].name: i for i in task_ids(BENCHMARK_VERSION)}
+        return {tdoa_env.TASKS[i].name: i for i in task_ids(BENCHMARK_VERSION, several=False)}
 
     def __getitem__(self, name: str) -> str:
         return self._names()[name]
@@ -61,7 +61,7 @@ def check_variant(name: str) -> str:
             raise UsageError(f"benchmark v{BENCHMARK_VERSION} scores the v{BENCHMARK_VERSION} ids, not {name}")
         return tdoa_env.TASKS[name].name
     if "/" in name:
-        near = tdoa_env.closest(name, task_ids(BENCHMARK_VERSION))
+        near = tdoa_env.closest(name, task_ids(BENCHMARK_VERSION, several=False))
         raise UsageError(f"unknown task id {name!r}" + (f"; did you mean {near!r}?" if near else "")
                          + f" (benchmark v{BENCHMARK_VERSION} scores the v{BENCHMARK_VERSION} ids)")
     raise UsageError(tdoa_env.unknown_name("variant", name, VARIANT_NAMES, " (or their ids)"))

@@ -26,7 +26,8 @@ PATH = Path(tdoa_env.__file__).parent / "reference_scores.json"
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", default=",".join(tdoa_env.TASKS[i].name for i in tdoa_env.tasks.task_ids(1)))
+    one_emitter = tdoa_env.tasks.task_ids(1, several=False)
+    p.add_argument("--tasks", default=",".join(tdoa_env.TASKS[i].name for i in one_emitter))
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs", type=int, default=50)
     p.add_argument("--headroom-runs", type=int, default=5)
@@ -36,7 +37,7 @@ def main() -> None:
         spec = tdoa_env.task(name)
         t0 = time.perf_counter()
         data[spec.id] = compute_reference(spec.id, args.runs, 10_000, args.headroom_runs, args.workers)
-        ordered = {i: data[i] for i in tdoa_env.tasks.task_ids(1) if i in data}
+        ordered = {i: data[i] for i in tdoa_env.tasks.task_ids(1, several=False) if i in data}
         atomic_write(PATH, (json.dumps(ordered, indent=1, allow_nan=False) + "\n").encode())
         d = data[spec.id]
         print(f"{name}: random {d['random']:.3f}, reference {d['reference']:.3f} (cost {d['reference_cost']:.2f}), "

@@ -11,7 +11,16 @@ import gymnasium as _gym
 
 from .core import *  # noqa: F403
 from .core import __all__ as _core_all
-from .envs import TdoaSwarmEnv, TdoaSwarmParallelEnv, TdoaSwarmVectorEnv, env, parallel_env, record_episode_gif
+from .envs import (
+    TdoaMultiEmitterEnv,
+    TdoaMultiEmitterParallelEnv,
+    TdoaSwarmEnv,
+    TdoaSwarmParallelEnv,
+    TdoaSwarmVectorEnv,
+    env,
+    parallel_env,
+    record_episode_gif,
+)
 from .tasks import TASKS, TaskSpec, task
 
 __version__ = "0.1.0"
@@ -45,6 +54,7 @@ def register_task(spec: TaskSpec) -> TaskSpec:
 
     from .core import ScenarioConfig as _Config
     from .envs.interface import check_observation, check_reward, check_selection
+    from .envs.multi_env import named_multi_aec_env, named_multi_parallel_env
     from .envs.parallel_env import named_aec_env, named_parallel_env
 
     if not isinstance(spec, TaskSpec):
@@ -58,17 +68,23 @@ def register_task(spec: TaskSpec) -> TaskSpec:
     check_reward(spec.reward)
     TASKS[spec.id] = spec
     VARIANTS[spec.id] = spec.env_kwargs()
+    several = cfg.n_emitters > 1  # the several-emitter envs (docs/emitters.md)
+    if several and spec.selection != "best":
+        raise ValueError(f"task {spec.id}: a scenario of several emitters takes selection 'best' (the channel "
+                         f"mode's joint sets), got {spec.selection!r}")
     if spec.id not in _gym.registry:
-        _gym.register(id=spec.id, entry_point="tdoa_env.envs:TdoaSwarmEnv",
-                      vector_entry_point="tdoa_env.envs:TdoaSwarmVectorEnv",
+        _gym.register(id=spec.id, entry_point="tdoa_env.envs:TdoaMultiEmitterEnv" if several else
+                      "tdoa_env.envs:TdoaSwarmEnv",
+                      vector_entry_point=None if several else "tdoa_env.envs:TdoaSwarmVectorEnv",
                       max_episode_steps=cfg.n_steps,  # duration / dt: 100 for the paper's 6000 s / 60 s
                       kwargs=spec.env_kwargs())
     kwargs = spec.env_kwargs(per_agent=True)
+    par, aec = (named_multi_parallel_env, named_multi_aec_env) if several else (named_parallel_env, named_aec_env)
     if spec.id not in pettingzoo.parallel_registry:
-        pettingzoo.register("parallel", spec.id, entry_point=functools.partial(named_parallel_env,
-                            spec.pettingzoo_name), kwargs=dict(kwargs))
+        pettingzoo.register("parallel", spec.id, entry_point=functools.partial(par, spec.pettingzoo_name),
+                            kwargs=dict(kwargs))
     if spec.id not in pettingzoo.aec_registry:
-        pettingzoo.register("aec", spec.id, entry_point=functools.partial(named_aec_env, spec.pettingzoo_name),
+        pettingzoo.register("aec", spec.id, entry_point=functools.partial(aec, spec.pettingzoo_name),
                             kwargs=dict(kwargs))
     return spec
 
@@ -77,5 +93,6 @@ for _spec in list(TASKS.values()):
     register_task(_spec)
 
 __all__ = list(_core_all) + ["ENV_ID", "VARIANTS", "TASKS", "TaskSpec", "task", "register_task", "TdoaSwarmEnv",
+                             "TdoaMultiEmitterEnv", "TdoaMultiEmitterParallelEnv",
                              "TdoaSwarmVectorEnv",
                              "TdoaSwarmParallelEnv", "env", "parallel_env", "record_episode_gif"]

@@ -14,7 +14,10 @@ behaviour.
   20 km communication range) and ``no-fly-wall`` (a row of no-fly cylinders across the way),
   where the constraints bind, and the measurement errors of docs/errors.md: ``clocks``
   (free-running receiver clocks), ``mixed-swarm`` (receivers of two qualities) and ``nlos``
-  (NLOS links, the robust locator).
+  (NLOS links, the robust locator). The v1 tasks of several emitters, ``two-emitters``,
+  ``two-emitters-multi``, ``three-emitters`` and ``three-emitters-multi`` (single- and
+  multi-channel receivers, docs/emitters.md), are flown by the several-emitter envs
+  (:attr:`TaskSpec.n_emitters` > 1) and are not in the one-emitter benchmark's aggregate.
 """
 
 from __future__ import annotations
@@ -66,6 +69,15 @@ class TaskSpec:
     cost_budget: float = 1.0
     summary: str = ""
     aggregate: bool = True
+
+    @property
+    def n_emitters(self) -> int:
+        """K, the emitters of the task's preset: the tasks of K > 1 are flown by the several-emitter
+        envs (:class:`~tdoa_env.envs.multi_env.TdoaMultiEmitterEnv`) and stay out of the
+        one-emitter benchmark's variants (docs/emitters.md)."""
+        from .core import ScenarioConfig
+
+        return ScenarioConfig.from_spec(self.preset).n_emitters
 
     @property
     def id(self) -> str:
@@ -120,10 +132,24 @@ _NEW_IN_V1 = (
 )
 
 
+_EMITTERS_V1 = (
+    ("two-emitters", "TwoEmitters", "two-emitters",
+     "two emitters, single-channel receivers: the swarm splits into two disjoint sets"),
+    ("two-emitters-multi", "TwoEmittersMulti", "two-emitters-multi",
+     "two emitters, multi-channel receivers: each emitter's best set, shared UAVs allowed"),
+    ("three-emitters", "ThreeEmitters", "three-emitters",
+     "three emitters (waypoints, waypoints, random walk), single-channel receivers"),
+    ("three-emitters-multi", "ThreeEmittersMulti", "three-emitters-multi",
+     "three emitters (waypoints, waypoints, random walk), multi-channel receivers"),
+)
+
+
 def _specs() -> list[TaskSpec]:
     out = [TaskSpec(n, s, 0, p, o, sel, summary=d) for n, s, p, o, sel, d in _BASE]
     out += [TaskSpec(n, s, 1, p, o, sel, reward="accuracy", flat_action=True, summary=d, aggregate=n != "partial")
             for n, s, p, o, sel, d in _BASE + _NEW_IN_V1]
+    out += [TaskSpec(n, s, 1, p, reward="accuracy", flat_action=True, summary=d, aggregate=False)
+            for n, s, p, d in _EMITTERS_V1]
     return out
 
 
@@ -134,9 +160,11 @@ TASK_NAMES = tuple(dict.fromkeys(spec.name for spec in TASKS.values()))
 """The short names, in the registry's order."""
 
 
-def task_ids(version: int | None = None) -> list[str]:
-    """The registered ids (of one ``version``, or all), in the registry's order."""
-    return [i for i, s in TASKS.items() if version is None or s.version == version]
+def task_ids(version: int | None = None, several: bool | None = None) -> list[str]:
+    """The registered ids (of one ``version``, or all), in the registry's order; ``several``:
+    only the tasks of several emitters (True) or of one (False: the benchmark's), or both (None)."""
+    return [i for i, s in TASKS.items() if (version is None or s.version == version)
+            and (several is None or (s.n_emitters > 1) == several)]
 
 
 def task(name: str, version: int = 1) -> TaskSpec:

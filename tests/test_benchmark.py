@@ -17,7 +17,7 @@ def test_every_variant_has_a_short_name():
     assert variant_name("tdoa_env/TdoaSwarm-v1") == "paper"
     assert variant_name("tdoa_env/TdoaSwarmRangeNoise-v1") == "range-noise"
     assert variant_name("tdoa_env/TdoaSwarmNoFlyWall-v1") == "no-fly-wall"
-    assert sorted(VARIANT_NAMES.values()) == sorted(tdoa_env.tasks.task_ids(1))
+    assert sorted(VARIANT_NAMES.values()) == sorted(tdoa_env.tasks.task_ids(1, several=False))
     assert BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v1",), learned=()).variants == ("small",)
     with pytest.raises(UsageError, match="scores the v1 ids"):
         BenchmarkConfig(variants=("tdoa_env/TdoaSwarmSmall-v0",))

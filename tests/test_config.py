@@ -144,16 +144,16 @@ def test_binary_toml_names_the_file(tmp_path):
 
 
 def test_every_preset_loads_and_runs():
-    from tdoa_env import SCENARIO_PRESETS, TdoaSwarmEnv
+    from tdoa_env import SCENARIO_PRESETS, TdoaMultiEmitterEnv, TdoaSwarmEnv
 
     assert ScenarioConfig.from_spec("paper") == ScenarioConfig()
     for name in SCENARIO_PRESETS:
         cfg = ScenarioConfig.from_spec(name)
         assert ScenarioConfig.from_dict(cfg.to_dict()) == cfg
-        env = TdoaSwarmEnv(cfg)
+        env = (TdoaMultiEmitterEnv if cfg.n_emitters > 1 else TdoaSwarmEnv)(cfg)
         env.reset(seed=0)
         for _ in range(5):
             *_, info = env.step(np.zeros(env.action_space.shape))
-        assert np.isfinite(info["gdop"])
+        assert np.isfinite(info["gdop"]).all()
     big = ScenarioConfig.from_spec("swarm100")
     assert big.n_uavs == 100 and big.start_area == (0.0, 50_000.0, 0.0, 120_000.0)

@@ -78,7 +78,7 @@ def test_a_policy_that_enters_no_fly_zones_for_accuracy_scores_below_the_one_tha
 
 def test_the_shipped_constants_cover_every_v1_task_and_state_their_episodes():
     refs = scoring.reference_scores()
-    assert set(refs) == set(tdoa_env.tasks.task_ids(1))
+    assert set(refs) == set(tdoa_env.tasks.task_ids(1, several=False))
     for env_id, c in refs.items():
         assert c["runs"] >= 50 and c["seed"] == 10_000 and c["reference_method"] == scoring.REFERENCE_METHOD
         assert c["reference"] > c["random"], env_id

@@ -51,7 +51,10 @@ def test_the_paper_id_is_the_paper_task_unchanged():
 @pytest.mark.parametrize("name", sorted(SCENARIO_PRESETS))
 def test_every_preset_loads_and_runs_five_steps(name):
     cfg = ScenarioConfig.from_spec(name)
-    env = TdoaSwarmEnv(name, selection="screened" if cfg.n_uavs > 50 else "best")
+    if cfg.n_emitters > 1:
+        env = tdoa_env.TdoaMultiEmitterEnv(name)
+    else:
+        env = TdoaSwarmEnv(name, selection="screened" if cfg.n_uavs > 50 else "best")
     env.reset(seed=1)
     rng = np.random.default_rng(0)
     for _ in range(5):
@@ -72,12 +75,15 @@ def test_the_variants_differ_where_their_presets_say():
 def test_every_v0_id_has_its_v1_and_v1_adds_the_binding_tasks():
     v0 = {s.name for s in tdoa_env.TASKS.values() if s.version == 0}
     v1 = {s.name for s in tdoa_env.TASKS.values() if s.version == 1}
-    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall", "clocks", "mixed-swarm", "nlos"}
+    several = {"two-emitters", "two-emitters-multi", "three-emitters", "three-emitters-multi"}
+    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall", "clocks", "mixed-swarm", "nlos"} | several
+    assert {tdoa_env.TASKS[i].name for i in tdoa_env.tasks.task_ids(1, several=True)} == several
     for spec in tdoa_env.TASKS.values():
         assert (spec.reward, spec.flat_action) == (("accuracy", True) if spec.version == 1 else ("penalised", False))
     assert ScenarioConfig.from_spec("relay").comm_range == 20_000.0
     # the method rows fly the partial task as the paper's (their own set choice): not aggregated twice
-    assert [s.name for s in tdoa_env.TASKS.values() if s.version == 1 and not s.aggregate] == ["partial"]
+    assert [s.name for s in tdoa_env.TASKS.values() if s.version == 1 and not s.aggregate
+            and s.n_emitters == 1] == ["partial"]
     assert tdoa_env.task("paper").id == "tdoa_env/TdoaSwarm-v1" and tdoa_env.task("paper", 0).id == tdoa_env.ENV_ID
     with pytest.raises(ValueError, match="unknown task 'papr'"):
         tdoa_env.task("papr")

@@ -26,7 +26,16 @@ from .clocks import (
     draw_clock_offsets,
     offset_std,
 )
-from .config import LOCATORS, SCENARIO_PRESETS, ReceiverClass, ScenarioConfig, TrackerConfig
+from .config import (
+    LOCATORS,
+    MAX_EMITTERS,
+    SCENARIO_PRESETS,
+    TEAM_OBJECTIVES,
+    EmitterSpec,
+    ReceiverClass,
+    ScenarioConfig,
+    TrackerConfig,
+)
 from .distribution import (
     HELDOUT_SCENARIOS,
     SCENARIO_DISTRIBUTIONS,
@@ -64,6 +73,17 @@ from .motion import (
     waypoint_position,
     wrap_angle,
 )
+from .multi import (
+    MULTI_SELECTION,
+    MultiOutput,
+    MultiState,
+    draw_multi_reset,
+    draw_multi_step,
+    multi_reset,
+    multi_step,
+    multi_views,
+    stack_multi_draws,
+)
 from .names import closest, unknown_name
 from .nlos import draw_nlos_bias, locate_robust
 from .receivers import (
@@ -88,6 +108,7 @@ from .sim import (
     bid_set,
     bid_support,
     compiled_covers,
+    draw_acquisition,
     draw_reset,
     draw_step,
     held_course_gdop,
@@ -119,7 +140,9 @@ __all__ = ["FieldDraw", "ScenarioDistribution", "load_scenario_spec", "scenario_
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
     "nlos_link_probability", "nlos_on", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
     "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
-    "held_course_gdop",
+    "held_course_gdop", "draw_acquisition",
+    "EmitterSpec", "MAX_EMITTERS", "TEAM_OBJECTIVES", "MULTI_SELECTION", "MultiOutput", "MultiState",
+    "draw_multi_reset", "draw_multi_step", "multi_reset", "multi_step", "multi_views", "stack_multi_draws",
 
     "SCENARIO_PRESETS", "ScenarioConfig", "TrackerConfig", "SubsetTable", "best_subsets", "combinations_index", "crlb",
     "fisher_information", "gdop", "gdop_components", "range_differences", "toa_sigma",

@@ -38,14 +38,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._util import real_array
-from .config import ScenarioConfig
+from .config import CHANNEL_MODES, TEAM_OBJECTIVES, ScenarioConfig
 from .geometry import combinations_index
 from .sim import scenario_best_subsets, scenario_gdop
 
 __all__ = ["CHANNEL_MODES", "ALLOCATION_OBJECTIVES", "Allocation", "allocate_sets", "greedy_allocation"]
 
-CHANNEL_MODES = ("single", "multi")
-ALLOCATION_OBJECTIVES = ("mean", "worst")
+ALLOCATION_OBJECTIVES = TEAM_OBJECTIVES
 DEFAULT_POOL = 5000  # every set of C(20, 4) = 4,845; the best 5,000 per emitter beyond
 DEFAULT_MAX_NODES = 20_000
 DEGENERATE_GDOP = 1e12  # m: what a degenerate set (GDOP inf) counts as in the search

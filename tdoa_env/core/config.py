@@ -28,7 +28,8 @@ if TYPE_CHECKING:
     import numpy as np
 from .names import closest, unknown_name
 
-__all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "SCENARIO_PRESETS", "EMITTER_MOTIONS", "LOCATORS",
+__all__ = ["ScenarioConfig", "TrackerConfig", "ReceiverClass", "EmitterSpec", "SCENARIO_PRESETS", "EMITTER_MOTIONS",
+           "LOCATORS", "CHANNEL_MODES", "TEAM_OBJECTIVES", "MAX_EMITTERS",
            "read_scenario_table", "toml_value", "DRAW_KINDS", "is_distribution_table", "shipped_scenarios"]
 
 _KMH = 1000.0 / 3600.0
@@ -37,6 +38,15 @@ EMITTER_MOTIONS = ("waypoints", "static", "random")
 """The names ``emitter_motion`` takes: those of :data:`~tdoa_env.core.emitter.EMITTER_MODELS`
 (the registry, which imports this module, checks at import that its names are these: a new
 model is its function, its registry entry and its name here)."""
+CHANNEL_MODES = ("single", "multi")
+"""The receivers' channel modes of a scenario with several emitters (``channel``): ``"single"``,
+each UAV listens to one emitter at a time (the emitters' sets are disjoint); ``"multi"``, every
+UAV listens to every emitter (the sets may share UAVs)."""
+TEAM_OBJECTIVES = ("mean", "worst")
+"""The team accuracy over several emitters (``team_objective``): the mean over emitters of the
+accuracy term (``"mean"``), or the worst emitter's (``"worst"``); docs/emitters.md."""
+MAX_EMITTERS = 4
+"""The most emitters a scenario holds (the first and up to 3 ``extra_emitters``)."""
 
 
 def _is_number(x: Any) -> bool:
@@ -172,6 +182,35 @@ def _clock_model(prefix: str, kind: Any, std: Any, drift: Any) -> ClockModel:
 
 
 @dataclass(frozen=True)
+class EmitterSpec:
+    """One emitter beyond a scenario's first (``ScenarioConfig.extra_emitters``): its motion, as
+    the ``emitter_*`` fields give the first's (same meanings, units and ranges).
+
+    Attributes:
+        waypoints: polyline of (x, y, z) points, m (at least one; every model starts at the first).
+        speed: m/s (50 km/h). motion: a name of :data:`EMITTER_MOTIONS` ("waypoints").
+        turn_std: heading random-walk std per step for "random", rad (0.2).
+    """
+
+    waypoints: tuple[tuple[float, float, float], ...]
+    speed: float = 50.0 * _KMH
+    motion: str = "waypoints"
+    turn_std: float = 0.2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "waypoints", ScenarioConfig._points("waypoints", self.waypoints, 3))
+        object.__setattr__(self, "speed", _as_float("speed", self.speed))
+        object.__setattr__(self, "turn_std", _as_float("turn_std", self.turn_std))
+        if not isinstance(self.motion, str):
+            raise ValueError(f"motion must be a string, got {self.motion!r}")
+
+    def fields(self) -> dict[str, Any]:
+        """The ``ScenarioConfig`` fields of this emitter as the first one."""
+        return {"emitter_waypoints": self.waypoints, "emitter_speed": self.speed, "emitter_motion": self.motion,
+                "emitter_turn_std": self.turn_std}
+
+
+@dataclass(frozen=True)
 class ScenarioConfig:
     """A TDOA swarm localisation scenario. The no-argument form is the paper scenario.
 
@@ -199,6 +238,21 @@ class ScenarioConfig:
             (paper), "static" (stays at the first waypoint) or "random" (*ours*: constant speed
             from the first waypoint, heading a random walk).
         emitter_turn_std: heading random-walk std per step for "random", rad (0.2).
+
+    Several emitters (*ours*, docs/emitters.md; K = 1 + len(extra_emitters), at most 4):
+        extra_emitters: the emitters beyond the first (whose motion the ``emitter_*`` fields
+            give), each an :class:`EmitterSpec` (none: the paper's one emitter). The emissions
+            are told apart (by frequency or code): each emitter has its own set, TDOA
+            measurements, fix, track and CRLB. With K > 1 the clocks must be synchronised and
+            ``n_select_max`` 0.
+        channel: the receivers' channel mode, one of :data:`CHANNEL_MODES` ("multi": every UAV
+            hears every emitter, the sets may share UAVs; "single": one emitter at a time, the
+            sets are disjoint, K n_select <= n_uavs).
+        team_objective: one of :data:`TEAM_OBJECTIVES`: the team accuracy over emitters that
+            the reward and the sets' allocation maximise ("mean": the mean of the emitters'
+            accuracy terms; "worst": the worst emitter's).
+        max_emitters: the emitter slots of the envs' observations and infos, padded (0: K; else
+            in [K, 4]), so that tasks of different K can share spaces.
 
     Noise (the paper states none; ours, chosen so that the best static set errs ~3.4 km):
         sigma_toa: time-of-arrival std expressed as range, m (50; c * sigma_t).
@@ -300,6 +354,10 @@ class ScenarioConfig:
     emitter_speed: float = 50.0 * _KMH
     emitter_motion: str = "waypoints"
     emitter_turn_std: float = 0.2
+    extra_emitters: tuple[EmitterSpec, ...] = ()
+    channel: str = "multi"
+    team_objective: str = "mean"
+    max_emitters: int = 0
     sigma_toa: float = 50.0
     sigma_pos: float = 10.0
     noise_model: str = "constant"
@@ -342,12 +400,13 @@ class ScenarioConfig:
         empty = isinstance(self.beacon, (tuple, list)) and len(self.beacon) == 0
         object.__setattr__(self, "beacon", () if empty else self._tuple_of_numbers("beacon", self.beacon, 3))
         object.__setattr__(self, "receivers", _receiver_classes(self.receivers))
+        object.__setattr__(self, "extra_emitters", _emitter_specs(self.extra_emitters))
         if isinstance(self.tracker, dict):
             object.__setattr__(self, "tracker", _tracker_from_dict(self.tracker))
         if not isinstance(self.tracker, TrackerConfig):
             raise ValueError(f"tracker must be a TrackerConfig, got {type(self.tracker).__name__}")
 
-        for name in ("n_uavs", "n_select", "screen_pool", "screen_period", "n_select_max"):
+        for name in ("n_uavs", "n_select", "screen_pool", "screen_period", "n_select_max", "max_emitters"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ValueError(f"{name} must be an int, got {v!r}")
@@ -440,10 +499,48 @@ class ScenarioConfig:
             if zr <= 0:
                 raise ValueError(f"no_fly_zones radius must be > 0, got {zr}")
         self._check_errors()
+        self._check_emitters()
         # The start area must hold n_uavs points at min_start_separation (loose packing bound).
         area = (x1 - x0) * (y1 - y0)
         if self.n_uavs * (self.min_start_separation ** 2) > 0.5 * area:
             raise ValueError("min_start_separation is too large for n_uavs in start_area")
+
+    def _check_emitters(self) -> None:
+        """The several-emitter fields' checks; each extra emitter's fields are checked as the
+        first's (``ValueError`` naming ``extra_emitters[i].field``)."""
+        if self.channel not in CHANNEL_MODES:
+            raise ValueError(f"channel must be one of {CHANNEL_MODES}, got {self.channel!r}")
+        if self.team_objective not in TEAM_OBJECTIVES:
+            raise ValueError(f"team_objective must be one of {TEAM_OBJECTIVES}, got {self.team_objective!r}")
+        k_e = self.n_emitters
+        if k_e > MAX_EMITTERS:
+            raise ValueError(f"extra_emitters: at most {MAX_EMITTERS - 1} (K <= {MAX_EMITTERS} emitters), "
+                             f"got {len(self.extra_emitters)}")
+        if self.max_emitters and not k_e <= self.max_emitters <= MAX_EMITTERS:
+            raise ValueError(f"max_emitters must be 0 (K) or in [K, {MAX_EMITTERS}] = [{k_e}, {MAX_EMITTERS}], "
+                             f"got {self.max_emitters}")
+        if self.max_emitters < 0:
+            raise ValueError(f"max_emitters must be >= 0, got {self.max_emitters}")
+        if k_e == 1:
+            return
+        if self.channel == "single" and k_e * self.n_select > self.n_uavs:
+            raise ValueError(f"channel 'single': {k_e} emitters' disjoint sets of {self.n_select} need "
+                             f"{k_e * self.n_select} UAVs, n_uavs is {self.n_uavs}")
+        if self.n_select_max:
+            raise ValueError("n_select_max: sets that grow are for one emitter; with extra_emitters it must be 0")
+        own_used = sum(c.count for c in self.receivers) < self.n_uavs
+        if (own_used and self.clock != "synchronised") or any(c.clock != "synchronised" for c in self.receivers):
+            raise ValueError("clock: with extra_emitters every receiver's clock must be 'synchronised' (a UAV's "
+                             "clock offset is one for all the emitters it hears; not modelled)")
+        for i, e in enumerate(self.extra_emitters):
+            try:
+                dataclasses.replace(self, extra_emitters=(), **e.fields())
+            except ValueError as exc:
+                msg = str(exc)
+                for mine, theirs in (("emitter_waypoints", "waypoints"), ("emitter_speed", "speed"),
+                                     ("emitter_motion", "motion"), ("emitter_turn_std", "turn_std")):
+                    msg = msg.replace(mine, theirs)
+                raise ValueError(f"extra_emitters[{i}].{msg}") from None
 
     def _check_errors(self) -> None:
         """The measurement-error fields' joint checks (each field's range is checked above)."""
@@ -516,6 +613,26 @@ class ScenarioConfig:
         return self.set_size_max - self.n_select
 
     @property
+    def n_emitters(self) -> int:
+        """K, the emitters: the first (the ``emitter_*`` fields) and ``extra_emitters``."""
+        return 1 + len(self.extra_emitters)
+
+    @property
+    def emitter_slots(self) -> int:
+        """The envs' emitter slots: ``max_emitters``, or K when 0."""
+        return self.max_emitters or self.n_emitters
+
+    @functools.cached_property
+    def emitter_configs(self) -> tuple[ScenarioConfig, ...]:
+        """The K one-emitter scenarios: emitter e's is this one with e's motion as the first's
+        and no extra emitters (``(self,)`` itself with K = 1). What the simulation steps for
+        that emitter's rows (:mod:`~tdoa_env.core.multi`). Built once per config."""
+        if self.n_emitters == 1:
+            return (self,)
+        base = dataclasses.replace(self, extra_emitters=(), channel="multi", team_objective="mean", max_emitters=0)
+        return (base,) + tuple(dataclasses.replace(base, **e.fields()) for e in self.extra_emitters)
+
+    @property
     def sigma_eff(self) -> float:
         """Per-receiver range std combining timing and own-position error, m."""
         return math.hypot(self.sigma_toa, self.sigma_pos)
@@ -569,8 +686,8 @@ class ScenarioConfig:
             v = getattr(self, f.name)
             if f.name == "tracker":
                 out[f.name] = dataclasses.asdict(v)
-            elif f.name == "receivers":
-                out[f.name] = [dataclasses.asdict(c) for c in v]
+            elif f.name in ("receivers", "extra_emitters"):
+                out[f.name] = [_plain(dataclasses.asdict(c)) for c in v]
             elif isinstance(v, tuple):
                 out[f.name] = [list(p) if isinstance(p, tuple) else p for p in v]
             else:
@@ -641,14 +758,19 @@ class ScenarioConfig:
         d = self.to_dict()
         tracker = d.pop("tracker")
         receivers = d.pop("receivers")
+        extra = d.pop("extra_emitters")
         lines = ["# tdoa-swarm scenario (SI units: m, s, m/s, rad)"]
         lines += [f"{k} = {toml_value(v)}" for k, v in d.items()]
         if not receivers:
             lines += ["receivers = []"]
+        if not extra:
+            lines += ["extra_emitters = []"]
         lines += ["", "[tracker]"]
         lines += [f"{k} = {toml_value(v)}" for k, v in tracker.items()]
         for c in receivers:
             lines += ["", "[[receivers]]"] + [f"{k} = {toml_value(v)}" for k, v in c.items()]
+        for c in extra:
+            lines += ["", "[[extra_emitters]]"] + [f"{k} = {toml_value(v)}" for k, v in c.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -750,6 +872,37 @@ def _receiver_classes(value: Any) -> tuple[ReceiverClass, ...]:
                                             else v) for k, v in c.items()}))
         except ValueError as exc:
             raise ValueError(f"receivers[{i}].{exc}") from None
+    return tuple(out)
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    """A dataclass's dict with its tuples of points as lists (TOML-friendly)."""
+    return {k: [list(p) if isinstance(p, tuple) else p for p in v] if isinstance(v, tuple) else v
+            for k, v in d.items()}
+
+
+def _emitter_specs(value: Any) -> tuple[EmitterSpec, ...]:
+    """``extra_emitters`` as a tuple of :class:`EmitterSpec` (TOML gives a list of tables);
+    ``ValueError`` naming ``extra_emitters[i]`` and the key."""
+    if not isinstance(value, (tuple, list)):
+        raise ValueError(f"extra_emitters must be a list of emitters, got {value!r}")
+    known = {f.name for f in fields(EmitterSpec)}
+    out = []
+    for i, c in enumerate(value):
+        if isinstance(c, EmitterSpec):
+            out.append(c)
+            continue
+        if not isinstance(c, dict):
+            raise ValueError(f"extra_emitters[{i}] must be a table, got {c!r}")
+        for key in c:
+            if key not in known:
+                raise ValueError(unknown_name(f"extra_emitters[{i}] key", key, sorted(known)))
+        if "waypoints" not in c:
+            raise ValueError(f"extra_emitters[{i}] must give waypoints")
+        try:
+            out.append(EmitterSpec(**c))
+        except ValueError as exc:
+            raise ValueError(f"extra_emitters[{i}].{exc}") from None
     return tuple(out)
 
 

@@ -77,6 +77,7 @@ __all__ = [
     "SwarmState",
     "StepOutput",
     "draw_reset",
+    "draw_acquisition",
     "draw_step",
     "stack_draws",
     "reset_state",
@@ -365,12 +366,18 @@ def scenario_best_subsets(cfg: ScenarioConfig, positions: FloatArray, emitter: F
 
 
 def draw_reset(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
-    """All random draws of one episode's reset, from its generator (fixed order)."""
+    """All random draws of one episode's reset, from its generator (fixed order): the swarm's
+    start, then :func:`draw_acquisition`'s."""
     pos, heading = sample_start(cfg, rng)
+    return {"uav_pos": pos, "uav_heading": heading} | draw_acquisition(cfg, rng)
+
+
+def draw_acquisition(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """The draws of one emitter's reset after the swarm's start (fixed order): the acquisition
+    fix's noise, the emitter's start heading and the error models' draws (each further emitter
+    of :mod:`~tdoa_env.core.multi` makes these after the first's)."""
     m = cfg.n_uavs
     out = {
-        "uav_pos": pos,
-        "uav_heading": heading,
         "toa": rng.standard_normal(m),
         "pos_noise": rng.standard_normal((m, 3)),
         "emitter_heading": rng.uniform(-np.pi, np.pi, ()),

@@ -26,22 +26,23 @@ def check_selection(selection: str) -> str:
     return selection
 
 
-def check_config(config: ScenarioConfig | str | None) -> ScenarioConfig:
+def check_config(config: ScenarioConfig | str | None, several: bool = False) -> ScenarioConfig:
     """The paper scenario for None, the config itself, a preset name or TOML path
     (:meth:`~tdoa_env.core.config.ScenarioConfig.from_spec`: what the versioned ids pass), or
     ``ValueError`` (a scenario distribution too: this caller runs one scenario)."""
-    scenario = check_scenario(config, sizes=True)
+    scenario = check_scenario(config, sizes=True, several=several)
     if isinstance(scenario, ScenarioDistribution):
         raise ValueError("config is a scenario distribution; this takes one scenario (the envs, the "
                          "ParallelVecEnv, the harness and training take a distribution)")
     return scenario
 
 
-def check_scenario(config: Any, sizes: bool = False) -> ScenarioConfig | ScenarioDistribution:
+def check_scenario(config: Any, sizes: bool = False, several: bool = False) -> ScenarioConfig | ScenarioDistribution:
     """:func:`check_config` that also takes a :class:`~tdoa_env.core.distribution.ScenarioDistribution`
     (or a TOML file of one, :func:`~tdoa_env.core.distribution.load_scenario_spec`); one whose
     swarm size varies only with ``sizes`` (a front-end with a place for every size), else
-    ``ValueError`` naming ``n_uavs``."""
+    ``ValueError`` naming ``n_uavs``; one of several emitters only with ``several`` (the
+    several-emitter front-ends), else ``ValueError`` naming them."""
     if config is None:
         return ScenarioConfig()
     if isinstance(config, (str, ScenarioDistribution)):
@@ -49,6 +50,10 @@ def check_scenario(config: Any, sizes: bool = False) -> ScenarioConfig | Scenari
     if not isinstance(config, (ScenarioConfig, ScenarioDistribution)):
         raise ValueError(f"config must be a ScenarioConfig, a preset name or a TOML path, got "
                          f"{type(config).__name__}")
+    if config.space_config.n_emitters > 1 and not several:
+        raise ValueError(f"config has {config.space_config.n_emitters} emitters (extra_emitters): the one-emitter "
+                         "front-ends take one; fly it with tdoa_env.TdoaMultiEmitterEnv or "
+                         "TdoaMultiEmitterParallelEnv (docs/emitters.md)")
     if isinstance(config, ScenarioDistribution) and config.varies("n_uavs") and not sizes:
         raise ValueError("config: this scenario distribution varies n_uavs, and this env's spaces follow the swarm "
                          "size; draw a fixed n_uavs, or train on it with agents.vec_env.ParallelVecEnv and a "

@@ -10,16 +10,25 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from ..core import (
+    MULTI_SELECTION,
+    MultiOutput,
+    MultiState,
     ScenarioConfig,
     ScenarioDistribution,
     StepOutput,
     SubsetTable,
     SwarmState,
     SwarmView,
+    draw_multi_reset,
+    draw_multi_step,
     draw_reset,
     draw_step,
+    multi_reset,
+    multi_step,
+    multi_views,
     reset_state,
     stack_draws,
+    stack_multi_draws,
     step_state,
     subset_table,
     view_of,
@@ -28,7 +37,7 @@ from ..core._util import real_array
 from .checks import CORE_SELECTION, check_selection
 from .observations import observe
 
-__all__ = ["RESET_OPTIONS", "EpisodeBatch"]
+__all__ = ["RESET_OPTIONS", "EpisodeBatch", "EmitterBatch", "apply_reset_options", "scatter_rows"]
 
 RESET_OPTIONS = ("uav_positions",)
 
@@ -93,22 +102,7 @@ class EpisodeBatch:
         self, cfg: ScenarioConfig, indices: NDArray[np.intp], options: dict[str, Any] | None, strict: bool
     ) -> dict[str, np.ndarray]:
         draws = stack_draws([draw_reset(cfg, self.rngs[i]) for i in indices])
-        if options:
-            unknown = set(options) - set(RESET_OPTIONS)
-            if unknown:
-                msg = f"unknown reset option(s) {sorted(unknown)}; known: {list(RESET_OPTIONS)}"
-                if strict:
-                    raise ValueError(msg)
-                warnings.warn(msg + " (ignored)", UserWarning, stacklevel=4)
-            if "uav_positions" in options:
-                pos = real_array("options['uav_positions']", options["uav_positions"])
-                m = cfg.n_uavs
-                if pos.shape != (m, 3) or not np.isfinite(pos).all():
-                    raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
-                if (pos[:, 2] < cfg.z_min).any() or (pos[:, 2] > cfg.z_max).any():
-                    raise ValueError("options['uav_positions'] altitudes must lie in [z_min, z_max]")
-                draws["uav_pos"] = np.broadcast_to(pos, draws["uav_pos"].shape).copy()
-        return draws
+        return apply_reset_options(cfg, draws, options, strict)
 
     def reset(
         self, indices: NDArray[np.intp], options: dict[str, Any] | None = None, strict: bool = True
@@ -124,8 +118,8 @@ class EpisodeBatch:
             self.state = new
             self.last = out
         else:
-            self.state = _scatter(self.state, new, indices)
-            self.last = _scatter(self.last, out, indices)
+            self.state = scatter_rows(self.state, new, indices)
+            self.last = scatter_rows(self.last, out, indices)
         return out
 
     def step(self, indices: NDArray[np.intp], motion: np.ndarray, scores: np.ndarray | None) -> StepOutput:
@@ -139,12 +133,100 @@ class EpisodeBatch:
         if whole:
             self.state, self.last = new, out
         else:
-            self.state = _scatter(self.state, new, indices)
-            self.last = _scatter(self.last, out, indices)
+            self.state = scatter_rows(self.state, new, indices)
+            self.last = scatter_rows(self.last, out, indices)
         return out
 
 
-def _scatter(whole: Any, part: Any, indices: NDArray[np.intp]) -> Any:
+class EmitterBatch:
+    """B episodes of a scenario of K emitters (:mod:`tdoa_env.core.multi`), each with its own
+    ``np.random.Generator``: :class:`EpisodeBatch`'s contract (every episode draws from its own
+    generator in a fixed order, the batched core runs once) for the several-emitter front-ends.
+    ``state`` is a :class:`~tdoa_env.core.multi.MultiState`, ``last`` a
+    :class:`~tdoa_env.core.multi.MultiOutput`. One scenario (not a distribution); the set
+    choice is :data:`~tdoa_env.core.multi.MULTI_SELECTION` (the channel mode's joint sets).
+    ``compiled`` as :class:`EpisodeBatch`'s."""
+
+    def __init__(self, cfg: ScenarioConfig, batch: int, compiled: bool = False) -> None:
+        if not isinstance(compiled, bool):
+            raise ValueError(f"compiled must be a bool, got {compiled!r}")
+        if not isinstance(cfg, ScenarioConfig):
+            raise ValueError(f"config must be one ScenarioConfig for the several-emitter envs, got "
+                             f"{type(cfg).__name__}")
+        self.cfg = cfg
+        self.batch = batch
+        self.compiled = compiled
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(batch)]
+        self.state: MultiState | None = None
+        self.last: MultiOutput | None = None
+
+    @property
+    def table(self) -> SubsetTable:
+        """All C(n_uavs, n_select) sets (cached per (M, k))."""
+        return subset_table(self.cfg)
+
+    def views(self) -> tuple[SwarmView, ...]:
+        """What the swarm knows of each emitter in every episode (the input of policies)."""
+        if self.state is None:
+            raise RuntimeError("call reset() first")
+        return multi_views(self.state)
+
+    def seed(self, index: int, seed: int | None) -> None:
+        """Reseed episode ``index`` (``None``: fresh entropy)."""
+        self.rngs[index], _ = seeding.np_random(seed)
+
+    def reset(self, indices: NDArray[np.intp], options: dict[str, Any] | None = None,
+              strict: bool = True) -> MultiOutput:
+        """Reset the episodes at ``indices`` (all on the first call); options as :class:`EpisodeBatch`'s."""
+        draws = stack_multi_draws([draw_multi_reset(self.cfg, self.rngs[i]) for i in indices])
+        draws = [apply_reset_options(self.cfg, d, options, strict) for d in draws]
+        new, out = multi_reset(self.cfg, draws, self.table)
+        self._put(indices, new, out)
+        return out
+
+    def step(self, indices: NDArray[np.intp], motion: np.ndarray) -> MultiOutput:
+        """Step the episodes at ``indices`` with motion (len, M, 3)."""
+        assert self.state is not None
+        draws = stack_multi_draws([draw_multi_step(self.cfg, self.rngs[i]) for i in indices])
+        sub = self.state if len(indices) == self.batch else self.state.take(indices)
+        new, out = multi_step(self.cfg, sub, motion, draws, MULTI_SELECTION, self.table, self.compiled)
+        self._put(indices, new, out)
+        return out
+
+    def _put(self, indices: NDArray[np.intp], new: MultiState, out: MultiOutput) -> None:
+        if self.state is None or self.last is None or len(indices) == self.batch:
+            self.state, self.last = new, out
+            return
+        self.state = MultiState(tuple(scatter_rows(a, b, indices) for a, b in zip(self.state.emitters, new.emitters,
+                                                                                   strict=True)))
+        self.last = MultiOutput(tuple(scatter_rows(a, b, indices) for a, b in zip(self.last.emitters, out.emitters,
+                                                                                   strict=True)))
+
+
+def apply_reset_options(cfg: ScenarioConfig, draws: dict[str, np.ndarray], options: dict[str, Any] | None,
+                        strict: bool) -> dict[str, np.ndarray]:
+    """The stacked reset ``draws`` with the reset ``options`` applied (:data:`RESET_OPTIONS`:
+    ``uav_positions``, an (M, 3) start for the swarm, checked); an unknown key raises
+    ``ValueError``, or only warns with ``strict=False``."""
+    if options:
+        unknown = set(options) - set(RESET_OPTIONS)
+        if unknown:
+            msg = f"unknown reset option(s) {sorted(unknown)}; known: {list(RESET_OPTIONS)}"
+            if strict:
+                raise ValueError(msg)
+            warnings.warn(msg + " (ignored)", UserWarning, stacklevel=5)
+        if "uav_positions" in options:
+            pos = real_array("options['uav_positions']", options["uav_positions"])
+            m = cfg.n_uavs
+            if pos.shape != (m, 3) or not np.isfinite(pos).all():
+                raise ValueError(f"options['uav_positions'] must be a finite ({m}, 3) array, got {pos.shape}")
+            if (pos[:, 2] < cfg.z_min).any() or (pos[:, 2] > cfg.z_max).any():
+                raise ValueError("options['uav_positions'] altitudes must lie in [z_min, z_max]")
+            draws["uav_pos"] = np.broadcast_to(pos, draws["uav_pos"].shape).copy()
+    return draws
+
+
+def scatter_rows(whole: Any, part: Any, indices: NDArray[np.intp]) -> Any:
     """A copy of the dataclass ``whole`` (SwarmState or StepOutput) with rows ``indices`` of each
     array field (and of each array in a dict field) replaced by ``part``'s."""
     assert whole is not None

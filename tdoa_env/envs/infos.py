@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from ..core import ScenarioConfig, StepOutput, SwarmState, member_mask
+from ..core import MultiOutput, MultiState, ScenarioConfig, StepOutput, SwarmState, member_mask
 from .rewards import costs
 
-__all__ = ["INFO_KEYS", "infos", "info_row"]
+__all__ = ["INFO_KEYS", "VIOLATION_INFO_KEYS", "SWARM_INFO_KEYS", "infos", "info_row", "emitter_infos"]
 
 INFO_KEYS: dict[str, str] = {
     "gdop": "(,) m: sqrt(trace CRLB) of the set at the true emitter, the predicted RMS fix error "
@@ -60,6 +60,49 @@ def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, 
         "step": np.array(state.step),
         "emitter_true": np.array(state.emitter_pos),
     }
+
+
+VIOLATION_INFO_KEYS = ("violations_comm", "violations_separation", "violations_no_fly")
+"""The per-constraint counts among the info entries (the UAVs violating each after the step)."""
+SWARM_INFO_KEYS = VIOLATION_INFO_KEYS + ("cost", "step")
+"""The info entries that are the swarm's, not an emitter's: with several emitters they keep
+their one-emitter shape (:func:`emitter_infos`)."""
+
+
+def _pad_value(a: np.ndarray) -> object:
+    """What an empty emitter slot holds: NaN (floats), False (bools), 0 (int8 masks), -1 (indices)."""
+    if a.dtype.kind == "f":
+        return np.nan
+    if a.dtype.kind == "b":
+        return False
+    return 0 if a.dtype == np.int8 else -1
+
+
+def emitter_infos(cfg: ScenarioConfig, state: MultiState, out: MultiOutput) -> dict[str, np.ndarray]:
+    """The info entries of B episodes of K emitters, fixed shapes: those of
+    :data:`SWARM_INFO_KEYS` as :func:`infos` gives them; every other entry of :data:`INFO_KEYS`
+    per emitter slot, (B, S, ...) with S = ``cfg.emitter_slots`` (an empty slot holds NaN, -1,
+    0 or False: :func:`_pad_value`); ``emitter_valid`` (B, S) bool, which slots hold an
+    emitter; ``team_accuracy`` (B,), the step's team accuracy term
+    (:func:`~tdoa_env.envs.rewards.emitter_rewards` with ``reward="accuracy"``)."""
+    from .rewards import emitter_rewards
+
+    per = [infos(c, s, o) for c, s, o in zip(cfg.emitter_configs, state.emitters, out.emitters, strict=True)]
+    slots, k_e = cfg.emitter_slots, cfg.n_emitters
+    res = {key: per[0][key] for key in SWARM_INFO_KEYS}
+    for key in per[0]:
+        if key in SWARM_INFO_KEYS:
+            continue
+        stacked = np.stack([p[key] for p in per], axis=1)
+        if slots > k_e:
+            pad = np.full((stacked.shape[0], slots - k_e) + stacked.shape[2:], _pad_value(stacked), dtype=stacked.dtype)
+            stacked = np.concatenate([stacked, pad], axis=1)
+        res[key] = stacked
+    valid = np.zeros((state.batch_size, slots), dtype=bool)
+    valid[:, :k_e] = True
+    res["emitter_valid"] = valid
+    res["team_accuracy"] = emitter_rewards(cfg, out, "accuracy").team.astype(float)
+    return res
 
 
 def info_row(batched: dict[str, np.ndarray], b: int) -> dict[str, Any]:

@@ -14,6 +14,8 @@ its own observation, reward or info. Shapes: B episodes, M UAVs, k = ``n_select`
   the costs beside them (a constrained MDP, :func:`costs`): ``reward="accuracy"`` (the v1 ids)
   is the accuracy term alone, ``reward="penalised"`` (the v0 ids) subtracts the costs.
 - :func:`infos`: the info entries, flat and numeric, batched; :func:`info_row` one episode's.
+- Several emitters (docs/emitters.md): :class:`EmitterBatch`, :func:`observe_emitters`,
+  :func:`emitter_rewards` and :func:`emitter_infos`, each the one-emitter function per emitter.
 
 It gathers, under one name, the modules along its seams: :mod:`~tdoa_env.envs.checks` (the
 arguments, the action and its space), :mod:`~tdoa_env.envs.episodes` (:class:`EpisodeBatch`),
@@ -42,8 +44,8 @@ from .checks import (
     check_selection,
     split_action,
 )
-from .episodes import RESET_OPTIONS, EpisodeBatch
-from .infos import INFO_KEYS, info_row, infos
+from .episodes import RESET_OPTIONS, EmitterBatch, EpisodeBatch
+from .infos import INFO_KEYS, SWARM_INFO_KEYS, VIOLATION_INFO_KEYS, emitter_infos, info_row, infos
 from .observations import (
     GLOBAL_FEATURES,
     LAYOUTS,
@@ -56,6 +58,7 @@ from .observations import (
     UAV_FEATURES,
     ObservationSpec,
     check_observation,
+    emitters_space,
     global_features,
     local_dim,
     local_features,
@@ -63,6 +66,7 @@ from .observations import (
     observation_layout,
     observation_space_of,
     observe,
+    observe_emitters,
     observe_with_state,
     per_agent_dim,
     relative_dim,
@@ -81,6 +85,8 @@ from .rewards import (
     check_reward,
     costs,
     difference_rewards,
+    emitter_accuracy,
+    emitter_rewards,
     gdop_reward,
     penalties,
     rewards,
@@ -98,4 +104,6 @@ __all__ = [
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
     "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
     "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action", "CREDITS", "check_credit", "difference_rewards",
+    "EmitterBatch", "SWARM_INFO_KEYS", "VIOLATION_INFO_KEYS", "emitter_infos", "emitters_space", "observe_emitters",
+    "emitter_accuracy", "emitter_rewards",
 ]

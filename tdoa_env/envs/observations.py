@@ -12,7 +12,7 @@ is a features function and a registry entry (see docs/contributing.md).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +24,8 @@ __all__ = [
     "RELATIVE_NEIGHBOURS", "LOCAL_NEIGHBOURS", "ObservationSpec", "OBSERVATION_SPECS", "check_observation",
     "relative_dim", "relative_length", "relative_features", "local_dim", "local_features", "per_agent_dim",
     "observe_with_state", "observation_space_of", "observation_layout", "symlog", "observation_dim", "observe",
-    "uav_features", "global_features", "receiver_quality", "quality_dim", "quality_features",
+    "uav_features", "global_features", "receiver_quality", "quality_dim", "quality_features", "observe_emitters",
+    "emitters_space",
 ]
 
 OBS_BOUND = 10.0
@@ -338,6 +339,42 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
     parts = [u[:, order, :].reshape(b, m, -1)] + [np.broadcast_to(x[:, None, :], (b, m, x.shape[-1]))
                                                   for x in [g] + extra]
     return _finish(np.concatenate(parts, -1))
+
+
+def observe_emitters(cfg: ScenarioConfig, views: Sequence[SwarmView], layout: str = "central",
+                     truths: Sequence[np.ndarray] | None = None) -> np.ndarray:
+    """The observation of B episodes of K emitters (:mod:`~tdoa_env.core.multi`): emitter e's
+    :func:`observe` (of its one-emitter scenario ``cfg.emitter_configs[e]`` and its view: every
+    feature relative to that emitter's estimate, membership in its set) as block e along the
+    last axis, zero blocks for the empty slots up to ``cfg.emitter_slots``, then one flag per
+    slot (1: an emitter, 0: empty). With one slot, :func:`observe` itself (no flag): a
+    one-emitter task's observation is unchanged. Shapes as :func:`observe`'s with the last axis
+    S F + S (S slots, F the one-emitter size)."""
+    cfgs = cfg.emitter_configs
+    if len(views) != len(cfgs):
+        raise ValueError(f"views must hold one view per emitter ({len(cfgs)}), got {len(views)}")
+    blocks = [observe(c, v, layout, None if truths is None else truths[e])
+              for e, (c, v) in enumerate(zip(cfgs, views, strict=True))]
+    slots = cfg.emitter_slots
+    if slots == 1:
+        return blocks[0]
+    flags = np.zeros(blocks[0].shape[:-1] + (slots,), dtype=np.float32)
+    flags[..., : len(blocks)] = 1.0
+    empty = [np.zeros_like(blocks[0])] * (slots - len(blocks))
+    return np.concatenate(blocks + empty + [flags], -1)
+
+
+def emitters_space(cfg: ScenarioConfig, observation: str, per_agent: bool, privileged: bool = False):
+    """The Box of :func:`observe_emitters`: :func:`observation_space_of`'s with the last axis S F + S
+    (itself with one slot)."""
+    from gymnasium import spaces
+
+    one = observation_space_of(cfg, observation, per_agent, privileged)
+    slots = cfg.emitter_slots
+    if slots == 1:
+        return one
+    shape = one.shape[:-1] + (slots * one.shape[-1] + slots,)
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape, dtype=np.float32)
 
 
 def per_agent_dim(cfg: ScenarioConfig, observation: str, privileged: bool = False) -> int:

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import ScenarioConfig, StepOutput
+from ..core import MultiOutput, ScenarioConfig, StepOutput
 
 __all__ = ["REWARDS", "COST_KEYS", "REWARD_FLOOR", "check_reward", "Rewards", "gdop_reward", "costs", "penalties",
-           "rewards", "CREDITS", "check_credit", "difference_rewards"]
+           "rewards", "CREDITS", "check_credit", "difference_rewards", "emitter_accuracy", "emitter_rewards"]
 
 REWARDS = ("penalised", "accuracy")
 """The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
@@ -109,3 +109,29 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
     if check_reward(reward) == "accuracy":
         return Rewards(team=shared, agents=own, cost=team_cost, agent_costs=per_uav)
     return Rewards(team=shared - team_cost, agents=own - per_uav, cost=team_cost, agent_costs=per_uav)
+
+
+def emitter_accuracy(cfg: ScenarioConfig, out: MultiOutput) -> np.ndarray:
+    """(B, K) each emitter's accuracy term (:func:`rewards` of its one-emitter scenario, the
+    ``"accuracy"`` team reward: :func:`gdop_reward` of its set's GDOP)."""
+    return np.stack([rewards(c, o, "accuracy").team for c, o in zip(cfg.emitter_configs, out.emitters, strict=True)],
+                    axis=-1)
+
+
+def emitter_rewards(cfg: ScenarioConfig, out: MultiOutput, reward: str = "penalised") -> Rewards:
+    """The rewards and costs of a step of K emitters. The team's accuracy term is the scenario's
+    ``team_objective`` over the emitters' (:func:`emitter_accuracy`): their mean (``"mean"``: a
+    ratio measure, halving any emitter's GDOP is worth the same) or the worst (``"worst"``: the
+    emitter located worst sets the team's accuracy). ``reward`` as :func:`rewards`': the costs
+    are the swarm's (the same UAVs serve every emitter), every agent gets the team's term (minus
+    its own cost with ``"penalised"``). With K = 1, :func:`rewards` itself."""
+    if cfg.n_emitters == 1:
+        return rewards(cfg, out.emitters[0], reward)
+    acc = emitter_accuracy(cfg, out)
+    team_acc = acc.mean(-1) if cfg.team_objective == "mean" else acc.min(-1)
+    per_uav = costs(cfg, out.emitters[0])
+    team_cost = per_uav.sum(-1)
+    shared = np.repeat(team_acc[:, None], per_uav.shape[-1], -1)
+    if check_reward(reward) == "accuracy":
+        return Rewards(team=team_acc, agents=shared, cost=team_cost, agent_costs=per_uav)
+    return Rewards(team=team_acc - team_cost, agents=shared - per_uav, cost=team_cost, agent_costs=per_uav)
