@@ -33,6 +33,7 @@ from typing import Any
 from baselines import harness
 from baselines.backends import BACKENDS, check_backend
 from baselines.checks import UsageError, check_out_dir, load_scenario, parse_names
+from baselines.emitters import DEFAULT_EMITTER_METHODS, EMITTER_METHOD_DESCRIPTIONS
 from tdoa_env import SCENARIO_PRESETS
 
 from .config import add_train_flags
@@ -55,7 +56,9 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_compare(args: argparse.Namespace) -> int:
     # every check first: nothing runs and nothing is written on bad input
     cfg = load_scenario(args.scenario)
-    methods = as_methods(parse_names(args.methods, "--methods", harness.DEFAULT_METHODS))
+    several = cfg.space_config.n_emitters > 1  # the several-emitter references (docs/emitters.md)
+    default = DEFAULT_EMITTER_METHODS if several else harness.DEFAULT_METHODS
+    methods = as_methods(parse_names(args.methods, "--methods", default))
     harness.check_compare_args(methods, args.runs, args.seed, args.workers, prefix="--", cfg=cfg)
     check_backend(args.backend, args.address)
     check_out_dir(args.out)
@@ -158,10 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     methods = "\n".join(f"  {name:<17} {harness.METHOD_DESCRIPTIONS[name]}" for name in harness.METHODS)
+    emitter_methods = "\n".join(f"  {name:<20} {text}" for name, text in EMITTER_METHOD_DESCRIPTIONS.items())
     p = sub.add_parser("compare", help="every method on the same seeded episodes: table, JSON, CSV and plots",
                        formatter_class=_Formatter,
                        epilog=f"methods (--methods, default: {','.join(harness.DEFAULT_METHODS)}):\n{methods}\n"
-                              "  model:PATH        a trained model (tdoa-swarm train), as any method")
+                              "  model:PATH        a trained model (tdoa-swarm train), as any method\n"
+                              "a scenario of several emitters (extra_emitters) takes these, per emitter (default: "
+                              f"{','.join(DEFAULT_EMITTER_METHODS)}):\n{emitter_methods}")
     p.add_argument("--scenario", default="paper", help=f"a preset ({_PRESETS}; default paper) or a TOML file")
     p.add_argument("--runs", type=int, default=50, help="Monte Carlo runs (the paper: 50)")
     p.add_argument("--methods", default=None,

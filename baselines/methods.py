@@ -217,6 +217,15 @@ def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = No
     :class:`Method`'s policy and a plugin's are built to ask): all before any episode runs."""
     if not methods:
         raise ValueError("methods must name at least one method")
+    if cfg is not None and cfg.space_config.n_emitters > 1:  # the several-emitter references
+        from .emitters import EMITTER_METHODS
+
+        for m in methods:
+            if not (isinstance(m, str) and (m in EMITTER_METHODS or m == LOWER_BOUND)):
+                raise ValueError(unknown_name(f"method for {cfg.space_config.n_emitters} emitters", method_name(m)
+                                              if isinstance(m, (str, Method)) else repr(m),
+                                              list(EMITTER_METHODS) + [LOWER_BOUND]))
+        return
     loaders = _loaders()
     for m in methods:
         if isinstance(m, Method):

@@ -5,6 +5,7 @@
   error may fall below it);
 - ``fig11h_horizontal_error_per_step.png``: the same for the horizontal part of the fix error;
 - ``fig6_trajectories.png``: one run's 3-D trajectories with the chosen sets (paper Figs 6-10);
+  with several emitters, the top view of the sets coloured by emitter (:func:`emitter_clusters`);
 - ``fig14_decision_time.png``: median decision time per method (paper Fig 14);
 - ``fig2_gdop_maps.png``: GDOP over the ground for the linear, Y, T and cross formations of
   four UAVs with 40 km spacing at 5 km altitude (paper Fig 2).
@@ -93,6 +94,33 @@ def trajectories(traj: dict[str, Any], method: str) -> Any:
     return fig
 
 
+def emitter_clusters(traj: dict[str, Any], method: str) -> Any:
+    """Several emitters: one run's top view, every UAV's track in grey, each step's sets coloured
+    by their emitter (the clusters), each emitter's true path in its colour."""
+    fig = _figure((7.5, 6))
+    ax = fig.add_subplot(1, 1, 1)
+    t = traj[method]
+    pos = t["uav_pos"] / 1e3  # (T + 1, M, 3)
+    for i in range(pos.shape[1]):
+        ax.plot(pos[:, i, 0], pos[:, i, 1], color="0.8", lw=0.6)
+    sel = np.asarray(t["selected"])  # (T, K, k)
+    em = np.asarray(t["emitter"]) / 1e3  # (T + 1, K, 3)
+    steps = np.arange(1, len(sel) + 1)
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    for e in range(sel.shape[1]):
+        chosen = pos[steps[:, None], sel[:, e]]  # (T, k, 3)
+        c = colours[e % len(colours)]
+        ax.scatter(chosen[..., 0].ravel(), chosen[..., 1].ravel(), s=3, color=c, label=f"set of emitter {e}")
+        ax.plot(em[:, e, 0], em[:, e, 1], color=c, lw=2)
+        ax.scatter(em[-1, e, 0], em[-1, e, 1], marker="*", s=120, color=c)
+    ax.set_xlabel("x (km)")
+    ax.set_ylabel("y (km)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{method}: the sets by emitter (run 0; lines: the emitters' paths)")
+    ax.legend(fontsize=8)
+    return fig
+
+
 def decision_time(results: dict[str, Any]) -> Any:
     fig = _figure((7, 4))
     ax = fig.add_subplot(1, 1, 1)
@@ -148,5 +176,6 @@ def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConf
             "fig14_decision_time.png": decision_time(results), "fig2_gdop_maps.png": gdop_maps(cfg)}
     if traj:
         method = "screening" if "screening" in traj else next(iter(traj))
-        figs["fig6_trajectories.png"] = trajectories(traj, method)
+        several = np.ndim(traj[method]["selected"]) == 3  # (T, K, k): several emitters
+        figs["fig6_trajectories.png"] = (emitter_clusters if several else trajectories)(traj, method)
     return figs

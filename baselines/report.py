@@ -68,6 +68,10 @@ def table_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             "gdop_2n_vs_lower_bound": _ratio(e.get("mean_gdop_after_first_m"), bound_2n),
             **{f"{key}_violations_per_run": e.get("violations_per_run", {}).get(key)
                for key in ("comm", "separation", "no_fly")},
+            "mean_cost": e.get("mean_cost"),
+            **{f"emitter{j}_mean_error_km": km(p["mean_error_m"]) for j, p in enumerate(e.get("per_emitter", []))},
+            **{f"emitter{j}_mean_gdop_2n_km": km(p["mean_gdop_after_first_m"])
+               for j, p in enumerate(e.get("per_emitter", []))},
         })
     return rows
 
@@ -90,6 +94,18 @@ def markdown_table(results: dict[str, Any]) -> str:
     if results.get("scenario", {}).get("n_select_max"):  # the set size is chosen per step
         cols.insert(cols.index("mean_return") + 1, "mean_set_size")
         heads.insert(heads.index("mean return") + 1, "mean receivers")
+    k_e = max((len(e.get("per_emitter", [])) for e in results["methods"].values()), default=0)
+    if k_e:  # several emitters: each one's error and GDOP, and the cost per run
+        at = cols.index("mean_track_error_km")
+        for j in reversed(range(k_e)):
+            cols[at:at] = [f"emitter{j}_mean_error_km"]
+            heads[at:at] = [f"emitter {j} mean error (km)"]
+        at = cols.index("median_decision_s")
+        for j in reversed(range(k_e)):
+            cols[at:at] = [f"emitter{j}_mean_gdop_2n_km"]
+            heads[at:at] = [f"emitter {j} GDOP 2..N (km)"]
+        cols.insert(cols.index("mean_return") + 1, "mean_cost")
+        heads.insert(heads.index("mean return") + 1, "mean cost / run")
     lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for r in table_rows(results):
         cells = []
@@ -101,7 +117,7 @@ def markdown_table(results: dict[str, Any]) -> str:
                 cells.append(v)
             elif c == "median_decision_s":
                 cells.append(f"{v:.2g}")
-            elif c.endswith("_per_run") or c == "mean_return":
+            elif c.endswith("_per_run") or c in ("mean_return", "mean_cost"):
                 cells.append(f"{v:.1f}")
             else:
                 cells.append(f"{v:.3f}" if c.endswith("km") else f"{v:.2f}")

@@ -12,6 +12,7 @@ import numpy as np
 
 from tdoa_env import ScenarioConfig, ScenarioDistribution, StepOutput, TdoaSwarmEnv
 from tdoa_env.envs.interface import (
+    VIOLATION_INFO_KEYS,
     EpisodeBatch,
     action_width,
     check_env_action,
@@ -28,7 +29,7 @@ from .policy import Policy
 
 __all__ = ["VIOLATION_KEYS", "StepHook", "AfterHook", "fly", "run_episode", "lower_bound_episode"]
 
-VIOLATION_KEYS = ("violations_comm", "violations_separation", "violations_no_fly")
+VIOLATION_KEYS = VIOLATION_INFO_KEYS
 """Per-step constraint counts of :func:`run_episode` (the env's infos of the same names)."""
 
 
@@ -148,7 +149,13 @@ def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig | ScenarioDistr
     ``violations_comm``, ``violations_separation``, ``violations_no_fly`` (counts); with
     ``record`` also ``uav_pos`` (T + 1, M, 3), ``emitter``
     (T + 1, 3), ``selected`` (T, k) and ``support`` (T, E; -1 pads) for the trajectory plot.
+    A scenario of several emitters flies :func:`~baselines.emitters.fly_emitters` (its methods
+    are :data:`~baselines.emitters.EMITTER_METHODS`; the same keys, team-wide, and per emitter).
     """
+    if isinstance(cfg, ScenarioConfig) and cfg.n_emitters > 1:  # the several-emitter envs (docs/emitters.md)
+        from .emitters import fly_emitters
+
+        return fly_emitters(method, cfg, [seed], record=record)[0]  # type: ignore[arg-type]
     return fly(method, cfg, [seed], record=record)[0]
 
 
@@ -157,8 +164,13 @@ def lower_bound_episode(cfg: ScenarioConfig | ScenarioDistribution, seed: int) -
 
     The emitter's path is the simulation's own (its motion does not depend on the UAVs):
     episode ``seed`` flown with zero actions, its ``emitter_true`` read step by step (of a
-    distribution: the scenario the episode draws, whose path is the episode's)."""
+    distribution: the scenario the episode draws, whose path is the episode's). With several
+    emitters, :func:`~baselines.emitters.emitter_lower_bound_episode`."""
     cfg = cfg.for_seed(seed)
+    if cfg.n_emitters > 1:
+        from .emitters import emitter_lower_bound_episode
+
+        return emitter_lower_bound_episode(cfg, seed)
     env = TdoaSwarmEnv(cfg)
     env.reset(seed=seed)
     start = env.swarm_view().uav_pos[0]

@@ -56,7 +56,10 @@ def summarise(
     ``median_v_error_m``, ``per_step_h_error_m``,
     and ``violations_per_run``: per constraint (``comm``, ``separation``, ``no_fly``) the UAV-steps
     in violation, summed over each run's steps and averaged over runs (a UAV out of
-    communication for 3 steps counts 3). The lower bound has GDOP only. Every number is finite
+    communication for 3 steps counts 3). With several emitters the errors and GDOPs are the
+    means over emitters per step (a step counts only where every emitter has a fix), and
+    ``per_emitter`` gives each emitter's own (:func:`_per_emitter`). The lower bound has GDOP only.
+    Every number is finite
     or null: the JSON is standard."""
     out: dict[str, Any] = {"scenario": cfg.to_dict(), "seed": seed, "runs": runs, "steps": cfg.n_steps,
                            "dt_s": cfg.dt, "methods": {}}
@@ -107,12 +110,26 @@ def summarise(
                 "violations_per_run": {key.removeprefix("violations_"): _mean(
                     np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }
+        if "emitter_gdop" in eps[order[0]]:  # several emitters: the same statistics per emitter
+            entry["per_emitter"] = _per_emitter(eps, order)  # type: ignore[assignment]
         out["methods"][m] = entry
         first = eps[order[0]]
         if "uav_pos" in first:
             trajectories[m] = {k: first[k] for k in ("uav_pos", "emitter", "selected", "support") if k in first}
     out["_trajectories"] = trajectories
     return out
+
+
+def _per_emitter(eps: dict[int, dict[str, Any]], order: list[int]) -> list[dict[str, Any]]:
+    """Per emitter: its mean and median fix error, mean track error, mean GDOP over steps 2..N
+    (m), and its missing fixes, over all steps and runs (as the team-wide statistics)."""
+    err = np.array([eps[s]["emitter_error"] for s in order])  # (R, T, K)
+    trk = np.array([eps[s]["emitter_track_error"] for s in order])
+    gd = np.array([eps[s]["emitter_gdop"] for s in order])
+    return [{"mean_error_m": _mean(err[..., e]), "median_error_m": _median(err[..., e]),
+             "mean_track_error_m": _mean(trk[..., e]), "mean_gdop_m": _mean(gd[..., e]),
+             "mean_gdop_after_first_m": _mean(gd[:, 1:, e]),
+             "missing_fixes": int(np.isnan(err[..., e]).sum())} for e in range(err.shape[-1])]
 
 
 def _listing(x: np.ndarray) -> list[float | None]:
