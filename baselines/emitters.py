@@ -133,10 +133,15 @@ DEFAULT_EMITTER_METHODS = ("screening", "screening+", "greedy-gradient", "substi
                            "lower-bound")
 
 
-def make_emitter_policy(method: str | PerEmitter) -> PerEmitter:
-    """A fresh several-emitter policy for a name of :data:`EMITTER_METHODS` (or ``method`` itself)."""
-    if isinstance(method, PerEmitter):
+def make_emitter_policy(method: Any) -> Any:
+    """A fresh several-emitter policy: for a name of :data:`EMITTER_METHODS`; a
+    :class:`~baselines.methods.Method`'s factory's (a trained model's, the agents layer's:
+    anything with ``name``, ``reset(cfg, table, rng)`` and ``act(views)``); or ``method`` itself
+    if it is a policy."""
+    if callable(getattr(method, "act", None)) and callable(getattr(method, "reset", None)):
         return method
+    if callable(getattr(method, "factory", None)) and isinstance(getattr(method, "name", None), str):
+        return method.factory()
     if method not in EMITTER_METHODS:
         from tdoa_env import unknown_name
 
@@ -144,8 +149,9 @@ def make_emitter_policy(method: str | PerEmitter) -> PerEmitter:
     return EMITTER_METHODS[method]()
 
 
-def fly_emitters(method: str | PerEmitter, cfg: ScenarioConfig, seeds: Sequence[int], record: bool = False
-                 ) -> list[dict[str, Any]]:
+def fly_emitters(method: Any, cfg: ScenarioConfig, seeds: Sequence[int], record: bool = False,
+                 before: Callable[[int, EmitterBatch, np.ndarray], np.ndarray] | None = None,
+                 after: Callable[[int, Any], None] | None = None) -> list[dict[str, Any]]:
     """Fly one episode of a several-emitter ``method`` per env seed, as one batch (the harness's
     rollout for K > 1; the one-emitter :func:`~baselines.rollout.fly`'s contract: env seed ``s``,
     the policy's generator from ``(seeds[0], 1)``).
@@ -155,7 +161,9 @@ def fly_emitters(method: str | PerEmitter, cfg: ScenarioConfig, seeds: Sequence[
     ``h_error``, ``v_error`` likewise; ``reward`` the team accuracy term; ``cost``, the
     violations, ``decision_s``, ``set_size``), and per emitter, (T, K): ``emitter_error``,
     ``emitter_track_error``, ``emitter_gdop``; with ``record`` also ``uav_pos`` (T + 1, M, 3),
-    ``emitter`` (T + 1, K, 3) and ``selected`` (T, K, k)."""
+    ``emitter`` (T + 1, K, 3) and ``selected`` (T, K, k). ``before(t, batch, action) -> flown``
+    and ``after(t, out)`` see every step as :func:`~baselines.rollout.fly`'s hooks do (``out`` a
+    :class:`~tdoa_env.core.multi.MultiOutput`): the imitation collector's."""
     policy = make_emitter_policy(method)
     seeds = [int(s) for s in seeds]
     b, n, m, k_e = len(seeds), cfg.n_steps, cfg.n_uavs, cfg.n_emitters
@@ -174,8 +182,12 @@ def fly_emitters(method: str | PerEmitter, cfg: ScenarioConfig, seeds: Sequence[
         t0 = time.perf_counter()
         action = np.asarray(policy.act(batch.views()))
         decision = (time.perf_counter() - t0) / b
+        if before is not None:
+            action = before(t, batch, action)
         act = check_env_action(action, (b, m, 3), "best", n_uavs=m)
         step = batch.step(everyone, act)
+        if after is not None:
+            after(t, step)
         info = emitter_infos(cfg, batch.state, step)
         acc = emitter_rewards(cfg, step, "accuracy").team
         miss = info["fix"][:, :k_e] - info["emitter_true"][:, :k_e]  # (B, K, 3)

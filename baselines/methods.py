@@ -221,7 +221,7 @@ def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = No
         from .emitters import EMITTER_METHODS
 
         for m in methods:
-            if not (isinstance(m, str) and (m in EMITTER_METHODS or m == LOWER_BOUND)):
+            if not (isinstance(m, Method) or (isinstance(m, str) and (m in EMITTER_METHODS or m == LOWER_BOUND))):
                 raise ValueError(unknown_name(f"method for {cfg.space_config.n_emitters} emitters", method_name(m)
                                               if isinstance(m, (str, Method)) else repr(m),
                                               list(EMITTER_METHODS) + [LOWER_BOUND]))

@@ -121,6 +121,46 @@ def emitter_clusters(traj: dict[str, Any], method: str) -> Any:
     return fig
 
 
+def emitter_episode_gif(traj: dict[str, Any], path: Any, fps: float = 4.0, title: str = "") -> Any:
+    """Several emitters: one recorded episode (:func:`baselines.emitters.fly_emitters` with
+    ``record``) as an animated GIF, one frame per step: the UAVs' tracks so far in grey, each
+    emitter's set coloured as its emitter and joined to its true position, the emitters' paths so
+    far. Written by :func:`tdoa_env.envs.save_gif` (atomically). Returns the path."""
+    from tdoa_env.envs import save_gif
+
+    pos = np.asarray(traj["uav_pos"]) / 1e3  # (T + 1, M, 3)
+    em = np.asarray(traj["emitter"]) / 1e3  # (T + 1, K, 3)
+    sel = np.asarray(traj["selected"])  # (T, K, k)
+    colours = ("tab:red", "tab:blue", "tab:green", "tab:purple")
+    lo = np.minimum(pos[..., :2].min((0, 1)), em[..., :2].min((0, 1))) - 10
+    hi = np.maximum(pos[..., :2].max((0, 1)), em[..., :2].max((0, 1))) + 10
+    frames = []
+    for t in range(1, len(pos)):
+        fig = _figure((6.4, 5.2))
+        ax = fig.add_subplot(1, 1, 1)
+        for i in range(pos.shape[1]):
+            ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], color="0.8", lw=0.6)
+        ax.scatter(pos[t, :, 0], pos[t, :, 1], s=8, color="0.5")
+        for e in range(sel.shape[1]):
+            c = colours[e % len(colours)]
+            members = pos[t, sel[t - 1, e]]
+            ax.scatter(members[:, 0], members[:, 1], s=30, color=c)
+            for p in members:
+                ax.plot([p[0], em[t, e, 0]], [p[1], em[t, e, 1]], color=c, lw=0.4, alpha=0.5)
+            ax.plot(em[: t + 1, e, 0], em[: t + 1, e, 1], color=c, lw=1.5)
+            ax.scatter(em[t, e, 0], em[t, e, 1], marker="*", s=120, color=c, label=f"emitter {e} and its set")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (km)")
+        ax.set_ylabel("y (km)")
+        ax.set_title(f"{title} step {t}")
+        ax.legend(loc="upper right", fontsize=7)
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+    return save_gif(frames, path, fps)
+
+
 def decision_time(results: dict[str, Any]) -> Any:
     fig = _figure((7, 4))
     ax = fig.add_subplot(1, 1, 1)

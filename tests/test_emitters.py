@@ -268,3 +268,24 @@ def test_compare_reports_each_emitter_and_the_bound():
     assert "emitter 1 mean error (km)" in markdown_table(res)
     with pytest.raises(ValueError, match="for 2 emitters"):
         compare(["fixed"], cfg, runs=1, progress=False)
+
+
+def test_a_cloned_learner_flies_through_the_harness_on_more_emitters_than_it_was_trained_on(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from agents.emitters import EmitterModelPolicy, emitter_model_method, train_emitter_bc
+    from baselines.harness import compare
+
+    cfg = _cfg(2, "single").replace(duration=180.0)
+    path = tmp_path / "bc.zip"
+    info = train_emitter_bc(cfg, "substitute", 2, path, slots=3, epochs=2, batch_size=256)
+    assert info["rows"] == 2 * 3 * 20 and np.isfinite(info["action_mse"])
+    with pytest.raises(ValueError, match="never overwritten"):
+        train_emitter_bc(cfg, "substitute", 2, path, slots=3, epochs=1)
+    policy = EmitterModelPolicy(path)
+    assert policy._slots(cfg) == 3
+    three = _cfg(3, "multi").replace(duration=180.0)
+    res = compare([emitter_model_method(path)], three, runs=1, progress=False)  # 3 emitters: all its slots
+    assert len(res["methods"]["bc"]["per_emitter"]) == 3
+    four = ScenarioConfig(extra_emitters=(SECOND, THIRD, THIRD), duration=180.0)
+    with pytest.raises(ValueError, match="3 emitter slot"):
+        policy.reset(four, None, np.random.default_rng(0))

@@ -19,7 +19,14 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import tdoa_env  # noqa: E402
-from tdoa_env import ScenarioConfig, TdoaSwarmEnv, TdoaSwarmParallelEnv, TdoaSwarmVectorEnv  # noqa: E402
+from tdoa_env import (  # noqa: E402
+    ScenarioConfig,
+    TdoaMultiEmitterEnv,
+    TdoaMultiEmitterParallelEnv,
+    TdoaSwarmEnv,
+    TdoaSwarmParallelEnv,
+    TdoaSwarmVectorEnv,
+)
 from tdoa_env.envs.interface import OBSERVATION_SPECS  # noqa: E402
 
 DOCS = ROOT / "docs"
@@ -39,15 +46,20 @@ def _space(space: object) -> str:
 
 def task_page(spec: tdoa_env.TaskSpec) -> str:
     cfg = ScenarioConfig.from_spec(spec.preset)
-    env = TdoaSwarmEnv(**spec.env_kwargs())
-    par = TdoaSwarmParallelEnv(**spec.env_kwargs(per_agent=True))
+    several = cfg.n_emitters > 1
+    env = (TdoaMultiEmitterEnv if several else TdoaSwarmEnv)(**spec.env_kwargs())
+    par = (TdoaMultiEmitterParallelEnv if several else TdoaSwarmParallelEnv)(**spec.env_kwargs(per_agent=True))
     obs = OBSERVATION_SPECS[spec.observation]
     others = [s for s in tdoa_env.TASKS.values() if s.name == spec.name and s.version != spec.version]
     reward = ("the accuracy term `-log10(GDOP / sigma_eff)` alone; the constraints are costs in `info[\"cost\"]`"
               if spec.reward == "accuracy" else "the accuracy term minus the step's cost (the penalised reward)")
+    if several:
+        reward = (f"the team accuracy term (the {cfg.team_objective} over the {cfg.n_emitters} emitters of "
+                  "`-log10(GDOP_e / sigma_eff)`) alone; the constraints are costs in `info[\"cost\"]`")
     rows = [
         ("Id", f"`{spec.id}`"),
-        ("Short name", f"`{spec.name}` (the benchmark's `--variants`)"),
+        ("Short name", f"`{spec.name}` " + ("(several emitters: not in the one-emitter benchmark)" if several else
+                                            "(the benchmark's `--variants`)")),
         ("Preset", f"`{spec.preset}` ({cfg.n_uavs} UAVs, sets of {cfg.n_select}, {cfg.n_steps} steps of {cfg.dt:g} s)"),
         ("Observation", f"`{spec.observation}`: {obs.summary}"),
         ("Observation space (central)", _space(env.observation_space)),
@@ -55,12 +67,18 @@ def task_page(spec: tdoa_env.TaskSpec) -> str:
         ("Agents (PettingZoo)", f"{len(par.possible_agents)}: `uav_0` ... `uav_{len(par.possible_agents) - 1}`"),
         ("Agent observation / action",
          f"{_space(par.observation_space('uav_0'))} / {_space(par.action_space('uav_0'))}"),
-        ("Selection", f"`{spec.selection}`"),
+        ("Selection", f"`{spec.selection}`" + (f": each step's sets for {cfg.channel}-channel receivers"
+                                                if several else "")),
         ("Reward", reward),
         ("Cost budget", f"{spec.cost_budget:g} per episode (the benchmark's feasibility)"),
         ("PettingZoo name", f"`{spec.pettingzoo_name}`"),
         ("Env arguments", f"`{spec.env_kwargs()}`" if spec.env_kwargs() else "the defaults"),
     ]
+    if several:
+        motions = ", ".join(c.emitter_motion for c in cfg.emitter_configs)
+        rows[3:3] = [("Emitters", f"{cfg.n_emitters} ({motions}); [several emitters](../emitters.md)"),
+                     ("Channel", f"`{cfg.channel}`"),
+                     ("Env classes", "`TdoaMultiEmitterEnv`, `TdoaMultiEmitterParallelEnv`")]
     table = "| | |\n|---|---|\n" + "".join(f"| {k} | {v} |\n" for k, v in rows)
     history = "".join(f"- `{s.id}`: reward {s.reward}, flat action {s.flat_action}\n"
                       for s in sorted(others + [spec], key=lambda s: s.version))
@@ -86,7 +104,8 @@ def main() -> int:
              "the spaces its envs declare.\n\n```{toctree}\n:maxdepth: 1\n\n" + "\n".join(names) + "\n```\n")
     (out / "index.md").write_text(index)
     envs = "# The environments\n\nGenerated from the env classes' docstrings.\n\n"
-    for cls in (TdoaSwarmEnv, TdoaSwarmVectorEnv, TdoaSwarmParallelEnv):
+    for cls in (TdoaSwarmEnv, TdoaSwarmVectorEnv, TdoaSwarmParallelEnv, TdoaMultiEmitterEnv,
+                TdoaMultiEmitterParallelEnv):
         envs += f"## `{cls.__name__}`\n\n{markdown_docstring(cls)}\n\n"
     (DOCS / "envs.md").write_text(envs)
     print(f"wrote {len(names)} task pages and envs.md")

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from ..core import ScenarioConfig, SwarmView
@@ -16,6 +14,7 @@ from . import interface as api
 from .episodes import EmitterBatch
 from .infos import emitter_infos
 from .observations import emitters_space, observe_emitters
+from .parallel_env import SwarmAgents
 from .rewards import emitter_rewards
 
 __all__ = ["TdoaMultiEmitterEnv", "TdoaMultiEmitterParallelEnv", "multi_parallel_env", "multi_env",
@@ -164,7 +163,7 @@ class TdoaMultiEmitterEnv(gym.Env):
         return self._batch.table
 
 
-class TdoaMultiEmitterParallelEnv(ParallelEnv):
+class TdoaMultiEmitterParallelEnv(SwarmAgents):
     """The several-emitter task as a cooperative multi-agent environment: agents ``uav_0`` ..
     ``uav_{M-1}``; the simulation, rewards, episode end and arguments of
     :class:`TdoaMultiEmitterEnv`.
@@ -208,18 +207,6 @@ class TdoaMultiEmitterParallelEnv(ParallelEnv):
         self._act_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self.state_space = emitters_space(cfg, "slots", False)
 
-    @property
-    def config(self) -> ScenarioConfig:
-        return self._batch.cfg
-
-    @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self._obs_space
-
-    @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> spaces.Box:
-        return self._act_space
-
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None or self._batch.state is None:
             self._batch.seed(0, seed)
@@ -233,14 +220,7 @@ class TdoaMultiEmitterParallelEnv(ParallelEnv):
                 {a: dict(info, cost=float(own[i])) for i, a in enumerate(self.agents)})
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() after the episode ended; call reset()")
-        missing, extra = set(self.agents) - set(actions), set(actions) - set(self.agents)
-        if missing or extra:
-            raise ValueError(f"actions must have one entry per live agent; missing {sorted(missing)}, "
-                             f"unknown {sorted(extra)}")
-        a = np.stack([api.check_env_action(actions[ag], (3,), "best", name=f"actions[{ag!r}]")
-                      for ag in self.possible_agents])
+        a = self._actions(actions, 3, "best")
         out = self._batch.step(np.array([0]), a[None])
         state = self._batch.state
         assert state is not None
@@ -249,14 +229,7 @@ class TdoaMultiEmitterParallelEnv(ParallelEnv):
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.swarm.step[0] >= self.config.n_steps)
         info = api.info_row(emitter_infos(self.config, state, out), 0)
-        agents = self.agents
-        result = ({ag: obs[self._index[ag]] for ag in agents},
-                  {ag: float(per_agent[self._index[ag]]) for ag in agents},
-                  {ag: False for ag in agents}, {ag: done for ag in agents},
-                  {ag: dict(info, cost=float(own[self._index[ag]])) for ag in agents})
-        if done:
-            self.agents = []
-        return result
+        return self._step_dicts(obs, per_agent, own, info, done)
 
     def state(self) -> np.ndarray:
         """The central env's ``"slots"`` observation, for centralised critics."""

@@ -15,7 +15,59 @@ from . import interface as api
 from .render import Recorder
 
 
-class TdoaSwarmParallelEnv(ParallelEnv):
+class SwarmAgents(ParallelEnv):
+    """What the PettingZoo front-ends share: agents ``uav_0`` .. ``uav_{M-1}`` with one
+    observation and one action space each, the episode's scenario (``config``), the check of a
+    step's action dict and the step's per-agent dicts."""
+
+    _batch: Any
+    _obs_space: spaces.Box
+    _act_space: spaces.Box
+    possible_agents: list[str]
+    agents: list[str]
+    _index: dict[str, int]
+
+    @property
+    def config(self) -> ScenarioConfig:
+        """The episode's scenario: the one given, or the one drawn at the last reset from a
+        distribution (before the first reset, its :attr:`~ScenarioDistribution.space_config`)."""
+        return self._batch.cfg
+
+    @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_space
+
+    def _actions(self, actions: dict[str, Any], width: int, selection: str) -> np.ndarray:
+        """(M, width) the live agents' actions, checked (``ValueError`` naming what is wrong)."""
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        missing = set(self.agents) - set(actions)
+        extra = set(actions) - set(self.agents)
+        if missing or extra:
+            raise ValueError(f"actions must have one entry per live agent; missing {sorted(missing)}, "
+                             f"unknown {sorted(extra)}")
+        return np.stack([api.check_env_action(actions[ag], (width,), selection, name=f"actions[{ag!r}]")
+                         for ag in self.possible_agents])
+
+    def _step_dicts(self, obs: np.ndarray, per_agent: np.ndarray, own: np.ndarray, info: dict[str, Any],
+                    done: bool) -> tuple[dict, dict, dict, dict, dict]:
+        """PettingZoo's five dicts of a step for the live agents (each agent's ``info["cost"]`` its
+        own); the agent list is emptied when the episode is ``done``."""
+        agents = self.agents
+        out = ({ag: obs[self._index[ag]] for ag in agents},
+               {ag: float(per_agent[self._index[ag]]) for ag in agents},
+               {ag: False for ag in agents}, {ag: done for ag in agents},
+               {ag: dict(info, cost=float(own[self._index[ag]])) for ag in agents})
+        if done:
+            self.agents = []
+        return out
+
+
+class TdoaSwarmParallelEnv(SwarmAgents):
     """The TDOA swarm as a cooperative multi-agent environment: agents ``uav_0`` .. ``uav_{M-1}``.
 
     The simulation, the localisation set, the starting state and the episode end are those of
@@ -117,20 +169,6 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-api.OBS_BOUND, api.OBS_BOUND, (dim,), dtype=np.float32)
         self._recorder = Recorder(self.config, self.render_mode)
 
-    @property
-    def config(self) -> ScenarioConfig:
-        """The episode's scenario: the one given, or the one drawn at the last reset from a
-        distribution (before the first reset, its :attr:`~ScenarioDistribution.space_config`)."""
-        return self._batch.cfg
-
-    @functools.cache  # noqa: B019 - PettingZoo's documented pattern; one space per agent
-    def observation_space(self, agent: str) -> spaces.Box:
-        return self._obs_space
-
-    @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> spaces.Box:
-        return self._act_space
-
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None or self._batch.state is None:
             self._batch.seed(0, seed)
@@ -145,15 +183,7 @@ class TdoaSwarmParallelEnv(ParallelEnv):
                 {a: dict(info, cost=float(own[i])) for i, a in enumerate(self.agents)})
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() after the episode ended; call reset()")
-        missing = set(self.agents) - set(actions)
-        extra = set(actions) - set(self.agents)
-        if missing or extra:
-            raise ValueError(f"actions must have one entry per live agent; missing {sorted(missing)}, "
-                             f"unknown {sorted(extra)}")
-        a = np.stack([api.check_env_action(actions[ag], (self._width,), self.selection, name=f"actions[{ag!r}]")
-                      for ag in self.possible_agents])
+        a = self._actions(actions, self._width, self.selection)
         motion, scores = api.split_action(a[None], self.selection)
         before = self._batch.state
         out = self._batch.step(np.array([0]), motion, scores)
@@ -166,17 +196,10 @@ class TdoaSwarmParallelEnv(ParallelEnv):
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
         info = api.info_row(api.infos(self.config, state, out), 0)
-        agents = self.agents
-        observations = {ag: obs[self._index[ag]] for ag in agents}
-        rewards = {ag: float(per_agent[self._index[ag]]) for ag in agents}
-        terminations = {ag: False for ag in agents}
-        truncations = {ag: done for ag in agents}
-        infos = {ag: dict(info, cost=float(own[self._index[ag]])) for ag in agents}
-        if done:
-            self.agents = []
+        result = self._step_dicts(obs, per_agent, own, info, done)
         if self.render_mode == "human":
             self.render()
-        return observations, rewards, terminations, truncations, infos
+        return result
 
     def state(self) -> np.ndarray:
         """The centralised observation (as the single env's), for centralised critics."""

@@ -1,0 +1,164 @@
+"""Learning on several emitters: behaviour cloning of a several-emitter reference into one
+shared per-UAV network, and the policy that flies it through the harness (docs/emitters.md).
+
+- **The learner** is an SB3 ``ActorCriticPolicy`` (PPO's ``MlpPolicy`` with this package's
+  :class:`~agents.nets.Standardize` features) over one UAV's row of the several-emitter
+  envs' ``"relative"`` observation: its relative features as each emitter sees them, one block
+  per emitter slot, and the slot flags (:func:`tdoa_env.envs.interface.observe_emitters`). One
+  network flies every UAV (parameter sharing), so it flies any swarm size, and, trained with
+  ``slots`` emitter slots, any scenario of up to ``slots`` emitters.
+- **The data** are episodes of a several-emitter reference (:func:`baselines.emitters.fly_emitters`),
+  every UAV's row at every step labelled with the reference's command for it: one round of BC
+  (the reference flies), fitted by :func:`agents.imitation.fit` (the action's MSE, the value
+  head on the discounted team returns).
+- **The policy** (:class:`EmitterModelPolicy`) flies the network's deterministic action; the
+  harness takes it as a :class:`baselines.harness.Method` (:func:`emitter_model_method`).
+
+What RL adds on top (a PPO fine-tuning on the several-emitter envs) is not built: the SB3
+VecEnvs of :mod:`agents.vec_env` run the one-emitter envs.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.emitters import fly_emitters
+from baselines.harness import Method
+from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
+from tdoa_env.envs.interface import EmitterBatch, emitter_rewards, emitters_space, observe_emitters, relative_dim
+
+from .imitation import Demonstrations, _returns, fit
+
+__all__ = ["LEARNER_OBSERVATION", "learner_policy", "collect_emitter_demonstrations", "train_emitter_bc",
+           "EmitterModelPolicy", "emitter_model_method"]
+
+LEARNER_OBSERVATION = "relative"
+"""The learner's observation layout (size-agnostic rows)."""
+
+
+def _slotted(cfg: ScenarioConfig, slots: int) -> ScenarioConfig:
+    """``cfg`` observed with ``slots`` emitter slots (``ValueError`` if it has more emitters)."""
+    if not cfg.n_emitters <= slots:
+        raise ValueError(f"the learner has {slots} emitter slot(s); the scenario has {cfg.n_emitters} emitters")
+    return cfg.replace(max_emitters=slots)
+
+
+def learner_policy(cfg: ScenarioConfig, slots: int, net: tuple[int, ...] = (256, 256), log_std_init: float = -1.0):
+    """A fresh learner for ``cfg``'s swarm with ``slots`` emitter slots: an SB3
+    ``ActorCriticPolicy`` from one UAV's observation row to its 3 commands."""
+    import torch
+    from gymnasium import spaces
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from .nets import Standardize
+
+    torch.set_num_threads(1)
+    obs_space = emitters_space(_slotted(cfg, slots), LEARNER_OBSERVATION, per_agent=True)
+    act_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+    return ActorCriticPolicy(obs_space, act_space, lambda _: 3e-4, net_arch=list(net),
+                             features_extractor_class=Standardize, log_std_init=log_std_init)
+
+
+def collect_emitter_demonstrations(cfg: ScenarioConfig, expert: str, seeds: list[int], slots: int,
+                                   gamma: float = 0.99) -> Demonstrations:
+    """Every UAV's observation row (``slots`` emitter slots) and the ``expert``'s command for it
+    at every step of the episodes of env seeds ``seeds`` (flown by the expert as one batch), with
+    the discounted team return (the ``"accuracy"`` reward) from that step."""
+    obs_cfg = _slotted(cfg, slots)
+    rows: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    rewards: list[np.ndarray] = []
+
+    def before(t: int, batch: EmitterBatch, action: np.ndarray) -> np.ndarray:
+        rows.append(observe_emitters(obs_cfg, batch.views(), LEARNER_OBSERVATION))  # (B, M, F)
+        labels.append(np.clip(action, -1.0, 1.0))
+        return action
+
+    def after(t: int, out: Any) -> None:
+        rewards.append(emitter_rewards(cfg, out, "accuracy").team)
+
+    fly_emitters(expert, cfg, seeds, before=before, after=after)
+    obs, act = np.array(rows), np.array(labels)  # (T, B, M, F), (T, B, M, 3)
+    ret = _returns(np.array(rewards), gamma)  # (T, B)
+    ret = np.broadcast_to(ret[..., None], obs.shape[:3])
+    return Demonstrations(obs.reshape(-1, obs.shape[-1]).astype(np.float32), act.reshape(-1, 3).astype(np.float32),
+                          ret.reshape(-1).astype(np.float32))
+
+
+def train_emitter_bc(cfg: ScenarioConfig, expert: str, episodes: int, path: str | Path, slots: int | None = None,
+                     seed: int = 0, epochs: int = 30, batch_size: int = 2048, lr: float = 1e-3) -> dict[str, Any]:
+    """Behaviour cloning of ``expert`` on ``episodes`` episodes of ``cfg`` (env seeds
+    ``1_000_000 + seed * 10_000 ..``, apart from the harness's evaluation seeds), saved to
+    ``path`` (the policy's ``save``; written beside it and renamed into place; an existing
+    ``path`` is refused: a rerun never overwrites a model). ``slots``: the emitter slots (default
+    ``cfg``'s K). Returns the run's figures (rows, action MSE)."""
+    import torch
+
+    from .nets import set_standardizer
+
+    path = Path(path)
+    if path.exists():
+        raise ValueError(f"{path} exists: a trained model is never overwritten (choose another path)")
+    slots = cfg.n_emitters if slots is None else int(slots)
+    torch.manual_seed(seed)
+    start = 1_000_000 + seed * 10_000
+    data = Demonstrations(np.zeros((0,)), np.zeros((0,)), np.zeros((0,)))
+    for first in range(0, episodes, 10):  # waves of 10 episodes: the expert's batch
+        seeds = list(range(start + first, start + min(first + 10, episodes)))
+        data = data.extend(collect_emitter_demonstrations(cfg, expert, seeds, slots))
+    policy = learner_policy(cfg, slots)
+    with torch.no_grad():
+        set_standardizer(policy, data.obs)
+    loss = fit(policy, data, epochs, batch_size, lr, seed)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        policy.save(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return {"rows": len(data), "episodes": episodes, "expert": expert, "slots": slots, "action_mse": loss}
+
+
+class EmitterModelPolicy:
+    """A trained several-emitter learner (:func:`train_emitter_bc`'s file) as a harness policy:
+    every UAV flies the network's deterministic command for its observation row."""
+
+    selection = "best"
+
+    def __init__(self, path: str | Path, name: str = "bc") -> None:
+        import torch
+        from stable_baselines3.common.policies import ActorCriticPolicy
+
+        torch.set_num_threads(1)
+        self.policy = ActorCriticPolicy.load(str(path), device="cpu")
+        self.name = name
+
+    def _slots(self, cfg: ScenarioConfig) -> int:
+        """The emitter slots the network was trained with, read from its observation size."""
+        dim, row = int(self.policy.observation_space.shape[-1]), relative_dim(cfg)
+        if dim == row:
+            return 1
+        if dim % (row + 1):
+            raise ValueError(f"the model's observation ({dim}) does not fit this swarm's relative rows ({row})")
+        return dim // (row + 1)
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.obs_cfg = _slotted(cfg, self._slots(cfg))
+
+    def act(self, views: tuple[SwarmView, ...]) -> np.ndarray:
+        obs = observe_emitters(self.obs_cfg, views, LEARNER_OBSERVATION)  # (B, M, F)
+        action, _ = self.policy.predict(obs.reshape(-1, obs.shape[-1]), deterministic=True)
+        return np.asarray(action, dtype=np.float64).reshape(obs.shape[:2] + (3,))
+
+
+def emitter_model_method(path: str | Path, name: str = "bc") -> Method:
+    """The harness's :class:`~baselines.harness.Method` of a trained several-emitter learner."""
+    return Method(name, functools.partial(EmitterModelPolicy, str(path), name), cost=2.0)
