@@ -153,7 +153,14 @@ class EmitterModelPolicy:
     def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
         self.obs_cfg = _slotted(cfg, self._slots(cfg))
 
-    def act(self, views: tuple[SwarmView, ...]) -> np.ndarray:
+    def check(self, cfg: ScenarioConfig) -> None:
+        """``ValueError`` (before any episode) unless this network flies ``cfg``: as many emitter
+        slots as its emitters at least, rows of its size."""
+        _slotted(cfg.space_config, self._slots(cfg.space_config))
+
+    def act(self, views: SwarmView | tuple[SwarmView, ...]) -> np.ndarray:
+        if isinstance(views, SwarmView):  # a one-emitter scenario: the harness's one view
+            views = (views,)
         obs = observe_emitters(self.obs_cfg, views, LEARNER_OBSERVATION)  # (B, M, F)
         action, _ = self.policy.predict(obs.reshape(-1, obs.shape[-1]), deterministic=True)
         return np.asarray(action, dtype=np.float64).reshape(obs.shape[:2] + (3,))
@@ -161,4 +168,4 @@ class EmitterModelPolicy:
 
 def emitter_model_method(path: str | Path, name: str = "bc") -> Method:
     """The harness's :class:`~baselines.harness.Method` of a trained several-emitter learner."""
-    return Method(name, functools.partial(EmitterModelPolicy, str(path), name), cost=2.0)
+    return Method(name, functools.partial(EmitterModelPolicy, str(path), name), cost=2.0, emitters=True)

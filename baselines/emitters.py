@@ -238,7 +238,8 @@ def emitter_lower_bound_episode(cfg: ScenarioConfig, seed: int) -> dict[str, Any
     reachable sets, every emitter free to take the same UAVs: a bound for both channel modes,
     looser for single-channel receivers). The emitters' paths are the simulation's (episode
     ``seed`` flown with zero actions)."""
-    batch = EmitterBatch(cfg, 1)
+    # the paths do not depend on the sets: the multi-channel simulation (no allocation) draws them
+    batch = EmitterBatch(cfg.replace(channel="multi"), 1)
     batch.seed(0, seed)
     batch.reset(np.array([0]))
     assert batch.state is not None

@@ -31,11 +31,13 @@ class Method:
     it must pickle: a module-level function, a class, or ``functools.partial`` of one). How a
     layer above hands its policies over without the harness importing it: ``agents`` passes
     ``agents.model_method(PATH)`` for a trained model. ``cost`` orders the episodes (longest
-    first; 1: a fast rule)."""
+    first; 1: a fast rule). ``emitters``: its policy flies scenarios of several emitters (it acts
+    on one view per emitter, :mod:`baselines.emitters`); only such methods are taken there."""
 
     name: str
     factory: Callable[[], Any]
     cost: float = 1.0
+    emitters: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or self.name != self.name.strip():
@@ -221,7 +223,15 @@ def check_methods(methods: Sequence[MethodLike], cfg: ScenarioConfig | None = No
         from .emitters import EMITTER_METHODS
 
         for m in methods:
-            if not (isinstance(m, Method) or (isinstance(m, str) and (m in EMITTER_METHODS or m == LOWER_BOUND))):
+            if isinstance(m, Method) and m.emitters:
+                _check_policy(m.name, make_policy(m), cfg)
+            elif not (isinstance(m, str) and (m in EMITTER_METHODS or m == LOWER_BOUND)):
+                what = "a one-emitter method" if isinstance(m, Method) or (isinstance(m, str) and ":" in m) else None
+                if what:
+                    raise ValueError(f"{method_name(m) if isinstance(m, (str, Method)) else m!r} is {what}: a scenario "
+                                     f"of {cfg.space_config.n_emitters} emitters takes "
+                                     f"{', '.join(list(EMITTER_METHODS) + [LOWER_BOUND])}, or a several-emitter "
+                                     "Method (emitters=True, such as agents.emitters.emitter_model_method)")
                 raise ValueError(unknown_name(f"method for {cfg.space_config.n_emitters} emitters", method_name(m)
                                               if isinstance(m, (str, Method)) else repr(m),
                                               list(EMITTER_METHODS) + [LOWER_BOUND]))

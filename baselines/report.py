@@ -110,7 +110,7 @@ def markdown_table(results: dict[str, Any]) -> str:
     for r in table_rows(results):
         cells = []
         for c in cols:
-            v = r[c]
+            v = r.get(c)
             if v is None:
                 cells.append("n/a")
             elif isinstance(v, str):

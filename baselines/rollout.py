@@ -152,10 +152,10 @@ def run_episode(method: MethodLike | Policy, cfg: ScenarioConfig | ScenarioDistr
     A scenario of several emitters flies :func:`~baselines.emitters.fly_emitters` (its methods
     are :data:`~baselines.emitters.EMITTER_METHODS`; the same keys, team-wide, and per emitter).
     """
-    if isinstance(cfg, ScenarioConfig) and cfg.n_emitters > 1:  # the several-emitter envs (docs/emitters.md)
+    if cfg.space_config.n_emitters > 1:  # the several-emitter envs (docs/emitters.md); a distribution's draw
         from .emitters import fly_emitters
 
-        return fly_emitters(method, cfg, [seed], record=record)[0]  # type: ignore[arg-type]
+        return fly_emitters(method, cfg.for_seed(seed), [seed], record=record)[0]
     return fly(method, cfg, [seed], record=record)[0]
 
 

@@ -111,7 +111,7 @@ def summarise(
                     np.array([np.sum(eps[s].get(key, np.nan)) for s in order])) for key in VIOLATION_KEYS},
             }
         if "emitter_gdop" in eps[order[0]]:  # several emitters: the same statistics per emitter
-            entry["per_emitter"] = _per_emitter(eps, order)  # type: ignore[assignment]
+            entry["per_emitter"] = _per_emitter(eps, order, m == LOWER_BOUND)  # type: ignore[assignment]
         out["methods"][m] = entry
         first = eps[order[0]]
         if "uav_pos" in first:
@@ -120,16 +120,17 @@ def summarise(
     return out
 
 
-def _per_emitter(eps: dict[int, dict[str, Any]], order: list[int]) -> list[dict[str, Any]]:
+def _per_emitter(eps: dict[int, dict[str, Any]], order: list[int], bound: bool) -> list[dict[str, Any]]:
     """Per emitter: its mean and median fix error, mean track error, mean GDOP over steps 2..N
-    (m), and its missing fixes, over all steps and runs (as the team-wide statistics)."""
+    (m), and its missing fixes (None for the lower ``bound``), over all steps and runs (as the
+    team-wide statistics)."""
     err = np.array([eps[s]["emitter_error"] for s in order])  # (R, T, K)
     trk = np.array([eps[s]["emitter_track_error"] for s in order])
     gd = np.array([eps[s]["emitter_gdop"] for s in order])
     return [{"mean_error_m": _mean(err[..., e]), "median_error_m": _median(err[..., e]),
              "mean_track_error_m": _mean(trk[..., e]), "mean_gdop_m": _mean(gd[..., e]),
              "mean_gdop_after_first_m": _mean(gd[:, 1:, e]),
-             "missing_fixes": int(np.isnan(err[..., e]).sum())} for e in range(err.shape[-1])]
+             "missing_fixes": None if bound else int(np.isnan(err[..., e]).sum())} for e in range(err.shape[-1])]
 
 
 def _listing(x: np.ndarray) -> list[float | None]:

@@ -66,12 +66,12 @@ def register_task(spec: TaskSpec) -> TaskSpec:
     check_observation(spec.observation)
     check_selection(spec.selection)
     check_reward(spec.reward)
-    TASKS[spec.id] = spec
-    VARIANTS[spec.id] = spec.env_kwargs()
     several = cfg.n_emitters > 1  # the several-emitter envs (docs/emitters.md)
     if several and spec.selection != "best":
         raise ValueError(f"task {spec.id}: a scenario of several emitters takes selection 'best' (the channel "
                          f"mode's joint sets), got {spec.selection!r}")
+    TASKS[spec.id] = spec
+    VARIANTS[spec.id] = spec.env_kwargs()
     if spec.id not in _gym.registry:
         _gym.register(id=spec.id, entry_point="tdoa_env.envs:TdoaMultiEmitterEnv" if several else
                       "tdoa_env.envs:TdoaSwarmEnv",

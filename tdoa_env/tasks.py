@@ -22,6 +22,7 @@ behaviour.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,11 +71,11 @@ class TaskSpec:
     summary: str = ""
     aggregate: bool = True
 
-    @property
+    @functools.cached_property
     def n_emitters(self) -> int:
         """K, the emitters of the task's preset: the tasks of K > 1 are flown by the several-emitter
         envs (:class:`~tdoa_env.envs.multi_env.TdoaMultiEmitterEnv`) and stay out of the
-        one-emitter benchmark's variants (docs/emitters.md)."""
+        one-emitter benchmark's variants (docs/emitters.md). Read from the preset once."""
         from .core import ScenarioConfig
 
         return ScenarioConfig.from_spec(self.preset).n_emitters

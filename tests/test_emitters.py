@@ -52,17 +52,25 @@ def test_one_emitter_through_the_several_emitter_env_is_the_v1_env_bit_for_bit()
             assert i2[key] == i1[key]
 
 
-def test_the_first_emitter_of_several_meets_the_one_emitter_episode_while_the_sets_agree():
-    """Multi-channel receivers: emitter 0 of a two-emitter episode draws first, so its episode
-    is the paper's with the same seed and actions (its sets are its own best ones)."""
-    cfg = _cfg(2, "multi")
+def test_the_first_emitter_of_several_flies_the_one_emitter_episode_with_multi_channel_receivers():
+    """Multi-channel receivers: emitter 0 of a two-emitter episode draws first at reset, and its
+    step draws come from its own generator too, here a second one (emitter 1's from a third), so its
+    episode is the paper's with the same draws and actions, step after step (its sets are its
+    own best ones)."""
+    paper, cfg = ScenarioConfig(), _cfg(2, "multi")
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
-    s1, _ = tdoa_env.reset_state(ScenarioConfig(), tdoa_env.stack_draws([tdoa_env.draw_reset(ScenarioConfig(),
-                                                                                             rng_a)]))
+    s1, _ = tdoa_env.reset_state(paper, tdoa_env.stack_draws([tdoa_env.draw_reset(paper, rng_a)]))
     s2, _ = multi_reset(cfg, stack_multi_draws([draw_multi_reset(cfg, rng_b)]))
-    np.testing.assert_array_equal(s1.uav_pos, s2.swarm.uav_pos)
-    np.testing.assert_array_equal(s1.track_mean, s2.emitters[0].track_mean)
-    np.testing.assert_array_equal(s1.selected, s2.emitters[0].selected)
+    other = np.random.default_rng(6)
+    acts = np.random.default_rng(1).uniform(-1, 1, (6, 1, 20, 3))
+    for t in range(6):
+        for name in ("uav_pos", "track_mean", "track_cov", "selected", "fix", "emitter_pos"):
+            np.testing.assert_array_equal(getattr(s1, name), getattr(s2.emitters[0], name))
+        d0 = tdoa_env.stack_draws([tdoa_env.draw_step(paper, rng_a)])
+        s1, o1 = tdoa_env.step_state(paper, s1, acts[t], d0)
+        s2, o2 = multi_step(cfg, s2, acts[t], [d0, tdoa_env.stack_draws([tdoa_env.draw_step(cfg.emitter_configs[1],
+                                                                                             other)])])
+        np.testing.assert_array_equal(o1.gdop, o2.emitters[0].gdop)
 
 
 def _episode(cfg: ScenarioConfig, seeds: list[int], steps: int, actions: np.ndarray):
@@ -262,12 +270,66 @@ def test_compare_reports_each_emitter_and_the_bound():
     res = compare(["reselect", "greedy-gradient", "lower-bound"], cfg, runs=2, progress=False)
     for name, row in res["methods"].items():
         assert len(row["per_emitter"]) == 2
-        if name != "lower-bound":
-            means = [p["mean_error_m"] for p in row["per_emitter"]]
+        if name == "lower-bound":
+            assert all(p["missing_fixes"] is None and p["mean_error_m"] is None for p in row["per_emitter"])
+            assert all(p["mean_gdop_m"] > 0 for p in row["per_emitter"])
+            continue
+        means = [p["mean_error_m"] for p in row["per_emitter"]]
+        assert all(m > 0 for m in means)
+        if row["missing_fixes"] == 0:  # every step scored on both emitters: the team mean is their mean
             assert row["mean_error_m"] == pytest.approx(np.mean(means), rel=1e-9)
     assert "emitter 1 mean error (km)" in markdown_table(res)
     with pytest.raises(ValueError, match="for 2 emitters"):
         compare(["fixed"], cfg, runs=1, progress=False)
+    from baselines.harness import Method
+    from baselines.planner import GreedyGradientPlanner
+
+    with pytest.raises(ValueError, match="one-emitter method"):  # refused before any episode
+        compare([Method("mine", GreedyGradientPlanner)], cfg, runs=1, progress=False)
+
+
+def test_a_distribution_of_several_emitter_scenarios_flies_each_episodes_draw(tmp_path):
+    from baselines.harness import compare
+
+    spec = tmp_path / "dist.toml"
+    spec.write_text('duration = 180.0\nchannel = "single"\nsigma_toa = {range = [30.0, 80.0]}\n\n'
+                    '[[extra_emitters]]\nwaypoints = [[-70000.0, 120000.0, 0.0]]\n')
+    dist = tdoa_env.load_scenario_spec(str(spec))
+    res = compare(["reselect", "lower-bound"], dist, runs=2, progress=False)
+    assert len(res["methods"]["reselect"]["per_emitter"]) == 2
+
+
+def test_privileged_state_fits_its_space_and_one_slot_matches_the_one_emitter_parallel_env():
+    for k_e in (1, 2):
+        par = TdoaMultiEmitterParallelEnv(_cfg(k_e, "multi") if k_e > 1 else ScenarioConfig(), privileged=True)
+        par.reset(seed=0)
+        assert par.state_space.contains(par.state())
+    one = tdoa_env.TdoaSwarmParallelEnv(privileged=True)
+    one.reset(seed=0)
+    par = TdoaMultiEmitterParallelEnv(privileged=True)
+    par.reset(seed=0)
+    assert par.state_space == one.state_space
+    np.testing.assert_array_equal(par.state(), one.state())
+
+
+def test_a_refused_task_is_not_half_registered():
+    spec = tdoa_env.TaskSpec("bad-emitters", "BadEmitters", 1, "two-emitters", selection="action")
+    with pytest.raises(ValueError, match="selection 'best'"):
+        tdoa_env.register_task(spec)
+    assert spec.id not in tdoa_env.TASKS and spec.id not in tdoa_env.VARIANTS
+
+
+def test_unknown_reset_options_warn_once_and_the_start_is_every_emitters():
+    par = TdoaMultiEmitterParallelEnv(_cfg(3, "multi"))
+    start = par.reset(seed=0)[1]["uav_0"]
+    with pytest.warns(UserWarning) as caught:
+        par.reset(seed=0, options={"nope": 1})
+    assert len([w for w in caught if "nope" in str(w.message)]) == 1
+    pos = np.column_stack([np.linspace(0, 19e3, 20), np.linspace(0, 95e3, 20), np.full(20, 5e3)])
+    par.reset(seed=0, options={"uav_positions": pos})
+    for s in par._batch.state.emitters:
+        np.testing.assert_array_equal(s.uav_pos[0], pos)
+    assert start["step"] == 0
 
 
 def test_a_cloned_learner_flies_through_the_harness_on_more_emitters_than_it_was_trained_on(tmp_path):
@@ -287,5 +349,7 @@ def test_a_cloned_learner_flies_through_the_harness_on_more_emitters_than_it_was
     res = compare([emitter_model_method(path)], three, runs=1, progress=False)  # 3 emitters: all its slots
     assert len(res["methods"]["bc"]["per_emitter"]) == 3
     four = ScenarioConfig(extra_emitters=(SECOND, THIRD, THIRD), duration=180.0)
-    with pytest.raises(ValueError, match="3 emitter slot"):
-        policy.reset(four, None, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="3 emitter slot"):  # refused before any episode
+        compare([emitter_model_method(path)], four, runs=1, progress=False)
+    one = compare([emitter_model_method(path)], ScenarioConfig(duration=180.0), runs=1, progress=False)
+    assert one["methods"]["bc"]["mean_gdop_m"] > 0  # one emitter: the one-emitter rollout's lone view

@@ -20,8 +20,8 @@ The team objective over emitters (``objective``), both to be minimised:
 
 The single-channel search (:func:`allocate_sets`) is a depth-first branch and bound over each
 emitter's candidate sets sorted by GDOP, the emitters taken hardest first, each level skipping
-the sets that share a UAV with the ones above it, and cut where the objective's lower bound (the
-levels below at their own best, disjointness ignored) cannot beat the best found. It starts from
+the sets that share a UAV with the ones above it, and cut where the objective's lower bound (each
+level below at its best set disjoint from the UAVs already taken) cannot beat the best found. It starts from
 the greedy allocation (:func:`greedy_allocation`) and stops at ``max_nodes`` visited sets.
 Over all C(M, k) sets per emitter it is exact; beyond ``pool`` sets (large swarms) each emitter
 keeps its ``pool`` best by the exact ranking, and the result says whether it is still provably

@@ -251,8 +251,9 @@ class ScenarioConfig:
         team_objective: one of :data:`TEAM_OBJECTIVES`: the team accuracy over emitters that
             the reward and the sets' allocation maximise ("mean": the mean of the emitters'
             accuracy terms; "worst": the worst emitter's).
-        max_emitters: the emitter slots of the envs' observations and infos, padded (0: K; else
-            in [K, 4]), so that tasks of different K can share spaces.
+        max_emitters: the emitter slots of the several-emitter envs' observations and infos,
+            padded (0: K; else in [K, 4]), so that tasks of different K can share spaces (the
+            one-emitter envs, which fly K = 1 tasks, do not read it).
 
     Noise (the paper states none; ours, chosen so that the best static set errs ~3.4 km):
         sigma_toa: time-of-arrival std expressed as range, m (50; c * sigma_t).
@@ -513,14 +514,14 @@ class ScenarioConfig:
         if self.team_objective not in TEAM_OBJECTIVES:
             raise ValueError(f"team_objective must be one of {TEAM_OBJECTIVES}, got {self.team_objective!r}")
         k_e = self.n_emitters
+        if self.max_emitters < 0:
+            raise ValueError(f"max_emitters must be >= 0, got {self.max_emitters}")
         if k_e > MAX_EMITTERS:
             raise ValueError(f"extra_emitters: at most {MAX_EMITTERS - 1} (K <= {MAX_EMITTERS} emitters), "
                              f"got {len(self.extra_emitters)}")
         if self.max_emitters and not k_e <= self.max_emitters <= MAX_EMITTERS:
             raise ValueError(f"max_emitters must be 0 (K) or in [K, {MAX_EMITTERS}] = [{k_e}, {MAX_EMITTERS}], "
                              f"got {self.max_emitters}")
-        if self.max_emitters < 0:
-            raise ValueError(f"max_emitters must be >= 0, got {self.max_emitters}")
         if k_e == 1:
             return
         if self.channel == "single" and k_e * self.n_select > self.n_uavs:

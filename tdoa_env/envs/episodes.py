@@ -179,7 +179,8 @@ class EmitterBatch:
               strict: bool = True) -> MultiOutput:
         """Reset the episodes at ``indices`` (all on the first call); options as :class:`EpisodeBatch`'s."""
         draws = stack_multi_draws([draw_multi_reset(self.cfg, self.rngs[i]) for i in indices])
-        draws = [apply_reset_options(self.cfg, d, options, strict) for d in draws]
+        first = apply_reset_options(self.cfg, draws[0], options, strict)  # checked (and warned) once
+        draws = [first] + [d | {"uav_pos": first["uav_pos"]} for d in draws[1:]]
         new, out = multi_reset(self.cfg, draws, self.table)
         self._put(indices, new, out)
         return out

@@ -205,7 +205,7 @@ class TdoaMultiEmitterParallelEnv(SwarmAgents):
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = emitters_space(cfg, self.observation, True, self.privileged)
         self._act_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
-        self.state_space = emitters_space(cfg, "slots", False)
+        self.state_space = emitters_space(cfg, "slots", False, self.privileged)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None or self._batch.state is None:
