@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.emitters import fly_emitters
+from baselines.emitters import ShieldedEmitters, fly_emitters
 from baselines.harness import Method
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import EmitterBatch, emitter_rewards, emitters_space, observe_emitters, relative_dim
@@ -166,6 +166,13 @@ class EmitterModelPolicy:
         return np.asarray(action, dtype=np.float64).reshape(obs.shape[:2] + (3,))
 
 
-def emitter_model_method(path: str | Path, name: str = "bc") -> Method:
-    """The harness's :class:`~baselines.harness.Method` of a trained several-emitter learner."""
-    return Method(name, functools.partial(EmitterModelPolicy, str(path), name), cost=2.0, emitters=True)
+def _shielded_model(path: str, name: str) -> ShieldedEmitters:
+    return ShieldedEmitters(EmitterModelPolicy(path), name)
+
+
+def emitter_model_method(path: str | Path, name: str = "bc", shield: bool = False) -> Method:
+    """The harness's :class:`~baselines.harness.Method` of a trained several-emitter learner;
+    ``shield``: its commands through the safety shield (:class:`baselines.emitters.ShieldedEmitters`),
+    as the ``-safe`` references fly."""
+    factory = _shielded_model if shield else EmitterModelPolicy
+    return Method(name, functools.partial(factory, str(path), name), cost=2.0, emitters=True)

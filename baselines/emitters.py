@@ -36,7 +36,7 @@ from .heuristics import HoldPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
 from .shield import relay_actions, shield_actions
 
-__all__ = ["PerEmitter", "EMITTER_METHODS", "EMITTER_METHOD_DESCRIPTIONS", "DEFAULT_EMITTER_METHODS", "owners",
+__all__ = ["PerEmitter", "ShieldedEmitters", "shield_swarm", "EMITTER_METHODS", "EMITTER_METHOD_DESCRIPTIONS", "DEFAULT_EMITTER_METHODS", "owners",
            "make_emitter_policy", "fly_emitters", "emitter_lower_bound_episode"]
 
 
@@ -77,14 +77,43 @@ class PerEmitter:
                 for p, v in zip(self.policies, views, strict=True)]
         own = owners(views)
         out = np.take_along_axis(np.stack(acts, axis=1), own[:, None, :, None], axis=1)[:, 0]
-        if self.safe:
-            m = out.shape[1]
-            free = ~np.stack([member_mask(v.selected, v.support, m) for v in views], axis=1).any(axis=1)
-            cfg, swarm = self.cfg, views[0]
-            for b in range(out.shape[0]):
-                motion = relay_actions(cfg, swarm, np.clip(out[b], -1.0, 1.0), free[b], b)
-                out[b] = shield_actions(cfg, swarm, motion, b)
-        return out
+        return shield_swarm(self.cfg, views, out) if self.safe else out
+
+
+def shield_swarm(cfg: ScenarioConfig, views: Sequence[SwarmView], action: np.ndarray) -> np.ndarray:
+    """The swarm's commands (B, M, 3) through the safety shield of :mod:`baselines.shield`: relays
+    from the UAVs in no emitter's set, then the filter (the one-emitter ``-safe`` rows' shield,
+    the sets being every emitter's)."""
+    out = np.clip(np.array(action, dtype=np.float64), -1.0, 1.0)
+    m = out.shape[1]
+    free = ~np.stack([member_mask(v.selected, v.support, m) for v in views], axis=1).any(axis=1)
+    swarm = views[0]  # its UAV fields are the swarm's
+    for b in range(out.shape[0]):
+        motion = relay_actions(cfg, swarm, out[b], free[b], b)
+        out[b] = shield_actions(cfg, swarm, motion, b)
+    return out
+
+
+class ShieldedEmitters:
+    """A several-emitter policy with its commands through :func:`shield_swarm`; ``name`` its
+    label (default the policy's + ``"-safe"``)."""
+
+    selection = "best"
+
+    def __init__(self, policy: Any, name: str | None = None) -> None:
+        self.policy = policy
+        self.name = name or f"{policy.name}-safe"
+
+    def reset(self, cfg: ScenarioConfig, table: SubsetTable, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.policy.reset(cfg, table, rng)
+
+    def check(self, cfg: ScenarioConfig) -> None:
+        if callable(getattr(self.policy, "check", None)):
+            self.policy.check(cfg)
+
+    def act(self, views: Sequence[SwarmView]) -> np.ndarray:
+        return shield_swarm(self.cfg, views, self.policy.act(views))
 
 
 def _ipso(move_non_members: bool) -> ScreeningPlanner:

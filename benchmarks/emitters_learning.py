@@ -4,7 +4,8 @@ harness's comparison on the training scenario and on the ones it was not trained
 Run: ``python benchmarks/emitters_learning.py --out runs/emitters-bc [--train two-emitters]
 [--expert substitute-safe] [--episodes 200] [--runs 50]``. Trains one shared per-UAV network
 (:func:`agents.emitters.train_emitter_bc`, 3 emitter slots) on ``--train`` unless ``OUT/model.zip``
-exists (a rerun reuses it, never overwrites it), then flies it with ``tdoa-swarm compare``'s
+exists (a rerun reuses it, never overwrites it), then flies it, as it is and through the safety
+shield (``-safe``), with ``tdoa-swarm compare``'s
 seeds (0 .. runs - 1) on every several-emitter variant, each comparison written to
 ``OUT/VARIANT/`` (results.json, .md, .csv: the harness's outputs, the folder replaced
 atomically). The expert's training episodes use other seeds (from 1,000,000).
@@ -45,11 +46,12 @@ def main() -> None:
         info |= {"train": args.train, "seconds": time.perf_counter() - t0}
         (out / "training.json").write_text(json.dumps(info, indent=1))
         print(f"trained: {info}")
-    method = emitter_model_method(model, f"bc({args.expert})")
+    methods = [emitter_model_method(model, f"bc({args.expert})"),
+               emitter_model_method(model, f"bc({args.expert})-safe", shield=True)]
     for variant in args.variants.split(","):
         cfg = ScenarioConfig.from_spec(variant)
         t0 = time.perf_counter()
-        results = compare([method], cfg, args.runs, workers=args.workers, progress=False)
+        results = compare(methods, cfg, args.runs, workers=args.workers, progress=False)
         write_outputs(results, out / variant)
         trained = "trained on" if variant == args.train else "not trained on"
         print(f"\n{variant} ({trained}; {time.perf_counter() - t0:.0f} s):\n{markdown_table(results)}")

@@ -353,3 +353,22 @@ def test_a_cloned_learner_flies_through_the_harness_on_more_emitters_than_it_was
         compare([emitter_model_method(path)], four, runs=1, progress=False)
     one = compare([emitter_model_method(path)], ScenarioConfig(duration=180.0), runs=1, progress=False)
     assert one["methods"]["bc"]["mean_gdop_m"] > 0  # one emitter: the one-emitter rollout's lone view
+
+
+def test_the_shielded_learner_and_references_cost_no_more_than_without():
+    pytest.importorskip("stable_baselines3")
+    from agents.emitters import emitter_model_method, train_emitter_bc
+    from baselines.harness import compare
+
+    cfg = _cfg(2, "single", comm_range=20e3).replace(duration=300.0)  # a binding range: costs to save
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bc.zip"
+        train_emitter_bc(cfg, "substitute", 2, path, epochs=1, batch_size=256)
+        res = compare([emitter_model_method(path), emitter_model_method(path, "bc-safe", shield=True), "substitute",
+                       "substitute-safe"], cfg, runs=1, progress=False)
+    rows = res["methods"]
+    assert rows["bc-safe"]["mean_cost"] <= rows["bc"]["mean_cost"]
+    assert rows["substitute-safe"]["mean_cost"] <= rows["substitute"]["mean_cost"]
