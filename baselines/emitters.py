@@ -36,7 +36,8 @@ from .heuristics import HoldPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
 from .shield import relay_actions, shield_actions
 
-__all__ = ["PerEmitter", "ShieldedEmitters", "shield_swarm", "EMITTER_METHODS", "EMITTER_METHOD_DESCRIPTIONS", "DEFAULT_EMITTER_METHODS", "owners",
+__all__ = ["PerEmitter", "ShieldedEmitters", "shield_swarm", "EMITTER_METHODS", "EMITTER_METHOD_DESCRIPTIONS",
+           "DEFAULT_EMITTER_METHODS", "owners",
            "make_emitter_policy", "fly_emitters", "emitter_lower_bound_episode"]
 
 
