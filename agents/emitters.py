@@ -14,8 +14,10 @@ shared per-UAV network, and the policy that flies it through the harness (docs/e
 - **The policy** (:class:`EmitterModelPolicy`) flies the network's deterministic action; the
   harness takes it as a :class:`baselines.harness.Method` (:func:`emitter_model_method`).
 
-What RL adds on top (a PPO fine-tuning on the several-emitter envs) is not built: the SB3
-VecEnvs of :mod:`agents.vec_env` run the one-emitter envs.
+- **RL on top** (:func:`finetune_emitter_ppo`): PPO from the cloned network (its weights, the
+  standardiser and the value head included) on :class:`EmitterVecEnv`, an SB3 VecEnv of
+  ``n_copies`` episodes x M UAVs (one sub-env per UAV, parameter sharing, every agent the team's
+  accuracy term, the ``"accuracy"`` reward of the v1 ids; the costs in ``info["cost"]``).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
 
 from baselines.emitters import ShieldedEmitters, fly_emitters
 from baselines.harness import Method
@@ -36,7 +39,7 @@ from tdoa_env.envs.interface import EmitterBatch, emitter_rewards, emitters_spac
 from .imitation import Demonstrations, _returns, fit
 
 __all__ = ["LEARNER_OBSERVATION", "learner_policy", "collect_emitter_demonstrations", "train_emitter_bc",
-           "EmitterModelPolicy", "emitter_model_method"]
+           "EmitterModelPolicy", "emitter_model_method", "EmitterVecEnv", "finetune_emitter_ppo"]
 
 LEARNER_OBSERVATION = "relative"
 """The learner's observation layout (size-agnostic rows)."""
@@ -143,7 +146,11 @@ class EmitterModelPolicy:
 
     def _slots(self, cfg: ScenarioConfig) -> int:
         """The emitter slots the network was trained with, read from its observation size."""
-        dim, row = int(self.policy.observation_space.shape[-1]), relative_dim(cfg)
+        return self._slots_of(self.policy, cfg)
+
+    @staticmethod
+    def _slots_of(policy: Any, cfg: ScenarioConfig) -> int:
+        dim, row = int(policy.observation_space.shape[-1]), relative_dim(cfg)
         if dim == row:
             return 1
         if dim % (row + 1):
@@ -164,6 +171,139 @@ class EmitterModelPolicy:
         obs = observe_emitters(self.obs_cfg, views, LEARNER_OBSERVATION)  # (B, M, F)
         action, _ = self.policy.predict(obs.reshape(-1, obs.shape[-1]), deterministic=True)
         return np.asarray(action, dtype=np.float64).reshape(obs.shape[:2] + (3,))
+
+
+class EmitterVecEnv(VecEnv):
+    """SB3 VecEnv over ``n_copies`` episodes of a several-emitter scenario, one sub-env per UAV
+    (``n_copies * M``; sub-env ``c * M + i`` is UAV i of copy c): each observes its row of the
+    ``"relative"`` observation with ``slots`` emitter slots, acts with its 3 commands, and gets
+    the team's accuracy term (:func:`~tdoa_env.envs.interface.emitter_rewards`, ``"accuracy"``);
+    ``info["cost"]`` its own cost. Episodes truncate at ``n_steps`` and restart (SB3's
+    autoreset, ``terminal_observation``); copy c's k-th episode has env seed ``seed + c + k
+    n_copies``."""
+
+    def __init__(self, cfg: ScenarioConfig, n_copies: int = 4, slots: int | None = None, seed: int = 0) -> None:
+        from gymnasium import spaces
+
+        self.cfg = cfg
+        self.slots = cfg.n_emitters if slots is None else int(slots)
+        self._obs_cfg = _slotted(cfg, self.slots)
+        self.n_copies, self.m = int(n_copies), cfg.n_uavs
+        self._batch = EmitterBatch(cfg, self.n_copies)
+        self._next_seed = seed
+        self._episodes = np.zeros(self.n_copies, dtype=np.int64)
+        self._return = np.zeros(self.n_copies)
+        self._actions: np.ndarray | None = None
+        self.render_mode = None
+        super().__init__(self.n_copies * self.m, emitters_space(self._obs_cfg, LEARNER_OBSERVATION, per_agent=True),
+                         spaces.Box(-1.0, 1.0, (3,), dtype=np.float32))
+
+    def _reset_copies(self, copies: np.ndarray) -> None:
+        for c in copies:
+            self._batch.seed(int(c), self._next_seed + int(c) + int(self._episodes[c]) * self.n_copies)
+            self._episodes[c] += 1
+        self._batch.reset(np.asarray(copies))
+        self._return[copies] = 0.0
+
+    def _observe(self) -> np.ndarray:
+        obs = observe_emitters(self._obs_cfg, self._batch.views(), LEARNER_OBSERVATION)  # (C, M, F)
+        return obs.reshape(self.num_envs, -1)
+
+    def reset(self) -> np.ndarray:
+        self._reset_copies(np.arange(self.n_copies))
+        return self._observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        assert self._actions is not None and self._batch.state is not None
+        motion = np.clip(self._actions.reshape(self.n_copies, self.m, 3), -1.0, 1.0)
+        out = self._batch.step(np.arange(self.n_copies), motion)
+        r = emitter_rewards(self.cfg, out, "accuracy")
+        self._return += r.team
+        rewards = np.repeat(r.team, self.m).astype(np.float32)
+        costs = r.agent_costs.reshape(-1)
+        done_copy = self._batch.state.swarm.step >= self.cfg.n_steps
+        dones = np.repeat(done_copy, self.m)
+        infos: list[dict[str, Any]] = [{"cost": float(costs[i])} for i in range(self.num_envs)]
+        obs = self._observe()
+        if done_copy.any():
+            for c in np.flatnonzero(done_copy):
+                for i in range(c * self.m, (c + 1) * self.m):
+                    infos[i].update(terminal_observation=obs[i].copy(), **{"TimeLimit.truncated": True})
+                infos[c * self.m]["episode"] = {"r": float(self._return[c]), "l": int(self.cfg.n_steps)}
+            self._reset_copies(np.flatnonzero(done_copy))
+            obs = self._observe()
+        return obs, rewards, dones, infos
+
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+
+def finetune_emitter_ppo(cfg: ScenarioConfig, init: str | Path, timesteps: int, path: str | Path, seed: int = 0,
+                         n_copies: int = 4, learning_rate: float = 1e-4) -> dict[str, Any]:
+    """PPO from the cloned learner at ``init`` (:func:`train_emitter_bc`'s file) for ``timesteps``
+    agent steps on :class:`EmitterVecEnv` (env seeds from ``2_000_000 + seed * 10_000``), saved
+    to ``path`` as :func:`train_emitter_bc` saves (an existing ``path`` is refused). Returns the
+    run's figures (the mean episode return of the first and the last 10 episodes)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from .nets import Standardize
+
+    path = Path(path)
+    if path.exists():
+        raise ValueError(f"{path} exists: a trained model is never overwritten (choose another path)")
+    torch.set_num_threads(1)
+    start = ActorCriticPolicy.load(str(init), device="cpu")
+    slots = EmitterModelPolicy._slots_of(start, cfg)
+    env = EmitterVecEnv(cfg, n_copies, slots, seed=2_000_000 + seed * 10_000)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=1024, n_epochs=5, learning_rate=learning_rate,
+                gamma=0.99, seed=seed, device="cpu", verbose=0,
+                policy_kwargs={"net_arch": start.net_arch, "features_extractor_class": Standardize,
+                               "log_std_init": -1.0})
+    model.policy.load_state_dict(start.state_dict())
+    returns: list[float] = []
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Log(BaseCallback):
+        def _on_step(self) -> bool:
+            returns.extend(float(i["episode"]["r"]) for i in self.locals["infos"] if "episode" in i)
+            return True
+
+    model.learn(timesteps, callback=_Log())
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        model.policy.save(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    first, last = returns[:10], returns[-10:]
+    return {"timesteps": int(timesteps), "episodes": len(returns),
+            "first_return": float(np.mean(first)) if first else None,
+            "last_return": float(np.mean(last)) if last else None}
 
 
 def _shielded_model(path: str, name: str) -> ShieldedEmitters:

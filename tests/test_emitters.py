@@ -372,3 +372,26 @@ def test_the_shielded_learner_and_references_cost_no_more_than_without():
     rows = res["methods"]
     assert rows["bc-safe"]["mean_cost"] <= rows["bc"]["mean_cost"]
     assert rows["substitute-safe"]["mean_cost"] <= rows["substitute"]["mean_cost"]
+
+
+def test_ppo_fine_tunes_the_cloned_learner_on_the_several_emitter_vec_env(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from agents.emitters import EmitterModelPolicy, EmitterVecEnv, finetune_emitter_ppo, train_emitter_bc
+
+    cfg = _cfg(2, "multi").replace(duration=180.0)
+    env = EmitterVecEnv(cfg, n_copies=2, slots=3, seed=5)
+    obs = env.reset()
+    assert obs.shape == (40, env.observation_space.shape[0]) and env.observation_space.contains(obs[0])
+    for t in range(3):
+        env.step_async(np.zeros((40, 3)))
+        obs, rew, done, infos = env.step_wait()
+        per_copy = rew.reshape(2, 20)
+        assert (per_copy == per_copy[:, :1]).all()  # every UAV of a copy gets its team's term
+    assert done.all() and "terminal_observation" in infos[0] and "episode" in infos[0]
+    bc = tmp_path / "bc.zip"
+    train_emitter_bc(cfg, "substitute", 2, bc, slots=3, epochs=1, batch_size=256)
+    out = finetune_emitter_ppo(cfg, bc, 640, tmp_path / "ppo.zip", n_copies=2)
+    assert out["episodes"] >= 1
+    assert EmitterModelPolicy(tmp_path / "ppo.zip")._slots(cfg) == 3
+    with pytest.raises(ValueError, match="never overwritten"):
+        finetune_emitter_ppo(cfg, bc, 64, tmp_path / "ppo.zip")
