@@ -382,7 +382,7 @@ def test_ppo_fine_tunes_the_cloned_learner_on_the_several_emitter_vec_env(tmp_pa
     env = EmitterVecEnv(cfg, n_copies=2, slots=3, seed=5)
     obs = env.reset()
     assert obs.shape == (40, env.observation_space.shape[0]) and env.observation_space.contains(obs[0])
-    for t in range(3):
+    for _ in range(3):
         env.step_async(np.zeros((40, 3)))
         obs, rew, done, infos = env.step_wait()
         per_copy = rew.reshape(2, 20)
