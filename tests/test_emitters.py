@@ -395,3 +395,25 @@ def test_ppo_fine_tunes_the_cloned_learner_on_the_several_emitter_vec_env(tmp_pa
     assert EmitterModelPolicy(tmp_path / "ppo.zip")._slots(cfg) == 3
     with pytest.raises(ValueError, match="never overwritten"):
         finetune_emitter_ppo(cfg, bc, 64, tmp_path / "ppo.zip")
+
+
+@pytest.mark.parametrize("channel", ["single", "multi"])
+def test_the_compiled_step_gives_every_emitter_the_same_bits(channel):
+    """Each emitter's rows step with the one-emitter step's ``compiled`` (tests/test_compiled_step.py
+    checks it bit for bit): a several-emitter batch flown both ways is the same, step after step."""
+    from tdoa_env.envs.interface import EmitterBatch
+
+    cfg = _cfg(3, channel)
+    batches = [EmitterBatch(cfg, 2, compiled=c) for c in (False, True)]
+    for b in batches:
+        for i in range(2):
+            b.seed(i, 40 + i)
+        b.reset(np.arange(2))
+    acts = np.random.default_rng(3).uniform(-1, 1, (4, 2, cfg.n_uavs, 3))
+    for t in range(4):
+        for b in batches:
+            b.step(np.arange(2), acts[t])
+        for e in range(3):
+            for name in ("uav_pos", "track_mean", "track_cov", "selected", "fix", "gdop_estimate"):
+                np.testing.assert_array_equal(getattr(batches[0].state.emitters[e], name),
+                                              getattr(batches[1].state.emitters[e], name))
