@@ -37,6 +37,7 @@ from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import EmitterBatch, emitter_rewards, emitters_space, observe_emitters, relative_dim
 
 from .imitation import Demonstrations, _returns, fit
+from .vec_env import SB3VecEnvPlumbing
 
 __all__ = ["LEARNER_OBSERVATION", "learner_policy", "collect_emitter_demonstrations", "train_emitter_bc",
            "EmitterModelPolicy", "emitter_model_method", "EmitterVecEnv", "finetune_emitter_ppo"]
@@ -173,7 +174,7 @@ class EmitterModelPolicy:
         return np.asarray(action, dtype=np.float64).reshape(obs.shape[:2] + (3,))
 
 
-class EmitterVecEnv(VecEnv):
+class EmitterVecEnv(SB3VecEnvPlumbing, VecEnv):
     """SB3 VecEnv over ``n_copies`` episodes of a several-emitter scenario, one sub-env per UAV
     (``n_copies * M``; sub-env ``c * M + i`` is UAV i of copy c): each observes its row of the
     ``"relative"`` observation with ``slots`` emitter slots, acts with its 3 commands, and gets
@@ -236,26 +237,6 @@ class EmitterVecEnv(VecEnv):
             self._reset_copies(np.flatnonzero(done_copy))
             obs = self._observe()
         return obs, rewards, dones, infos
-
-    def close(self) -> None:
-        return None
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)
 
 
 def finetune_emitter_ppo(cfg: ScenarioConfig, init: str | Path, timesteps: int, path: str | Path, seed: int = 0,

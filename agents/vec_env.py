@@ -42,10 +42,39 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from tdoa_env.core import ScenarioDistribution, check_action, held_course_gdop
 from tdoa_env.envs import interface as api
 
-__all__ = ["CentralVecEnv", "ParallelVecEnv"]
+__all__ = ["CentralVecEnv", "ParallelVecEnv", "SB3VecEnvPlumbing"]
 
 
-class _BatchVecEnv(VecEnv):
+class SB3VecEnvPlumbing:
+    """The parts of SB3's ``VecEnv`` API a batched env answers the same way for every sub-env
+    (one object behind them all): attributes, methods, wrappers, close."""
+
+    num_envs: int
+
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices: Any) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+
+class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
     """Shared machinery: a batch of episode copies, SB3 autoreset and seeding.
 
     The copies run in parts (:class:`~tdoa_env.envs.interface.EpisodeBatch` each): one part of
@@ -196,29 +225,6 @@ class _BatchVecEnv(VecEnv):
             batch.rngs = list(part["rngs"])
         self._pending_seeds = saved["pending"]
         self._episode_return, self._episode_length = saved["ret"], saved["len"]
-
-    # -- the rest of SB3's VecEnv API ---------------------------------------------------------
-    def close(self) -> None:
-        return None
-
-    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def _indices(self, indices: Any) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
 
     # -- per front-end ---------------------------------------------------------------------
     def _copy_of(self, i: int) -> int:
