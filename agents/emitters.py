@@ -210,13 +210,6 @@ class EmitterVecEnv(SB3VecEnvPlumbing, VecEnv):
         obs = observe_emitters(self._obs_cfg, self._batch.views(), LEARNER_OBSERVATION)  # (C, M, F)
         return obs.reshape(self.num_envs, -1)
 
-    def reset(self) -> np.ndarray:
-        self._reset_copies(np.arange(self.n_copies))
-        return self._observe()
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
-
     def step_wait(self):
         assert self._actions is not None and self._batch.state is not None
         motion = np.clip(self._actions.reshape(self.n_copies, self.m, 3), -1.0, 1.0)

@@ -46,10 +46,27 @@ __all__ = ["CentralVecEnv", "ParallelVecEnv", "SB3VecEnvPlumbing"]
 
 
 class SB3VecEnvPlumbing:
-    """The parts of SB3's ``VecEnv`` API a batched env answers the same way for every sub-env
-    (one object behind them all): attributes, methods, wrappers, close."""
+    """The parts of SB3's ``VecEnv`` API a batched env of ``n_copies`` episode copies answers the
+    same way for every sub-env (one object behind them all): reset (its ``_reset_copies`` of every
+    copy, then ``_observe``), the action handed to ``step_wait``, attributes, methods, wrappers,
+    close."""
 
     num_envs: int
+    n_copies: int
+    _actions: np.ndarray | None
+
+    def _reset_copies(self, copies: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _observe(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self) -> np.ndarray:
+        self._reset_copies(np.arange(self.n_copies))
+        return self._observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
 
     def close(self) -> None:
         return None
@@ -147,13 +164,6 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
         self._episode_return[copies] = 0.0
         self._episode_length[copies] = 0
 
-    def reset(self) -> np.ndarray:
-        self._reset_copies(np.arange(self.n_copies))
-        return self._observe()
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
-
     def step_wait(self):
         if not self.started:
             raise RuntimeError("call reset() before step()")
@@ -232,9 +242,6 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
 
     def _subs(self, copies: np.ndarray, m: int | None = None) -> np.ndarray:
         """The sub-env indices of ``copies`` (of their first ``m`` agents; all with None)."""
-        raise NotImplementedError
-
-    def _observe(self) -> np.ndarray:
         raise NotImplementedError
 
     def _motion(self, actions: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView, member_mask
 from tdoa_env.envs.interface import VIOLATION_INFO_KEYS as VIOLATION_KEYS
-from tdoa_env.envs.interface import EmitterBatch, check_env_action, emitter_infos, emitter_rewards
+from tdoa_env.envs.interface import EmitterBatch, check_env_action, emitter_infos
 
 from .heuristics import HoldPolicy
 from .planner import PRESETS, GreedyGradientPlanner, ScreeningPlanner, SubstitutePlanner, reachable_lower_bound
@@ -219,7 +219,7 @@ def fly_emitters(method: Any, cfg: ScenarioConfig, seeds: Sequence[int], record:
         if after is not None:
             after(t, step)
         info = emitter_infos(cfg, batch.state, step)
-        acc = emitter_rewards(cfg, step, "accuracy").team
+        acc = info["team_accuracy"]  # the team's accuracy term, emitter_rewards' "accuracy"
         miss = info["fix"][:, :k_e] - info["emitter_true"][:, :k_e]  # (B, K, 3)
         fixed = np.isfinite(info["fix_error_m"][:, :k_e])
         with np.errstate(invalid="ignore"):

@@ -529,8 +529,7 @@ class ScenarioConfig:
                              f"{k_e * self.n_select} UAVs, n_uavs is {self.n_uavs}")
         if self.n_select_max:
             raise ValueError("n_select_max: sets that grow are for one emitter; with extra_emitters it must be 0")
-        own_used = sum(c.count for c in self.receivers) < self.n_uavs
-        if (own_used and self.clock != "synchronised") or any(c.clock != "synchronised" for c in self.receivers):
+        if not self.clocks_synchronised:
             raise ValueError("clock: with extra_emitters every receiver's clock must be 'synchronised' (a UAV's "
                              "clock offset is one for all the emitters it hears; not modelled)")
         for i, e in enumerate(self.extra_emitters):
@@ -612,6 +611,14 @@ class ScenarioConfig:
     def n_support(self) -> int:
         """E, the support slots of a step's set: ``set_size_max - n_select`` (0: fixed sets)."""
         return self.set_size_max - self.n_select
+
+    @property
+    def clocks_synchronised(self) -> bool:
+        """Whether every UAV's clock is synchronised: the scenario's own clock where some UAV is
+        of its class, and every receiver class's (without building the classes)."""
+        own_used = sum(c.count for c in self.receivers) < self.n_uavs
+        return not ((own_used and self.clock != "synchronised") or any(c.clock != "synchronised"
+                                                                         for c in self.receivers))
 
     @property
     def n_emitters(self) -> int:
@@ -850,30 +857,38 @@ def _tracker_from_dict(value: Any) -> TrackerConfig:
     return TrackerConfig(**{k: (_as_float(f"tracker.{k}", v) if k != "max_misses" else v) for k, v in value.items()})
 
 
-def _receiver_classes(value: Any) -> tuple[ReceiverClass, ...]:
-    """``receivers`` as a tuple of :class:`ReceiverClass` (TOML gives a list of tables);
-    ``ValueError`` naming ``receivers[i]`` and the key."""
+def _tables(name: str, what: str, value: Any, cls: type, required: tuple[str, ...],
+            build: Callable[[dict[str, Any]], Any]) -> tuple[Any, ...]:
+    """A list field of dataclass tables (TOML gives a list of tables) as a tuple of ``cls``:
+    instances kept, each dict checked for unknown keys and the ``required`` ones, then
+    ``build(dict)``; ``ValueError`` naming ``name[i]`` and the key (``what`` names the items)."""
     if not isinstance(value, (tuple, list)):
-        raise ValueError(f"receivers must be a list of receiver classes, got {value!r}")
-    known = {f.name for f in fields(ReceiverClass)}
+        raise ValueError(f"{name} must be a list of {what}, got {value!r}")
+    known = {f.name for f in fields(cls)}
     out = []
     for i, c in enumerate(value):
-        if isinstance(c, ReceiverClass):
+        if isinstance(c, cls):
             out.append(c)
             continue
         if not isinstance(c, dict):
-            raise ValueError(f"receivers[{i}] must be a table, got {c!r}")
+            raise ValueError(f"{name}[{i}] must be a table, got {c!r}")
         for key in c:
             if key not in known:
-                raise ValueError(unknown_name(f"receivers[{i}] key", key, sorted(known)))
-        if "count" not in c or "sigma_toa" not in c:
-            raise ValueError(f"receivers[{i}] must give count and sigma_toa")
+                raise ValueError(unknown_name(f"{name}[{i}] key", key, sorted(known)))
+        if any(r not in c for r in required):
+            raise ValueError(f"{name}[{i}] must give {' and '.join(required)}")
         try:
-            out.append(ReceiverClass(**{k: (_as_float(k, v) if k in ("sigma_toa", "clock_std", "clock_drift_std")
-                                            else v) for k, v in c.items()}))
+            out.append(build(c))
         except ValueError as exc:
-            raise ValueError(f"receivers[{i}].{exc}") from None
+            raise ValueError(f"{name}[{i}].{exc}") from None
     return tuple(out)
+
+
+def _receiver_classes(value: Any) -> tuple[ReceiverClass, ...]:
+    """``receivers`` as a tuple of :class:`ReceiverClass` (:func:`_tables`)."""
+    return _tables("receivers", "receiver classes", value, ReceiverClass, ("count", "sigma_toa"),
+                   lambda c: ReceiverClass(**{k: (_as_float(k, v) if k in ("sigma_toa", "clock_std", "clock_drift_std")
+                                                  else v) for k, v in c.items()}))
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
@@ -883,28 +898,8 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _emitter_specs(value: Any) -> tuple[EmitterSpec, ...]:
-    """``extra_emitters`` as a tuple of :class:`EmitterSpec` (TOML gives a list of tables);
-    ``ValueError`` naming ``extra_emitters[i]`` and the key."""
-    if not isinstance(value, (tuple, list)):
-        raise ValueError(f"extra_emitters must be a list of emitters, got {value!r}")
-    known = {f.name for f in fields(EmitterSpec)}
-    out = []
-    for i, c in enumerate(value):
-        if isinstance(c, EmitterSpec):
-            out.append(c)
-            continue
-        if not isinstance(c, dict):
-            raise ValueError(f"extra_emitters[{i}] must be a table, got {c!r}")
-        for key in c:
-            if key not in known:
-                raise ValueError(unknown_name(f"extra_emitters[{i}] key", key, sorted(known)))
-        if "waypoints" not in c:
-            raise ValueError(f"extra_emitters[{i}] must give waypoints")
-        try:
-            out.append(EmitterSpec(**c))
-        except ValueError as exc:
-            raise ValueError(f"extra_emitters[{i}].{exc}") from None
-    return tuple(out)
+    """``extra_emitters`` as a tuple of :class:`EmitterSpec` (:func:`_tables`)."""
+    return _tables("extra_emitters", "emitters", value, EmitterSpec, ("waypoints",), lambda c: EmitterSpec(**c))
 
 
 def toml_value(v: Any) -> str:

@@ -43,8 +43,7 @@ def _groups(cfg: ScenarioConfig) -> list[tuple[ClockModel, NDArray[np.intp]]]:
 def clocks_on(cfg: ScenarioConfig) -> bool:
     """True when some UAV's clock is not synchronised (without building the classes: the
     simulation asks at every bound)."""
-    own_used = sum(c.count for c in cfg.receivers) < cfg.n_uavs
-    return (own_used and cfg.clock != "synchronised") or any(c.clock != "synchronised" for c in cfg.receivers)
+    return not cfg.clocks_synchronised
 
 
 def beacon_on(cfg: ScenarioConfig) -> bool:
