@@ -192,3 +192,46 @@ def test_far_emitter_keeps_its_digits():
     idx, val = best_subsets(pos, x, top=5)
     np.testing.assert_allclose(val, gdop(pos[idx], x), rtol=1e-8)
     np.testing.assert_allclose(val, np.sort(ref)[:5], rtol=1e-8)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(5, 24), k=st.integers(3, 6), top=st.integers(1, 12),
+       kind=st.sampled_from(["random", "one-altitude", "clustered", "duplicates", "on-emitter", "far", "swarm"]),
+       weighted=st.booleans(), altitude=st.booleans())
+def test_pruned_ranking_is_the_unpruned_enumeration_bit_for_bit(seed, m, k, top, kind, weighted, altitude):
+    """The interlacing bounds only skip sets that cannot enter the heap: the pruned kernel gives
+    the full enumeration's sets and values exactly, in a mixed batch of every kind of geometry
+    (ties, degenerate sets, a receiver on the emitter, a far emitter, a paper-like swarm), with
+    per-receiver weights and an altitude term, at every k (the plane test is k = 4's)."""
+    from tdoa_env.core import _rank
+
+    rng = np.random.default_rng(seed)
+    k = min(k, m - 1)
+    top = min(top, len(list(combinations(range(m), k))))
+    swarms = []
+    for b in range(4):
+        if kind == "swarm" or b == 3:  # UAVs within 2 km of each other, the emitter 5-40 km away
+            x = np.array([rng.uniform(5e3, 4e4), rng.uniform(-1e4, 1e4), 0.0])
+            pos = np.c_[rng.uniform(0, 2e3, m), rng.uniform(0, 2e3, m), rng.uniform(100, 300, m)]
+        elif kind in ("on-emitter", "far"):
+            pos, x = geometry_of("random", rng, m)
+            if kind == "on-emitter":
+                pos[rng.integers(m)] = x
+            else:
+                x = x + np.array([3e7, 0.0, 0.0])
+        else:
+            pos, x = geometry_of(kind, rng, m)
+        swarms.append((pos, x))
+    p = np.stack([s[0] for s in swarms])
+    x = np.stack([s[1] for s in swarms])
+    w = rng.uniform(1.0, 4.0, (4, m)) if weighted else np.ones((4, m))
+    feats, bad = _rank.features(p, x, w)
+    zinfo = rng.uniform(0.0, 0.5, 4) * altitude
+    full = _rank.rank_all(feats, bad, zinfo, k, top, False)
+    pruned = _rank.rank_all(feats, bad, zinfo, k, top, True)
+    np.testing.assert_array_equal(pruned[0], full[0])
+    np.testing.assert_array_equal(pruned[1], full[1])
+    for b in range(4):  # and each swarm alone
+        alone = _rank.rank_all(feats[b:b + 1], bad[b:b + 1], zinfo[b:b + 1], k, top, True)
+        np.testing.assert_array_equal(alone[0][0], full[0][b])
+        np.testing.assert_array_equal(alone[1][0], full[1][b])

@@ -8,6 +8,20 @@ swarm's mean direction: :func:`features`) are summed level by level
 trace of the inverse information is closed form, and the ``top`` best sets are kept in a bounded
 max-heap keyed by (value, enumeration order). Memory is O(B * top * k), whatever C(M, k) is.
 
+Pruning (:func:`rank_all`, exact): adding a member to a set adds a positive semidefinite rank-one
+term to its centred information (the parallel-axis identity), so by Cauchy interlacing the
+eigenvalues mu of any completion of a prefix G (lambda_1 >= lambda_2 >= lambda_3) satisfy
+mu_{i+r} <= lambda_i after r more members. Hence trace(G_set^-1) >= 1/lambda_1 + 1/lambda_2 >=
+tr(G) / e_2(G) with one member to go and >= 1/tr(G) with two (:func:`_prefix_pruned`), and for
+a set of four whose three-member prefix spans a plane with normal n (no altitude information),
+mu_3 <= n^T G_set n = a_j (n . (v_j - v_prefix))^2 per candidate j, so trace >= 1/mu_3 + 1/lambda_1
+(the test in the tight loop). A prefix or candidate whose bound exceeds the heap's worst value
+(with a relative margin of 1e-6, far above the rounding of these bounds under the gate
+``worst * max(w) * max|v|^2 < 1e7``) cannot enter the heap and is skipped with its enumeration
+orders counted, so the result is the unpruned enumeration's, bit for bit (the sets that are
+evaluated are evaluated alike; tests/test_ranking.py compares the two). About 2x fewer
+operations on the paper's swarms at k = 4 (docs/performance.md).
+
 Ties: two sets with the same value rank by enumeration order (lexicographic for the full
 ranking, row order for an explicit list), as ``numpy.argsort(kind="stable")`` would.
 """
@@ -176,8 +190,39 @@ def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
     return f, bad
 
 
+# Pruning's margin and gate (module docstring): a bound must exceed the heap's worst by this
+# relative margin, and pruning runs only while worst * max(w) * max|v|^2 is below the gate.
+_PRUNE_MARGIN = 1e-6
+_PRUNE_GATE = 1e7
+
+
+@njit(inline="always")
+def _prefix_pruned(sw: float, sx: float, sy: float, sz: float, sxx: float, syy: float, szz: float, sxy: float,
+                   sxz: float, syz: float, zinfo: float, r: int, limit: float) -> bool:
+    """True when no completion of a prefix (its summed features) by ``r`` more members can have
+    trace(G^-1) below ``limit``: the bound tr/e_2 (r = 1) or 1/tr (r = 2) of the interlacing
+    argument, on sw * G (no division). Never true for r > 2 or a prefix with no information."""
+    gxx = sw * sxx - sx * sx
+    gyy = sw * syy - sy * sy
+    gzz = sw * (szz + zinfo) - sz * sz
+    gxy = sw * sxy - sx * sy
+    gxz = sw * sxz - sx * sz
+    gyz = sw * syz - sy * sz
+    tr = gxx + gyy + gzz
+    if not tr > 0.0:
+        return False
+    if r == 1:
+        e2 = (gyy * gzz - gyz * gyz) + (gxx * gzz - gxz * gxz) + (gxx * gyy - gxy * gxy)
+        if e2 > 1e-6 * tr * tr:  # well conditioned enough for tr / e2; else the weaker 1 / tr
+            return tr * sw > limit * e2
+    if r <= 2:
+        return sw > limit * tr
+    return False
+
+
 @njit()
-def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top: int) -> tuple[np.ndarray, np.ndarray]:
+def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top: int,
+             prune: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The ``top`` best of all k-subsets, per swarm.
 
     Args:
@@ -186,6 +231,8 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
         zinfo: (B,) information of an altitude pseudo-measurement added to every set's zz element
             (relative units; 0: unconstrained).
         k: set size. top: how many to keep (<= C(M, k)).
+        prune: skip the prefixes and candidates that provably cannot enter the heap (the module
+            docstring); the same result as False, which visits every set (the tests' reference).
 
     Returns:
         ((B, top, k) int64 receiver indices, ascending within a set; (B, top) trace(G^-1)),
@@ -200,11 +247,25 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
     hv = np.empty(top)
     ho = np.empty(top, dtype=np.int64)
     hs = np.empty((top, k), dtype=np.int64)
+    vv = np.empty((m, 3))  # each receiver's v (the features' w v / w)
+    comb = np.zeros((m + 1, k + 1), dtype=np.int64)  # comb[n, c] = C(n, c): the sets a pruned prefix holds
+    for n in range(m + 1):
+        comb[n, 0] = 1
+        for c in range(1, min(n, k) + 1):
+            comb[n, c] = comb[n - 1, c - 1] + comb[n - 1, c]
     for b in range(nb):
         f = feats[b]
         zb = zinfo[b]
         hv[:] = np.inf
         ho[:] = np.iinfo(np.int64).max
+        vmax2 = 0.0
+        wmax = 0.0
+        for q in range(m):
+            iw = 1.0 / f[q, 0]
+            vv[q, 0], vv[q, 1], vv[q, 2] = f[q, 1] * iw, f[q, 2] * iw, f[q, 3] * iw
+            vmax2 = max(vmax2, vv[q, 0] * vv[q, 0] + vv[q, 1] * vv[q, 1] + vv[q, 2] * vv[q, 2])
+            wmax = max(wmax, f[q, 0])
+        gate = _PRUNE_GATE / (vmax2 * wmax) if prune and vmax2 * wmax > 0.0 else 0.0  # prune while worst < gate
         order = 0
         level = 0
         idx[0] = 0
@@ -220,6 +281,14 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
             for c in range(10):
                 acc[level + 1, c] = acc[level, c] + f[i, c]
             nbad[level + 1] = nbad[level] + (1 if bad[b, i] else 0)
+            s = level + 1  # the prefix's size; k - s members to go
+            if s >= k - 2 and s >= 2 and s < k and nbad[s] == 0 and hv[0] < gate:
+                a = acc[s]
+                if _prefix_pruned(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], zb, k - s,
+                                  hv[0] * (1.0 + _PRUNE_MARGIN)):
+                    order += comb[m - i - 1, k - s]  # every set under this prefix, counted unvisited
+                    idx[level] += 1
+                    continue
             if level < k - 2:
                 idx[level + 1] = i + 1
                 level += 1
@@ -228,7 +297,30 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
             a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
             prefix_bad = nbad[k - 1] > 0
             worst = hv[0]
+            # sets of four, no altitude information: the prefix's plane normal (nx, ny, nz) bounds
+            # each candidate's weakest direction (module docstring); limit = worst - 1/tr(G3)
+            plane = False
+            nx = ny = nz = nn = h = itr = limit = 0.0
+            if k == 4 and zb == 0.0 and not prefix_bad and worst < gate:
+                i0, i1 = idx[0], idx[1]
+                e1x, e1y, e1z = vv[i1, 0] - vv[i0, 0], vv[i1, 1] - vv[i0, 1], vv[i1, 2] - vv[i0, 2]
+                e2x, e2y, e2z = vv[i, 0] - vv[i0, 0], vv[i, 1] - vv[i0, 1], vv[i, 2] - vv[i0, 2]
+                nx, ny, nz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+                nn = nx * nx + ny * ny + nz * nz
+                tr = (a4 - a1 * a1 / a0) + (a5 - a2 * a2 / a0) + (a6 - a3 * a3 / a0)
+                # the normal only where the prefix is no line (sine of its angle >= 1e-4)
+                if nn > 1e-8 * (e1x * e1x + e1y * e1y + e1z * e1z) * (e2x * e2x + e2y * e2y + e2z * e2z) and tr > 0.0:
+                    plane = True
+                    h = nx * vv[i0, 0] + ny * vv[i0, 1] + nz * vv[i0, 2]
+                    itr = 1.0 / tr
+                    limit = worst * (1.0 + _PRUNE_MARGIN) - itr
             for j in range(i + 1, m):
+                if plane:  # trace >= 1/mu_3 + 1/lambda_1 > worst: skip (a0 * wj / (a0 + wj) is the update's weight)
+                    t = nx * vv[j, 0] + ny * vv[j, 1] + nz * vv[j, 2] - h
+                    wj = f[j, 0]
+                    if a0 * wj * t * t * limit < (a0 + wj) * nn:
+                        order += 1
+                        continue
                 if prefix_bad or bad[b, j]:
                     v = np.inf
                 else:
@@ -244,6 +336,7 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
                     idx[k - 1] = j
                     _heap_push(hv, ho, hs, idx, v, order)
                     worst = hv[0]
+                    limit = worst * (1.0 + _PRUNE_MARGIN) - itr
                 order += 1
             idx[level] += 1
         _sorted_heap(hv, ho, hs, out_sets[b], out_vals[b])
