@@ -568,6 +568,21 @@ class ScenarioConfig:
                                  "and the tracker's covariances underflow")
 
     @functools.cached_property
+    def _memo(self) -> dict[str, Any]:
+        """Values derived from this config, built once per config object (:meth:`derived`)."""
+        return {}
+
+    def derived(self, key: str, build: Callable[[ScenarioConfig], Any]) -> Any:
+        """``build(self)``, built on the first call for ``key`` and kept with this config object
+        (configs are frozen, so it never goes stale): what the simulation derives from a config at
+        every step (the compiled step's scalars and tables). ``build`` must return what no caller
+        mutates (read-only arrays, tuples)."""
+        memo = self._memo
+        if key not in memo:
+            memo[key] = build(self)
+        return memo[key]
+
+    @functools.cached_property
     def uav_classes(self) -> tuple[ReceiverClass, ...]:
         """Every UAV's receiver class, (M,) in UAV order: the classes of ``receivers`` for the
         first UAVs, the scenario's own (``sigma_toa`` and clock fields) for the rest. Built once

@@ -35,9 +35,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike, DTypeLike, NDArray
 
 from ._util import gather_rows, norm
 from .clocks import beacon_correction
@@ -510,11 +511,12 @@ def measuring_sets(selected: NDArray[np.intp], support: NDArray[np.intp]) -> NDA
     return np.concatenate([selected, support], -1)
 
 
-def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int) -> NDArray[np.bool_]:
-    """(..., M) true for the UAVs that measure: the sets ``selected`` (..., k) and their used
-    ``support`` (..., E; -1 pads), of swarms of ``m`` UAVs."""
+def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int,
+                dtype: DTypeLike = bool) -> NDArray[Any]:
+    """(..., M) true (1 in ``dtype``) for the UAVs that measure: the sets ``selected`` (..., k)
+    and their used ``support`` (..., E; -1 pads), of swarms of ``m`` UAVs."""
     lead = selected.shape[:-1]
-    flat = np.zeros((int(np.prod(lead)), m), dtype=bool)
+    flat = np.zeros((int(np.prod(lead)), m), dtype=dtype)
     rows = np.arange(flat.shape[0])[:, None]
     flat[rows, selected.reshape(flat.shape[0], -1)] = True  # fancy indexing: put_along_axis's cost is its index set-up
     if support.shape[-1]:  # an unused slot marks the reference again
@@ -905,7 +907,6 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
     from . import _step  # the compiled kernels (numba), loaded on first use
 
     b = state.batch_size
-    base = uav_timing_std(cfg)
     if selection == "scores":
         if scores is None:
             raise ValueError("selection 'scores' needs scores of shape (B, M)")
@@ -916,10 +917,9 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
             raise ValueError(f"state.fixed_set must hold UAV indices in [0, {cfg.n_uavs}), got {given.tolist()}")
     else:
         given, use_given = state.selected, False
-    action = np.broadcast_to(action, (b, cfg.n_uavs, 3))  # as numpy broadcasts an (M, 3) action of one episode
-    wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
-    seg, cum = waypoint_legs(wps)
-    par = _kernel_params(cfg)
+    if action.shape != (b, cfg.n_uavs, 3):  # as numpy broadcasts an (M, 3) action of one episode
+        action = np.broadcast_to(action, (b, cfg.n_uavs, 3))
+    base, wps, seg, cum, par, fin, zones = cfg.derived("compiled_step", _kernel_constants)
     f64 = np.ascontiguousarray
     (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
      near) = _step.advance(
@@ -934,10 +934,8 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         wps, cum, seg, par)
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
-    fin = np.append(par[:4], [cfg.min_separation, cfg.comm_range])  # the noise scalars, then the limits
     fix_cov = _step.fix_covariance(selected, believed, fix, base, fin)
     new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
-    zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
     g_true, g_est, fix_err, track_err, sep, comm, nofly = _step.outputs(
         pos, np.ascontiguousarray(mean[:, :3]), new_mean, selected, e_pos, fix, base, zones, fin)
     selected = selected.astype(np.intp, copy=False)
@@ -966,8 +964,8 @@ def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, headin
         from . import _step
 
         n, k = pos.shape[:2]
-        base = uav_timing_std(cfg)[np.broadcast_to(np.arange(k) if members is None else members, (n, k))]
-        par = _kernel_params(cfg)
+        timing, _, _, _, par, _, _ = cfg.derived("compiled_step", _kernel_constants)
+        base = timing[np.broadcast_to(np.arange(k) if members is None else members, (n, k))]
         f64 = np.ascontiguousarray
         return _step.rollout(f64(np.broadcast_to(pos, (n, k, 3)), dtype=np.float64),
                              f64(np.broadcast_to(speed, (n, k)), dtype=np.float64),
@@ -983,6 +981,23 @@ def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, headin
         out_g.append(scenario_gdop(cfg, p, e, members, step + ahead + 1))
     n, k = np.shape(pos)[:2]
     return (np.array(out_p).reshape(-1, n, k, 3), np.array(out_g).reshape(-1, n))
+
+
+def _kernel_constants(cfg: ScenarioConfig) -> tuple[FloatArray, ...]:
+    """What the compiled step reads of ``cfg`` at every step, built once per config
+    (:meth:`~tdoa_env.core.config.ScenarioConfig.derived`), never written: each UAV's timing std (M,),
+    the emitter's waypoints (W, 3) with their legs and cumulative lengths, the kernels' scalars
+    (:func:`_kernel_params`), the noise scalars followed by the separation and comm limits, and the
+    no-fly zones (Z, 3)."""
+    wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
+    seg, cum = waypoint_legs(wps)
+    par = _kernel_params(cfg)
+    fin = np.append(par[:4], [cfg.min_separation, cfg.comm_range])
+    zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
+    # writable, as numba's signatures for these arguments expect (a read-only array is another
+    # type, compiled again): the kernels and the callers only read them
+    parts = (uav_timing_std(cfg), wps, seg, cum, par, fin, zones)
+    return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in parts)
 
 
 def _kernel_params(cfg: ScenarioConfig) -> FloatArray:
@@ -1006,7 +1021,9 @@ def _track_update(cfg: ScenarioConfig, mean: FloatArray, cov: FloatArray, fix: F
     new_mean, new_cov, accepted, _ = kf_update(mean, cov, fix, fix_cov, gate=t.gate)
     misses = np.where(accepted, 0, misses + 1)
     # A track that rejected max_misses fixes in a row restarts from the current (finite) fix.
-    restart = (misses >= t.max_misses) & np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
+    restart = misses >= t.max_misses
+    if restart.any():
+        restart &= np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
     if restart.any():
         rm, rc = kf_init(np.where(restart[:, None], fix, 0.0),
                          np.where(restart[:, None, None], fix_cov, np.eye(3)), t.init_speed_std)

@@ -78,8 +78,9 @@ def kf_update(
     z = np.asarray(fix, dtype=np.float64)
     r = np.asarray(fix_cov, dtype=np.float64)
     finite = np.isfinite(z).all(-1) & np.isfinite(r).all((-1, -2))
-    z_safe = np.where(finite[..., None], z, m[..., :3])
-    r_safe = np.where(finite[..., None, None], r, np.eye(3))
+    every = bool(finite.all())  # the common case: no row to mask (the same values, fewer calls)
+    z_safe = z if every else np.where(finite[..., None], z, m[..., :3])
+    r_safe = r if every else np.where(finite[..., None, None], r, np.eye(3))
     innov = z_safe - m[..., :3]
     s = p[..., :3, :3] + r_safe
     s_inv = np.linalg.inv(s)
@@ -87,10 +88,13 @@ def kf_update(
     accepted = finite & (nis <= gate)
     k = p[..., :, :3] @ s_inv  # (..., 6, 3)
     new_m = m + np.einsum("...ij,...j->...i", k, innov)
-    ikh = np.broadcast_to(np.eye(6), p.shape).copy()
+    ikh = np.zeros(p.shape)
+    ikh.reshape(-1, 36)[:, ::7] = 1.0  # the identity in every row
     ikh[..., :, :3] -= k
     new_p = ikh @ p @ np.swapaxes(ikh, -1, -2) + k @ r_safe @ np.swapaxes(k, -1, -2)
     new_p = 0.5 * (new_p + np.swapaxes(new_p, -1, -2))
+    if accepted.all():
+        return new_m, new_p, accepted, nis
     out_m = np.where(accepted[..., None], new_m, m)
     out_p = np.where(accepted[..., None, None], new_p, p)
     return out_m, out_p, accepted, np.where(finite, nis, np.inf)

@@ -40,7 +40,7 @@ def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, 
     """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies);
     ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info)."""
     v = out.violations
-    mask = member_mask(out.selected, out.support, state.uav_speed.shape[-1]).astype(np.int8)
+    mask = member_mask(out.selected, out.support, state.uav_speed.shape[-1], np.int8)
     return {
         "gdop": np.array(out.gdop),
         "gdop_estimate": np.array(out.gdop_estimate),
@@ -110,5 +110,5 @@ def info_row(batched: dict[str, np.ndarray], b: int) -> dict[str, Any]:
     row: dict[str, Any] = {}
     for key, value in batched.items():
         x = value[b]
-        row[key] = x.item() if np.ndim(x) == 0 else np.array(x)
+        row[key] = x.item() if x.ndim == 0 else x.copy()  # every entry is an array: its rows have ndim
     return row

@@ -143,7 +143,7 @@ def _nearest(view: SwarmView, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _membership(view: SwarmView) -> np.ndarray:
     """(B, M) 1.0 for the UAVs that measure: the current set and its support."""
-    return member_mask(view.selected, view.support, view.uav_speed.shape[-1]).astype(np.float64)
+    return member_mask(view.selected, view.support, view.uav_speed.shape[-1], np.float64)
 
 
 def relative_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
