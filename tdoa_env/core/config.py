@@ -627,10 +627,11 @@ class ScenarioConfig:
         """E, the support slots of a step's set: ``set_size_max - n_select`` (0: fixed sets)."""
         return self.set_size_max - self.n_select
 
-    @property
+    @functools.cached_property
     def clocks_synchronised(self) -> bool:
         """Whether every UAV's clock is synchronised: the scenario's own clock where some UAV is
-        of its class, and every receiver class's (without building the classes)."""
+        of its class, and every receiver class's (without building the classes; once per config,
+        as the simulation asks at every draw)."""
         own_used = sum(c.count for c in self.receivers) < self.n_uavs
         return not ((own_used and self.clock != "synchronised") or any(c.clock != "synchronised"
                                                                          for c in self.receivers))
