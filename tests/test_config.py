@@ -157,3 +157,24 @@ def test_every_preset_loads_and_runs():
         assert np.isfinite(info["gdop"]).all()
     big = ScenarioConfig.from_spec("swarm100")
     assert big.n_uavs == 100 and big.start_area == (0.0, 50_000.0, 0.0, 120_000.0)
+
+
+def test_derived_values_are_built_once_per_config_and_are_no_field():
+    """ScenarioConfig.derived: one build per config object and key; a replaced config builds its
+    own; the memo changes neither equality, hashing, the TOML nor a pickle round trip."""
+    import pickle
+
+    cfg = ScenarioConfig()
+    calls = []
+
+    def build(c):
+        calls.append(c.n_uavs)
+        return (c.n_uavs,)
+
+    assert cfg.derived("k", build) == (20,) and cfg.derived("k", build) == (20,) and calls == [20]
+    other = cfg.replace(n_uavs=8)
+    assert other.derived("k", build) == (8,) and calls == [20, 8]
+    assert cfg == ScenarioConfig() and hash(cfg) == hash(ScenarioConfig())
+    assert cfg.to_toml_string() == ScenarioConfig().to_toml_string()
+    back = pickle.loads(pickle.dumps(cfg))
+    assert back == cfg and back.derived("k", build) == (20,)
