@@ -6,6 +6,11 @@ two baselines timed in this process on the same inputs:
   inverse, argmin; it needs the C(M, k) table in memory;
 - a textbook form: gather each set, build G, ``np.linalg.inv``, trace.
 
+Then the kernel's pruning (``prune=True``, the default: exact bounds skip the sets that cannot
+rank among the best) against the full enumeration (``prune=False``) on the swarms the paper's
+env flies through (random actions, 4 episodes of 150 steps, the ranking at the track's
+prediction, as the step ranks), at k = 4 (top 1 and 8) and k = 5.
+
 Run: ``python benchmarks/bench_core.py``. Results are checked to agree before any time is printed.
 """
 
@@ -125,6 +130,40 @@ def main() -> None:
     print(f"  speed-up over the numpy dense form    {t_dense / t_new:8.1f}x     {t_dense_b / t_new_b:8.1f}x"
           f"   (unchecked, one swarm: {t_dense / t_raw:.1f}x)")
     print(f"  speed-up over the textbook form       {t_naive / t_new:8.1f}x")
+    pruning()
+
+
+def pruning() -> None:
+    """The pruned kernel against the full enumeration, per swarm, on swarms in flight."""
+    import gymnasium as gym
+
+    import tdoa_env
+
+    env = gym.make(tdoa_env.ENV_ID).unwrapped
+    pos, pred = [], []
+    for seed in range(4):
+        env.reset(seed=seed)
+        act = np.random.default_rng(seed)
+        for _ in range(150):
+            view = env.swarm_view()
+            pos.append(np.asarray(view.uav_pos)[0])
+            pred.append(np.asarray(view.predicted)[0])
+            env.step(act.uniform(-1, 1, env.action_space.shape))
+    p, x = np.array(pos), np.array(pred)
+    print(f"pruning, {len(p)} swarms of the paper env in flight (per swarm, medians of repeated calls)")
+    for k, top in ((4, 1), (4, 8), (5, 1)):
+        table = combinations_index(p.shape[1], k)
+        full = unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=False)
+        pruned = unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=True)
+        if not (np.array_equal(full[0], pruned[0]) and np.array_equal(full[1], pruned[1])):
+            raise SystemExit("the pruned and the full enumeration disagree")
+        def rank(prune: bool, top: int = top, table=table) -> object:
+            return unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=prune)
+
+        t_full = median_time(lambda: rank(False), repeats=9) / len(p)
+        t_pruned = median_time(lambda: rank(True), repeats=9) / len(p)
+        print(f"  k = {k}, top {top}: every set {t_full * 1e6:6.1f} us, pruned {t_pruned * 1e6:6.1f} us"
+              f"  ({t_full / t_pruned:.2f}x)")
 
 
 if __name__ == "__main__":

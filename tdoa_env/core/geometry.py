@@ -537,11 +537,15 @@ def unchecked_best_subsets(
     table: SubsetTable | NDArray[np.intp],
     check_sigma: bool = False,
     sigma_altitude: ArrayLike | None = None,
+    prune: bool = True,
 ) -> tuple[NDArray[np.intp], FloatArray]:
     """:func:`best_subsets` on validated positions (..., M, 3), emitter (..., 3) and table.
 
     ``table`` may also be a per-swarm index array (..., C, k) (each swarm ranks its own list of
     sets; rows must hold distinct receivers); the result's indices are then receiver indices too.
+    ``prune`` (a complete table): skip the sets that provably cannot rank among the ``top``
+    (exact bounds; the same result bit for bit); False visits every set, the reference that the
+    tests and ``benchmarks/bench_core.py`` compare with.
     """
     from . import _rank  # the compiled kernels (numba), loaded on first use
 
@@ -557,7 +561,7 @@ def unchecked_best_subsets(
     zinfo = _altitude_info(sigma_altitude, scale, check_sigma)
     zi = np.zeros(len(feats)) if zinfo is None else flat(zinfo, batch, (-1,))
     if isinstance(table, SubsetTable) and table.complete:
-        sets, traces = _rank.rank_all(feats, bad, zi, table.k, int(top))
+        sets, traces = _rank.rank_all(feats, bad, zi, table.k, int(top), bool(prune))
     else:
         rows = table.indices if isinstance(table, SubsetTable) else np.asarray(table)
         k = rows.shape[-1]
