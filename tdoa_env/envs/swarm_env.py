@@ -127,7 +127,7 @@ class TdoaSwarmEnv(gym.Env):
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
     - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
       (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models), else
-      the numpy step. The same episodes bit for bit (the recorded ones are tested), ~2.3x the
+      the numpy step. The same episodes bit for bit (the recorded ones are tested), ~2.8x the
       steps/s; its kernels compile once (~12 s, then cached on disk). Default False
       (docs/performance.md).
 
