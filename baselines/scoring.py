@@ -95,23 +95,95 @@ def cell_scores(returns: Any, mean_cost: float | None, budget: float, random: fl
     return (s if ok else np.minimum(s, 0.0)), ok
 
 
+def _iqm_rows(x: np.ndarray) -> np.ndarray:
+    """:func:`iqm` of each row of (R, N) scores: (R,)."""
+    s = np.sort(x, axis=-1)
+    cut = int(0.25 * x.shape[-1])
+    return s[:, cut:x.shape[-1] - cut].mean(-1)
+
+
+def _mean_rows(x: np.ndarray) -> np.ndarray:
+    """:func:`mean_score` of each row of (R, N) scores: (R,)."""
+    return x.mean(-1)
+
+
+def _gap_rows(x: np.ndarray, gamma: float = 1.0) -> np.ndarray:
+    """:func:`optimality_gap` of each row of (R, N) scores: (R,)."""
+    return gamma - np.minimum(x, gamma).mean(-1)
+
+
 def iqm(scores: np.ndarray) -> float:
     """The interquartile mean of every score (rliable's ``aggregate_iqm``: the mean of the middle
     50% after dropping ``floor(n / 4)`` from each end, n the number of scores)."""
-    x = np.sort(np.asarray(scores, dtype=float).reshape(-1))
-    cut = int(0.25 * len(x))
-    return float(x[cut:len(x) - cut].mean())
+    return float(_iqm_rows(np.asarray(scores, dtype=float).reshape(1, -1))[0])
 
 
 def mean_score(scores: np.ndarray) -> float:
     """The mean of every score."""
-    return float(np.mean(scores))
+    return float(_mean_rows(np.asarray(scores, dtype=float).reshape(1, -1))[0])
 
 
 def optimality_gap(scores: np.ndarray, gamma: float = 1.0) -> float:
     """``gamma - mean(min(scores, gamma))``: how far below the reference (1) the scores fall on
     average, scores above it counting as it (rliable's ``aggregate_optimality_gap``)."""
-    return float(gamma - np.mean(np.minimum(scores, gamma)))
+    return float(_gap_rows(np.asarray(scores, dtype=float).reshape(1, -1), gamma)[0])
+
+
+_ROWS: dict[Callable[..., float], Callable[[np.ndarray], np.ndarray]] = {
+    iqm: _iqm_rows, mean_score: _mean_rows, optimality_gap: _gap_rows}
+"""The row-wise form of each aggregate: the bootstrap evaluates all its resamples in a few calls."""
+_CHUNK = 1 << 20  # scores per batch of resamples: the bootstrap's memory stays ~8 MiB a chunk
+
+
+def _resamples(x: np.ndarray, reps: int, seed: int, groups: Sequence[int] | None) -> np.ndarray:
+    """(reps, n, T) the run each resample takes per (slot, task) of the (n, T) scores ``x``:
+    :func:`stratified_bootstrap`'s draws, in its order, from ``default_rng(seed)``."""
+    rng = np.random.default_rng(seed)
+    n, t = x.shape
+    picks = np.empty((reps, n, t), dtype=np.intp)
+    if groups is None:
+        for r in range(reps):
+            picks[r] = rng.integers(0, n, (n, t))
+        return picks
+    g = np.asarray(groups)
+    members = [np.flatnonzero(g == label) for label in dict.fromkeys(g.tolist())]
+    if len(g) != n or len({len(mm) for mm in members}) != 1:
+        raise ValueError(f"groups must label the {n} runs in groups of one size, got {list(g)}")
+    table = np.array(members)  # (G, n / G) run indices per group
+    size = table.shape[1]
+    for r in range(reps):
+        drawn = table[rng.integers(0, len(table), (len(table), t))]  # (G, T, size)
+        rows = np.take_along_axis(drawn, rng.integers(0, size, drawn.shape), -1)
+        picks[r] = rows.transpose(0, 2, 1).reshape(n, t)
+    return picks
+
+
+def _interval(x: np.ndarray, picks: np.ndarray, statistic: Callable[[np.ndarray], float], level: float
+              ) -> tuple[float, float, float]:
+    """(point, low, high) of ``statistic`` over the resamples ``picks`` of ``x``: the row-wise
+    form of an aggregate of :data:`AGGREGATES` evaluates them in chunks (the same values as one
+    call per resample, tests/test_scoring.py), any other statistic one call per resample."""
+    reps, n, t = picks.shape
+    cols = np.arange(t)
+    stats = np.empty(reps)
+    rowwise = _ROWS.get(statistic)
+    if rowwise is None:
+        for r in range(reps):
+            stats[r] = statistic(x[picks[r], cols])
+    else:
+        step = max(1, _CHUNK // max(1, n * t))
+        for a in range(0, reps, step):
+            stats[a:a + step] = rowwise(x[picks[a:a + step], cols].reshape(-1, n * t))
+    tail = 100 * (1 - level) / 2
+    lo, hi = np.percentile(stats, [tail, 100 - tail])
+    return statistic(x), float(lo), float(hi)
+
+
+def _checked_scores(scores: np.ndarray) -> np.ndarray:
+    x = np.asarray(scores, dtype=float)
+    if x.ndim != 2 or x.shape[0] < 1 or x.shape[1] < 1:
+        raise ValueError(f"scores must be an (n runs, T tasks) array, got shape {x.shape}")
+    return x
 
 
 def stratified_bootstrap(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int = 2000,
@@ -124,30 +196,8 @@ def stratified_bootstrap(scores: np.ndarray, statistic: Callable[[np.ndarray], f
     (n,) (the training seed of each run of a learned row) the resample is two-level, as a
     hierarchical bootstrap: per task the groups are drawn with replacement, then each drawn
     group's runs, so the interval holds the seed-to-seed spread as well as the episodes'."""
-    x = np.asarray(scores, dtype=float)
-    if x.ndim != 2 or x.shape[0] < 1 or x.shape[1] < 1:
-        raise ValueError(f"scores must be an (n runs, T tasks) array, got shape {x.shape}")
-    rng = np.random.default_rng(seed)
-    n, t = x.shape
-    cols = np.arange(t)
-    stats = np.empty(reps)
-    if groups is None:
-        for r in range(reps):
-            stats[r] = statistic(x[rng.integers(0, n, (n, t)), cols])
-    else:
-        g = np.asarray(groups)
-        members = [np.flatnonzero(g == label) for label in dict.fromkeys(g.tolist())]
-        if len(g) != n or len({len(mm) for mm in members}) != 1:
-            raise ValueError(f"groups must label the {n} runs in groups of one size, got {list(g)}")
-        table = np.array(members)  # (G, n / G) run indices per group
-        size = table.shape[1]
-        for r in range(reps):
-            drawn = table[rng.integers(0, len(table), (len(table), t))]  # (G, T, size)
-            rows = np.take_along_axis(drawn, rng.integers(0, size, drawn.shape), -1)
-            stats[r] = statistic(x[rows.transpose(0, 2, 1).reshape(n, t), cols])
-    tail = 100 * (1 - level) / 2
-    lo, hi = np.percentile(stats, [tail, 100 - tail])
-    return statistic(x), float(lo), float(hi)
+    x = _checked_scores(scores)
+    return _interval(x, _resamples(x, reps, seed, groups), statistic, level)
 
 
 AGGREGATES: dict[str, Callable[[np.ndarray], float]] = {"iqm": iqm, "mean": mean_score,
@@ -157,8 +207,11 @@ AGGREGATES: dict[str, Callable[[np.ndarray], float]] = {"iqm": iqm, "mean": mean
 def aggregate(scores: np.ndarray, reps: int = 2000, seed: int = 0, groups: Sequence[int] | None = None
               ) -> dict[str, list[float]]:
     """Every aggregate of :data:`AGGREGATES` of the (n, T) ``scores`` as [point, low, high]
-    (``groups``: see :func:`stratified_bootstrap`)."""
-    return {name: list(stratified_bootstrap(scores, f, reps, seed, groups=groups)) for name, f in AGGREGATES.items()}
+    (``groups``: see :func:`stratified_bootstrap`): each :func:`stratified_bootstrap` with
+    ``seed``, so the three share one set of resamples, drawn once."""
+    x = _checked_scores(scores)
+    picks = _resamples(x, reps, seed, groups)
+    return {name: list(_interval(x, picks, f, 0.95)) for name, f in AGGREGATES.items()}
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:

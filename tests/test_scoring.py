@@ -3,7 +3,7 @@ feasibility rule, and the shipped reference constants."""
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tdoa_env
@@ -112,3 +112,22 @@ def test_the_two_level_bootstrap_holds_the_seed_spread():
 def test_the_reference_must_beat_random():
     with pytest.raises(ValueError, match="above the random"):
         scoring.normalised_score([1.0], random=-100.0, reference=-120.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 30), t=st.integers(1, 6), grouped=st.booleans(),
+       decimals=st.sampled_from([0, 1, 6]))
+def test_the_chunked_bootstrap_gives_each_resample_what_one_call_gives(seed, n, t, grouped, decimals):
+    """The aggregates' row-wise forms over chunks of resamples equal one call of the statistic
+    per resample (a wrapper is no known aggregate, so it takes the loop), ties included; and
+    aggregate() equals the three bootstraps run one by one."""
+    rng = np.random.default_rng(seed)
+    x = np.round(rng.normal(size=(n, t)) * 3, decimals)
+    groups = np.repeat(np.arange(n // 2), 2) if grouped and n % 2 == 0 and n > 1 else None
+    for f in scoring.AGGREGATES.values():
+        fast = scoring.stratified_bootstrap(x, f, reps=200, seed=seed % 1000, groups=groups)
+        slow = scoring.stratified_bootstrap(x, lambda s, f=f: f(s), reps=200, seed=seed % 1000, groups=groups)
+        assert fast == slow
+    together = scoring.aggregate(x, reps=200, seed=seed % 1000, groups=groups)
+    assert together == {name: list(scoring.stratified_bootstrap(x, f, reps=200, seed=seed % 1000, groups=groups))
+                        for name, f in scoring.AGGREGATES.items()}
