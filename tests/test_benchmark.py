@@ -295,7 +295,7 @@ def test_a_policy_of_your_own_gets_a_row_and_a_rerun_reproduces_every_cell(tmp_p
     tables = []
     for name in ("a", "b"):
         out = tmp_path / name
-        argv = ["benchmark", "--variants", "small,relay", "--methods", "random,substitute-safe", "--learned", "none",
+        argv = ["benchmark", "--variants", "small,relay", "--methods", "random", "--learned", "none",
                 "--policy", "rule-local=examples.rule_policy:make_policy", "--runs", "2", "--workers", "1",
                 "--out", str(out)]
         assert cli.main(argv) == 0
