@@ -43,9 +43,10 @@ def test_training_smoke(tmp_path, algo, env):
 
 @pytest.mark.parametrize("algo, env", [("ppo", "central"), ("ppo", "parallel"), ("sac", "central")])
 def test_checkpoint_and_resume_give_the_same_continuation(tmp_path, algo, env):
-    # SAC: half the steps (a gradient step each), still learning on both sides of the checkpoint
-    kw = dict(checkpoint_every=10**9, **({"learning_starts": 150} if algo == "sac" else {}))
-    total = 600 if algo == "sac" else 1200
+    # 6 PPO rollouts (3 on each side of the checkpoint); SAC half of them (a gradient step each),
+    # still learning on both sides of the checkpoint (learning starts at 100 of 300)
+    kw = dict(checkpoint_every=10**9, **({"learning_starts": 100} if algo == "sac" else {}))
+    total = 300 if algo == "sac" else 600
     full = train(_cfg(tmp_path / "a", algo, env, timesteps=total, **kw))
     train(_cfg(tmp_path / "b", algo, env, timesteps=total // 2, **kw))  # checkpoint at the end
     resumed = train(_cfg(tmp_path / "b", algo, env, timesteps=total, **kw), resume=True)
