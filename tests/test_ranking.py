@@ -235,3 +235,65 @@ def test_pruned_ranking_is_the_unpruned_enumeration_bit_for_bit(seed, m, k, top,
         alone = _rank.rank_all(feats[b:b + 1], bad[b:b + 1], zinfo[b:b + 1], k, top, True)
         np.testing.assert_array_equal(alone[0][0], full[0][b])
         np.testing.assert_array_equal(alone[1][0], full[1][b])
+
+
+# A hostile review's near-ties: k - 1 receivers in a cluster of ~2 m, 1 km from the emitter at
+# the origin, one on the opposite side, and a copy of a cluster member moved by micrometres;
+# each set's computed value fell below a prefix's exact bound by more than a fixed 1e-6 margin.
+# (positions (M, 3) m, weights (M,), zinfo, k)
+NEAR_TIES = [
+    ([
+        [-387.5792891391612, -717.3543008253088, -578.951726586781],
+        [-385.479806981509, -716.1399618737563, -581.8495281573693],
+        [-386.90247628003016, -715.5104687819866, -581.679673799732],
+        [-387.57928793894195, -717.3543002087159, -578.9517281542617],
+        [386.4953906273161, 715.2382488321832, 582.2847760600566],
+    ], [1.0, 1.0, 1.0, 1.0, 1.0], 0.0, 4),
+    ([
+        [600.9177008171846, -577.2459059472818, -552.887946071978],
+        [598.8259810957815, -578.6774405986654, -553.6604230996226],
+        [598.1250890128698, -578.2983029475639, -554.8129871418963],
+        [600.9177008277669, -577.2459060141583, -552.8879459906536],
+        [-599.0920638782077, 578.8920091193492, 553.1480279056528],
+    ], [1.1831081464324722, 1.3102605438756896, 2.028932675390493, 1.1831081464324722, 2.9308554181691475], 0.0, 4),
+    ([
+        [-584.9346664290726, -583.1687373097493, 563.7070691716242],
+        [-585.375728346865, -584.921852150852, 561.4282532423838],
+        [-585.7665173808714, -583.5956408293761, 562.3999600999588],
+        [-584.9346663714762, -583.1687373845157, 563.7070691540416],
+        [584.8855520145497, 583.9470885909551, -562.9517641599346],
+    ], [1.0, 1.0, 1.0, 1.0, 1.0], 1e-12, 4),
+    ([
+        [721.6375153278158, -310.6959571159312, 618.633428375247],
+        [722.1807945362906, -311.34831115908656, 617.6707287392827],
+        [721.2594300504983, -313.386823611437, 617.716385851925],
+        [720.8029703304544, -312.95770219131373, 618.46629221157],
+        [721.637515417919, -310.6959570757749, 618.6334282903091],
+        [-721.7639795063484, 312.01915007291285, -617.8193974576523],
+    ], [1.0, 1.0, 1.0, 1.0, 1.0, 1.0], 0.0, 5),
+    ([
+        [-397.60102824890123, 811.2323720973385, 428.73705321180466],
+        [-400.29744967992895, 810.4379098430837, 427.7292906371017],
+        [-397.99097419993296, 811.1607251395546, 428.510749510978],
+        [-398.2199829934282, 810.6761215181943, 429.2144815181937],
+        [-398.7821989331839, 810.6546883496362, 428.73270702241615],
+        [-397.6010283238001, 811.232372090679, 428.73705315494595],
+        [399.25703123153244, -810.3685647535721, -428.8316829146594],
+    ], [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0], 0.0, 6),
+]
+
+
+@pytest.mark.parametrize("case", range(len(NEAR_TIES)))
+def test_pruning_keeps_the_near_ties_whose_computed_value_undercuts_a_bound(case):
+    """The bounds hold in exact arithmetic; the computed value of a badly conditioned set loses
+    ~eps kappa^2, so the margin grows with worst * scale (the rounding's own scale): these
+    inputs, where a fixed margin of 1e-6 pruned a set the full enumeration keeps, now agree."""
+    from tdoa_env.core import _rank
+
+    p, w, z, k = NEAR_TIES[case]
+    feats, bad = _rank.features(np.array([p]), np.zeros((1, 3)), np.array([w]))
+    zinfo = np.array([z])
+    full = _rank.rank_all(feats, bad, zinfo, k, 1, False)
+    pruned = _rank.rank_all(feats, bad, zinfo, k, 1, True)
+    np.testing.assert_array_equal(pruned[0], full[0])
+    np.testing.assert_array_equal(pruned[1], full[1])

@@ -15,12 +15,15 @@ mu_{i+r} <= lambda_i after r more members. Hence trace(G_set^-1) >= 1/lambda_1 +
 tr(G) / e_2(G) with one member to go and >= 1/tr(G) with two (:func:`_prefix_pruned`), and for
 a set of four whose three-member prefix spans a plane with normal n (no altitude information),
 mu_3 <= n^T G_set n = a_j (n . (v_j - v_prefix))^2 per candidate j, so trace >= 1/mu_3 + 1/lambda_1
-(the test in the tight loop). A prefix or candidate whose bound exceeds the heap's worst value
-(with a relative margin of 1e-6, far above the rounding of these bounds under the gate
-``worst * max(w) * max|v|^2 < 1e7``) cannot enter the heap and is skipped with its enumeration
-orders counted, so the result is the unpruned enumeration's, bit for bit (the sets that are
-evaluated are evaluated alike; tests/test_ranking.py compares the two). About 2x fewer
-operations on the paper's swarms at k = 4 (docs/performance.md).
+(the test in the tight loop). These bounds hold in exact arithmetic; the value they are
+compared with is computed, and the closed-form cofactor determinant of a badly conditioned set
+loses ~eps kappa^2 of it. So a prefix or candidate is skipped only when its bound exceeds the
+heap's worst value by the margin 1e-6 + eps (worst c)^2, c = k max(w) max|v|^2 + zinfo (worst c
+bounds kappa), while worst c < 1e7 and k <= 5 (:func:`_prune_limit`). A skipped set cannot enter
+the heap, and its enumeration orders are counted, so the result is the unpruned enumeration's,
+bit for bit (the sets that are evaluated are evaluated alike; tests/test_ranking.py compares the
+two, with a hostile review's near-ties among the cases). About 2.3x fewer microseconds on the
+paper's swarms at k = 4 (docs/performance.md).
 
 Ties: two sets with the same value rank by enumeration order (lexicographic for the full
 ranking, row order for an explicit list), as ``numpy.argsort(kind="stable")`` would.
@@ -190,10 +193,24 @@ def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
     return f, bad
 
 
-# Pruning's margin and gate (module docstring): a bound must exceed the heap's worst by this
-# relative margin, and pruning runs only while worst * max(w) * max|v|^2 is below the gate.
+# Pruning's margin and gate (module docstring). The scale c = k max(w) max|v|^2 + zinfo bounds
+# a set's largest eigenvalue, so worst * c bounds its condition; the computed value of a set
+# (the closed-form cofactor determinant) may fall below its exact value by ~eps (worst c)^2
+# relative, and a bound must exceed the heap's worst by more than that: by the relative margin
+# _PRUNE_MARGIN + _PRUNE_ROUND (worst c)^2 (_PRUNE_ROUND is eps; the rounding measured on
+# adversarial near-ties is ~2e-4 of it). Pruning runs while worst * c < _PRUNE_GATE, and for
+# k <= _PRUNE_K, where it pays (at k = 6 and 7 the bounds rarely cut: only their cost is left).
 _PRUNE_MARGIN = 1e-6
+_PRUNE_ROUND = 2.220446049250313e-16
 _PRUNE_GATE = 1e7
+_PRUNE_K = 5
+
+
+@njit(inline="always")
+def _prune_limit(worst: float, scale: float) -> float:
+    """The value a bound must exceed to prune: ``worst`` raised by the rounding margin."""
+    g = worst * scale
+    return worst * (1.0 + _PRUNE_MARGIN + _PRUNE_ROUND * g * g)
 
 
 @njit(inline="always")
@@ -265,7 +282,8 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
             vv[q, 0], vv[q, 1], vv[q, 2] = f[q, 1] * iw, f[q, 2] * iw, f[q, 3] * iw
             vmax2 = max(vmax2, vv[q, 0] * vv[q, 0] + vv[q, 1] * vv[q, 1] + vv[q, 2] * vv[q, 2])
             wmax = max(wmax, f[q, 0])
-        gate = _PRUNE_GATE / (vmax2 * wmax) if prune and vmax2 * wmax > 0.0 else 0.0  # prune while worst < gate
+        scale = k * wmax * vmax2 + zb
+        gate = _PRUNE_GATE / scale if prune and k <= _PRUNE_K and scale > 0.0 else 0.0  # prune while worst < gate
         order = 0
         level = 0
         idx[0] = 0
@@ -282,10 +300,10 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
                 acc[level + 1, c] = acc[level, c] + f[i, c]
             nbad[level + 1] = nbad[level] + (1 if bad[b, i] else 0)
             s = level + 1  # the prefix's size; k - s members to go
-            if s >= k - 2 and s >= 2 and s < k and nbad[s] == 0 and hv[0] < gate:
+            if hv[0] < gate and s >= k - 2 and s >= 2 and s < k and nbad[s] == 0:
                 a = acc[s]
                 if _prefix_pruned(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9], zb, k - s,
-                                  hv[0] * (1.0 + _PRUNE_MARGIN)):
+                                  _prune_limit(hv[0], scale)):
                     order += comb[m - i - 1, k - s]  # every set under this prefix, counted unvisited
                     idx[level] += 1
                     continue
@@ -313,7 +331,7 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
                     plane = True
                     h = nx * vv[i0, 0] + ny * vv[i0, 1] + nz * vv[i0, 2]
                     itr = 1.0 / tr
-                    limit = worst * (1.0 + _PRUNE_MARGIN) - itr
+                    limit = _prune_limit(worst, scale) - itr
             for j in range(i + 1, m):
                 if plane:  # trace >= 1/mu_3 + 1/lambda_1 > worst: skip (a0 * wj / (a0 + wj) is the update's weight)
                     t = nx * vv[j, 0] + ny * vv[j, 1] + nz * vv[j, 2] - h
@@ -336,7 +354,8 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
                     idx[k - 1] = j
                     _heap_push(hv, ho, hs, idx, v, order)
                     worst = hv[0]
-                    limit = worst * (1.0 + _PRUNE_MARGIN) - itr
+                    if plane:
+                        limit = _prune_limit(worst, scale) - itr
                 order += 1
             idx[level] += 1
         _sorted_heap(hv, ho, hs, out_sets[b], out_vals[b])
