@@ -23,8 +23,6 @@ shared per-UAV network, and the policy that flies it through the harness (docs/e
 from __future__ import annotations
 
 import functools
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +30,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from baselines.emitters import ShieldedEmitters, fly_emitters
+from baselines.fileio import atomic_path
 from baselines.harness import Method
 from tdoa_env import ScenarioConfig, SubsetTable, SwarmView
 from tdoa_env.envs.interface import EmitterBatch, emitter_rewards, emitters_space, observe_emitters, relative_dim
@@ -120,14 +119,8 @@ def train_emitter_bc(cfg: ScenarioConfig, expert: str, episodes: int, path: str 
     with torch.no_grad():
         set_standardizer(policy, data.obs)
     loss = fit(policy, data, epochs, batch_size, lr, seed)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
-        policy.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_path(path) as tmp:  # a whole model or none
+        policy.save(str(tmp))
     return {"rows": len(data), "episodes": episodes, "expert": expert, "slots": slots, "action_mse": loss}
 
 
@@ -266,14 +259,8 @@ def finetune_emitter_ppo(cfg: ScenarioConfig, init: str | Path, timesteps: int, 
             return True
 
     model.learn(timesteps, callback=_Log())
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
-        model.policy.save(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_path(path) as tmp:  # a whole model or none
+        model.policy.save(str(tmp))
     first, last = returns[:10], returns[-10:]
     return {"timesteps": int(timesteps), "episodes": len(returns),
             "first_return": float(np.mean(first)) if first else None,
