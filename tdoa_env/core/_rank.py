@@ -201,7 +201,7 @@ def features(p: np.ndarray, x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
 # adversarial near-ties is ~2e-4 of it). Pruning runs while worst * c < _PRUNE_GATE, and for
 # k <= _PRUNE_K, where it pays (at k = 6 and 7 the bounds rarely cut: only their cost is left).
 _PRUNE_MARGIN = 1e-6
-_PRUNE_ROUND = 2.220446049250313e-16
+_PRUNE_ROUND = float(np.finfo(np.float64).eps)
 _PRUNE_GATE = 1e7
 _PRUNE_K = 5
 
@@ -275,15 +275,17 @@ def rank_all(feats: np.ndarray, bad: np.ndarray, zinfo: np.ndarray, k: int, top:
         zb = zinfo[b]
         hv[:] = np.inf
         ho[:] = np.iinfo(np.int64).max
-        vmax2 = 0.0
-        wmax = 0.0
-        for q in range(m):
-            iw = 1.0 / f[q, 0]
-            vv[q, 0], vv[q, 1], vv[q, 2] = f[q, 1] * iw, f[q, 2] * iw, f[q, 3] * iw
-            vmax2 = max(vmax2, vv[q, 0] * vv[q, 0] + vv[q, 1] * vv[q, 1] + vv[q, 2] * vv[q, 2])
-            wmax = max(wmax, f[q, 0])
-        scale = k * wmax * vmax2 + zb
-        gate = _PRUNE_GATE / scale if prune and k <= _PRUNE_K and scale > 0.0 else 0.0  # prune while worst < gate
+        scale = 0.0
+        if prune and k <= _PRUNE_K:  # the receivers' v and the rounding scale: only where pruning runs
+            vmax2 = 0.0
+            wmax = 0.0
+            for q in range(m):
+                iw = 1.0 / f[q, 0]
+                vv[q, 0], vv[q, 1], vv[q, 2] = f[q, 1] * iw, f[q, 2] * iw, f[q, 3] * iw
+                vmax2 = max(vmax2, vv[q, 0] * vv[q, 0] + vv[q, 1] * vv[q, 1] + vv[q, 2] * vv[q, 2])
+                wmax = max(wmax, f[q, 0])
+            scale = k * wmax * vmax2 + zb
+        gate = _PRUNE_GATE / scale if scale > 0.0 else 0.0  # prune while worst < gate (never: 0)
         order = 0
         level = 0
         idx[0] = 0

@@ -575,8 +575,8 @@ class ScenarioConfig:
     def derived(self, key: str, build: Callable[[ScenarioConfig], Any]) -> Any:
         """``build(self)``, built on the first call for ``key`` and kept with this config object
         (configs are frozen, so it never goes stale): what the simulation derives from a config at
-        every step (the compiled step's scalars and tables). ``build`` must return what no caller
-        mutates (read-only arrays, tuples)."""
+        every step (the compiled step's scalars and tables). ``build`` must return what every
+        caller only reads (tuples; arrays nobody writes to)."""
         memo = self._memo
         if key not in memo:
             memo[key] = build(self)
