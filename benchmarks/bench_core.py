@@ -7,9 +7,10 @@ two baselines timed in this process on the same inputs:
 - a textbook form: gather each set, build G, ``np.linalg.inv``, trace.
 
 Then the kernel's pruning (``prune=True``, the default: exact bounds skip the sets that cannot
-rank among the best) against the full enumeration (``prune=False``) on the swarms the paper's
-env flies through (random actions, 4 episodes of 150 steps, the ranking at the track's
-prediction, as the step ranks), at k = 4 (top 1 and 8) and k = 5.
+rank among the best) against the full enumeration (``prune=False``) on the swarms that the paper's
+env and three tasks it was not tuned on fly through (:data:`PRUNING_TASKS`; random actions, 4
+episodes each, the ranking at the track's prediction with each receiver's timing std, as the
+step ranks), at k = 4 (top 1 and 8) and k = 5.
 
 Run: ``python benchmarks/bench_core.py``. Results are checked to agree before any time is printed.
 """
@@ -133,37 +134,56 @@ def main() -> None:
     pruning()
 
 
-def pruning() -> None:
-    """The pruned kernel against the full enumeration, per swarm, on swarms in flight."""
+PRUNING_TASKS = ("paper", "manoeuvring", "range-noise", "no-fly-wall")
+"""The tasks whose swarms in flight the pruning table ranks: the paper's, and three it was not
+tuned on (a turning emitter, range-dependent noise that weights the receivers, a no-fly wall)."""
+
+
+def swarms_in_flight(name: str, episodes: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Positions (N, M, 3), predictions (N, 3) and per-receiver timing stds (N, M) of the v1 task
+    ``name`` flown with random actions (seeds 0 ..), as each step ranks them; and sigma_pos."""
     import gymnasium as gym
 
     import tdoa_env
+    from tdoa_env.core import sigma_toa_for
 
-    env = gym.make(tdoa_env.ENV_ID).unwrapped
-    pos, pred = [], []
-    for seed in range(4):
+    env = gym.make(tdoa_env.task(name).id).unwrapped
+    cfg = env.config
+    pos, pred, sig = [], [], []
+    for seed in range(episodes):
         env.reset(seed=seed)
         act = np.random.default_rng(seed)
-        for _ in range(150):
+        for _ in range(cfg.n_steps):
             view = env.swarm_view()
-            pos.append(np.asarray(view.uav_pos)[0])
-            pred.append(np.asarray(view.predicted)[0])
+            p, x = np.asarray(view.uav_pos)[0], np.asarray(view.predicted)[0]
+            pos.append(p)
+            pred.append(x)
+            sig.append(np.broadcast_to(sigma_toa_for(cfg, p, x, np.arange(cfg.n_uavs), np.asarray(view.step)[0]),
+                                       (cfg.n_uavs,)))
             env.step(act.uniform(-1, 1, env.action_space.shape))
-    p, x = np.array(pos), np.array(pred)
-    print(f"pruning, {len(p)} swarms of the paper env in flight (per swarm, medians of repeated calls)")
-    for k, top in ((4, 1), (4, 8), (5, 1)):
-        table = combinations_index(p.shape[1], k)
-        full = unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=False)
-        pruned = unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=True)
-        if not (np.array_equal(full[0], pruned[0]) and np.array_equal(full[1], pruned[1])):
-            raise SystemExit("the pruned and the full enumeration disagree")
-        def rank(prune: bool, top: int = top, table=table) -> object:
-            return unchecked_best_subsets(p, x, top, 1.0, 0.0, table, prune=prune)
+    return np.array(pos), np.array(pred), np.array(sig), float(cfg.sigma_pos)
 
-        t_full = median_time(lambda: rank(False), repeats=9) / len(p)
-        t_pruned = median_time(lambda: rank(True), repeats=9) / len(p)
-        print(f"  k = {k}, top {top}: every set {t_full * 1e6:6.1f} us, pruned {t_pruned * 1e6:6.1f} us"
-              f"  ({t_full / t_pruned:.2f}x)")
+
+def pruning() -> None:
+    """The pruned kernel against the full enumeration, per swarm, on swarms in flight."""
+    print("pruning: the ranking of swarms in flight (4 episodes of random actions per task), per swarm, "
+          "medians of repeated calls")
+    for name in PRUNING_TASKS:
+        p, x, sig, sigma_pos = swarms_in_flight(name)
+        for k, top in ((4, 1), (4, 8), (5, 1)):
+            table = combinations_index(p.shape[1], k)
+
+            def rank(prune: bool, top: int = top, table=table, p=p, x=x, sig=sig, sigma_pos=sigma_pos
+                     ) -> tuple[np.ndarray, np.ndarray]:
+                return unchecked_best_subsets(p, x, top, sig, sigma_pos, table, prune=prune)
+
+            full, pruned = rank(False), rank(True)
+            if not (np.array_equal(full[0], pruned[0]) and np.array_equal(full[1], pruned[1])):
+                raise SystemExit(f"{name}: the pruned and the full enumeration disagree")
+            t_full = median_time(lambda: rank(False), repeats=9) / len(p)
+            t_pruned = median_time(lambda: rank(True), repeats=9) / len(p)
+            print(f"  {name:12s} ({len(p)} swarms) k = {k}, top {top}: every set {t_full * 1e6:6.1f} us, "
+                  f"pruned {t_pruned * 1e6:6.1f} us  ({t_full / t_pruned:.2f}x)")
 
 
 if __name__ == "__main__":
