@@ -13,8 +13,10 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -209,13 +211,24 @@ def gdop_maps(cfg: ScenarioConfig, extent: float = 150e3, n: int = 121) -> Any:
     return fig
 
 
-def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
-    figs = {"fig11_error_per_step.png": error_per_step(results),
-            "fig11h_horizontal_error_per_step.png": error_per_step(results, "per_step_h_error_m",
-                                                                   "horizontal fix error"),
-            "fig14_decision_time.png": decision_time(results), "fig2_gdop_maps.png": gdop_maps(cfg)}
+def figure_builders(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig
+                    ) -> dict[str, Callable[[], Any]]:
+    """The comparison's figures as file name -> a function that draws it (each figure is drawn
+    when its file is written, :func:`baselines.report.write_outputs`): the four above, and the
+    trajectories' when ``traj`` holds a run."""
+    builders: dict[str, Callable[[], Any]] = {
+        "fig11_error_per_step.png": lambda: error_per_step(results),
+        "fig11h_horizontal_error_per_step.png": lambda: error_per_step(results, "per_step_h_error_m",
+                                                                       "horizontal fix error"),
+        "fig14_decision_time.png": lambda: decision_time(results), "fig2_gdop_maps.png": lambda: gdop_maps(cfg)}
     if traj:
         method = "screening" if "screening" in traj else next(iter(traj))
         several = np.ndim(traj[method]["selected"]) == 3  # (T, K, k): several emitters
-        figs["fig6_trajectories.png"] = (emitter_clusters if several else trajectories)(traj, method)
-    return figs
+        builders["fig6_trajectories.png"] = functools.partial(emitter_clusters if several else trajectories, traj,
+                                                              method)
+    return builders
+
+
+def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
+    """Every figure of :func:`figure_builders`, drawn."""
+    return {name: build() for name, build in figure_builders(results, traj, cfg).items()}

@@ -130,6 +130,13 @@ def plots_notice() -> str | None:
     return None if has_matplotlib() else f"plots skipped: matplotlib is not installed ({PLOTS_INSTALL})"
 
 
+def _drawn_png(build: Callable[[], Any]) -> bytes:
+    """The PNG of the figure ``build`` draws (drawn when its file is written)."""
+    from . import plots
+
+    return plots.png_bytes(build())
+
+
 def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
     """results.json, results.csv, results.md and the PNG plots in ``out``, all written into a
     temporary sibling folder that then replaces ``out`` in one step (:func:`fileio.replaced_folder`):
@@ -153,8 +160,8 @@ def write_outputs(results: dict[str, Any], out: Path) -> list[Path]:
     # a distribution's plots show the first episode's drawn scenario (its trajectories' episode)
     cfg = scenario_from_dict(results["scenario"]).for_seed(int(results["seed"]))
     if has_matplotlib():
-        for name, fig in plots.all_figures(results, trajectories, cfg).items():
-            files[name] = functools.partial(plots.png_bytes, fig)
+        for name, build in plots.figure_builders(results, trajectories, cfg).items():
+            files[name] = functools.partial(_drawn_png, build)
     assert set(files) <= set(OUTPUT_NAMES), set(files) - set(OUTPUT_NAMES)
     with replaced_folder(out, OUTPUT_NAMES) as tmp:
         for name, data in files.items():

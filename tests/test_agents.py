@@ -28,9 +28,9 @@ def _cfg(tmp_path, algo, env, **kw):
 @pytest.mark.parametrize("algo, env", [("ppo", "central"), ("sac", "central"), ("ppo", "parallel"),
                                        ("sac", "parallel")])
 def test_training_smoke(tmp_path, algo, env):
-    # SAC takes a gradient step per env step: 600 steps (300 of them learning) check the same
-    # outputs as PPO's 2,000 at a third of the time
-    cfg = _cfg(tmp_path, algo, env, **({"timesteps": 600, "learning_starts": 300} if algo == "sac" else {}))
+    # 600 steps check the outputs (a checkpoint at 500 among them): 6 central PPO rollouts of
+    # 50 steps x 2 copies, or one parallel one (50 x 20 UAVs x 2); SAC learning from step 300
+    cfg = _cfg(tmp_path, algo, env, timesteps=600, **({"learning_starts": 300} if algo == "sac" else {}))
     path = train(cfg)
     run = tmp_path / f"{algo}-{env}-seed0"
     assert path == run / "model.zip" and path.is_file()
@@ -122,7 +122,7 @@ def test_vec_env_state_round_trip():
     np.testing.assert_array_equal(b.step(np.ones((2, 20, 3), np.float32))[0], x)
 
 
-def test_evaluate_rejects_bad_model_files(tmp_path, capsys):
+def test_evaluate_rejects_bad_model_files(tmp_path, capsys, placeholder_figures):
     missing = tmp_path / "nope.zip"
     assert main(["evaluate", "--model", str(missing), "--runs", "1", "--out", str(tmp_path / "o1")]) == 2
     assert "not found" in capsys.readouterr().err

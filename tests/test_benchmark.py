@@ -9,8 +9,28 @@ import pytest
 
 import tdoa_env
 from agents import cli
-from agents.benchmark import VARIANT_NAMES, BenchmarkConfig, run_benchmark, score_table, t_quantile, variant_name
+from agents.benchmark import (
+    LEARNED,
+    VARIANT_NAMES,
+    BenchmarkConfig,
+    run_benchmark,
+    score_table,
+    t_quantile,
+    variant_name,
+)
 from baselines.checks import UsageError
+
+ROLLOUT = 10
+"""PPO's rollout length in these tests (the learned rows' default is TrainConfig's 100)."""
+
+
+@pytest.fixture(autouse=True)
+def short_rollouts(monkeypatch):
+    """The learned rows train PPO rollouts of ROLLOUT steps, one pass each: these tests check the
+    benchmark's cells (trained, evaluated, reused, refused, recovered), not what PPO learns, and
+    a whole default rollout (6,400 agent steps on ``small``, 10 passes) took most of their time."""
+    for name, spec in list(LEARNED.items()):
+        monkeypatch.setitem(LEARNED, name, {**spec, "n_steps": ROLLOUT, "epochs": 1, "batch_size": 64})
 
 
 def test_every_variant_has_a_short_name():
@@ -197,7 +217,8 @@ def test_benchmark_never_relabels_a_model_and_recovers_a_killed_training(tmp_pat
     import shutil
 
     out, argv, run, cell = _one_training(tmp_path)
-    assert json.loads(cell.read_text())["timesteps"] == 6400  # what was trained: 500 rounded up to a rollout
+    # what was trained: 500 rounded up to a rollout (ROLLOUT steps x 8 UAVs x 8 copies)
+    assert json.loads(cell.read_text())["timesteps"] == ROLLOUT * 8 * 8
     # a folder whose cells went but whose runs stayed is not a fresh benchmark of other settings
     other = tmp_path / "other"
     shutil.copytree(out, other)

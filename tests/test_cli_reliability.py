@@ -253,7 +253,7 @@ def _siblings(out: Path) -> list[str]:
     return sorted(p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}."))
 
 
-def test_write_outputs_replaces_every_output_and_keeps_the_users_files(tmp_path):
+def test_write_outputs_replaces_every_output_and_keeps_the_users_files(tmp_path, placeholder_figures):
     out = _old_out(tmp_path)
     written = harness.write_outputs(_results(seed=2), out)
     assert json.loads((out / "results.json").read_text())["seed"] == 2
@@ -264,7 +264,7 @@ def test_write_outputs_replaces_every_output_and_keeps_the_users_files(tmp_path)
     assert _siblings(out) == []
 
 
-def test_a_failure_while_writing_leaves_the_old_folder(tmp_path, monkeypatch):
+def test_a_failure_while_writing_leaves_the_old_folder(tmp_path, monkeypatch, placeholder_figures):
     out = _old_out(tmp_path)
     before = _snapshot(out)
 
@@ -285,7 +285,7 @@ def _killed_while_writing(out: Path) -> None:
     harness.write_outputs(_results(seed=3), out)
 
 
-def test_sigkill_while_writing_leaves_the_old_folder_and_the_next_run_cleans_up(tmp_path):
+def test_sigkill_while_writing_leaves_the_old_folder_and_the_next_run_cleans_up(tmp_path, placeholder_figures):
     out = _old_out(tmp_path)
     before = _snapshot(out)
     p = FORK.Process(target=_killed_while_writing, args=(out,))
@@ -299,7 +299,7 @@ def test_sigkill_while_writing_leaves_the_old_folder_and_the_next_run_cleans_up(
     assert (out / "notes.txt").is_file() and _siblings(out) == []
 
 
-def test_stale_sibling_holding_user_files_gives_them_back(tmp_path):
+def test_stale_sibling_holding_user_files_gives_them_back(tmp_path, placeholder_figures):
     out = _old_out(tmp_path)
     stale = tmp_path / f".out.tmp-{_dead_pid()}-abcd"  # killed after the swap, before cleaning up
     stale.mkdir()
@@ -441,7 +441,7 @@ def test_train_stops_at_the_budget_and_the_progress_bar_agrees(tmp_path, small_t
 
 
 @needs_sb3
-def test_evaluate_defaults_to_the_models_own_scenario(tmp_path, capsys, small_toml):
+def test_evaluate_defaults_to_the_models_own_scenario(tmp_path, capsys, small_toml, placeholder_figures):
     from agents.train import train
 
     path = train(_lib_cfg(tmp_path, small_toml, timesteps=100))
@@ -517,7 +517,7 @@ def test_compare_help_names_and_describes_every_method(capsys):
 
 
 @needs_sb3
-def test_evaluate_keeps_a_model_named_like_a_with_method(tmp_path, capsys, small_toml):
+def test_evaluate_keeps_a_model_named_like_a_with_method(tmp_path, capsys, small_toml, placeholder_figures):
     """A model whose metadata name is also a --with method gets a row of its own (model:PATH)
     instead of overwriting, or being overwritten by, the method's."""
     from agents.train import train

@@ -223,7 +223,7 @@ def test_bc_and_dagger_recover_a_known_expert(tmp_path, algo, rounds):
     assert np.isclose(model.policy.log_std.detach().numpy(), -1.0).all()  # small initial std for RL
 
 
-def test_dagger_cli_writes_a_model_that_evaluate_flies_at_two_swarm_sizes(tmp_path, capsys):
+def test_dagger_cli_writes_a_model_that_evaluate_flies_at_two_swarm_sizes(tmp_path, capsys, placeholder_figures):
     from agents.cli import main
 
     tiny = tmp_path / "tiny.toml"

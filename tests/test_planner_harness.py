@@ -126,7 +126,7 @@ def test_cli_malformed_toml(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path):
+def test_summary_counts_degenerate_steps_and_stays_standard_json(tmp_path, placeholder_figures):
     cfg = ScenarioConfig(duration=180.0, tracker={"gate": float("inf")})
     ep = {"error": np.array([1.0, np.nan, 3.0]), "track_error": np.array([1.0, 2.0, 3.0]),
           "gdop": np.array([2.0, np.inf, 4.0]), "decision_s": np.array([0.1, 0.2, 0.3])}

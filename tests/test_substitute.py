@@ -100,7 +100,7 @@ def test_separation_guard_turns_a_substitute_away_from_the_member_it_closes_in_o
     assert act[0, 2] == 1.0  # and climbs away (it is level with the member: climb)
 
 
-def test_violations_are_reported_per_method_in_every_output(tmp_path):
+def test_violations_are_reported_per_method_in_every_output(tmp_path, placeholder_figures):
     cfg = ScenarioConfig(duration=300.0, comm_range=4_000.0)  # 30 steps: the lower bound's cost follows them
     res = harness.compare(["greedy-gradient", "substitute", "lower-bound"], cfg, runs=2, seed=10000, progress=False)
     for m in ("greedy-gradient", "substitute"):
