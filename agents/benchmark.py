@@ -58,7 +58,7 @@ import tdoa_env
 from baselines import harness
 from baselines.checks import UsageError, check_int, check_out_dir
 from baselines.fileio import atomic_write
-from tdoa_env import ScenarioConfig
+from tdoa_env import ScenarioConfig, ScenarioDistribution
 
 from .benchmark_cells import (
     BENCHMARK_VERSION,
@@ -169,9 +169,9 @@ class BenchmarkConfig:
 
 
 # ---------------------------------------------------------------------------- cells
-def _scenario(variant: str) -> tuple[ScenarioConfig, dict[str, Any]]:
+def _scenario(variant: str) -> tuple[ScenarioConfig | ScenarioDistribution, dict[str, Any]]:
     spec = tdoa_env.TASKS[VARIANT_NAMES[variant]]
-    return ScenarioConfig.from_spec(spec.preset), spec.env_kwargs()
+    return spec.scenario, spec.env_kwargs()
 
 
 def _method_cell(cfg: BenchmarkConfig, variant: str, method: str, row: str | None = None) -> dict[str, Any]:
@@ -182,7 +182,7 @@ def _method_cell(cfg: BenchmarkConfig, variant: str, method: str, row: str | Non
             "method": method, "wall_s": time.perf_counter() - t0, **figures}
 
 
-def _evaluate(cfg: BenchmarkConfig, scen: ScenarioConfig, method: str) -> dict[str, Any]:
+def _evaluate(cfg: BenchmarkConfig, scen: ScenarioConfig | ScenarioDistribution, method: str) -> dict[str, Any]:
     """The :data:`FIGURES` of ``method`` (a harness name, ``py:module:factory`` or
     ``model:PATH``) on the benchmark's evaluation episodes."""
     res = harness.compare([as_method(method)], scen, cfg.runs, seed=cfg.seed, workers=cfg.workers, progress=False)

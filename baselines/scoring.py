@@ -241,12 +241,11 @@ def compute_reference(task_id: str, runs: int = 50, seed: int = 10_000, headroom
     GDOP over steps 2..N divided by the reachable lower bound's, both on the first
     ``headroom_runs`` of those episodes (the bound costs ~20 s an episode at M = 20)."""
     import tdoa_env
-    from tdoa_env import ScenarioConfig
 
     from . import harness
 
     spec = tdoa_env.TASKS[task_id]
-    cfg = ScenarioConfig.from_spec(spec.preset)
+    cfg = spec.scenario
     main = harness.compare([RANDOM_METHOD, REFERENCE_METHOD], cfg, runs, seed=seed, workers=workers, progress=False)
     bound = harness.compare([REFERENCE_METHOD, harness.LOWER_BOUND], cfg, headroom_runs, seed=seed, workers=workers,
                             progress=False)
@@ -273,14 +272,13 @@ def evaluate(policy: Any, task: str = "paper", runs: int = 50, seed: int = 10_00
     (mean cost within the task's ``cost_budget``), ``scores`` (each episode's normalised score,
     capped at 0 if infeasible) and ``normalised_score`` (their mean)."""
     import tdoa_env
-    from tdoa_env import ScenarioConfig
 
     from . import harness
 
     spec = tdoa_env.task(task)
     if spec.version != 1:
         raise ValueError(f"the benchmark scores v1 tasks, not {spec.id}")
-    cfg = ScenarioConfig.from_spec(spec.preset)
+    cfg = spec.scenario
     harness.check_compare_args(["random"], runs, seed, 1)
     refs = reference_scores()
     if spec.id not in refs:

@@ -52,7 +52,6 @@ def register_task(spec: TaskSpec) -> TaskSpec:
 
     import pettingzoo
 
-    from .core import ScenarioConfig as _Config
     from .envs.interface import check_observation, check_reward, check_selection
     from .envs.multi_env import named_multi_aec_env, named_multi_parallel_env
     from .envs.parallel_env import named_aec_env, named_parallel_env
@@ -62,7 +61,7 @@ def register_task(spec: TaskSpec) -> TaskSpec:
     same = [s for s in TASKS.values() if (s.id == spec.id or (s.name, s.version) == (spec.name, spec.version))]
     if same and same != [spec]:
         raise ValueError(f"task {spec.id} ({spec.name!r} v{spec.version}) is taken by {same[0]!r}")
-    cfg = _Config.from_spec(spec.preset)
+    cfg = spec.scenario.space_config  # a distribution's: the spaces' and the episode length's
     check_observation(spec.observation)
     check_selection(spec.selection)
     check_reward(spec.reward)

@@ -14,8 +14,9 @@ behaviour.
   20 km communication range) and ``no-fly-wall`` (a row of no-fly cylinders across the way),
   where the constraints bind, and the measurement errors of docs/errors.md: ``clocks``
   (free-running receiver clocks), ``mixed-swarm`` (receivers of two qualities) and ``nlos``
-  (NLOS links, the robust locator). The v1 tasks of several emitters, ``two-emitters``,
-  ``two-emitters-multi``, ``three-emitters`` and ``three-emitters-multi`` (single- and
+  (NLOS links, the robust locator), and ``randomised``, a task on a scenario distribution
+  (docs/scenarios.md): each episode flies the scenario its seed draws. The v1 tasks of several
+  emitters, ``two-emitters``, ``two-emitters-multi``, ``three-emitters`` and ``three-emitters-multi`` (single- and
   multi-channel receivers, docs/emitters.md), are flown by the several-emitter envs
   (:attr:`TaskSpec.n_emitters` > 1) and are not in the one-emitter benchmark's aggregate.
 """
@@ -24,9 +25,12 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .core.names import closest, unknown_name
+
+if TYPE_CHECKING:
+    from .core import ScenarioConfig, ScenarioDistribution
 
 __all__ = ["TaskSpec", "TASKS", "task", "task_ids", "TASK_NAMES"]
 
@@ -39,7 +43,8 @@ class TaskSpec:
         name: the short name (``paper``, ``no-fly``, ...): the benchmark's ``--variants``.
         stem: the id's CamelCase part (``""`` for the paper's task, ``"NoFly"``).
         version: the id's version (0 or 1).
-        preset: the scenario preset (``tdoa_env/scenarios/PRESET.toml``).
+        preset: the scenario preset (``tdoa_env/scenarios/PRESET.toml``), or a shipped scenario
+            distribution's name (``tdoa_env/scenarios/distributions/``): :attr:`scenario`.
         observation, selection: the envs' arguments of the same names.
         reward: ``"penalised"`` (v0) or ``"accuracy"`` (v1).
         flat_action: the central env's flat action (v1).
@@ -72,13 +77,21 @@ class TaskSpec:
     aggregate: bool = True
 
     @functools.cached_property
+    def scenario(self) -> ScenarioConfig | ScenarioDistribution:
+        """The task's preset, read once: a :class:`~tdoa_env.core.config.ScenarioConfig`, or a
+        :class:`~tdoa_env.core.distribution.ScenarioDistribution` whose every episode draws its
+        scenario from the episode's seed (``randomised``). Its ``space_config`` is the config the
+        spaces, the episode length and the registration are read from."""
+        from .core import load_scenario_spec
+
+        return load_scenario_spec(self.preset)
+
+    @property
     def n_emitters(self) -> int:
         """K, the emitters of the task's preset: the tasks of K > 1 are flown by the several-emitter
         envs (:class:`~tdoa_env.envs.multi_env.TdoaMultiEmitterEnv`) and stay out of the
-        one-emitter benchmark's variants (docs/emitters.md). Read from the preset once."""
-        from .core import ScenarioConfig
-
-        return ScenarioConfig.from_spec(self.preset).n_emitters
+        one-emitter benchmark's variants (docs/emitters.md)."""
+        return self.scenario.space_config.n_emitters
 
     @property
     def id(self) -> str:
@@ -130,6 +143,9 @@ _NEW_IN_V1 = (
      "4 good receivers on disciplined clocks among 16 on free-running ones, a ground emitter"),
     ("nlos", "NLOS", "nlos", "slots", "best",
      "NLOS links (5%, more at low elevation, 1 km mean bias), sets of 6, the robust locator"),
+    ("randomised", "Randomised", "randomised", "slots", "best",
+     "each episode's scenario drawn from its seed: start box and altitude, speeds, noise, comm range, "
+     "the emitter's motion, speed and path"),
 )
 
 

@@ -131,6 +131,37 @@ def test_the_gymnasium_env_draws_each_episode_from_its_seed_and_keeps_its_spaces
     check_env(TdoaSwarmEnv(FIXED_SIZE), skip_render_check=True)
 
 
+def test_the_randomised_task_flies_each_episode_on_its_seeds_draw():
+    """TdoaSwarmRandomised-v1: the ids' envs draw every episode's scenario from its seed, with
+    fixed spaces; its episode is the drawn scenario's v1 episode, step for step."""
+    import gymnasium as gym
+    import pettingzoo
+
+    spec = tdoa_env.task("randomised")
+    dist = tdoa_env.SCENARIO_DISTRIBUTIONS["randomised"]()
+    assert spec.scenario == dist and spec.id == "tdoa_env/TdoaSwarmRandomised-v1" and spec.aggregate
+    env = gym.make(spec.id)
+    assert env.spec.max_episode_steps == dist.n_steps and env.unwrapped.config == dist.space_config
+    spaces = (env.observation_space, env.action_space)
+    drawn = []
+    for seed in (10_000, 10_001, 10_000):
+        env.reset(seed=seed)
+        drawn.append(env.unwrapped.config)
+        assert drawn[-1] == dist.for_seed(seed) and (env.observation_space, env.action_space) == spaces
+    assert drawn[0] == drawn[2] != drawn[1]
+    one = gym.make("tdoa_env/TdoaSwarm-v1", config=dist.for_seed(10_001))
+    oa, _ = env.reset(seed=10_001)
+    ob, _ = one.reset(seed=10_001)
+    np.testing.assert_array_equal(oa, ob)
+    for u in np.random.default_rng(1).uniform(-1, 1, (4, *env.action_space.shape)):
+        ra, rb = env.step(u), one.step(u)
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert ra[1] == rb[1] and ra[4]["cost"] == rb[4]["cost"]
+    par = pettingzoo.make("parallel", spec.id)
+    par.reset(seed=10_001)
+    assert par.config == dist.for_seed(10_001)
+
+
 def test_a_distribution_episode_is_its_drawn_scenario_episode_draw_for_draw():
     """The draw comes from a child generator (spawn does not advance the episode's stream)."""
     seed = 3

@@ -87,7 +87,7 @@ def test_the_shipped_constants_cover_every_v1_task_and_state_their_episodes():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["paper", "relay"])
+@pytest.mark.parametrize("name", ["paper", "relay", "randomised"])
 def test_the_shipped_constants_are_what_the_code_computes(name):
     """The constants are recomputed from scratch: bit for bit (the harness is deterministic)."""
     spec = tdoa_env.task(name)

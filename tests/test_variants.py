@@ -22,7 +22,7 @@ def test_every_variant_constructs_and_passes_the_checkers(env_id):
 
     env = gym.make(env_id)
     spec = tdoa_env.TASKS[env_id]
-    want = ScenarioConfig.from_spec(spec.preset)
+    want = spec.scenario.space_config  # a distribution's before the first reset
     assert env.unwrapped.config == want and env.spec.max_episode_steps == want.n_steps
     assert env.unwrapped.selection == spec.selection and env.unwrapped.reward == spec.reward
     assert env.unwrapped.observation == spec.observation
@@ -76,7 +76,7 @@ def test_every_v0_id_has_its_v1_and_v1_adds_the_binding_tasks():
     v0 = {s.name for s in tdoa_env.TASKS.values() if s.version == 0}
     v1 = {s.name for s in tdoa_env.TASKS.values() if s.version == 1}
     several = {"two-emitters", "two-emitters-multi", "three-emitters", "three-emitters-multi"}
-    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall", "clocks", "mixed-swarm", "nlos"} | several
+    assert v0 < v1 and v1 - v0 == {"relay", "no-fly-wall", "clocks", "mixed-swarm", "nlos", "randomised"} | several
     assert {tdoa_env.TASKS[i].name for i in tdoa_env.tasks.task_ids(1, several=True)} == several
     for spec in tdoa_env.TASKS.values():
         assert (spec.reward, spec.flat_action) == (("accuracy", True) if spec.version == 1 else ("penalised", False))

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 import tdoa_env  # noqa: E402
 from tdoa_env import (  # noqa: E402
-    ScenarioConfig,
+    ScenarioDistribution,
     TdoaMultiEmitterEnv,
     TdoaMultiEmitterParallelEnv,
     TdoaSwarmEnv,
@@ -45,7 +45,7 @@ def _space(space: object) -> str:
 
 
 def task_page(spec: tdoa_env.TaskSpec) -> str:
-    cfg = ScenarioConfig.from_spec(spec.preset)
+    cfg = spec.scenario.space_config
     several = cfg.n_emitters > 1
     env = (TdoaMultiEmitterEnv if several else TdoaSwarmEnv)(**spec.env_kwargs())
     par = (TdoaMultiEmitterParallelEnv if several else TdoaSwarmParallelEnv)(**spec.env_kwargs(per_agent=True))
@@ -60,7 +60,10 @@ def task_page(spec: tdoa_env.TaskSpec) -> str:
         ("Id", f"`{spec.id}`"),
         ("Short name", f"`{spec.name}` " + ("(several emitters: not in the one-emitter benchmark)" if several else
                                             "(the benchmark's `--variants`)")),
-        ("Preset", f"`{spec.preset}` ({cfg.n_uavs} UAVs, sets of {cfg.n_select}, {cfg.n_steps} steps of {cfg.dt:g} s)"),
+        ("Preset", f"`{spec.preset}` ({cfg.n_uavs} UAVs, sets of {cfg.n_select}, {cfg.n_steps} steps of {cfg.dt:g} s)"
+         + (f"; a scenario distribution, each episode's drawn from its seed: "
+            f"{', '.join(sorted(d.name for d in spec.scenario.draws))} (docs/scenarios.md)"
+            if isinstance(spec.scenario, ScenarioDistribution) else "")),
         ("Observation", f"`{spec.observation}`: {obs.summary}"),
         ("Observation space (central)", _space(env.observation_space)),
         ("Action space (central)", _space(env.action_space)),
