@@ -48,7 +48,7 @@ from tdoa_env.core import (
 )
 
 from .policy import spread_altitudes
-from .pso import OptimizeResult, minimize_ipso, minimize_pso
+from .pso import OptimizeResult, minimize_ipso, minimize_pso, minimize_pso_batch
 from .shield import next_positions, relay_actions
 
 __all__ = ["PlannerConfig", "ScreeningPlanner", "GreedyGradientPlanner", "SubstitutePlanner", "substitute_actions",
@@ -642,7 +642,9 @@ def reachable_lower_bound(
     :func:`~tdoa_env.core.geometry.best_subsets` over several placements inside the cylinders
     (towards the emitter at the highest, the lowest and alternating altitudes, and at the start);
     the ``n_sets`` best are each optimised by classic PSO over the members' positions (12
-    variables, seeded at those placements). The minimum is the bound: what the optimiser found.
+    variables, seeded at those placements), all the sets' runs in one loop
+    (:func:`~baselines.pso.minimize_pso_batch`: the runs one after the other would give the same,
+    bit for bit). The minimum is the bound: what the optimiser found.
     A policy cannot beat the true optimum, which is <= this value.
     """
     k = cfg.n_select
@@ -664,28 +666,30 @@ def reachable_lower_bound(
         idx, _ = scenario_best_subsets(cfg, place, emitter, n_sets, table, step)
         for row in idx:
             chosen.setdefault(tuple(int(i) for i in row), None)
-    best = math.inf
-    for members in list(chosen)[: 3 * n_sets]:
-        cmb = np.array(members)
-        s0 = start[cmb]
-        zl, zh = z_lo[cmb], z_hi[cmb]
+    sets = np.array(list(chosen)[: 3 * n_sets])  # (R, k): each optimised by its own PSO, all in one loop
+    s0 = start[sets]  # (R, k, 3)
+    zl, zh = z_lo[sets], z_hi[sets]  # (R, k)
+    rows = np.broadcast_to(sets[:, None, :], (len(sets), particles, k)).reshape(-1, k)
 
-        def fun(x: np.ndarray, s0=s0, zl=zl, zh=zh, cmb=cmb) -> np.ndarray:
-            n = x.shape[0]
-            x = x.reshape(n, k, 3)  # (r in [0, 1], angle / pi in [-1, 1], altitude fraction in [0, 1])
-            r = np.sqrt(x[..., 0]) * radius
-            ang = np.pi * x[..., 1]
-            z = zl + x[..., 2] * (zh - zl)
-            pos = np.stack([s0[:, 0] + r * np.cos(ang), s0[:, 1] + r * np.sin(ang), z], -1)
-            g = scenario_gdop(cfg, pos, emitter, np.broadcast_to(cmb, (n, k)), step)
-            return np.where(np.isfinite(g), g, 1e12)
+    def fun(x: np.ndarray) -> np.ndarray:
+        n_runs, n = x.shape[:2]
+        x = x.reshape(n_runs, n, k, 3)  # (r in [0, 1], angle / pi in [-1, 1], altitude fraction in [0, 1])
+        r = np.sqrt(x[..., 0]) * radius
+        ang = np.pi * x[..., 1]
+        z = zl[:, None] + x[..., 2] * (zh - zl)[:, None]
+        pos = np.stack([s0[:, None, :, 0] + r * np.cos(ang), s0[:, None, :, 1] + r * np.sin(ang), z], -1)
+        g = scenario_gdop(cfg, pos.reshape(-1, k, 3), emitter, rows, step).reshape(n_runs, n)
+        return np.where(np.isfinite(g), g, 1e12)
 
-        bounds = np.tile([[0.0, 1.0], [-1.0, 1.0], [0.0, 1.0]], (k, 1))
+    bounds = np.tile([[0.0, 1.0], [-1.0, 1.0], [0.0, 1.0]], (k, 1))
+    seeds = []
+    for cmb, lo, hi in zip(sets, zl, zh, strict=True):
         ang0 = toward[cmb] / np.pi
-        seeds = []
+        run = []
         for z in alt_options.values():
-            frac = np.where(zh > zl, (z[cmb] - zl) / np.where(zh > zl, zh - zl, 1.0), 0.0)
-            seeds.append(np.stack([np.ones(k), ang0, frac], -1).reshape(-1))
-        res = minimize_pso(fun, bounds, n_particles=particles, max_iter=iterations, rng=rng, x0=np.array(seeds))
-        best = min(best, res.fun)
+            frac = np.where(hi > lo, (z[cmb] - lo) / np.where(hi > lo, hi - lo, 1.0), 0.0)
+            run.append(np.stack([np.ones(k), ang0, frac], -1).reshape(-1))
+        seeds.append(np.array(run))
+    res = minimize_pso_batch(fun, bounds, n_particles=particles, max_iter=iterations, rng=rng, x0=seeds)
+    best = min(r.fun for r in res)
     return float(best)

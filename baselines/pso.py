@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "OptimizeResult",
     "minimize_pso",
+    "minimize_pso_batch",
     "minimize_ipso",
     "PSO_DEFAULTS",
     "PAPER_PSO",
@@ -271,6 +272,101 @@ def minimize_pso(
         return w * v + c1 * r1 * (pbest - x) + c2 * r2 * (gbest - x)
 
     return _loop(fun, x, low, high, gen, p_max, velocity, q_stop, tol, callback, t0)
+
+
+BatchObjective = Callable[[FloatArray], ArrayLike]
+
+
+def minimize_pso_batch(
+    fun: BatchObjective,
+    bounds: ArrayLike,
+    *,
+    n_particles: int = 40,
+    max_iter: int = 1000,
+    w: float = PSO_DEFAULTS["w"],
+    c1: float = PSO_DEFAULTS["c1"],
+    c2: float = PSO_DEFAULTS["c2"],
+    rng: np.random.Generator | int | None = None,
+    x0: list[ArrayLike | None] | None = None,
+) -> list[OptimizeResult]:
+    """R independent runs of :func:`minimize_pso` (no stop rule, no callback: ``max_iter``
+    iterations each) in one loop, with one objective call per iteration for all of them.
+
+    Args:
+        fun: ``fun(X: (R, N, D)) -> (R, N)``, each run's particles scored by its own objective;
+            non-finite values count as +inf.
+        bounds: (R, D, 2), each run's box; or (D, 2), one box for every run (R = len(x0), or 1).
+        n_particles, max_iter, w, c1, c2: as :func:`minimize_pso`, the same for every run.
+        rng: generator or seed. Each run's draws are taken from it in the order R calls of
+            :func:`minimize_pso` one after the other would take them (all of run 0's first), so
+            the results are theirs, bit for bit, when ``fun`` gives each run's rows what the
+            run's own objective gives them (a test). Holds R x max_iter x 2 x N x D draws at once.
+        x0: R starting points, each (D,), (n <= N, D) or None (as :func:`minimize_pso`'s).
+
+    Returns:
+        The R :class:`OptimizeResult`, in run order (``wall_time``: the whole batch's).
+    """
+    t0 = time.perf_counter()
+    b = np.asarray(bounds, dtype=np.float64)
+    one_box = b.ndim == 2
+    if one_box:
+        b = b[None]
+    if b.ndim != 3 or b.shape[0] < 1:
+        raise ValueError(f"bounds must have shape (R, D, 2) or (D, 2), got {np.shape(bounds)}")
+    n_runs = (len(x0) if x0 is not None else 1) if one_box else b.shape[0]
+    if x0 is not None and len(x0) != n_runs:
+        raise ValueError(f"x0 must hold one entry per run (R = {n_runs}), got {len(x0)}")
+    b = np.broadcast_to(b, (n_runs,) + b.shape[1:])
+    boxes = [_check_bounds(b[r]) for r in range(n_runs)]
+    n = _check_positive_int("n_particles", n_particles)
+    p_max = _check_positive_int("max_iter", max_iter)
+    _check_coefficients(w=w, c1=c1, c2=c2)
+    gen = _rng(rng)
+    d = boxes[0][0].size
+    low = np.stack([lo for lo, _ in boxes])[:, None, :]  # (R, 1, D)
+    high = np.stack([hi for _, hi in boxes])[:, None, :]
+    span = high - low
+    x = np.empty((n_runs, n, d))
+    v = np.empty((n_runs, n, d))
+    r12 = np.empty((n_runs, p_max, 2, n, d))
+    for r, (lo, hi) in enumerate(boxes):  # run r's draws, in minimize_pso's order
+        x[r] = _initial_from_x0(None if x0 is None else x0[r], n, lo, hi, gen)
+        v[r] = gen.uniform(-(hi - lo), hi - lo, (n, d)) * 0.1
+        r12[r] = gen.random((p_max, 2, n, d))
+    rows = np.arange(n_runs)
+
+    def evaluate(x: FloatArray) -> FloatArray:
+        f = np.asarray(fun(x), dtype=np.float64)
+        if f.shape != (n_runs, n):
+            raise ValueError(f"fun must map (R, N, D) = {x.shape} to (R, N), returned shape {f.shape}")
+        return np.where(np.isfinite(f), f, np.inf)
+
+    f = evaluate(x)
+    pbest, pbest_f = x.copy(), f.copy()
+    g = np.argmin(pbest_f, axis=1)
+    history = [pbest_f[rows, g]]
+    for it in range(1, p_max + 1):
+        r1, r2 = r12[:, it - 1, 0], r12[:, it - 1, 1]
+        v = w * v + c1 * r1 * (pbest - x) + c2 * r2 * (pbest[rows, g][:, None] - x)
+        np.clip(v, -span, span, out=v)
+        x += v
+        below, above = x < low, x > high  # _reflect's mirror, elementwise for every run
+        x = np.where(below, 2 * low - x, np.where(above, 2 * high - x, x))
+        v = np.where(below | above, -v, v)
+        np.clip(x, low, high, out=x)
+        f = evaluate(x)
+        better = f < pbest_f
+        pbest[better] = x[better]
+        pbest_f[better] = f[better]
+        g = np.argmin(pbest_f, axis=1)
+        history.append(pbest_f[rows, g])
+    hist = np.array(history)  # (max_iter + 1, R)
+    wall = time.perf_counter() - t0
+    message = f"reached max_iter = {p_max}"
+    return [OptimizeResult(x=pbest[r, g[r]].copy(), fun=float(pbest_f[r, g[r]]), nit=p_max, nfev=n * (p_max + 1),
+                           success=bool(np.isfinite(pbest_f[r, g[r]])), message=message, history=hist[:, r].copy(),
+                           pbest=pbest[r].copy(), pbest_fun=pbest_f[r].copy(), wall_time=wall)
+            for r in range(n_runs)]
 
 
 def _check_stop(q: int | None, tol: float | None) -> int | None:

@@ -3,6 +3,10 @@ extrapolated from timed iterations (its full budget takes far too long to run pe
 
 Run: ``python benchmarks/bench_planner.py``. Both presets are timed in this process on the same
 episode state (the paper scenario after 12 steps of the default planner).
+
+``--lower-bound`` times the reachable lower bound instead (``lower-bound``, the comparison's and
+the reference constants' bound): seconds per step over two episodes of 30 steps, and the sum of
+its values, which a change that keeps them leaves equal to the last digit.
 """
 
 from __future__ import annotations
@@ -18,12 +22,28 @@ from baselines.planner import PRESETS, ScreeningPlanner
 from tdoa_env import ScenarioConfig, TdoaSwarmEnv
 
 
+def lower_bound(cfg: ScenarioConfig, name: str) -> None:
+    from baselines.harness import lower_bound_episode
+
+    for seed in (0, 1):
+        t0 = time.perf_counter()
+        gdop = lower_bound_episode(cfg, seed)["gdop"]
+        wall = time.perf_counter() - t0
+        print(f"lower bound on {name}, episode {seed}: {wall / cfg.n_steps * 1e3:.1f} ms per step "
+              f"({cfg.n_steps} steps), sum of its GDOP {float(gdop.sum())!r} m")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default=None,
                         help="the default preset only, on this scenario preset (one not tuned on)")
+    parser.add_argument("--lower-bound", action="store_true",
+                        help="time the reachable lower bound per step instead (two 30-step episodes)")
     args = parser.parse_args()
     cfg = ScenarioConfig() if args.scenario is None else ScenarioConfig.from_spec(args.scenario)
+    if args.lower_bound:
+        lower_bound(cfg.replace(duration=30 * cfg.dt), args.scenario or "paper")
+        return
     env = TdoaSwarmEnv(cfg, selection="action")
     env.reset(seed=0)
     planner = ScreeningPlanner("default")

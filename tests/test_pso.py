@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from baselines.pso import PAPER_IPSO, PAPER_PSO, OptimizeResult, minimize_ipso, minimize_pso
+from baselines.pso import PAPER_IPSO, PAPER_PSO, OptimizeResult, minimize_ipso, minimize_pso, minimize_pso_batch
 
 
 def sphere(x):
@@ -133,3 +135,53 @@ def test_presets_are_the_papers():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def _run_objective(shift, scale, wall):
+    """One run's objective: a shifted, scaled sphere, +inf beyond a wall (so the runs differ in
+    box, optimum and where they are non-finite)."""
+    def fun(x):
+        f = scale * ((x - shift) ** 2).sum(-1)
+        return np.where(x[..., 0] > wall, np.inf, f)
+    return fun
+
+
+@given(st.integers(1, 5), st.integers(1, 4), st.integers(1, 12), st.integers(1, 25), st.integers(0, 2**32 - 1),
+       st.booleans())
+@settings(max_examples=40)
+def test_a_batch_of_runs_is_each_run_alone_bit_for_bit(n_runs, d, particles, iterations, seed, seeded):
+    """minimize_pso_batch: R runs (own boxes, objectives, starting points, some particles far
+    outside the box after a step) give what R minimize_pso calls on one generator give."""
+    rng = np.random.default_rng(seed)
+    low = rng.uniform(-5, 0, (n_runs, d))
+    high = low + rng.uniform(0.0, 4.0, (n_runs, d)) * rng.integers(0, 2, (n_runs, d))  # some zero-width boxes
+    bounds = np.stack([low, high], -1)
+    objs = [_run_objective(rng.uniform(-6, 2, d), rng.uniform(0.1, 10), rng.uniform(-3, 3)) for _ in range(n_runs)]
+    x0 = [rng.uniform(low[r], high[r], (int(rng.integers(1, particles + 1)), d)) if seeded and r % 2 == 0 else None
+          for r in range(n_runs)]
+    kw = dict(n_particles=particles, max_iter=iterations, w=0.9, c1=2.0, c2=2.0)  # strong pulls: reflections
+    gen = np.random.default_rng([seed, 1])  # one generator, the runs one after the other
+    alone = [minimize_pso(objs[r], bounds[r], rng=gen, x0=x0[r], **kw) for r in range(n_runs)]
+    batch = minimize_pso_batch(lambda x: np.stack([objs[r](x[r]) for r in range(n_runs)]), bounds,
+                               rng=np.random.default_rng([seed, 1]), x0=x0, **kw)
+    assert len(batch) == n_runs
+    for a, b in zip(alone, batch, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.pbest, b.pbest)
+        np.testing.assert_array_equal(a.pbest_fun, b.pbest_fun)
+        np.testing.assert_array_equal(a.history, b.history)
+        assert (a.fun, a.nit, a.nfev, a.success, a.message) == (b.fun, b.nit, b.nfev, b.success, b.message)
+
+
+def test_a_batch_checks_its_input():
+    box = np.array([[0.0, 1.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match="bounds"):
+        minimize_pso_batch(lambda x: x.sum(-1), np.zeros((2, 2, 3)))
+    with pytest.raises(ValueError, match="low > high"):
+        minimize_pso_batch(lambda x: x.sum(-1), [[1.0, 0.0]])
+    with pytest.raises(ValueError, match="one entry per run"):
+        minimize_pso_batch(lambda x: x.sum(-1), np.stack([box, box]), x0=[None, None, None])
+    with pytest.raises(ValueError, match=r"\(R, N\)"):
+        minimize_pso_batch(lambda x: x.sum(), box, n_particles=3, max_iter=2)
+    with pytest.raises(ValueError, match="n_particles"):
+        minimize_pso_batch(lambda x: x.sum(-1), box, n_particles=0)
