@@ -647,6 +647,8 @@ def reachable_lower_bound(
     bit for bit). The minimum is the bound: what the optimiser found.
     A policy cannot beat the true optimum, which is <= this value.
     """
+    if not isinstance(n_sets, (int, np.integer)) or isinstance(n_sets, bool) or n_sets < 1:
+        raise ValueError(f"n_sets must be an int >= 1, got {n_sets!r}")
     k = cfg.n_select
     m = start.shape[0]
     speeds = np.minimum(cfg.v_max, cfg.dv_max * np.arange(1, step + 1))

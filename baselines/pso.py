@@ -297,11 +297,13 @@ def minimize_pso_batch(
             non-finite values count as +inf.
         bounds: (R, D, 2), each run's box; or (D, 2), one box for every run (R = len(x0), or 1).
         n_particles, max_iter, w, c1, c2: as :func:`minimize_pso`, the same for every run.
-        rng: generator or seed. Each run's draws are taken from it in the order R calls of
-            :func:`minimize_pso` one after the other would take them (all of run 0's first), so
-            the results are theirs, bit for bit, when ``fun`` gives each run's rows what the
-            run's own objective gives them (a test). Holds R x max_iter x 2 x N x D draws at once.
-        x0: R starting points, each (D,), (n <= N, D) or None (as :func:`minimize_pso`'s).
+        rng: generator or seed (an int seeds one generator for all R runs). Each run's draws are
+            taken from it in the order R calls of :func:`minimize_pso` one after the other, on
+            that one generator, would take them (all of run 0's first), so the results are
+            theirs, bit for bit, when ``fun`` gives each run's rows what the run's own objective
+            gives them and draws from no generator of its own (a test). Holds
+            R x max_iter x 2 x N x D draws at once.
+        x0: a list of R starting points, each (D,), (n <= N, D) or None (as :func:`minimize_pso`'s).
 
     Returns:
         The R :class:`OptimizeResult`, in run order (``wall_time``: the whole batch's).
@@ -313,6 +315,9 @@ def minimize_pso_batch(
         b = b[None]
     if b.ndim != 3 or b.shape[0] < 1:
         raise ValueError(f"bounds must have shape (R, D, 2) or (D, 2), got {np.shape(bounds)}")
+    if x0 is not None and (not isinstance(x0, (list, tuple)) or not x0):
+        raise ValueError("x0 must be a list of one starting point (or None) per run, got "
+                         f"{type(x0).__name__ if not isinstance(x0, (list, tuple)) else 'an empty list'}")
     n_runs = (len(x0) if x0 is not None else 1) if one_box else b.shape[0]
     if x0 is not None and len(x0) != n_runs:
         raise ValueError(f"x0 must hold one entry per run (R = {n_runs}), got {len(x0)}")
@@ -353,7 +358,9 @@ def minimize_pso_batch(
         below, above = x < low, x > high  # _reflect's mirror, elementwise for every run
         x = np.where(below, 2 * low - x, np.where(above, 2 * high - x, x))
         v = np.where(below | above, -v, v)
-        np.clip(x, low, high, out=x)
+        left = (below | above).any(axis=(1, 2))  # _reflect clips a run's swarm only when one left the box
+        if left.any():  # (clipping a coordinate at a bound of -0.0 gives -0.0)
+            x[left] = np.clip(x[left], low[left], high[left])
         f = evaluate(x)
         better = f < pbest_f
         pbest[better] = x[better]

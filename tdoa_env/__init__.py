@@ -52,6 +52,7 @@ def register_task(spec: TaskSpec) -> TaskSpec:
 
     import pettingzoo
 
+    from .core import ScenarioDistribution as _Distribution
     from .envs.interface import check_observation, check_reward, check_selection
     from .envs.multi_env import named_multi_aec_env, named_multi_parallel_env
     from .envs.parallel_env import named_aec_env, named_parallel_env
@@ -74,7 +75,10 @@ def register_task(spec: TaskSpec) -> TaskSpec:
     if spec.id not in _gym.registry:
         _gym.register(id=spec.id, entry_point="tdoa_env.envs:TdoaMultiEmitterEnv" if several else
                       "tdoa_env.envs:TdoaSwarmEnv",
-                      vector_entry_point=None if several else "tdoa_env.envs:TdoaSwarmVectorEnv",
+                      # the native vector env flies one scenario in every copy: a task on a
+                      # distribution is vectorised by Gymnasium's sync mode (make_vec's default then)
+                      vector_entry_point=None if several or isinstance(spec.scenario, _Distribution)
+                      else "tdoa_env.envs:TdoaSwarmVectorEnv",
                       max_episode_steps=cfg.n_steps,  # duration / dt: 100 for the paper's 6000 s / 60 s
                       kwargs=spec.env_kwargs())
     kwargs = spec.env_kwargs(per_agent=True)

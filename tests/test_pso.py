@@ -141,7 +141,7 @@ def _run_objective(shift, scale, wall):
     """One run's objective: a shifted, scaled sphere, +inf beyond a wall (so the runs differ in
     box, optimum and where they are non-finite)."""
     def fun(x):
-        f = scale * ((x - shift) ** 2).sum(-1)
+        f = scale * ((x - shift) ** 2).sum(-1) - np.signbit(x).sum(-1)  # the sign of a zero counts
         return np.where(x[..., 0] > wall, np.inf, f)
     return fun
 
@@ -155,6 +155,8 @@ def test_a_batch_of_runs_is_each_run_alone_bit_for_bit(n_runs, d, particles, ite
     rng = np.random.default_rng(seed)
     low = rng.uniform(-5, 0, (n_runs, d))
     high = low + rng.uniform(0.0, 4.0, (n_runs, d)) * rng.integers(0, 2, (n_runs, d))  # some zero-width boxes
+    zero = rng.random((n_runs, d)) < 0.2  # ... some at -0.0 (a clip there gives -0.0: clipped only when _reflect clips)
+    low, high = np.where(zero, -0.0, low), np.where(zero, -0.0, high)
     bounds = np.stack([low, high], -1)
     objs = [_run_objective(rng.uniform(-6, 2, d), rng.uniform(0.1, 10), rng.uniform(-3, 3)) for _ in range(n_runs)]
     x0 = [rng.uniform(low[r], high[r], (int(rng.integers(1, particles + 1)), d)) if seeded and r % 2 == 0 else None
@@ -165,11 +167,9 @@ def test_a_batch_of_runs_is_each_run_alone_bit_for_bit(n_runs, d, particles, ite
     batch = minimize_pso_batch(lambda x: np.stack([objs[r](x[r]) for r in range(n_runs)]), bounds,
                                rng=np.random.default_rng([seed, 1]), x0=x0, **kw)
     assert len(batch) == n_runs
-    for a, b in zip(alone, batch, strict=True):
-        np.testing.assert_array_equal(a.x, b.x)
-        np.testing.assert_array_equal(a.pbest, b.pbest)
-        np.testing.assert_array_equal(a.pbest_fun, b.pbest_fun)
-        np.testing.assert_array_equal(a.history, b.history)
+    for a, b in zip(alone, batch, strict=True):  # bytes: -0.0 is no 0.0 here
+        for name in ("x", "pbest", "pbest_fun", "history"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
         assert (a.fun, a.nit, a.nfev, a.success, a.message) == (b.fun, b.nit, b.nfev, b.success, b.message)
 
 
@@ -185,3 +185,7 @@ def test_a_batch_checks_its_input():
         minimize_pso_batch(lambda x: x.sum(), box, n_particles=3, max_iter=2)
     with pytest.raises(ValueError, match="n_particles"):
         minimize_pso_batch(lambda x: x.sum(-1), box, n_particles=0)
+    with pytest.raises(ValueError, match="x0 must be a list"):  # minimize_pso's (n, D) is no list of runs
+        minimize_pso_batch(lambda x: x.sum(-1), box, x0=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="empty list"):
+        minimize_pso_batch(lambda x: x.sum(-1), box, x0=[])

@@ -32,6 +32,12 @@ def test_every_variant_constructs_and_passes_the_checkers(env_id):
     with warnings.catch_warnings():  # SB3's advice on 2-D observation boxes (the partial task's set)
         warnings.simplefilter("ignore", UserWarning)
         sb3_check_env(env.unwrapped, warn=False, skip_render_check=True)
+    vec = gym.make_vec(env_id, num_envs=2)  # the native vector env, or Gymnasium's sync mode where it has none
+    obs, _ = vec.reset(seed=0)
+    assert obs.shape == (2, *env.observation_space.shape)
+    obs, *_ = vec.step(vec.action_space.sample())
+    assert obs.shape == (2, *env.observation_space.shape)
+    vec.close()
     par = pettingzoo.make("parallel", env_id)
     assert len(par.possible_agents) == want.n_uavs and par.reward == spec.reward
     parallel_api_test(par, num_cycles=3)
