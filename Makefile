@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
-# make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo near 2 minutes here: 2 min 2 s)
+# make demo RUNS=50 for the paper's 50 Monte Carlo runs (3 keep the demo's work near 1 min 16 s here)
 RUNS ?= 3
 
 .PHONY: install demo tutorial test test-slow test-fuzz test-distributed test-install docs bench lint clean
