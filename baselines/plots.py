@@ -227,8 +227,3 @@ def figure_builders(results: dict[str, Any], traj: dict[str, Any], cfg: Scenario
         builders["fig6_trajectories.png"] = functools.partial(emitter_clusters if several else trajectories, traj,
                                                               method)
     return builders
-
-
-def all_figures(results: dict[str, Any], traj: dict[str, Any], cfg: ScenarioConfig) -> dict[str, Any]:
-    """Every figure of :func:`figure_builders`, drawn."""
-    return {name: build() for name, build in figure_builders(results, traj, cfg).items()}

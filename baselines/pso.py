@@ -132,14 +132,23 @@ def _evaluate(fun: Objective, x: FloatArray) -> FloatArray:
 
 
 def _reflect(x: FloatArray, v: FloatArray, low: FloatArray, high: FloatArray) -> None:
-    """Mirror coordinates that left the box back inside and reverse that velocity component."""
+    """Mirror coordinates that left the box back inside and reverse that velocity component, in
+    place. x, v: (N, D) one swarm, or (R, N, D) R swarms (low, high (R, 1, D)); a swarm is clipped
+    into its box (a particle more than one box width outside) only when one of its coordinates
+    left it, so every swarm of a batch gets what it gets alone (a clip at a bound of -0.0 gives
+    -0.0)."""
     below = x < low
     above = x > high
-    if below.any() or above.any():
+    out = below | above
+    left = out.any(axis=(-2, -1))
+    if left.any():
         x[below] = 2 * np.broadcast_to(low, x.shape)[below] - x[below]
         x[above] = 2 * np.broadcast_to(high, x.shape)[above] - x[above]
-        v[below | above] *= -1.0
-        np.clip(x, low, high, out=x)  # a particle more than one box width outside
+        v[out] *= -1.0
+        if left.ndim == 0:
+            np.clip(x, low, high, out=x)
+        else:
+            x[left] = np.clip(x[left], np.broadcast_to(low, x.shape)[left], np.broadcast_to(high, x.shape)[left])
 
 
 def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
@@ -355,12 +364,7 @@ def minimize_pso_batch(
         v = w * v + c1 * r1 * (pbest - x) + c2 * r2 * (pbest[rows, g][:, None] - x)
         np.clip(v, -span, span, out=v)
         x += v
-        below, above = x < low, x > high  # _reflect's mirror, elementwise for every run
-        x = np.where(below, 2 * low - x, np.where(above, 2 * high - x, x))
-        v = np.where(below | above, -v, v)
-        left = (below | above).any(axis=(1, 2))  # _reflect clips a run's swarm only when one left the box
-        if left.any():  # (clipping a coordinate at a bound of -0.0 gives -0.0)
-            x[left] = np.clip(x[left], low[left], high[left])
+        _reflect(x, v, low, high)
         f = evaluate(x)
         better = f < pbest_f
         pbest[better] = x[better]

@@ -239,7 +239,7 @@ def compute_reference(task_id: str, runs: int = 50, seed: int = 10_000, headroom
     returns and costs of :data:`RANDOM_METHOD` and :data:`REFERENCE_METHOD` on env seeds
     ``seed`` .. ``seed + runs - 1`` through the harness, and the headroom: the reference's mean
     GDOP over steps 2..N divided by the reachable lower bound's, both on the first
-    ``headroom_runs`` of those episodes (the bound costs ~20 s an episode at M = 20)."""
+    ``headroom_runs`` of those episodes (the bound costs ~7 s an episode at M = 20)."""
     import tdoa_env
 
     from . import harness
