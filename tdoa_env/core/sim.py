@@ -202,9 +202,15 @@ class SwarmView:
         return self.track_mean[:, :3]
 
 
-def view_of(state: SwarmState) -> SwarmView:
-    """The swarm's knowledge in ``state`` (copies, so a planner cannot change the episode)."""
-    return SwarmView(**{f.name: np.array(getattr(state, f.name)) for f in dataclasses.fields(SwarmView)})
+_VIEW_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmView))
+
+
+def view_of(state: SwarmState, copy: bool = True) -> SwarmView:
+    """The swarm's knowledge in ``state``: copies, so a planner cannot change the episode; with
+    ``copy=False`` the state's own arrays, for a reader that writes nothing (the observation)."""
+    if copy:
+        return SwarmView(**{name: np.array(getattr(state, name)) for name in _VIEW_FIELDS})
+    return SwarmView(**{name: getattr(state, name) for name in _VIEW_FIELDS})
 
 
 @dataclass(frozen=True)
@@ -516,11 +522,12 @@ def member_mask(selected: NDArray[np.intp], support: NDArray[np.intp], m: int,
     """(..., M) true (1 in ``dtype``) for the UAVs that measure: the sets ``selected`` (..., k)
     and their used ``support`` (..., E; -1 pads), of swarms of ``m`` UAVs."""
     lead = selected.shape[:-1]
-    flat = np.zeros((int(np.prod(lead)), m), dtype=dtype)
+    flat = np.zeros((math.prod(lead), m), dtype=dtype)
     rows = np.arange(flat.shape[0])[:, None]
-    flat[rows, selected.reshape(flat.shape[0], -1)] = True  # fancy indexing: put_along_axis's cost is its index set-up
+    # fancy indexing (put_along_axis's cost is its index set-up); explicit widths: an empty batch too
+    flat[rows, selected.reshape(flat.shape[0], selected.shape[-1])] = True
     if support.shape[-1]:  # an unused slot marks the reference again
-        used = np.where(support >= 0, support, selected[..., :1]).reshape(flat.shape[0], -1)
+        used = np.where(support >= 0, support, selected[..., :1]).reshape(flat.shape[0], support.shape[-1])
         flat[rows, used] = True
     return flat.reshape(lead + (m,))
 
@@ -1037,9 +1044,14 @@ def _track_update(cfg: ScenarioConfig, mean: FloatArray, cov: FloatArray, fix: F
 def _float64_state(state: SwarmState) -> bool:
     """Every float field float64 (the simulation's own states): the compiled step computes in
     float64 and would not return another dtype as the numpy step does."""
-    return all(getattr(state, f.name).dtype == np.float64 for f in dataclasses.fields(state)
-               if getattr(state, f.name).dtype.kind == "f")
+    for name in _STATE_FIELDS:
+        kind = getattr(state, name).dtype
+        if kind.kind == "f" and kind != np.float64:
+            return False
+    return True
 
+
+_STATE_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmState))
 
 EMITTER_CODES = {"waypoints": 0, "static": 1, "random": 2}
 """The compiled step's code of each emitter motion model (:data:`~tdoa_env.core.emitter.EMITTER_MODELS`)."""

@@ -89,10 +89,12 @@ class EpisodeBatch:
         return view_of(self.state)
 
     def observe(self, layout: str = "central", privileged: bool = False) -> np.ndarray:
-        """:func:`observe` of every episode (with the truth only when ``privileged``)."""
+        """:func:`observe` of every episode (with the truth only when ``privileged``; by the
+        compiled features with ``compiled``)."""
         if self.state is None:
             raise RuntimeError("call reset() first")
-        return observe(self.cfg, view_of(self.state), layout, self.state.emitter_pos if privileged else None)
+        return observe(self.cfg, view_of(self.state, copy=False), layout,
+                       self.state.emitter_pos if privileged else None, self.compiled)
 
     def seed(self, index: int, seed: int | None) -> None:
         """Reseed episode ``index`` (``None``: fresh entropy)."""

@@ -36,9 +36,12 @@ INFO_KEYS: dict[str, str] = {
 """Every info entry: shape per episode (batched envs add a leading axis), unit, meaning."""
 
 
-def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, np.ndarray]:
+def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput, agent_costs: np.ndarray | None = None
+          ) -> dict[str, np.ndarray]:
     """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies);
-    ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info)."""
+    ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info).
+    ``agent_costs``: the step's :func:`costs` (B, M) where the caller has them already (the
+    :class:`~tdoa_env.envs.rewards.Rewards` of the step), else computed here."""
     v = out.violations
     mask = member_mask(out.selected, out.support, state.uav_speed.shape[-1], np.int8)
     return {
@@ -56,7 +59,7 @@ def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput) -> dict[str, 
         "violations_separation": v["separation"].sum(-1),
         "violations_comm": v["comm"].sum(-1),
         "violations_no_fly": v["no_fly"].sum(-1),
-        "cost": costs(cfg, out).sum(-1).astype(float),
+        "cost": (costs(cfg, out) if agent_costs is None else agent_costs).sum(-1).astype(float),
         "step": np.array(state.step),
         "emitter_true": np.array(state.emitter_pos),
     }

@@ -297,6 +297,31 @@ def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     return np.concatenate([_ego_features(cfg, view), nb.reshape(b, m, 7 * n)], -1)
 
 
+def _slot_params(cfg: ScenarioConfig) -> np.ndarray:
+    """The scalars of :func:`~tdoa_env.envs._compiled.slot_features`, in its order (built once per
+    config, :meth:`~tdoa_env.core.config.ScenarioConfig.derived`)."""
+    cx, cy = cfg.start_centre
+    return np.array([cfg.length_scale, cfg.z_min, cfg.z_max, cfg.v_max, cfg.vz_max, cx, cy,
+                     max(cfg.emitter_speed, cfg.v_max), cfg.sigma_eff, cfg.n_steps], dtype=np.float64)
+
+
+_SLOT_INPUTS = ("uav_pos", "uav_speed", "uav_heading", "uav_climb", "track_mean", "track_cov", "gdop_estimate")
+
+
+def _slot_features(cfg: ScenarioConfig, view: SwarmView, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`uav_features` (B, M, 8) and :func:`global_features` (B, 11), by the compiled kernel
+    with ``compiled`` where every float input is float64 (numpy's own dtype rules otherwise)."""
+    if not (compiled and view.batch_size and all(getattr(view, f).dtype == np.float64 for f in _SLOT_INPUTS)):
+        return uav_features(cfg, view), global_features(cfg, view)
+    from ._compiled import slot_features  # numba, loaded on first use
+
+    c = np.ascontiguousarray
+    return slot_features(c(view.uav_pos), c(view.uav_speed), c(view.uav_heading), c(view.uav_climb),
+                         c(view.step, dtype=np.int64), c(view.track_mean), c(view.track_cov), c(view.gdop_estimate),
+                         c(view.selected, dtype=np.int64), c(view.support, dtype=np.int64),
+                         cfg.derived("slot_features", _slot_params))
+
+
 def _finish(x: np.ndarray) -> np.ndarray:
     """float32 in [-OBS_BOUND, OBS_BOUND]: +-inf at the bounds, NaN at 0."""
     out = np.clip(x, -OBS_BOUND, OBS_BOUND)  # +-inf to the bounds; NaN stays NaN ...
@@ -304,8 +329,8 @@ def _finish(x: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth: np.ndarray | None = None
-            ) -> np.ndarray:
+def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth: np.ndarray | None = None,
+            compiled: bool = False) -> np.ndarray:
     """The observation of B episodes, float32 in [-10, 10].
 
     Args:
@@ -318,6 +343,10 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
             :func:`local_features` (any M; no UAV beyond ``comm_range`` directly).
         truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
             (truth - estimate) / (100 sigma_eff) (to every row of the per-UAV layouts).
+        compiled: the fixed-slot layouts' features by the compiled kernel
+            (:func:`~tdoa_env.envs._compiled.slot_features`, the same bits, tested) where the view's
+            float fields are float64; the numpy functions, the reference, otherwise and by default.
+            The row layouts are numpy's either way.
     """
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -329,14 +358,13 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
             err = (np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)
             rows = np.concatenate([rows, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
         return _finish(rows)
-    u = uav_features(cfg, view)  # (B, M, F)
-    g = global_features(cfg, view)
+    u, g = _slot_features(cfg, view, compiled)  # (B, M, F), (B, 11)
     extra = [] if truth is None else [(np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)]
     if layout == "central":
-        return _finish(np.concatenate([u.reshape(b, -1), g] + extra, -1))
+        return _finish(np.concatenate([u.reshape(b, u.shape[1] * u.shape[2]), g] + extra, -1))
     m = cfg.n_uavs
     order = np.array([[i] + [j for j in range(m) if j != i] for i in range(m)])  # (M, M)
-    parts = [u[:, order, :].reshape(b, m, -1)] + [np.broadcast_to(x[:, None, :], (b, m, x.shape[-1]))
+    parts = [u[:, order, :].reshape(b, m, m * u.shape[2])] + [np.broadcast_to(x[:, None, :], (b, m, x.shape[-1]))
                                                   for x in [g] + extra]
     return _finish(np.concatenate(parts, -1))
 

@@ -195,7 +195,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
         step_rewards = api.rewards(self.config, out, self.reward, held)
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
-        info = api.info_row(api.infos(self.config, state, out), 0)
+        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)
         result = self._step_dicts(obs, per_agent, own, info, done)
         if self.render_mode == "human":
             self.render()

@@ -184,11 +184,13 @@ class TdoaSwarmEnv(gym.Env):
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
         self._recorder.record(state)
-        reward = float(api.rewards(self.config, out, self.reward).team[0])
+        step_rewards = api.rewards(self.config, out, self.reward)
+        reward = float(step_rewards.team[0])
         truncated = bool(state.step[0] >= self.config.n_steps)
         if self.render_mode == "human":
             self.render()
-        return self._observe(), reward, False, truncated, api.info_row(api.infos(self.config, state, out), 0)
+        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)
+        return self._observe(), reward, False, truncated, info
 
     def _observe(self) -> np.ndarray:
         return self._batch.observe(self._layout, self.privileged)[0]

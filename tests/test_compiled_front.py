@@ -1,0 +1,135 @@
+"""Issue "Speed": the compiled fixed-slot observation (tdoa_env.envs._compiled.slot_features, the
+envs' ``compiled=True``) against the numpy features, its reference: the same bytes on random
+steps of every preset (sets with support receivers too), on hand-made degenerate views and on
+arbitrary ones (Hypothesis), row by row in mixed batches; float32 views take the numpy path."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import tdoa_env
+from tdoa_env.core import sim
+from tdoa_env.envs.observations import global_features, observe, uav_features
+
+ONE_EMITTER = sorted(n for n, f in tdoa_env.SCENARIO_PRESETS.items() if f().n_emitters == 1 and f().n_uavs <= 40)
+SUPPORT = tdoa_env.SCENARIO_PRESETS["paper"]().replace(n_select_max=6, receiver_cost=0.03)
+
+
+def _same(view, cfg, what):
+    for layout in ("central", "agent"):
+        for truth in (None, view.track_mean[:, :3] + 25.0):
+            ref, got = observe(cfg, view, layout, truth), observe(cfg, view, layout, truth, compiled=True)
+            assert ref.dtype == got.dtype == np.float32 and ref.shape == got.shape, (what, layout)
+            assert ref.tobytes() == got.tobytes(), (what, layout, truth is None)
+
+
+def _random_views(cfg, b, steps, seed):
+    rngs = [np.random.default_rng([seed, i]) for i in range(b)]
+    state, _ = sim.reset_state(cfg, sim.stack_draws([sim.draw_reset(cfg, r) for r in rngs]), sim.subset_table(cfg))
+    act = np.random.default_rng([seed, 99])
+    yield sim.view_of(state)
+    for _ in range(steps):
+        draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+        state, _ = sim.step_state(cfg, state, act.uniform(-1, 1, (b, cfg.n_uavs, 3)), draws)
+        yield sim.view_of(state)
+
+
+@pytest.mark.parametrize("name", ONE_EMITTER + ["support"])
+def test_the_compiled_slot_features_give_numpys_bytes_on_random_steps(name):
+    cfg = SUPPORT if name == "support" else tdoa_env.SCENARIO_PRESETS[name]()
+    for t, view in enumerate(_random_views(cfg, 3, 8, len(name))):
+        _same(view, cfg, f"{name} step {t}")
+
+
+def _view(cfg, b, rng):
+    m = cfg.n_uavs
+    cov = rng.standard_normal((b, 6, 6)) * 1e3
+    return sim.SwarmView(
+        step=rng.integers(0, cfg.n_steps + 1, b), uav_pos=rng.uniform(-3e5, 3e5, (b, m, 3)),
+        uav_speed=rng.uniform(0, 300, (b, m)), uav_heading=rng.uniform(-50, 50, (b, m)),
+        uav_climb=rng.uniform(-30, 30, (b, m)), track_mean=rng.uniform(-3e5, 3e5, (b, 6)),
+        track_cov=cov @ np.swapaxes(cov, -1, -2), selected=np.sort(rng.permutation(m)[:4])[None].repeat(b, 0),
+        fixed_set=np.arange(4)[None].repeat(b, 0), fix=rng.uniform(-1e5, 1e5, (b, 3)),
+        gdop_estimate=rng.uniform(1, 1e5, b), support=np.full((b, 0), -1))
+
+
+def test_degenerate_values_give_the_same_bytes():
+    """GDOP 0 and inf, NaN, zero and negative track variances, infinite positions: clipped to
+    +-10 (NaN to 0) alike."""
+    cfg = tdoa_env.SCENARIO_PRESETS["paper"]()
+    view = _view(cfg, 6, np.random.default_rng(0))
+    cov = view.track_cov.copy()
+    cov[0, 0, 0], cov[1, 1, 1], cov[2, 2, 2], cov[3, 0, 0] = np.nan, 0.0, -5.0, np.inf
+    pos = view.uav_pos.copy()
+    pos[4, 3] = np.inf
+    pos[5, 2, 2] = np.nan
+    view = dataclasses.replace(view, track_cov=cov, uav_pos=pos, gdop_estimate=np.array([0.0, np.inf, np.nan, 1e-300,
+                                                                                         5.0, 1e300]))
+    _same(view, cfg, "degenerate")
+    u, g = uav_features(cfg, view), global_features(cfg, view)
+    assert np.isinf(g[:2, 10]).all() and np.isnan(g[2, 10]) and np.isnan(g[0, 6])  # what the clip then maps
+    assert np.isfinite(observe(cfg, view, compiled=True)).all() and np.isnan(u).any()
+
+
+def test_support_receivers_and_unused_slots_mark_the_members():
+    cfg = SUPPORT
+    view = _view(cfg, 3, np.random.default_rng(1))
+    view = dataclasses.replace(view, selected=np.array([[0, 1, 2, 3]] * 3),
+                               support=np.array([[7, 9], [11, -1], [-1, -1]]))
+    _same(view, cfg, "support")
+    mark = observe(cfg, view, compiled=True)[:, : 8 * cfg.n_uavs].reshape(3, cfg.n_uavs, 8)[..., 7]
+    assert mark.sum(-1).tolist() == [6.0, 5.0, 4.0]
+
+
+def test_a_mixed_batch_gives_each_row_what_it_gives_alone():
+    cfg = tdoa_env.SCENARIO_PRESETS["manoeuvring"]()
+    view = _view(cfg, 5, np.random.default_rng(2))
+    whole = observe(cfg, view, compiled=True)
+    for i in range(5):
+        alone = sim.SwarmView(**{f.name: getattr(view, f.name)[i: i + 1] for f in dataclasses.fields(view)})
+        assert observe(cfg, alone, compiled=True).tobytes() == whole[i: i + 1].tobytes()
+
+
+def test_a_float32_or_empty_view_takes_the_numpy_path():
+    cfg = tdoa_env.SCENARIO_PRESETS["paper"]()
+    view = _view(cfg, 2, np.random.default_rng(3))
+    small = dataclasses.replace(view, uav_pos=view.uav_pos.astype(np.float32))
+    assert observe(cfg, small, compiled=True).tobytes() == observe(cfg, small).tobytes()
+    empty = sim.SwarmView(**{f.name: getattr(view, f.name)[:0] for f in dataclasses.fields(view)})
+    assert observe(cfg, empty, compiled=True).shape == (0, 8 * cfg.n_uavs + 11)
+
+
+finite = st.floats(-1e7, 1e7, allow_nan=False)
+wild = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(pos=arrays(np.float64, (2, 8, 3), elements=wild), heading=arrays(np.float64, (2, 8), elements=finite),
+       mean=arrays(np.float64, (2, 6), elements=wild), diag=arrays(np.float64, (2, 6), elements=wild),
+       gdop=arrays(np.float64, (2,), elements=wild), seed=st.integers(0, 50))
+def test_any_view_gives_the_same_bytes(pos, heading, mean, diag, gdop, seed):
+    cfg = tdoa_env.SCENARIO_PRESETS["swarm8"]()
+    view = _view(cfg, 2, np.random.default_rng(seed))
+    cov = view.track_cov.copy()
+    cov[:, range(6), range(6)] = diag
+    with np.errstate(all="ignore"):
+        _same(dataclasses.replace(view, uav_pos=pos, uav_heading=heading, track_mean=mean, track_cov=cov,
+                                  gdop_estimate=gdop), cfg, "hypothesis")
+
+
+def test_the_compiled_envs_observe_with_the_kernel(monkeypatch):
+    """compiled=True reaches the kernel from the Gymnasium and PettingZoo envs; the default does not."""
+    from tdoa_env.envs import _compiled
+
+    calls = []
+    kernel = _compiled.slot_features
+    monkeypatch.setattr(_compiled, "slot_features", lambda *a: calls.append(1) or kernel(*a))
+    cfg = tdoa_env.SCENARIO_PRESETS["paper"]().replace(duration=120.0)
+    for compiled in (False, True):
+        tdoa_env.TdoaSwarmEnv(cfg, compiled=compiled).reset(seed=0)
+        tdoa_env.TdoaSwarmParallelEnv(cfg, compiled=compiled).reset(seed=0)
+        assert len(calls) == (2 if compiled else 0)
