@@ -194,10 +194,11 @@ class ModelPolicy:
     def act(self, view: SwarmView) -> np.ndarray:
         """(B, M, 3) actions for B episodes ((B, M, 4) with ``selection="action"``: the bids last)."""
         b, m = view.batch_size, self.cfg.n_uavs
+        # the compiled features: numpy's bytes (tests/test_compiled_front.py), ~15x cheaper per step at B = 1
         if self.central_critic:  # the critic's state part is read by the critic only, not by the actor
-            obs = observe_with_state(self.cfg, view, self.observation)
+            obs = observe_with_state(self.cfg, view, self.observation, compiled=True)
         else:
-            obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"))
+            obs = observe(self.cfg, view, observation_layout(self.observation, self.kind == "parallel"), compiled=True)
         # central: (B, D) or (B, M, R); parallel: (B M, D or R), one row per UAV
         obs = obs.reshape(b * m, -1) if self.kind == "parallel" else obs
         action, _ = self.model.predict(obs, deterministic=True)

@@ -334,7 +334,7 @@ class ParallelVecEnv(_BatchVecEnv):
         obs = np.zeros((self.n_copies, self.n_agents, *shape), dtype=np.float32)
         for batch, members in self._parts:
             if self.central_critic:
-                part = api.observe_with_state(batch.cfg, batch.view(), self.observation)
+                part = api.observe_with_state(batch.cfg, batch.view(), self.observation, batch.compiled)
             else:
                 part = batch.observe(self._layout)
             obs[members, :part.shape[1]] = part.reshape(len(members), part.shape[1], -1)

@@ -1,7 +1,8 @@
-"""Issue "Speed": the compiled fixed-slot observation (tdoa_env.envs._compiled.slot_features, the
-envs' ``compiled=True``) against the numpy features, its reference: the same bytes on random
-steps of every preset (sets with support receivers too), on hand-made degenerate views and on
-arbitrary ones (Hypothesis), row by row in mixed batches; float32 views take the numpy path."""
+"""Issue "Speed": the compiled observations (tdoa_env.envs._compiled, the envs' ``compiled=True``:
+the fixed slots, the relative and the local rows) against the numpy features, their reference:
+the same bytes on random steps of every preset (sets with support receivers too), on hand-made
+degenerate views (ties, NaN and infinite positions among the neighbours) and on arbitrary ones
+(Hypothesis), row by row in mixed batches; float32 views take the numpy path."""
 
 import dataclasses
 
@@ -19,8 +20,11 @@ ONE_EMITTER = sorted(n for n, f in tdoa_env.SCENARIO_PRESETS.items() if f().n_em
 SUPPORT = tdoa_env.SCENARIO_PRESETS["paper"]().replace(n_select_max=6, receiver_cost=0.03)
 
 
+LAYOUTS = ("central", "agent", "relative", "local")
+
+
 def _same(view, cfg, what):
-    for layout in ("central", "agent"):
+    for layout in LAYOUTS:
         for truth in (None, view.track_mean[:, :3] + 25.0):
             ref, got = observe(cfg, view, layout, truth), observe(cfg, view, layout, truth, compiled=True)
             assert ref.dtype == got.dtype == np.float32 and ref.shape == got.shape, (what, layout)
@@ -69,7 +73,13 @@ def test_degenerate_values_give_the_same_bytes():
     pos[5, 2, 2] = np.nan
     view = dataclasses.replace(view, track_cov=cov, uav_pos=pos, gdop_estimate=np.array([0.0, np.inf, np.nan, 1e-300,
                                                                                          5.0, 1e300]))
-    _same(view, cfg, "degenerate")
+    tied = view.uav_pos.copy()
+    tied[:, 5:9] = tied[:, 4:5]  # five UAVs in one place: ties among the neighbours, distance 0
+    tied[0, 11] = np.nan
+    tied[1, 12:] = np.inf
+    with np.errstate(invalid="ignore"):  # the numpy features meet inf - inf
+        _same(view, cfg, "degenerate")
+        _same(dataclasses.replace(view, uav_pos=tied), cfg, "ties")
     u, g = uav_features(cfg, view), global_features(cfg, view)
     assert np.isinf(g[:2, 10]).all() and np.isnan(g[2, 10]) and np.isnan(g[0, 6])  # what the clip then maps
     assert np.isfinite(observe(cfg, view, compiled=True)).all() and np.isnan(u).any()
@@ -88,17 +98,19 @@ def test_support_receivers_and_unused_slots_mark_the_members():
 def test_a_mixed_batch_gives_each_row_what_it_gives_alone():
     cfg = tdoa_env.SCENARIO_PRESETS["manoeuvring"]()
     view = _view(cfg, 5, np.random.default_rng(2))
-    whole = observe(cfg, view, compiled=True)
-    for i in range(5):
-        alone = sim.SwarmView(**{f.name: getattr(view, f.name)[i: i + 1] for f in dataclasses.fields(view)})
-        assert observe(cfg, alone, compiled=True).tobytes() == whole[i: i + 1].tobytes()
+    for layout in LAYOUTS:
+        whole = observe(cfg, view, layout, compiled=True)
+        for i in range(5):
+            alone = sim.SwarmView(**{f.name: getattr(view, f.name)[i: i + 1] for f in dataclasses.fields(view)})
+            assert observe(cfg, alone, layout, compiled=True).tobytes() == whole[i: i + 1].tobytes(), layout
 
 
 def test_a_float32_or_empty_view_takes_the_numpy_path():
     cfg = tdoa_env.SCENARIO_PRESETS["paper"]()
     view = _view(cfg, 2, np.random.default_rng(3))
     small = dataclasses.replace(view, uav_pos=view.uav_pos.astype(np.float32))
-    assert observe(cfg, small, compiled=True).tobytes() == observe(cfg, small).tobytes()
+    for layout in LAYOUTS:
+        assert observe(cfg, small, layout, compiled=True).tobytes() == observe(cfg, small, layout).tobytes()
     empty = sim.SwarmView(**{f.name: getattr(view, f.name)[:0] for f in dataclasses.fields(view)})
     assert observe(cfg, empty, compiled=True).shape == (0, 8 * cfg.n_uavs + 11)
 
@@ -121,15 +133,25 @@ def test_any_view_gives_the_same_bytes(pos, heading, mean, diag, gdop, seed):
                                   gdop_estimate=gdop), cfg, "hypothesis")
 
 
-def test_the_compiled_envs_observe_with_the_kernel(monkeypatch):
+@pytest.mark.parametrize(("observation", "kernel"), [("slots", "slot_features"), ("relative", "relative_rows"),
+                                                     ("local", "local_rows")])
+def test_the_compiled_envs_observe_with_the_kernel(monkeypatch, observation, kernel):
     """compiled=True reaches the kernel from the Gymnasium and PettingZoo envs; the default does not."""
     from tdoa_env.envs import _compiled
 
     calls = []
-    kernel = _compiled.slot_features
-    monkeypatch.setattr(_compiled, "slot_features", lambda *a: calls.append(1) or kernel(*a))
+    fn = getattr(_compiled, kernel)
+    monkeypatch.setattr(_compiled, kernel, lambda *a: calls.append(1) or fn(*a))
     cfg = tdoa_env.SCENARIO_PRESETS["paper"]().replace(duration=120.0)
     for compiled in (False, True):
-        tdoa_env.TdoaSwarmEnv(cfg, compiled=compiled).reset(seed=0)
-        tdoa_env.TdoaSwarmParallelEnv(cfg, compiled=compiled).reset(seed=0)
+        tdoa_env.TdoaSwarmEnv(cfg, compiled=compiled, observation=observation).reset(seed=0)
+        tdoa_env.TdoaSwarmParallelEnv(cfg, compiled=compiled, observation=observation).reset(seed=0)
         assert len(calls) == (2 if compiled else 0)
+
+
+def test_the_registry_names_a_kernel_that_exists():
+    from tdoa_env.envs import _compiled
+    from tdoa_env.envs.observations import OBSERVATION_SPECS
+
+    named = {spec.kernel for spec in OBSERVATION_SPECS.values()} - {None}
+    assert named == {"relative_rows", "local_rows"} and all(hasattr(_compiled, name) for name in named)

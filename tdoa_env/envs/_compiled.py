@@ -1,12 +1,18 @@
-"""The compiled (numba) form of the fixed-slot observation's features: :func:`slot_features`
-gives :func:`~tdoa_env.envs.observations.uav_features` and
-:func:`~tdoa_env.envs.observations.global_features` of B episodes in one call instead of ~40
-numpy calls (the envs' ``compiled=True``; loaded on first use).
+"""The compiled (numba) form of the observations' features (the envs' ``compiled=True``; loaded
+on first use), each of B episodes in one call instead of ~40-150 numpy calls:
+:func:`slot_features` gives :func:`~tdoa_env.envs.observations.uav_features` and
+:func:`~tdoa_env.envs.observations.global_features` (the fixed slots), :func:`relative_rows`
+:func:`~tdoa_env.envs.observations.relative_features` and :func:`local_rows`
+:func:`~tdoa_env.envs.observations.local_features` (the row layouts of the registry's
+:attr:`~tdoa_env.envs.observations.ObservationSpec.kernel`).
 
 The numpy functions are the definition and stay the reference: this is their arithmetic in
 loops, operation for operation (the same divisions, the same ``2 (z - z_min) / (z_max - z_min)
-- 1``, NaN kept by the maximum as ``np.maximum`` keeps it), so on this numpy and numba the two
-give the same bits (``tests/test_compiled_front.py``; ``cos``, ``sin``, ``sqrt`` and ``log10``
+- 1``, NaN kept by the maximum as ``np.maximum`` keeps it; sums of three in the order of the
+numpy call they replace: ``np.linalg.norm`` in index order, ``_util.norm``'s einsum (0 + 2) + 1;
+the neighbours in the stable argsort's order, NaN last, ties to the lower index; the range
+mask multiplied in, as numpy multiplies by a bool), so on this numpy and numba the two give
+the same bits (``tests/test_compiled_front.py``; ``cos``, ``sin``, ``sqrt`` and ``log10``
 are the C library's in both here; a numpy whose SIMD loops round otherwise would move the last
 bit, and the test would say so).
 """
@@ -33,9 +39,9 @@ def slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
 
     Args: pos (B, M, 3) m; speed, heading, climb (B, M) m/s, rad, m/s; step (B,) int;
     mean (B, 6) and cov (B, 6, 6) the track; gdop_est (B,) m; selected (B, k) and support
-    (B, E; -1 pads) the receivers that measured; par (10,) the scenario's scalars in the order
-    of ``observations._slot_params``: length_scale, z_min, z_max, v_max, vz_max, start centre
-    x and y, max(emitter_speed, v_max), sigma_eff, n_steps.
+    (B, E; -1 pads) the receivers that measured; par (11,) the scenario's scalars in the order
+    of ``observations._kernel_params``: length_scale, z_min, z_max, v_max, vz_max, start centre
+    x and y, max(emitter_speed, v_max), sigma_eff, n_steps, the relative length.
     """
     b, m = speed.shape
     scale, z_min, z_max, v_max, vz_max = par[0], par[1], par[2], par[3], par[4]
@@ -66,3 +72,163 @@ def slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
         g[i, 9] = step[i] / n_steps
         g[i, 10] = np.log10(gdop_est[i] / sigma) / 4.0
     return u, g
+
+
+@njit(inline="always")
+def _linalg_norm3(x: float, y: float, z: float) -> float:
+    """``np.linalg.norm(v, axis=-1)`` of one 3-vector: sqrt of the squares summed in index order."""
+    return np.sqrt((x * x + y * y) + z * z)
+
+
+@njit(inline="always")
+def _symlog(x: float, scale: float) -> float:
+    """:func:`~tdoa_env.envs.observations.symlog` of one value (``np.sign``: 0 at 0, NaN at NaN)."""
+    if x != x:
+        return x
+    sign = 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+    return sign * np.log1p(abs(x) / scale)
+
+
+@njit()
+def _ego(out, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par):
+    """Indices 0..15 of the relative and local features of UAV j of episode i (``observations._ego_features``)."""
+    z_min, z_max, v_max, vz_max = par[1], par[2], par[3], par[4]
+    vel_scale, sigma, n_steps, ell = par[7], par[8], par[9], par[10]
+    c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
+    out[0] = (2.0 * (pos[i, j, 2] - z_min) / (z_max - z_min)) - 1.0
+    out[1] = speed[i, j] / v_max
+    out[2] = climb[i, j] / vz_max
+    out[3] = member[j]
+    v0, v1, v2 = mean[i, 0] - pos[i, j, 0], mean[i, 1] - pos[i, j, 1], mean[i, 2] - pos[i, j, 2]
+    t0, t1, t2 = c * v0 + s * v1, -s * v0 + c * v1, v2
+    dist = _linalg_norm3(t0, t1, t2)
+    if dist > 0:
+        out[4], out[5], out[6] = t0 / dist, t1 / dist, t2 / dist
+    else:
+        out[4], out[5], out[6] = 0.0, 0.0, 0.0
+    out[7] = np.log1p(dist / ell)
+    w0, w1, w2 = mean[i, 3] / vel_scale, mean[i, 4] / vel_scale, mean[i, 5] / vel_scale
+    out[8], out[9], out[10] = c * w0 + s * w1, -s * w0 + c * w1, w2
+    a, d, c2 = cov[i, 0, 0], cov[i, 1, 1], cov[i, 0, 1]
+    half = 0.5 * (a + d)
+    major = half + np.sqrt(0.25 * ((a - d) * (a - d)) + c2 * c2)
+    out[11] = np.log10(np.sqrt(_maximum(half, 1e-12)) / sigma) / 4.0
+    out[12] = np.log10(np.sqrt(_maximum(major, 1e-12)) / sigma) / 4.0
+    out[13] = np.log10(np.sqrt(_maximum(cov[i, 2, 2], 1e-12)) / sigma) / 4.0
+    out[14] = step[i] / n_steps
+    out[15] = np.log10(gdop_est[i] / sigma) / 4.0
+
+
+@njit()
+def _members(selected, support, i, m):
+    """(M,) 1.0 for the UAVs of episode i that measure (``sim.member_mask``)."""
+    member = np.zeros(m)
+    for j in range(selected.shape[1]):
+        member[selected[i, j]] = 1.0
+    for j in range(support.shape[1]):
+        member[support[i, j] if support[i, j] >= 0 else selected[i, 0]] = 1.0
+    return member
+
+
+@njit()
+def _nearest(pos, i, j, have, idx, dist):
+    """The ``have`` nearest other UAVs of UAV j (3-D distance, ``motion.pairwise_distances``: its
+    own +inf, NaN last, ties to the lower index, as the stable argsort) into idx, dist."""
+    m = pos.shape[1]
+    filled = 0
+    for o in range(m):
+        if o == j:
+            d = np.inf
+        else:
+            dx, dy, dz = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
+            d = np.sqrt((dx * dx + dz * dz) + dy * dy)  # _util.norm: the einsum's order
+        # insert (d, o) after every kept entry that sorts before or equal to it (o is the larger index)
+        pos_in = filled
+        while pos_in > 0 and (dist[pos_in - 1] > d or (dist[pos_in - 1] != dist[pos_in - 1] and d == d)):
+            pos_in -= 1
+        if pos_in < have:
+            last = min(filled, have - 1)
+            for q in range(last, pos_in, -1):
+                idx[q], dist[q] = idx[q - 1], dist[q - 1]
+            idx[pos_in], dist[pos_in] = o, d
+            filled = min(filled + 1, have)
+
+
+@njit()
+def relative_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range):
+    """(B, M, 16 + 8 k + 5 n_near): :func:`~tdoa_env.envs.observations.relative_features`
+    (arguments as :func:`slot_features`', ``par`` (11,) with the relative length last; every
+    neighbour counts, so ``comm_range`` is not read)."""
+    b, m = speed.shape
+    k = selected.shape[1]
+    ell = par[10]
+    have = min(n_near, m - 1)
+    out = np.zeros((b, m, 16 + 8 * k + 5 * n_near))
+    idx = np.zeros(max(have, 1), dtype=np.int64)
+    dist = np.zeros(max(have, 1))
+    for i in range(b):
+        member = _members(selected, support, i, m)
+        for j in range(m):
+            row = out[i, j]
+            _ego(row, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par)
+            c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
+            for q in range(k):
+                o = selected[i, q]
+                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
+                base = 16 + 8 * q
+                row[base] = _symlog(c * v0 + s * v1, ell)
+                row[base + 1] = _symlog(-s * v0 + c * v1, ell)
+                row[base + 2] = _symlog(v2, ell)
+                row[base + 3] = 1.0 if o == j else 0.0
+                e0, e1, e2 = pos[i, o, 0] - mean[i, 0], pos[i, o, 1] - mean[i, 1], pos[i, o, 2] - mean[i, 2]
+                rng = _linalg_norm3(e0, e1, e2)
+                if rng > 0:
+                    e0, e1, e2 = e0 / rng, e1 / rng, e2 / rng
+                else:
+                    e0, e1, e2 = 0.0, 0.0, 0.0
+                row[base + 4], row[base + 5], row[base + 6] = c * e0 + s * e1, -s * e0 + c * e1, e2
+                row[base + 7] = np.log1p(rng / ell)
+            _nearest(pos, i, j, have, idx, dist)
+            for q in range(have):
+                o = idx[q]
+                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
+                base = 16 + 8 * k + 5 * q
+                row[base] = _symlog(c * v0 + s * v1, ell)
+                row[base + 1] = _symlog(-s * v0 + c * v1, ell)
+                row[base + 2] = _symlog(v2, ell)
+                row[base + 3] = member[o]
+                row[base + 4] = 1.0
+    return out
+
+
+@njit()
+def local_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range):
+    """(B, M, 16 + 7 n_near): :func:`~tdoa_env.envs.observations.local_features` (arguments as
+    :func:`relative_rows`')."""
+    b, m = speed.shape
+    ell = par[10]
+    have = min(n_near, m - 1)
+    out = np.zeros((b, m, 16 + 7 * n_near))
+    idx = np.zeros(max(have, 1), dtype=np.int64)
+    dist = np.zeros(max(have, 1))
+    for i in range(b):
+        member = _members(selected, support, i, m)
+        for j in range(m):
+            row = out[i, j]
+            _ego(row, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par)
+            c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
+            _nearest(pos, i, j, have, idx, dist)
+            for q in range(have):
+                o = idx[q]
+                heard = 1.0 if dist[q] <= comm_range else 0.0  # the mask multiplies, as numpy's bool does
+                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
+                dh = heading[i, o] - heading[i, j]
+                base = 16 + 7 * q
+                row[base] = _symlog(c * v0 + s * v1, ell) * heard
+                row[base + 1] = _symlog(-s * v0 + c * v1, ell) * heard
+                row[base + 2] = _symlog(v2, ell) * heard
+                row[base + 3] = member[o] * heard
+                row[base + 4] = np.cos(dh) * heard
+                row[base + 5] = np.sin(dh) * heard
+                row[base + 6] = heard
+    return out

@@ -57,8 +57,9 @@ class EpisodeBatch:
     scenario follows from its seed; ``cfg`` is the drawn config from then on
     (before the first reset, the distribution's :attr:`space_config`) and ``scenario`` the
     distribution. ``compiled``: step with the compiled step where it covers the scenario
-    (:func:`~tdoa_env.core.sim.step_state`'s ``compiled``; the numpy step, the reference, by
-    default).
+    (:func:`~tdoa_env.core.sim.step_state`'s ``compiled``) and observe with the compiled features
+    (:func:`~tdoa_env.envs.observations.observe`'s); the numpy step and features, the reference,
+    by default.
     """
 
     def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str,

@@ -297,29 +297,50 @@ def local_features(cfg: ScenarioConfig, view: SwarmView) -> np.ndarray:
     return np.concatenate([_ego_features(cfg, view), nb.reshape(b, m, 7 * n)], -1)
 
 
-def _slot_params(cfg: ScenarioConfig) -> np.ndarray:
-    """The scalars of :func:`~tdoa_env.envs._compiled.slot_features`, in its order (built once per
-    config, :meth:`~tdoa_env.core.config.ScenarioConfig.derived`)."""
+def _kernel_params(cfg: ScenarioConfig) -> np.ndarray:
+    """The scalars of the compiled features (:mod:`tdoa_env.envs._compiled`), in their order
+    (built once per config, :meth:`~tdoa_env.core.config.ScenarioConfig.derived`)."""
     cx, cy = cfg.start_centre
     return np.array([cfg.length_scale, cfg.z_min, cfg.z_max, cfg.v_max, cfg.vz_max, cx, cy,
-                     max(cfg.emitter_speed, cfg.v_max), cfg.sigma_eff, cfg.n_steps], dtype=np.float64)
+                     max(cfg.emitter_speed, cfg.v_max), cfg.sigma_eff, cfg.n_steps, relative_length(cfg)],
+                    dtype=np.float64)
 
 
-_SLOT_INPUTS = ("uav_pos", "uav_speed", "uav_heading", "uav_climb", "track_mean", "track_cov", "gdop_estimate")
+_KERNEL_INPUTS = ("uav_pos", "uav_speed", "uav_heading", "uav_climb", "track_mean", "track_cov", "gdop_estimate")
+
+
+def _kernel_args(cfg: ScenarioConfig, view: SwarmView, compiled: bool) -> tuple | None:
+    """The compiled features' arguments, or None where the numpy functions run: without
+    ``compiled``, for an empty batch, or where a float input is not float64 (numpy's own dtype
+    rules then)."""
+    if not (compiled and view.batch_size and all(getattr(view, f).dtype == np.float64 for f in _KERNEL_INPUTS)):
+        return None
+    c = np.ascontiguousarray
+    return (c(view.uav_pos), c(view.uav_speed), c(view.uav_heading), c(view.uav_climb), c(view.step, dtype=np.int64),
+            c(view.track_mean), c(view.track_cov), c(view.gdop_estimate), c(view.selected, dtype=np.int64),
+            c(view.support, dtype=np.int64), cfg.derived("observation_kernels", _kernel_params))
 
 
 def _slot_features(cfg: ScenarioConfig, view: SwarmView, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
     """:func:`uav_features` (B, M, 8) and :func:`global_features` (B, 11), by the compiled kernel
-    with ``compiled`` where every float input is float64 (numpy's own dtype rules otherwise)."""
-    if not (compiled and view.batch_size and all(getattr(view, f).dtype == np.float64 for f in _SLOT_INPUTS)):
+    with ``compiled`` (:func:`_kernel_args`)."""
+    args = _kernel_args(cfg, view, compiled)
+    if args is None:
         return uav_features(cfg, view), global_features(cfg, view)
     from ._compiled import slot_features  # numba, loaded on first use
 
-    c = np.ascontiguousarray
-    return slot_features(c(view.uav_pos), c(view.uav_speed), c(view.uav_heading), c(view.uav_climb),
-                         c(view.step, dtype=np.int64), c(view.track_mean), c(view.track_cov), c(view.gdop_estimate),
-                         c(view.selected, dtype=np.int64), c(view.support, dtype=np.int64),
-                         cfg.derived("slot_features", _slot_params))
+    return slot_features(*args)
+
+
+def _compiled_rows(cfg: ScenarioConfig, view: SwarmView, spec: ObservationSpec) -> np.ndarray | None:
+    """The rows of ``spec`` by its compiled kernel (:attr:`ObservationSpec.kernel`), or None where
+    the numpy function runs (no kernel; :func:`_kernel_args`)."""
+    args = None if spec.kernel is None else _kernel_args(cfg, view, True)
+    if args is None:
+        return None
+    from . import _compiled  # numba, loaded on first use
+
+    return getattr(_compiled, spec.kernel)(*args, spec.neighbours, float(cfg.comm_range))
 
 
 def _finish(x: np.ndarray) -> np.ndarray:
@@ -343,17 +364,18 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
             :func:`local_features` (any M; no UAV beyond ``comm_range`` directly).
         truth: (B, 3) true emitter positions, m, for ``privileged`` observations only: appends
             (truth - estimate) / (100 sigma_eff) (to every row of the per-UAV layouts).
-        compiled: the fixed-slot layouts' features by the compiled kernel
-            (:func:`~tdoa_env.envs._compiled.slot_features`, the same bits, tested) where the view's
-            float fields are float64; the numpy functions, the reference, otherwise and by default.
-            The row layouts are numpy's either way.
+        compiled: the features of the fixed-slot, ``"relative"`` and ``"local"`` layouts by
+            the compiled kernels (:mod:`tdoa_env.envs._compiled`, the same bits, tested) where
+            the view's float fields are float64; the numpy functions, the reference, otherwise
+            and by default (and for every other row layout).
     """
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     b = view.batch_size
     spec = OBSERVATION_SPECS.get(layout)
     if spec is not None and spec.rows is not None:
-        rows = spec.rows(cfg, view)
+        rows = _compiled_rows(cfg, view, spec) if compiled else None
+        rows = spec.rows(cfg, view) if rows is None else rows
         if truth is not None:
             err = (np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)
             rows = np.concatenate([rows, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
@@ -411,13 +433,14 @@ def per_agent_dim(cfg: ScenarioConfig, observation: str, privileged: bool = Fals
     return OBSERVATION_SPECS[check_observation(observation)].dim(cfg, privileged)
 
 
-def observe_with_state(cfg: ScenarioConfig, view: SwarmView, observation: str) -> np.ndarray:
+def observe_with_state(cfg: ScenarioConfig, view: SwarmView, observation: str, compiled: bool = False) -> np.ndarray:
     """(B, M, P + D): each agent's observation (P = :func:`per_agent_dim`, the layout of
     ``observation``) followed by the centralised state (the central slot observation, D = 8 M +
     11, what the PettingZoo env's ``state()`` returns): the input of a centralised critic that
-    shares the network's rows with a decentralised actor, which reads the first P only."""
-    own = observe(cfg, view, observation_layout(observation, per_agent=True))
-    state = observe(cfg, view, "central")
+    shares the network's rows with a decentralised actor, which reads the first P only.
+    ``compiled`` as :func:`observe`'s."""
+    own = observe(cfg, view, observation_layout(observation, per_agent=True), compiled=compiled)
+    state = observe(cfg, view, "central", compiled=compiled)
     return np.concatenate([own, np.broadcast_to(state[:, None], own.shape[:2] + state.shape[-1:])], -1)
 
 
@@ -451,6 +474,10 @@ class ObservationSpec:
         invariances: the transformations of the scene that leave every agent's row unchanged:
             ``"translation"`` and ``"rotation"`` (horizontal, of the whole scene),
             ``"permutation"`` (the rows follow the UAVs). The tests check each one declared.
+        kernel: the name of the rows' compiled form in :mod:`tdoa_env.envs._compiled`
+            (``kernel(*inputs, n_neighbours, comm_range) -> (B, M, F)``, what :func:`observe`
+            runs with ``compiled=True``; the same bytes, tested), or None: numpy only.
+        neighbours: the neighbour rows the kernel fills (0 without a kernel).
     """
 
     name: str
@@ -460,6 +487,8 @@ class ObservationSpec:
     size_agnostic: bool
     scales: tuple[str, ...]
     invariances: frozenset[str] = frozenset()
+    kernel: str | None = None
+    neighbours: int = 0
 
     def layout(self, per_agent: bool) -> str:
         """The :func:`observe` layout: the name for a row layout; ``"agent"`` / ``"central"``."""
@@ -488,7 +517,8 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
                         scales=("start_area",) + _MOTION_SCALES),
         ObservationSpec("relative", "R = 16 + 8 k + 20 ego-centric features per UAV, symlog-scaled, independent of "
                         "the swarm size", relative_dim, relative_features, size_agnostic=True, scales=_MOTION_SCALES,
-                        invariances=frozenset({"translation", "rotation", "permutation"})),
+                        invariances=frozenset({"translation", "rotation", "permutation"}),
+                        kernel="relative_rows", neighbours=RELATIVE_NEIGHBOURS),
         ObservationSpec("relative-quality", "R + 1 + k + 4 features per UAV: the relative ones and the receiver "
                         "quality of the UAV, the set's members and the 4 nearest others (swarms whose receivers "
                         "differ)", quality_dim, quality_features, size_agnostic=True,
@@ -500,7 +530,8 @@ OBSERVATION_SPECS: dict[str, ObservationSpec] = {
         ObservationSpec("local", "L = 58 features per UAV: the relative ego block and the 6 nearest neighbours "
                         "within comm_range only (the partially observed task)", local_dim, local_features,
                         size_agnostic=True, scales=_MOTION_SCALES + ("comm_range",),
-                        invariances=frozenset({"translation", "rotation", "permutation"})),
+                        invariances=frozenset({"translation", "rotation", "permutation"}),
+                        kernel="local_rows", neighbours=LOCAL_NEIGHBOURS),
     )
 }
 """Every ``observation`` choice of the envs, by name: the one place the envs, the model
