@@ -43,7 +43,7 @@ def _random_views(cfg, b, steps, seed):
 
 
 @pytest.mark.parametrize("name", ONE_EMITTER + ["support"])
-def test_the_compiled_slot_features_give_numpys_bytes_on_random_steps(name):
+def test_the_compiled_features_give_numpys_bytes_on_random_steps(name):
     cfg = SUPPORT if name == "support" else tdoa_env.SCENARIO_PRESETS[name]()
     for t, view in enumerate(_random_views(cfg, 3, 8, len(name))):
         _same(view, cfg, f"{name} step {t}")
