@@ -4,7 +4,8 @@ Run: ``python benchmarks/bench_env.py`` (``make bench``; the peers come with the
 extra). Prints, per env step and per agent step (an env step of M agents is M agent steps):
 
 - one ``TdoaSwarmEnv`` (M = 20, selection ``"best"``), with the numpy step and with
-  ``compiled=True`` (the compiled step);
+  ``compiled=True`` (the compiled step and features);
+- one PettingZoo ``TdoaSwarmParallelEnv`` on the relative observation, numpy and compiled;
 - the native ``TdoaSwarmVectorEnv`` at N = 1, 64, 256 and 1024 (``--num-envs``), each step,
   and Gymnasium's ``SyncVectorEnv`` of 64 single envs beside it;
 - MPE2's ``simple_spread`` parallel env, whichever version the installed MPE2 ships (named in
@@ -62,6 +63,27 @@ def single_env_rate(seconds: float, compiled: bool = False, scenario: str | None
             state["k"] += 1
             if term or trunc:
                 env.reset()
+        return 50
+
+    return rate(run, seconds)
+
+
+def parallel_env_rate(seconds: float, compiled: bool = False, observation: str = "relative") -> float:
+    """steps/s of one PettingZoo ``TdoaSwarmParallelEnv`` (the paper scenario, dicts of M agents
+    in and out, as MPE2's parallel env), on the size-agnostic ``observation`` the learned
+    policies read."""
+    env = tdoa_env.TdoaSwarmParallelEnv(tdoa_env.ScenarioConfig(), observation=observation, **compiled_kw(compiled))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
+    state = {"k": 0}
+
+    def run() -> int:
+        for _ in range(50):
+            if not env.agents:
+                env.reset()
+            env.step(acts[state["k"] % 16])
+            state["k"] += 1
         return 50
 
     return rate(run, seconds)
@@ -158,6 +180,10 @@ def main() -> None:
         if has_compiled():
             best = max(single_env_rate(args.seconds, compiled=True, scenario=args.scenario) for _ in range(3))
             print(f"TdoaSwarmEnv{where}, compiled=True: {best:.0f} steps/s")
+        if args.scenario is None:
+            for compiled in (False, True) if has_compiled() else (False,):
+                best = max(parallel_env_rate(args.seconds, compiled) for _ in range(3))
+                print(f"TdoaSwarmParallelEnv, relative{', compiled=True' if compiled else ''}: {best:.0f} steps/s")
         return
     sizes = [int(x) for x in args.num_envs.split(",")]
 
@@ -174,6 +200,12 @@ def main() -> None:
         print(f"    compiled / numpy step: {fast / one:.2f}x")
     else:
         print("  TdoaSwarmEnv, compiled=True: not in this tdoa_env")
+    par = parallel_env_rate(args.seconds)
+    line("TdoaSwarmParallelEnv (PettingZoo), relative obs", par, AGENTS)
+    fast_par = None
+    if has_compiled():
+        fast_par = parallel_env_rate(args.seconds, compiled=True)
+        line("TdoaSwarmParallelEnv, relative obs, compiled=True", fast_par, AGENTS)
     mpe = mpe_module()
     mpe_rates: dict[int, float] = {}
     if mpe is None:
@@ -184,7 +216,8 @@ def main() -> None:
             mpe_rates[n_agents] = mpe_rate(mpe, n_agents, args.seconds)
             line(f"MPE2 {name} parallel env, {n_agents} agents", mpe_rates[n_agents], n_agents)
         for n_agents, r in mpe_rates.items():
-            for label, mine in (("TdoaSwarmEnv", one), ("TdoaSwarmEnv compiled", fast)):
+            for label, mine in (("TdoaSwarmEnv", one), ("TdoaSwarmEnv compiled", fast),
+                                ("TdoaSwarmParallelEnv compiled", fast_par)):
                 if mine is not None:
                     print(f"    {label} / MPE2 ({n_agents} agents): {mine / r:.2f}x per env step, "
                           f"{mine * AGENTS / (r * n_agents):.2f}x per agent step")
