@@ -39,7 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from tdoa_env.core import ScenarioDistribution, check_action, held_course_gdop
+from tdoa_env.core import ScenarioDistribution, check_action
 from tdoa_env.envs import interface as api
 
 __all__ = ["CentralVecEnv", "ParallelVecEnv", "SB3VecEnvPlumbing"]
@@ -110,7 +110,7 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
         self.config = self.scenario.space_config  # the spaces' (a distribution's largest swarm)
         self.selection = api.check_selection(selection)
         self.reward = api.check_reward(reward)
-        self.credit = api.check_credit(credit)
+        self.credit = api.check_credit(credit, self.selection)
         if self.credit != "shared" and not self.per_agent:
             raise ValueError(f"credit={credit!r} is a per-agent signal: the centralised env has one reward (use "
                              "ParallelVecEnv)")
@@ -182,8 +182,9 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
             step_rewards = api.rewards(cfg, out, self.reward)
             logged[members] = self._copy_reward(self._rewards(step_rewards)[0], m)  # the shared one
             state = batch.state
-            if self.credit == "difference":
-                step_rewards = api.rewards(cfg, out, self.reward, held_course_gdop(cfg, before, state))
+            if self.credit != "shared":
+                step_rewards = api.credited_rewards(cfg, out, self.reward, self.credit, before, state,
+                                                    None if scores is None else scores[members][:, :m])
             part_rewards, part_costs = self._rewards(step_rewards)
             subs = self._subs(members, m)
             rewards[subs], costs[subs] = part_rewards, part_costs

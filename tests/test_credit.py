@@ -113,3 +113,94 @@ def test_the_sb3_vec_env_and_the_trainer_take_the_credit():
     assert "-difference" in cfg.run_name
     with pytest.raises(ValueError, match="credit"):
         TrainConfig("ppo", env="central", credit="difference")
+
+
+# ------------------------------------------------------------------ the bid credit (credit="bids")
+def _bid_step(cfg, seeds, scores):
+    rngs = [np.random.default_rng(s) for s in seeds]
+    table = subset_table(cfg)
+    before, _ = reset_state(cfg, stack_draws([draw_reset(cfg, r) for r in rngs]), table)
+    action = np.random.default_rng(7).uniform(-1, 1, (len(seeds), cfg.n_uavs, 3))
+    after, out = step_state(cfg, before, action, stack_draws([draw_step(cfg, r) for r in rngs]), "scores", scores,
+                            table)
+    return before, after, out
+
+
+def test_the_flipped_bid_gdop_against_a_brute_force_reselection():
+    """For each UAV: move its bid below (a member) or above (a non-member) every other bid, take
+    the set those bids choose, and its GDOP at the truth from the step's positions. Ties among
+    the bids included."""
+    cfg = SMALL
+    rng = np.random.default_rng(3)
+    scores = rng.standard_normal((3, cfg.n_uavs))
+    scores[1, 2:6] = 0.25  # ties
+    scores[2] = 1.0  # every bid the same: the lowest indices form the set
+    before, after, out = _bid_step(cfg, [5, 6, 7], scores)
+    flipped = tdoa_env.flipped_bid_gdop(cfg, after, scores)
+    for b in range(3):
+        members = after.selected[b]
+        for i in range(cfg.n_uavs):
+            moved = scores[b].copy()
+            moved[i] = scores[b].min() - 1.0 if i in members else scores[b].max() + 1.0
+            chosen = np.sort(tdoa_env.bid_set(moved, cfg.n_select))
+            assert (i in chosen) != (i in members)
+            want = scenario_gdop(cfg, after.uav_pos[b][chosen][None], after.emitter_pos[b][None], chosen[None],
+                                 after.step[b:b + 1])[0]
+            assert flipped[b, i] == pytest.approx(want, rel=1e-12), (b, i)
+
+
+def test_bid_rewards_add_to_the_shared_term_and_the_team_reward_is_the_tasks():
+    from tdoa_env.envs.rewards import bid_rewards, credited_rewards
+
+    cfg = SMALL
+    scores = np.random.default_rng(4).standard_normal((2, cfg.n_uavs))
+    before, after, out = _bid_step(cfg, [8, 9], scores)
+    flipped = tdoa_env.flipped_bid_gdop(cfg, after, scores)
+    credit = bid_rewards(cfg, out, flipped)
+    np.testing.assert_array_equal(credit, gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, flipped))
+    shared = rewards(cfg, out, "accuracy")
+    got = credited_rewards(cfg, out, "accuracy", "bids", before, after, scores)
+    np.testing.assert_array_equal(got.team, shared.team)
+    np.testing.assert_array_equal(got.agents, shared.agents + credit)
+    np.testing.assert_array_equal(got.agent_costs, shared.agent_costs)
+    assert np.isfinite(credit).all() and (credit != 0).any()
+    with pytest.raises(ValueError, match="bids"):
+        credited_rewards(cfg, out, "accuracy", "bids", before, after, None)
+
+
+def test_the_bid_credit_refuses_what_it_does_not_cover():
+    cfg = SMALL
+    scores = np.zeros((1, cfg.n_uavs))
+    _, after, _ = _bid_step(cfg, [1], scores)
+    with pytest.raises(ValueError, match="scores"):
+        tdoa_env.flipped_bid_gdop(cfg, after, scores[:, :3])
+    with pytest.raises(ValueError, match="n_select_max"):
+        tdoa_env.flipped_bid_gdop(cfg.replace(n_select_max=6), after, scores)
+    with pytest.raises(ValueError, match="selection='action'"):
+        tdoa_env.parallel_env(config=SMALL, credit="bids")
+
+
+def test_the_pettingzoo_env_and_the_trainer_with_the_bid_credit():
+    from agents.config import TrainConfig
+    from agents.vec_env import ParallelVecEnv
+
+    parallel_api_test(tdoa_env.parallel_env(config=SMALL, selection="action", credit="bids"), num_cycles=6)
+    shared = tdoa_env.parallel_env(config=SMALL, selection="action", reward="accuracy")
+    bids = tdoa_env.parallel_env(config=SMALL, selection="action", reward="accuracy", credit="bids")
+    shared.reset(seed=5)
+    bids.reset(seed=5)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        acts = {a: rng.uniform(-1, 1, 4).astype(np.float32) for a in shared.agents}
+        _, r_s, _, _, i_s = shared.step(acts)
+        _, r_b, _, _, i_b = bids.step(acts)
+        assert all(i_s[a]["gdop"] == i_b[a]["gdop"] for a in shared.possible_agents)
+        assert any(r_s[a] != r_b[a] for a in shared.possible_agents)
+    venv = ParallelVecEnv(2, SMALL, selection="action", credit="bids", reward="accuracy")
+    venv.seed(0)
+    venv.reset()
+    _, got, _, _ = venv.step(np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, 4)))
+    assert np.isfinite(got).all() and len(set(np.round(got, 9))) > 2
+    assert "-bids" in TrainConfig("ppo", env="parallel", selection="action", credit="bids", scenario="swarm8").run_name
+    with pytest.raises(ValueError, match="selection"):
+        TrainConfig("ppo", env="parallel", credit="bids")

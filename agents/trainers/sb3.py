@@ -90,8 +90,10 @@ class PPOParams(_FromSource):
     central_critic: bool = option(False, "a centralised critic (MAPPO-style, --env parallel: the critic also sees "
                                          "the swarm's state, the shared actor only each UAV's own observation)")
     credit: str = option("shared", "each agent's learning signal with --env parallel: shared (the team's accuracy "
-                                   "term) or difference (the term minus what it would have been had the UAV held "
-                                   "its course)", choices=CREDITS)
+                                   "term), difference (the term minus what it would have been had the UAV held "
+                                   "its course) or bids (with --selection action: the shared term plus the term "
+                                   "minus what it would have been had the UAV's bid flipped its membership of the "
+                                   "set)", choices=CREDITS)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -469,6 +471,8 @@ class PPOTrainer(SB3Trainer):
                              "(no --init-from or --normalize-obs)")
         if cfg.get("credit") != "shared" and cfg.env != "parallel":
             raise ValueError(f"--credit {cfg.get('credit')} is a per-agent signal: it trains PPO with --env parallel")
+        if cfg.get("credit") == "bids" and cfg.selection != "action":
+            raise ValueError("--credit bids credits each UAV's bid for the set: it trains with --selection action")
 
     def cli_defaults(self, explicit: dict[str, Any], resume: bool) -> dict[str, Any]:
         return dict(FINE_TUNE_DEFAULTS) if explicit.get("init_from") is not None and not resume else {}

@@ -111,6 +111,7 @@ from .sim import (
     draw_acquisition,
     draw_reset,
     draw_step,
+    flipped_bid_gdop,
     held_course_gdop,
     measuring_sets,
     member_mask,
@@ -140,7 +141,7 @@ __all__ = ["FieldDraw", "ScenarioDistribution", "load_scenario_spec", "scenario_
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
     "nlos_link_probability", "nlos_on", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
     "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
-    "held_course_gdop", "draw_acquisition",
+    "held_course_gdop", "flipped_bid_gdop", "draw_acquisition",
     "EmitterSpec", "MAX_EMITTERS", "TEAM_OBJECTIVES", "MULTI_SELECTION", "MultiOutput", "MultiState",
     "draw_multi_reset", "draw_multi_step", "multi_reset", "multi_step", "multi_views", "stack_multi_draws",
 

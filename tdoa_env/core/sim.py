@@ -98,6 +98,7 @@ __all__ = [
     "measuring_sets",
     "member_mask",
     "held_course_gdop",
+    "flipped_bid_gdop",
     "augment_sets",
     "scenario_set_values",
     "RECEIVER_DRAWS",
@@ -637,6 +638,36 @@ def held_course_gdop(cfg: ScenarioConfig, before: SwarmState, after: SwarmState)
                           np.broadcast_to(members[:, None], (r, n, n)), after.step[rows][:, None])
         out[rows[:, None], members] = g
     return out
+
+
+def flipped_bid_gdop(cfg: ScenarioConfig, after: SwarmState, scores: FloatArray) -> FloatArray:
+    """(B, M) the GDOP (m) at the true emitter of the set the bids ``scores`` (B, M) would have
+    chosen had UAV i's bid flipped its membership: moved below every other bid for a member of
+    the set (the best bidder outside takes its place), above every other for a UAV outside it
+    (it takes the place of the set's lowest bidder); the positions as in ``after``, the state
+    the bids' step led to. One GDOP evaluation per UAV: the counterfactual of the bid credit
+    (:func:`~tdoa_env.envs.rewards.bid_rewards`). Sets of ``n_select`` (no ``n_select_max``)
+    of swarms with more UAVs than a set (``ValueError`` otherwise)."""
+    k, m = cfg.n_select, cfg.n_uavs
+    if cfg.n_support or m <= k:
+        raise ValueError(f"the bid credit needs sets of n_select (no n_select_max) from more UAVs than a set, got "
+                         f"n_select={k}, n_select_max={cfg.n_select_max}, n_uavs={m}")
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.shape != (after.batch_size, m):
+        raise ValueError(f"scores must be (B, M) = {(after.batch_size, m)}, got {scores.shape}")
+    order = bid_set(scores, k + 1)  # (B, k + 1): the set by bid, then the best bidder outside it
+    b = scores.shape[0]
+    flipped = np.broadcast_to(order[:, None, :k], (b, m, k)).copy()  # (B, M, k): row i is UAV i's set
+    uav = np.arange(m)
+    inside = order[:, None, :k] == uav[None, :, None]  # (B, M, k): where UAV i sits in the set
+    member = inside.any(-1)
+    flipped[inside] = np.broadcast_to(order[:, None, k:], (b, m, k))[inside]  # a member: the next bidder in
+    out_rows = ~member
+    flipped[..., k - 1][out_rows] = np.broadcast_to(uav, (b, m))[out_rows]  # outside: it displaces the lowest
+    flipped = np.sort(flipped, axis=-1)  # the env's set order (selection "scores")
+    sensors = after.uav_pos[np.arange(b)[:, None, None], flipped]  # (B, M, k, 3)
+    return scenario_gdop(cfg, sensors, np.broadcast_to(after.emitter_pos[:, None], (b, m, 3)), flipped,
+                         np.broadcast_to(after.step[:, None], (b, m)))
 
 
 def bid_support(scores: FloatArray, k: int, e_max: int) -> NDArray[np.intp]:

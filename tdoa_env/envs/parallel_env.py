@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from ..core import ScenarioConfig, SwarmView, held_course_gdop
+from ..core import ScenarioConfig, SwarmView
 from . import interface as api
 from .render import Recorder
 
@@ -114,7 +114,11 @@ class TdoaSwarmParallelEnv(SwarmAgents):
     difference reward, the shared term minus what it would have been had this UAV held its
     course (one GDOP evaluation per member of the set; 0 for a UAV outside it;
     ``tdoa_env.envs.interface.difference_rewards``), a per-agent learning signal; the team's
-    reward, the costs and the infos are unchanged.
+    reward, the costs and the infos are unchanged. ``credit="bids"`` (with ``selection="action"``):
+    each agent's accuracy term is the shared one plus its bid credit, the shared term minus what
+    it would have been had its bid flipped its membership of the set (out for a member, the next
+    bidder in; in for the others, in the lowest bidder's place; one GDOP evaluation per agent;
+    ``tdoa_env.envs.interface.bid_rewards``).
 
     ## Info (per agent)
 
@@ -131,7 +135,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
 
     ``config``, ``selection``, ``privileged``, ``render_mode``, ``observation``, ``reward``, ``compiled`` as for
     the single env;
-    ``credit``: ``"shared"`` or ``"difference"`` (above);
+    ``credit``: ``"shared"``, ``"difference"`` or ``"bids"`` (above);
     ``reset`` accepts ``options={"uav_positions": (M, 3)}`` (a bad value raises ``ValueError``). Unlike
     the Gymnasium envs, an unknown option key only warns: PettingZoo's own API tests reset with
     ``options={"options": 1}``.
@@ -155,7 +159,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self._batch = api.EpisodeBatch(self.scenario, 1, self.selection, compiled)
         self.reward = api.check_reward(reward)
-        self.credit = api.check_credit(credit)
+        self.credit = api.check_credit(credit, self.selection)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, per_agent=True)
         m = self.config.n_uavs
@@ -191,8 +195,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
         assert state is not None and before is not None
         self._recorder.record(state)
         obs = self._observe(self._layout)
-        held = held_course_gdop(self.config, before, state) if self.credit == "difference" else None
-        step_rewards = api.rewards(self.config, out, self.reward, held)
+        step_rewards = api.credited_rewards(self.config, out, self.reward, self.credit, before, state, scores)
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
         info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)

@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core import MultiOutput, ScenarioConfig, StepOutput
+from ..core import MultiOutput, ScenarioConfig, StepOutput, SwarmState, flipped_bid_gdop, held_course_gdop
 
 __all__ = ["REWARDS", "COST_KEYS", "REWARD_FLOOR", "check_reward", "Rewards", "gdop_reward", "costs", "penalties",
-           "rewards", "CREDITS", "check_credit", "difference_rewards", "emitter_accuracy", "emitter_rewards"]
+           "rewards", "CREDITS", "check_credit", "credited_rewards", "difference_rewards", "bid_rewards",
+           "emitter_accuracy", "emitter_rewards"]
 
 REWARDS = ("penalised", "accuracy")
 """The envs' ``reward`` choices. ``"accuracy"`` (the v1 ids): the reward is the accuracy term
@@ -20,20 +21,41 @@ algorithms that cannot use costs; the weights are the scenario's ``penalty_*`` f
 COST_KEYS = ("separation", "comm", "no_fly")
 """The constraints that cost, in the order of :func:`costs`' weights (``penalty_separation``,
 ``penalty_comm``, ``penalty_no_fly``) and of the ``violations_*`` infos."""
-CREDITS = ("shared", "difference")
+CREDITS = ("shared", "difference", "bids")
 """The per-agent learning signal (the envs' and trainers' ``credit``): ``"shared"``, every agent
 gets the team's accuracy term; ``"difference"``, each agent gets the difference reward
 (:func:`difference_rewards`): the accuracy term minus what it would have been had this UAV held
-its course. The team reward is the task's in both."""
+its course; ``"bids"`` (with the bids' set choice, ``selection="action"``), each agent gets the
+team's term plus its bid credit (:func:`bid_rewards`): the term minus what it would have been
+had the agent's bid flipped its membership of the set. The team reward is the task's in all."""
 REWARD_FLOOR = -6.0
 """Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
 
 
-def check_credit(credit: str) -> str:
-    """``credit`` if it is one of :data:`CREDITS`, else ``ValueError``."""
+def check_credit(credit: str, selection: str | None = None) -> str:
+    """``credit`` if it is one of :data:`CREDITS` (``"bids"`` only with the env's ``selection``
+    ``"action"``, where given), else ``ValueError``."""
     if credit not in CREDITS:
         raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
+    if credit == "bids" and selection is not None and selection != "action":
+        raise ValueError(f"credit='bids' credits each agent's bid for the set: it needs selection='action', got "
+                         f"selection={selection!r}")
     return credit
+
+
+def credited_rewards(cfg: ScenarioConfig, out: StepOutput, reward: str, credit: str, before: SwarmState,
+                     after: SwarmState, scores: np.ndarray | None) -> Rewards:
+    """:func:`rewards` of a step with ``credit``'s counterfactual: ``"difference"`` the held
+    course (:func:`~tdoa_env.core.sim.held_course_gdop` from ``before`` to ``after``), ``"bids"``
+    the flipped bids (:func:`~tdoa_env.core.sim.flipped_bid_gdop` of ``scores`` (B, M), the
+    step's bids), ``"shared"`` none. Every front-end's per-agent rewards."""
+    if credit == "difference":
+        return rewards(cfg, out, reward, held=held_course_gdop(cfg, before, after))
+    if credit == "bids":
+        if scores is None:
+            raise ValueError("credit='bids' needs the step's bids (selection='action')")
+        return rewards(cfg, out, reward, flipped=flipped_bid_gdop(cfg, after, scores))
+    return rewards(cfg, out, reward)
 
 
 def difference_rewards(cfg: ScenarioConfig, out: StepOutput, held: np.ndarray) -> np.ndarray:
@@ -43,6 +65,15 @@ def difference_rewards(cfg: ScenarioConfig, out: StepOutput, held: np.ndarray) -
     step's accuracy does not see; positive where the agent's own move improved the set. The
     receivers' price is the same on both sides and cancels."""
     return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, held)
+
+
+def bid_rewards(cfg: ScenarioConfig, out: StepOutput, flipped: np.ndarray) -> np.ndarray:
+    """(B, M) each agent's bid credit: the step's accuracy term (:func:`gdop_reward` of
+    ``out.gdop``) minus the term of ``flipped`` (B, M), the GDOP of the set its bids would have
+    chosen had this agent's membership flipped (:func:`~tdoa_env.core.sim.flipped_bid_gdop`).
+    Positive where the agent's bid put it where the set is better for it: in the set if it
+    helps, out of it if taking the lowest bidder's place would have hurt."""
+    return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, flipped)
 
 
 def check_reward(reward: str) -> str:
@@ -89,8 +120,8 @@ penalties = costs
 """The same per-UAV weights: what ``reward="penalised"`` subtracts (the name of the v0 docs)."""
 
 
-def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", held: np.ndarray | None = None
-            ) -> Rewards:
+def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", held: np.ndarray | None = None,
+            flipped: np.ndarray | None = None) -> Rewards:
     """The rewards and costs of a step. ``reward="penalised"``: ``team`` = accuracy term minus
     every UAV's cost (the v0 central env's reward), ``agents`` = accuracy term minus the agent's
     own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
@@ -98,14 +129,20 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
     accuracy term pays ``receiver_cost`` for every receiver beyond ``n_select`` (the price the
     set-size choice weighs, docs/errors.md), down to :data:`REWARD_FLOOR`. With ``held`` (B, M)
     (``credit="difference"``, :func:`~tdoa_env.core.sim.held_course_gdop`), ``agents``' accuracy
-    term is each agent's :func:`difference_rewards` instead of the shared one; ``team`` is
-    unchanged."""
+    term is each agent's :func:`difference_rewards` instead of the shared one; with ``flipped``
+    (B, M) (``credit="bids"``, :func:`~tdoa_env.core.sim.flipped_bid_gdop`), the shared term
+    plus each agent's :func:`bid_rewards`; ``team`` is unchanged."""
     shared = gdop_reward(cfg, out.gdop)
     if cfg.receiver_cost:  # the price of the support receivers (n_select_max): decades per receiver
         shared = np.maximum(shared - cfg.receiver_cost * (out.set_size - cfg.n_select), REWARD_FLOOR)
     per_uav = costs(cfg, out)
     team_cost = per_uav.sum(-1)
-    own = np.repeat(shared[:, None], per_uav.shape[-1], -1) if held is None else difference_rewards(cfg, out, held)
+    if held is not None:
+        own = difference_rewards(cfg, out, held)
+    else:
+        own = np.repeat(shared[:, None], per_uav.shape[-1], -1)
+        if flipped is not None:
+            own = own + bid_rewards(cfg, out, flipped)
     if check_reward(reward) == "accuracy":
         return Rewards(team=shared, agents=own, cost=team_cost, agent_costs=per_uav)
     return Rewards(team=shared - team_cost, agents=own - per_uav, cost=team_cost, agent_costs=per_uav)
