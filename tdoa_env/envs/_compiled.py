@@ -89,6 +89,16 @@ def _symlog(x: float, scale: float) -> float:
     return sign * np.log1p(abs(x) / scale)
 
 
+@njit(inline="always")
+def _put_offset(row, base, pos, i, o, j, c, s, ell, mask):
+    """row[base:base + 3] = UAV o minus UAV j (episode i) in j's frame (heading cos c, sin s),
+    :func:`_symlog`-scaled, times ``mask`` (``observations._body`` then ``symlog``)."""
+    v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
+    row[base] = _symlog(c * v0 + s * v1, ell) * mask
+    row[base + 1] = _symlog(-s * v0 + c * v1, ell) * mask
+    row[base + 2] = _symlog(v2, ell) * mask
+
+
 @njit()
 def _ego(out, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par):
     """Indices 0..15 of the relative and local features of UAV j of episode i (``observations._ego_features``)."""
@@ -155,15 +165,14 @@ def _nearest(pos, i, j, have, idx, dist):
 
 
 @njit()
-def relative_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range):
-    """(B, M, 16 + 8 k + 5 n_near): :func:`~tdoa_env.envs.observations.relative_features`
-    (arguments as :func:`slot_features`', ``par`` (11,) with the relative length last; every
-    neighbour counts, so ``comm_range`` is not read)."""
+def _rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range, local):
+    """The relative rows (``local`` False: the ego block, the set's members, the n_near nearest
+    others) or the local ones (True: the ego block, the n_near nearest within ``comm_range``)."""
     b, m = speed.shape
-    k = selected.shape[1]
+    k = 0 if local else selected.shape[1]
     ell = par[10]
     have = min(n_near, m - 1)
-    out = np.zeros((b, m, 16 + 8 * k + 5 * n_near))
+    out = np.zeros((b, m, 16 + 7 * n_near if local else 16 + 8 * k + 5 * n_near))
     idx = np.zeros(max(have, 1), dtype=np.int64)
     dist = np.zeros(max(have, 1))
     for i in range(b):
@@ -172,13 +181,10 @@ def relative_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
             row = out[i, j]
             _ego(row, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par)
             c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
-            for q in range(k):
+            for q in range(k):  # the set's members (relative only)
                 o = selected[i, q]
-                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
                 base = 16 + 8 * q
-                row[base] = _symlog(c * v0 + s * v1, ell)
-                row[base + 1] = _symlog(-s * v0 + c * v1, ell)
-                row[base + 2] = _symlog(v2, ell)
+                _put_offset(row, base, pos, i, o, j, c, s, ell, 1.0)
                 row[base + 3] = 1.0 if o == j else 0.0
                 e0, e1, e2 = pos[i, o, 0] - mean[i, 0], pos[i, o, 1] - mean[i, 1], pos[i, o, 2] - mean[i, 2]
                 rng = _linalg_norm3(e0, e1, e2)
@@ -191,44 +197,35 @@ def relative_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
             _nearest(pos, i, j, have, idx, dist)
             for q in range(have):
                 o = idx[q]
-                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
-                base = 16 + 8 * k + 5 * q
-                row[base] = _symlog(c * v0 + s * v1, ell)
-                row[base + 1] = _symlog(-s * v0 + c * v1, ell)
-                row[base + 2] = _symlog(v2, ell)
-                row[base + 3] = member[o]
-                row[base + 4] = 1.0
+                if not local:
+                    base = 16 + 8 * k + 5 * q
+                    _put_offset(row, base, pos, i, o, j, c, s, ell, 1.0)
+                    row[base + 3] = member[o]
+                    row[base + 4] = 1.0
+                    continue
+                heard = 1.0 if dist[q] <= comm_range else 0.0  # the mask multiplies, as numpy's bool does
+                dh = heading[i, o] - heading[i, j]
+                base = 16 + 7 * q
+                _put_offset(row, base, pos, i, o, j, c, s, ell, heard)
+                row[base + 3] = member[o] * heard
+                row[base + 4] = np.cos(dh) * heard
+                row[base + 5] = np.sin(dh) * heard
+                row[base + 6] = heard
     return out
+
+
+@njit()
+def relative_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range):
+    """(B, M, 16 + 8 k + 5 n_near): :func:`~tdoa_env.envs.observations.relative_features`
+    (arguments as :func:`slot_features`', ``par`` (11,) with the relative length last; every
+    neighbour counts, so ``comm_range`` is not read)."""
+    return _rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range,
+                 False)
 
 
 @njit()
 def local_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range):
     """(B, M, 16 + 7 n_near): :func:`~tdoa_env.envs.observations.local_features` (arguments as
     :func:`relative_rows`')."""
-    b, m = speed.shape
-    ell = par[10]
-    have = min(n_near, m - 1)
-    out = np.zeros((b, m, 16 + 7 * n_near))
-    idx = np.zeros(max(have, 1), dtype=np.int64)
-    dist = np.zeros(max(have, 1))
-    for i in range(b):
-        member = _members(selected, support, i, m)
-        for j in range(m):
-            row = out[i, j]
-            _ego(row, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par)
-            c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
-            _nearest(pos, i, j, have, idx, dist)
-            for q in range(have):
-                o = idx[q]
-                heard = 1.0 if dist[q] <= comm_range else 0.0  # the mask multiplies, as numpy's bool does
-                v0, v1, v2 = pos[i, o, 0] - pos[i, j, 0], pos[i, o, 1] - pos[i, j, 1], pos[i, o, 2] - pos[i, j, 2]
-                dh = heading[i, o] - heading[i, j]
-                base = 16 + 7 * q
-                row[base] = _symlog(c * v0 + s * v1, ell) * heard
-                row[base + 1] = _symlog(-s * v0 + c * v1, ell) * heard
-                row[base + 2] = _symlog(v2, ell) * heard
-                row[base + 3] = member[o] * heard
-                row[base + 4] = np.cos(dh) * heard
-                row[base + 5] = np.sin(dh) * heard
-                row[base + 6] = heard
-    return out
+    return _rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range,
+                 True)
