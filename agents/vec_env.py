@@ -110,7 +110,7 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
         self.config = self.scenario.space_config  # the spaces' (a distribution's largest swarm)
         self.selection = api.check_selection(selection)
         self.reward = api.check_reward(reward)
-        self.credit = api.check_credit(credit, self.selection)
+        self.credit = api.check_credit(credit, self.selection, self.scenario)
         if self.credit != "shared" and not self.per_agent:
             raise ValueError(f"credit={credit!r} is a per-agent signal: the centralised env has one reward (use "
                              "ParallelVecEnv)")

@@ -155,3 +155,43 @@ def test_the_registry_names_a_kernel_that_exists():
 
     named = {spec.kernel for spec in OBSERVATION_SPECS.values()} - {None}
     assert named == {"relative_rows", "local_rows"} and all(hasattr(_compiled, name) for name in named)
+
+
+def test_near_ties_and_the_comm_range_boundary_give_the_same_bytes():
+    """Neighbour distances that differ in the last bit only by the order their squares are
+    summed in (the einsum's (0 + 2) + 1 against index order: a kernel that sums otherwise picks
+    another neighbour first), and a neighbour at exactly comm_range (heard: <=)."""
+    cfg = tdoa_env.SCENARIO_PRESETS["paper"]()
+    rng = np.random.default_rng(5)
+    pos, found = np.zeros((1, cfg.n_uavs, 3)), 0
+    pos[0, :, 0] = np.arange(cfg.n_uavs) * 4e5  # far apart: UAV 0's nearest are the pairs placed below
+    while found < 3:
+        a, b, c = rng.uniform(1e3, 3e4, 3)
+        if (a * a + c * c) + b * b != (a * a + b * b) + c * c:  # the two orders round apart
+            pos[0, 1 + 2 * found] = [a, b, c]
+            pos[0, 2 + 2 * found] = [a, c, b]
+            found += 1
+    view = dataclasses.replace(_view(cfg, 1, rng), uav_pos=pos)
+    _same(view, cfg, "near ties")
+    edge = np.zeros((1, cfg.n_uavs, 3))
+    edge[0, :, 0] = np.arange(cfg.n_uavs) * cfg.comm_range  # exactly comm_range apart, all in a line
+    edge[0, :, 2] = 5_000.0
+    view = dataclasses.replace(view, uav_pos=edge)
+    _same(view, cfg, "comm range")
+    heard = observe(cfg, view, "local", compiled=True)[0, 1, 16 + 6: 16 + 7 * 2: 7]  # valid flags of UAV 1's first two
+    assert heard.tolist() == [1.0, 1.0]
+
+
+def test_an_index_out_of_the_swarm_raises_in_both_and_a_fractional_step_takes_numpy():
+    cfg = tdoa_env.SCENARIO_PRESETS["paper"]()
+    view = _view(cfg, 1, np.random.default_rng(6))
+    for bad in (np.array([[0, 1, 2, cfg.n_uavs]]), np.array([[0, 1, 2, 10 ** 7]])):
+        for layout in LAYOUTS:
+            for compiled in (False, True):
+                with pytest.raises(IndexError):
+                    observe(cfg, dataclasses.replace(view, selected=bad), layout, compiled=compiled)
+    wrapped = dataclasses.replace(view, selected=np.array([[0, 1, 2, -1]]))  # numpy's negative index
+    _same(wrapped, cfg, "negative index")
+    half = dataclasses.replace(view, step=np.array([10.5]))
+    for layout in LAYOUTS:
+        assert observe(cfg, half, layout, compiled=True).tobytes() == observe(cfg, half, layout).tobytes()

@@ -204,3 +204,17 @@ def test_the_pettingzoo_env_and_the_trainer_with_the_bid_credit():
     assert "-bids" in TrainConfig("ppo", env="parallel", selection="action", credit="bids", scenario="swarm8").run_name
     with pytest.raises(ValueError, match="selection"):
         TrainConfig("ppo", env="parallel", credit="bids")
+
+
+def test_the_bid_credit_is_refused_at_construction_for_what_it_does_not_cover():
+    from agents.vec_env import ParallelVecEnv
+    from tdoa_env.core import scenario_from_dict
+
+    for cfg in (SMALL.replace(n_select_max=6), SMALL.replace(n_uavs=4)):
+        with pytest.raises(ValueError, match="bid credit"):
+            tdoa_env.parallel_env(config=cfg, selection="action", credit="bids")
+    dist = scenario_from_dict({"duration": 600.0, "n_uavs": {"choice": [4, 8]}})
+    with pytest.raises(ValueError, match="bid credit"):
+        ParallelVecEnv(2, dist, observation="relative", selection="action", credit="bids")
+    ok = scenario_from_dict({"duration": 600.0, "n_uavs": {"choice": [5, 8]}})
+    ParallelVecEnv(2, ok, observation="relative", selection="action", credit="bids")

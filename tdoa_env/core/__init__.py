@@ -107,6 +107,7 @@ from .sim import (
     augment_sets,
     bid_set,
     bid_support,
+    check_bid_credit,
     compiled_covers,
     draw_acquisition,
     draw_reset,
@@ -141,7 +142,7 @@ __all__ = ["FieldDraw", "ScenarioDistribution", "load_scenario_spec", "scenario_
     "advance_clocks", "beacon_on", "clock_known_std", "clocks_on", "nlos_bias", "since_sync", "uav_timing_std",
     "nlos_link_probability", "nlos_on", "failure_probability", "set_value", "tolerated_outliers", "augment_sets",
     "measuring_sets", "member_mask", "bid_support", "scenario_set_values",
-    "held_course_gdop", "flipped_bid_gdop", "draw_acquisition",
+    "held_course_gdop", "flipped_bid_gdop", "check_bid_credit", "draw_acquisition",
     "EmitterSpec", "MAX_EMITTERS", "TEAM_OBJECTIVES", "MULTI_SELECTION", "MultiOutput", "MultiState",
     "draw_multi_reset", "draw_multi_step", "multi_reset", "multi_step", "multi_views", "stack_multi_draws",
 

@@ -99,6 +99,7 @@ __all__ = [
     "member_mask",
     "held_course_gdop",
     "flipped_bid_gdop",
+    "check_bid_credit",
     "augment_sets",
     "scenario_set_values",
     "RECEIVER_DRAWS",
@@ -640,6 +641,19 @@ def held_course_gdop(cfg: ScenarioConfig, before: SwarmState, after: SwarmState)
     return out
 
 
+def check_bid_credit(scenario: Any) -> None:
+    """``ValueError`` unless the bid credit (:func:`flipped_bid_gdop`) covers every scenario of
+    ``scenario`` (a :class:`~tdoa_env.core.config.ScenarioConfig`, or a distribution's every
+    drawn value, each field's alone): sets of ``n_select`` (no ``n_select_max``) from more UAVs
+    than a set, so that a UAV can bid itself out and another in."""
+    configs = [scenario] if isinstance(scenario, ScenarioConfig) else [scenario.base] + [
+        scenario.base.replace(**{d.name: v}) for d in scenario.draws for v in d.corners()]
+    for cfg in configs:
+        if cfg.n_support or cfg.n_uavs <= cfg.n_select:
+            raise ValueError(f"the bid credit needs sets of n_select (no n_select_max) from more UAVs than a set, "
+                             f"got n_select={cfg.n_select}, n_select_max={cfg.n_select_max}, n_uavs={cfg.n_uavs}")
+
+
 def flipped_bid_gdop(cfg: ScenarioConfig, after: SwarmState, scores: FloatArray) -> FloatArray:
     """(B, M) the GDOP (m) at the true emitter of the set the bids ``scores`` (B, M) would have
     chosen had UAV i's bid flipped its membership: moved below every other bid for a member of
@@ -648,10 +662,8 @@ def flipped_bid_gdop(cfg: ScenarioConfig, after: SwarmState, scores: FloatArray)
     the bids' step led to. One GDOP evaluation per UAV: the counterfactual of the bid credit
     (:func:`~tdoa_env.envs.rewards.bid_rewards`). Sets of ``n_select`` (no ``n_select_max``)
     of swarms with more UAVs than a set (``ValueError`` otherwise)."""
+    check_bid_credit(cfg)
     k, m = cfg.n_select, cfg.n_uavs
-    if cfg.n_support or m <= k:
-        raise ValueError(f"the bid credit needs sets of n_select (no n_select_max) from more UAVs than a set, got "
-                         f"n_select={k}, n_select_max={cfg.n_select_max}, n_uavs={m}")
     scores = np.asarray(scores, dtype=np.float64)
     if scores.shape != (after.batch_size, m):
         raise ValueError(f"scores must be (B, M) = {(after.batch_size, m)}, got {scores.shape}")

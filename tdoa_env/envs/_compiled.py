@@ -32,6 +32,15 @@ def _maximum(a: float, b: float) -> float:
     return a if (a >= b or a != a) else b
 
 
+@njit(inline="always")
+def _index(o, m):
+    """UAV index ``o`` of a swarm of ``m`` as numpy's indexing takes it (negative from the end);
+    ``IndexError`` out of range, as numpy's, where an unchecked read would go astray."""
+    if o < -m or o >= m:
+        raise IndexError("a set or support index is out of bounds for the swarm")
+    return o + m if o < 0 else o
+
+
 @njit()
 def slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par):
     """(B, M, 8) and (B, 11): :func:`~tdoa_env.envs.observations.uav_features` and
@@ -59,10 +68,9 @@ def slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
             u[i, j, 5] = np.sin(heading[i, j])
             u[i, j, 6] = climb[i, j] / vz_max
             u[i, j, 7] = 0.0
-        for j in range(selected.shape[1]):
-            u[i, selected[i, j], 7] = 1.0
-        for j in range(support.shape[1]):  # an unused slot (-1) marks the reference again
-            u[i, support[i, j] if support[i, j] >= 0 else selected[i, 0], 7] = 1.0
+        member = _members(selected, support, i, m)
+        for j in range(m):
+            u[i, j, 7] = member[j]
         g[i, 0] = (mean[i, 0] - cx) / scale
         g[i, 1] = (mean[i, 1] - cy) / scale
         g[i, 2] = mean[i, 2] / scale
@@ -134,9 +142,9 @@ def _members(selected, support, i, m):
     """(M,) 1.0 for the UAVs of episode i that measure (``sim.member_mask``)."""
     member = np.zeros(m)
     for j in range(selected.shape[1]):
-        member[selected[i, j]] = 1.0
-    for j in range(support.shape[1]):
-        member[support[i, j] if support[i, j] >= 0 else selected[i, 0]] = 1.0
+        member[_index(selected[i, j], m)] = 1.0
+    for j in range(support.shape[1]):  # an unused slot (-1) marks the reference again
+        member[_index(support[i, j] if support[i, j] >= 0 else selected[i, 0], m)] = 1.0
     return member
 
 
@@ -182,10 +190,10 @@ def _rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, suppo
             _ego(row, i, j, pos, speed, heading, climb, step, mean, cov, gdop_est, member, par)
             c, s = np.cos(heading[i, j]), np.sin(heading[i, j])
             for q in range(k):  # the set's members (relative only)
-                o = selected[i, q]
+                o = _index(selected[i, q], m)
                 base = 16 + 8 * q
                 _put_offset(row, base, pos, i, o, j, c, s, ell, 1.0)
-                row[base + 3] = 1.0 if o == j else 0.0
+                row[base + 3] = 1.0 if selected[i, q] == j else 0.0  # the index as given, as numpy compares
                 e0, e1, e2 = pos[i, o, 0] - mean[i, 0], pos[i, o, 1] - mean[i, 1], pos[i, o, 2] - mean[i, 2]
                 rng = _linalg_norm3(e0, e1, e2)
                 if rng > 0:

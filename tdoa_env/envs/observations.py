@@ -311,9 +311,11 @@ _KERNEL_INPUTS = ("uav_pos", "uav_speed", "uav_heading", "uav_climb", "track_mea
 
 def _kernel_args(cfg: ScenarioConfig, view: SwarmView, compiled: bool) -> tuple | None:
     """The compiled features' arguments, or None where the numpy functions run: without
-    ``compiled``, for an empty batch, or where a float input is not float64 (numpy's own dtype
-    rules then)."""
-    if not (compiled and view.batch_size and all(getattr(view, f).dtype == np.float64 for f in _KERNEL_INPUTS)):
+    ``compiled``, for an empty batch, where a float input is not float64 or the step not an
+    integer (numpy's own dtype rules then). An index of the set or support out of the swarm
+    raises ``IndexError`` in both."""
+    if not (compiled and view.batch_size and view.step.dtype.kind in "iu"
+            and all(getattr(view, f).dtype == np.float64 for f in _KERNEL_INPUTS)):
         return None
     c = np.ascontiguousarray
     return (c(view.uav_pos), c(view.uav_speed), c(view.uav_heading), c(view.uav_climb), c(view.step, dtype=np.int64),

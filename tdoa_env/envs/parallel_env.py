@@ -159,7 +159,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self._batch = api.EpisodeBatch(self.scenario, 1, self.selection, compiled)
         self.reward = api.check_reward(reward)
-        self.credit = api.check_credit(credit, self.selection)
+        self.credit = api.check_credit(credit, self.selection, self.scenario)
         self.observation = api.check_observation(observation)
         self._layout = api.observation_layout(self.observation, per_agent=True)
         m = self.config.n_uavs

@@ -3,10 +3,19 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ..core import MultiOutput, ScenarioConfig, StepOutput, SwarmState, flipped_bid_gdop, held_course_gdop
+from ..core import (
+    MultiOutput,
+    ScenarioConfig,
+    StepOutput,
+    SwarmState,
+    check_bid_credit,
+    flipped_bid_gdop,
+    held_course_gdop,
+)
 
 __all__ = ["REWARDS", "COST_KEYS", "REWARD_FLOOR", "check_reward", "Rewards", "gdop_reward", "costs", "penalties",
            "rewards", "CREDITS", "check_credit", "credited_rewards", "difference_rewards", "bid_rewards",
@@ -32,14 +41,17 @@ REWARD_FLOOR = -6.0
 """Reward of a degenerate set (GDOP = inf): six decades of unitless GDOP."""
 
 
-def check_credit(credit: str, selection: str | None = None) -> str:
-    """``credit`` if it is one of :data:`CREDITS` (``"bids"`` only with the env's ``selection``
-    ``"action"``, where given), else ``ValueError``."""
+def check_credit(credit: str, selection: str | None = None, scenario: Any = None) -> str:
+    """``credit`` if it is one of :data:`CREDITS`, else ``ValueError``; ``"bids"`` only with the
+    env's ``selection`` ``"action"`` and a ``scenario`` (config or distribution) the bid credit
+    covers (:func:`~tdoa_env.core.sim.check_bid_credit`), where given."""
     if credit not in CREDITS:
         raise ValueError(f"credit must be one of {CREDITS}, got {credit!r}")
     if credit == "bids" and selection is not None and selection != "action":
         raise ValueError(f"credit='bids' credits each agent's bid for the set: it needs selection='action', got "
                          f"selection={selection!r}")
+    if credit == "bids" and scenario is not None:
+        check_bid_credit(scenario)
     return credit
 
 
