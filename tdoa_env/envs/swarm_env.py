@@ -127,9 +127,10 @@ class TdoaSwarmEnv(gym.Env):
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"`` (matplotlib, imported lazily).
     - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
       (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models), else
-      the numpy step. The same episodes bit for bit (the recorded ones are tested), ~2.8x the
-      steps/s; its kernels compile once (~12 s, then cached on disk). Default False
-      (docs/performance.md).
+      the numpy step, and observe with the compiled features (every scenario; the slot,
+      relative and local layouts). The same episodes bit for bit (the recorded ones are
+      tested), ~3.2x the steps/s of the numpy step; its kernels compile once (~20-25 s here,
+      then cached on disk). Default False (docs/performance.md).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
     key raises ``ValueError``.
