@@ -73,16 +73,22 @@ def parallel_env_rate(seconds: float, compiled: bool = False, observation: str =
     in and out, as MPE2's parallel env), on the size-agnostic ``observation`` the learned
     policies read."""
     env = tdoa_env.TdoaSwarmParallelEnv(tdoa_env.ScenarioConfig(), observation=observation, **compiled_kw(compiled))
-    env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [{a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.possible_agents} for _ in range(16)]
+    return pettingzoo_rate(env, lambda k: acts[k % 16], seconds)
+
+
+def pettingzoo_rate(env: Any, actions: Any, seconds: float) -> float:
+    """steps/s of a PettingZoo parallel env stepped with ``actions(k)`` (the k-th step's dict),
+    reset whenever its agents are done: the one loop of every PettingZoo row."""
+    env.reset(seed=0)
     state = {"k": 0}
 
     def run() -> int:
         for _ in range(50):
             if not env.agents:
                 env.reset()
-            env.step(acts[state["k"] % 16])
+            env.step(actions(state["k"]))
             state["k"] += 1
         return 50
 
@@ -128,19 +134,12 @@ def mpe_rate(module: Any, n_agents: int, seconds: float) -> float:
     rng = np.random.default_rng(0)
     space = env.action_space(env.possible_agents[0])
     acts = rng.integers(0, space.n, (256, n_agents)) if hasattr(space, "n") else None
-    state = {"k": 0}
 
-    def run() -> int:
-        for _ in range(50):
-            if not env.agents:
-                env.reset()
-            row = acts[state["k"] % 256] if acts is not None else None
-            env.step({a: (row[i] if row is not None else env.action_space(a).sample())
-                      for i, a in enumerate(env.agents)})
-            state["k"] += 1
-        return 50
+    def actions(k: int) -> dict[str, Any]:  # built at each step, as the MPE2 rows always were
+        row = acts[k % 256] if acts is not None else None
+        return {a: (row[i] if row is not None else env.action_space(a).sample()) for i, a in enumerate(env.agents)}
 
-    return rate(run, seconds)
+    return pettingzoo_rate(env, actions, seconds)
 
 
 def vmas_rate(n_envs: int, seconds: float) -> float | None:
@@ -190,22 +189,21 @@ def main() -> None:
     def line(label: str, per_env: float, agents: int, unit: str = "steps/s") -> None:
         print(f"  {label:<52} {per_env:10.0f} {unit:<14} {per_env * agents:11.0f} agent-steps/s")
 
+    def both(measure: Any, label: str) -> tuple[float, float | None]:
+        """One env's numpy and (where the tree has it) compiled steps/s, printed."""
+        slow = measure(args.seconds)
+        line(label, slow, AGENTS)
+        if not has_compiled():
+            print(f"  {label}, compiled=True: not in this tdoa_env")
+            return slow, None
+        quick = measure(args.seconds, compiled=True)
+        line(f"{label}, compiled=True", quick, AGENTS)
+        print(f"    compiled / numpy: {quick / slow:.2f}x")
+        return slow, quick
+
     print("environment throughput beside its peers (this machine, one process)")
-    one = single_env_rate(args.seconds)
-    line("TdoaSwarmEnv, M = 20, selection 'best'", one, AGENTS)
-    fast = None
-    if has_compiled():
-        fast = single_env_rate(args.seconds, compiled=True)
-        line("TdoaSwarmEnv, M = 20, compiled=True", fast, AGENTS)
-        print(f"    compiled / numpy step: {fast / one:.2f}x")
-    else:
-        print("  TdoaSwarmEnv, compiled=True: not in this tdoa_env")
-    par = parallel_env_rate(args.seconds)
-    line("TdoaSwarmParallelEnv (PettingZoo), relative obs", par, AGENTS)
-    fast_par = None
-    if has_compiled():
-        fast_par = parallel_env_rate(args.seconds, compiled=True)
-        line("TdoaSwarmParallelEnv, relative obs, compiled=True", fast_par, AGENTS)
+    one, fast = both(single_env_rate, "TdoaSwarmEnv, M = 20, selection 'best'")
+    _, fast_par = both(parallel_env_rate, "TdoaSwarmParallelEnv, relative obs")
     mpe = mpe_module()
     mpe_rates: dict[int, float] = {}
     if mpe is None:
