@@ -79,18 +79,26 @@ def test_difference_rewards_are_zero_outside_the_set_and_for_a_held_course():
     np.testing.assert_array_equal(penalised.agents, d - penalised.agent_costs)
 
 
+def _beside_shared(credit, width, steps=3, **kw):
+    """Steps of the PettingZoo env with ``credit`` beside its shared-credit twin, on the same
+    seed and random actions of ``width``: (shared rewards, shared infos, credited rewards,
+    credited infos) per step."""
+    shared = tdoa_env.parallel_env(config=SMALL, reward="accuracy", **kw)
+    other = tdoa_env.parallel_env(config=SMALL, reward="accuracy", credit=credit, **kw)
+    shared.reset(seed=5)
+    other.reset(seed=5)
+    rng = np.random.default_rng(2)
+    for _ in range(steps):
+        acts = {a: rng.uniform(-1, 1, width).astype(np.float32) for a in shared.agents}
+        _, r_s, _, _, i_s = shared.step(acts)
+        _, r_o, _, _, i_o = other.step(acts)
+        yield r_s, i_s, r_o, i_o
+
+
 def test_the_pettingzoo_env_with_difference_credit():
     parallel_api_test(tdoa_env.parallel_env(config=SMALL, credit="difference"), num_cycles=10)
-    shared = tdoa_env.parallel_env(config=SMALL, reward="accuracy")
-    diff = tdoa_env.parallel_env(config=SMALL, reward="accuracy", credit="difference")
-    shared.reset(seed=5)
-    diff.reset(seed=5)
-    rng = np.random.default_rng(2)
-    for _ in range(3):
-        acts = {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in shared.agents}
-        _, r_s, _, _, i_s = shared.step(acts)
-        _, r_d, _, _, i_d = diff.step(acts)
-        for a in shared.possible_agents:
+    for _, i_s, r_d, i_d in _beside_shared("difference", 3):
+        for a in i_s:
             assert i_s[a]["gdop"] == i_d[a]["gdop"] and i_s[a]["cost"] == i_d[a]["cost"]
         members = np.flatnonzero(i_s["uav_0"]["selected_mask"])
         assert all(r_d[f"uav_{i}"] == 0.0 for i in range(SMALL.n_uavs) if i not in members)
@@ -185,17 +193,9 @@ def test_the_pettingzoo_env_and_the_trainer_with_the_bid_credit():
     from agents.vec_env import ParallelVecEnv
 
     parallel_api_test(tdoa_env.parallel_env(config=SMALL, selection="action", credit="bids"), num_cycles=6)
-    shared = tdoa_env.parallel_env(config=SMALL, selection="action", reward="accuracy")
-    bids = tdoa_env.parallel_env(config=SMALL, selection="action", reward="accuracy", credit="bids")
-    shared.reset(seed=5)
-    bids.reset(seed=5)
-    rng = np.random.default_rng(2)
-    for _ in range(3):
-        acts = {a: rng.uniform(-1, 1, 4).astype(np.float32) for a in shared.agents}
-        _, r_s, _, _, i_s = shared.step(acts)
-        _, r_b, _, _, i_b = bids.step(acts)
-        assert all(i_s[a]["gdop"] == i_b[a]["gdop"] for a in shared.possible_agents)
-        assert any(r_s[a] != r_b[a] for a in shared.possible_agents)
+    for r_s, i_s, r_b, i_b in _beside_shared("bids", 4, selection="action"):
+        assert all(i_s[a]["gdop"] == i_b[a]["gdop"] for a in i_s)
+        assert any(r_s[a] != r_b[a] for a in i_s)
     venv = ParallelVecEnv(2, SMALL, selection="action", credit="bids", reward="accuracy")
     venv.seed(0)
     venv.reset()

@@ -1088,8 +1088,8 @@ def _float64_state(state: SwarmState) -> bool:
     """Every float field float64 (the simulation's own states): the compiled step computes in
     float64 and would not return another dtype as the numpy step does."""
     for name in _STATE_FIELDS:
-        kind = getattr(state, name).dtype
-        if kind.kind == "f" and kind != np.float64:
+        dtype = getattr(state, name).dtype
+        if dtype.kind == "f" and dtype != np.float64:
             return False
     return True
 

@@ -76,7 +76,13 @@ def difference_rewards(cfg: ScenarioConfig, out: StepOutput, held: np.ndarray) -
     (:func:`~tdoa_env.core.sim.held_course_gdop`). 0 for a UAV outside the set, whose motion this
     step's accuracy does not see; positive where the agent's own move improved the set. The
     receivers' price is the same on both sides and cancels."""
-    return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, held)
+    return _gain_over(cfg, out, held)
+
+
+def _gain_over(cfg: ScenarioConfig, out: StepOutput, counterfactual: np.ndarray) -> np.ndarray:
+    """(B, M) the step's accuracy term minus the term of each agent's ``counterfactual`` GDOP
+    (B, M): the one formula of the per-agent credits."""
+    return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, counterfactual)
 
 
 def bid_rewards(cfg: ScenarioConfig, out: StepOutput, flipped: np.ndarray) -> np.ndarray:
@@ -85,7 +91,7 @@ def bid_rewards(cfg: ScenarioConfig, out: StepOutput, flipped: np.ndarray) -> np
     chosen had this agent's membership flipped (:func:`~tdoa_env.core.sim.flipped_bid_gdop`).
     Positive where the agent's bid put it where the set is better for it: in the set if it
     helps, out of it if taking the lowest bidder's place would have hurt."""
-    return gdop_reward(cfg, out.gdop)[:, None] - gdop_reward(cfg, flipped)
+    return _gain_over(cfg, out, flipped)
 
 
 def check_reward(reward: str) -> str:
