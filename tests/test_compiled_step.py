@@ -1,21 +1,32 @@
 """Issue "Speed": the compiled simulation step (tdoa_env.core._step) against the numpy step, its
 reference: every covered variant and selection over 10^4 random steps from the same states,
 degenerate geometry, nearly coplanar sets, mixed batches, the recorded v0 episodes, and what it
-refuses."""
+refuses; and the compiled Kalman update against the numpy one within the bound its conditioning
+sets."""
 
 import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import tdoa_env
-from tdoa_env.core import sim
+from tdoa_env.core import _step, sim
 
-# The compiled step does the numpy step's operations in its order (sums in numpy's einsum order;
-# the Kalman update is the numpy step's own code), so every field is equal, bit for bit: no
-# tolerance. (Any reordering would not stay small: the closed-form fix of four receivers
-# amplifies a rounding by its conditioning, a set of small solid angle turning 1e-16 into ~1e-7
-# of the fix, and a rounding decides branches such as a discriminant's sign.)
+# The compiled step does the numpy step's operations in its order (sums in numpy's einsum
+# order), so every field but the tracker's is equal, bit for bit: no tolerance. (Any reordering
+# there would not stay small: the closed-form fix of four receivers amplifies a rounding by its
+# conditioning, a set of small solid angle turning 1e-16 into ~1e-7 of the fix, and a rounding
+# decides branches such as a discriminant's sign.) The Kalman update's inverse and products are
+# LAPACK and BLAS calls in numpy, loops in the kernel: the track's mean and covariance (and the
+# track error) agree within TRACK_BOUND eps times the update's conditioning (_track_bounds).
+
+TRACK_BOUND = 8.0
+"""The compiled Kalman update's stated tolerance, in units of eps x the conditioning of its
+innovation covariance S (:func:`_track_bounds`): 0.58 and 0.87 were the worst seen over 19,200
+random updates with cond(S) up to 2e12 (tests below)."""
+EPS = np.finfo(np.float64).eps
 
 COVERED = {  # every covered preset, and the cases no preset has (receiver classes, a static emitter)
     **{name: tdoa_env.SCENARIO_PRESETS[name]() for name in
@@ -44,17 +55,82 @@ def _assert_same(a, b, what):
         np.testing.assert_array_equal(y, x, err_msg=f"{what}: {f.name}")  # bit for bit, infs in place
 
 
-def _both(cfg, state, action, draws, selection, scores):
+def _track_bounds(mean, cov, fix, fix_cov, gain=None):
+    """The update's tolerances per row, (B,) each for the mean (m) and the covariance (Frobenius):
+    eps (|m| + cond(S) |K| |innov|) and eps (|P| + cond(S) |K| (|P[:3]| + |K| |R|)), times
+    TRACK_BOUND, for the predicted mean (B, 6), cov (B, 6, 6), the fix (B, 3) and its covariance
+    R (B, 3, 3), S = P[:3, :3] + R and K = P[:, :3] S^-1: a backward-stable inverse errs by eps
+    cond(S) of itself, and the gain carries it to the mean through the innovation and to the
+    covariance through both of its terms. Rows of a non-finite fix keep the prediction (0)."""
+    finite = np.isfinite(fix).all(-1) & np.isfinite(fix_cov).all((-1, -2))
+    r = np.where(finite[:, None, None], fix_cov, np.eye(3))
+    s = cov[:, :3, :3] + r
+    kappa = np.linalg.cond(s)
+    k = np.linalg.norm(cov[:, :, :3] @ np.linalg.inv(s), axis=(1, 2))
+    innov = np.linalg.norm(np.where(finite[:, None], fix, mean[:, :3]) - mean[:, :3], axis=-1)
+    for_mean = np.linalg.norm(mean, axis=-1) + kappa * k * innov
+    for_cov = np.linalg.norm(cov, axis=(1, 2)) + kappa * k * (np.linalg.norm(cov[:, :3], axis=(1, 2))
+                                                             + k * np.linalg.norm(r, axis=(1, 2)))
+    return TRACK_BOUND * EPS * for_mean, TRACK_BOUND * EPS * for_cov
+
+
+def _assert_track_close(ref, got, bounds, what):
+    """The tracker's fields of two states (or outputs): equal flags and misses, the mean and the
+    covariance within ``bounds`` (:func:`_track_bounds`), the track error within the mean's."""
+    for_mean, for_cov = bounds
+    if hasattr(ref, "track_mean"):
+        np.testing.assert_array_equal(got.track_misses, ref.track_misses, err_msg=what)
+        assert not np.isnan(got.track_mean).any() and not np.isnan(got.track_cov).any(), what
+        dm = np.linalg.norm(got.track_mean - ref.track_mean, axis=-1)
+        dp = np.linalg.norm(got.track_cov - ref.track_cov, axis=(1, 2))
+        assert (dm <= for_mean).all() and (dp <= for_cov).all(), (what, dm / for_mean, dp / for_cov)
+    else:
+        np.testing.assert_array_equal(got.fix_accepted, ref.fix_accepted, err_msg=what)
+        assert (np.abs(got.track_error - ref.track_error) <= for_mean).all(), what
+
+
+TRACK_FIELDS = {"track_mean", "track_cov", "track_misses", "track_error", "fix_accepted"}
+
+
+def _assert_same_but_track(a, b, bounds, what):
+    """Every field bit for bit, but the tracker's: those within ``bounds``."""
+    for f in dataclasses.fields(a):
+        if f.name not in TRACK_FIELDS:
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if isinstance(x, dict):
+                for key in x:
+                    np.testing.assert_array_equal(x[key], y[key], err_msg=f"{what}: {f.name}[{key}]")
+                continue
+            assert x.shape == y.shape and x.dtype.kind == y.dtype.kind, (what, f.name)
+            assert not (x.dtype.kind == "f" and np.isnan(y).any()), (what, f.name)
+            np.testing.assert_array_equal(y, x, err_msg=f"{what}: {f.name}")
+    _assert_track_close(a, b, bounds, what)
+
+
+def _both(cfg, state, action, draws, selection, scores, track_bounds=False):
+    """The numpy step and the compiled one from ``state``; with ``track_bounds``, also the bounds
+    of the numpy step's Kalman update (:func:`_track_bounds` of the inputs it was given)."""
     table = sim.subset_table(cfg)
-    ref = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=False)
+    seen = []
+    update = sim._track_update
+
+    def spy(cfg_, mean, cov, fix, fix_cov, misses):
+        seen.append(_track_bounds(mean, cov, fix, fix_cov))
+        return update(cfg_, mean, cov, fix, fix_cov, misses)
+
+    with pytest.MonkeyPatch.context() as patch:
+        if track_bounds:
+            patch.setattr(sim, "_track_update", spy)
+        ref = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=False)
     got = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=True)
-    return ref, got
+    return (ref, got, seen[0]) if track_bounds else (ref, got)
 
 
 @pytest.mark.parametrize("name", sorted(COVERED))
 def test_the_compiled_step_agrees_with_numpy_on_random_steps(name):
     """11 variants x 3 selections x 8 episodes x 40 steps: 10,560 steps, each from the numpy
-    step's own state, with random actions (and random bids for "scores")."""
+    step's own state, with random actions (and random bids for "scores"): bit for bit but the
+    tracker, and that within the bound of the step's own update."""
     cfg = COVERED[name].replace(duration=40 * 60.0)
     assert sim.compiled_covers(cfg, "best") and sim.compiled_covers(cfg, "fixed") and sim.compiled_covers(cfg, "scores")
     for k, selection in enumerate(("best", "fixed", "scores")):
@@ -64,9 +140,9 @@ def test_the_compiled_step_agrees_with_numpy_on_random_steps(name):
             action = act.uniform(-1, 1, (8, cfg.n_uavs, 3))
             scores = act.standard_normal((8, cfg.n_uavs)) if selection == "scores" else None
             draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
-            (s1, o1), (s2, o2) = _both(cfg, state, action, draws, selection, scores)
-            _assert_same(s1, s2, f"{name} {selection} step {t}")
-            _assert_same(o1, o2, f"{name} {selection} step {t} output")
+            (s1, o1), (s2, o2), bounds = _both(cfg, state, action, draws, selection, scores, track_bounds=True)
+            _assert_same_but_track(s1, s2, bounds, f"{name} {selection} step {t}")
+            _assert_same_but_track(o1, o2, bounds, f"{name} {selection} step {t} output")
             state = s1
 
 
@@ -111,9 +187,9 @@ def test_nearly_coplanar_sets_take_the_numpy_locators_refinement(monkeypatch):
         action = act.uniform(-1, 1, (4, cfg.n_uavs, 3))
         action[..., 2] = 0.0
         draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
-        (s1, o1), (s2, o2) = _both(cfg, state, action, draws, "best", None)
-        _assert_same(s1, s2, f"coplanar step {t}")
-        _assert_same(o1, o2, f"coplanar step {t} output")
+        (s1, o1), (s2, o2), bounds = _both(cfg, state, action, draws, "best", None, track_bounds=True)
+        _assert_same_but_track(s1, s2, bounds, f"coplanar step {t}")
+        _assert_same_but_track(o1, o2, bounds, f"coplanar step {t} output")
         state = s1
     assert sum(flagged) > 0  # the refinement's rows were there, and agreed
     flat = np.zeros((1, 4, 3))
@@ -243,3 +319,96 @@ def test_the_planners_rollout_gives_the_numpy_loops_bits(name):
     for a, b in zip(want, got, strict=True):
         assert a.shape == b.shape
         np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------ the compiled Kalman update
+def _spd(rng, n, decades, b):
+    """(b, n, n) random symmetric positive definite matrices, eigenvalues over ``decades``."""
+    q, _ = np.linalg.qr(rng.standard_normal((b, n, n)))
+    return np.einsum("bij,bj,bkj->bik", q, 10.0 ** rng.uniform(0, decades, (b, n)), q)
+
+
+def _updates(seed, b=64):
+    """b updates of a predicted track by a fix: track covariances over up to 10 decades, fix
+    covariances over up to 14 (a CRLB stretched along a badly placed set's weak axis), fixes
+    0.5-3 sigma of the innovation away (some beyond the gate), and misses up to the restart."""
+    rng = np.random.default_rng(seed)
+    cov = _spd(rng, 6, rng.uniform(2, 10), b)
+    fix_cov = _spd(rng, 3, rng.uniform(2, 14), b)
+    mean = rng.standard_normal((b, 6)) * 1e4
+    chol = np.linalg.cholesky(cov[:, :3, :3] + fix_cov)
+    fix = mean[:, :3] + np.einsum("bij,bj->bi", chol, rng.standard_normal((b, 3))) * rng.uniform(0.5, 3, (b, 1))
+    return mean, cov, fix, fix_cov, rng.integers(0, 3, b)
+
+
+def _kernel_update(cfg, mean, cov, fix, fix_cov, misses):
+    t = cfg.tracker
+    tpar = np.array([t.gate, t.max_misses, t.init_speed_std], dtype=np.float64)
+    return _step.track_update(mean, cov, fix, fix_cov, misses.astype(np.int64), tpar)
+
+
+def _compare_updates(cfg, mean, cov, fix, fix_cov, misses):
+    m1, p1, a1, n1 = sim._track_update(cfg, mean, cov, fix, fix_cov, misses)
+    m2, p2, a2, n2, singular = _kernel_update(cfg, mean, cov, fix, fix_cov, misses)
+    assert not singular.any()
+    np.testing.assert_array_equal(a2, a1)
+    np.testing.assert_array_equal(n2, n1)
+    for_mean, for_cov = _track_bounds(mean, cov, fix, fix_cov)
+    dm = np.linalg.norm(m2 - m1, axis=-1)
+    dp = np.linalg.norm(p2 - p1, axis=(1, 2))
+    assert (dm <= for_mean).all(), (dm / for_mean).max()
+    assert (dp <= for_cov).all(), (dp / for_cov).max()
+    return m2, p2, a2, n2
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_kalman_update_is_within_its_conditioning_bound(seed):
+    """384 updates, cond(S) up to ~1e12, against tracker.kf_update and the restart: the same
+    gate decisions and restarts, the mean and covariance within TRACK_BOUND eps cond(S) (the
+    worst seen in 19,200 such updates: 0.58 and 0.87 of it)."""
+    cfg = tdoa_env.ScenarioConfig()
+    _, _, accepted, _ = _compare_updates(cfg, *_updates(seed))
+    assert 0 < accepted.sum() < len(accepted)  # both branches of the gate ran
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), gate=st.sampled_from([16.27, 1.0, np.inf]), max_misses=st.integers(1, 3),
+       broken=st.lists(st.sampled_from(["fix_nan", "fix_inf", "cov_inf", "none"]), min_size=8, max_size=8))
+def test_the_compiled_kalman_update_on_any_gate_restart_and_non_finite_fix(seed, gate, max_misses, broken):
+    """Any gate (inf: no gating), restart count, and rows whose fix or CRLB is not finite (kept
+    at the prediction, never restarted from); then every row alone gives what it gives in the
+    batch, bit for bit."""
+    cfg = tdoa_env.ScenarioConfig().replace(tracker=dataclasses.replace(tdoa_env.ScenarioConfig().tracker, gate=gate,
+                                                                        max_misses=max_misses))
+    mean, cov, fix, fix_cov, misses = _updates(seed % 1000, b=8)
+    misses = np.minimum(misses, max_misses - 1)
+    for row, kind in enumerate(broken):
+        if kind == "fix_nan":
+            fix[row, 1] = np.nan
+        elif kind == "fix_inf":
+            fix[row] = np.inf
+        elif kind == "cov_inf":
+            fix_cov[row] = np.diag([np.inf, np.inf, np.inf])
+    m2, p2, a2, n2 = _compare_updates(cfg, mean, cov, fix, fix_cov, misses)
+    keep = np.array([k != "none" for k in broken])
+    np.testing.assert_array_equal(m2[keep], mean[keep])  # a non-finite fix: the prediction, unchanged
+    np.testing.assert_array_equal(p2[keep], cov[keep])
+    assert not a2[keep].any()
+    for row in range(8):
+        one = slice(row, row + 1)
+        alone = _kernel_update(cfg, mean[one], cov[one], fix[one], fix_cov[one], misses[one])
+        for got, whole in zip(alone, (m2, p2, a2, n2), strict=False):
+            np.testing.assert_array_equal(got, whole[one])
+
+
+def test_a_singular_innovation_covariance_takes_the_numpy_update():
+    """S = P[:3, :3] + R without an inverse: the kernel flags the row (for which the step hands the
+    batch to the numpy update, which raises as np.linalg.inv does)."""
+    cfg = tdoa_env.ScenarioConfig()
+    mean, cov, fix, fix_cov, misses = _updates(0, b=2)
+    cov[1] = 0.0
+    fix_cov[1] = 0.0
+    *_, singular = _kernel_update(cfg, mean, cov, fix, fix_cov, misses)
+    assert singular.tolist() == [False, True]
+    with pytest.raises(np.linalg.LinAlgError):
+        sim._track_update(cfg, mean, cov, fix, fix_cov, misses)

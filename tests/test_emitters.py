@@ -400,7 +400,10 @@ def test_ppo_fine_tunes_the_cloned_learner_on_the_several_emitter_vec_env(tmp_pa
 @pytest.mark.parametrize("channel", ["single", "multi"])
 def test_the_compiled_step_gives_every_emitter_the_same_bits(channel):
     """Each emitter's rows step with the one-emitter step's ``compiled`` (tests/test_compiled_step.py
-    checks it bit for bit): a several-emitter batch flown both ways is the same, step after step."""
+    checks it: bit for bit, but the Kalman update within its conditioning bound): a several-emitter
+    batch flown both ways is the same, step after step: the motion and the sets bit for bit, the
+    tracks and what reads them (the fix's root choice by the prediction, the GDOP there) within
+    1e-9 of their scale."""
     from tdoa_env.envs.interface import EmitterBatch
 
     cfg = _cfg(3, channel)
@@ -414,6 +417,9 @@ def test_the_compiled_step_gives_every_emitter_the_same_bits(channel):
         for b in batches:
             b.step(np.arange(2), acts[t])
         for e in range(3):
-            for name in ("uav_pos", "track_mean", "track_cov", "selected", "fix", "gdop_estimate"):
+            for name in ("uav_pos", "selected"):
                 np.testing.assert_array_equal(getattr(batches[0].state.emitters[e], name),
                                               getattr(batches[1].state.emitters[e], name))
+            for name in ("track_mean", "track_cov", "fix", "gdop_estimate"):
+                ref, got = (getattr(b.state.emitters[e], name) for b in batches)
+                assert np.abs(got - ref).max() <= 1e-9 * np.abs(ref).max(), (name, np.abs(got - ref).max())

@@ -57,8 +57,9 @@ class SB3Params(Params):
                                    "permutation-invariant deep-sets encoder over the set members and the neighbours; "
                                    "--env parallel --observation relative)", choices=EXTRACTORS)
     compiled: bool = option(False, "train on the compiled simulation step where it covers the scenario "
-                                   "(tdoa_env.core.compiled_covers): the same episodes bit for bit, ~2.8x one env's "
-                                   "steps/s (the env's share of a run: docs/learning.md)", resumable=True)
+                                   "(tdoa_env.core.compiled_covers): the same episodes but the track's last bits "
+                                   "(docs/performance.md), several times one env's steps/s (the env's share of a "
+                                   "run: docs/learning.md)", resumable=True)
 
     def extractor_tag(self) -> str:
         """``-set`` for the set encoder (the run name's), else ``""``."""

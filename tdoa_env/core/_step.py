@@ -1,6 +1,6 @@
-"""The compiled (numba) simulation step: :func:`tdoa_env.core.sim.step_state` for B swarms in three
-kernel calls and the numpy Kalman update instead of ~150 numpy calls, for the scenarios it
-covers (:func:`tdoa_env.core.sim.compiled_covers`). numba alone: nothing here needs SciPy.
+"""The compiled (numba) simulation step: :func:`tdoa_env.core.sim.step_state` for B swarms in two
+kernel calls instead of ~150 numpy calls, for the scenarios it covers
+(:func:`tdoa_env.core.sim.compiled_covers`). numba alone: nothing here needs SciPy.
 
 The numpy step in :mod:`~tdoa_env.core.sim` is the definition and stays the reference; this is
 the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled step"):
@@ -11,11 +11,9 @@ the same arithmetic in loops, stage by stage (docs/performance.md, "The compiled
   TDOA measurement from the pre-drawn noise and the closed-form fix of four receivers with its
   choice of root by the prior. A set within ``_NEAR_COPLANAR`` of coplanar is flagged: the
   caller solves those rows with the numpy locator (its refinement of nearly coplanar sets).
-- :func:`fix_covariance` (stage 5): the fix's CRLB. The Kalman update with its gate and restart
-  stays numpy's (``sim._track_update``, the numpy step's own code): its products and inverse are
-  BLAS and LAPACK calls, which numba makes only through SciPy, not a core dependency.
-- :func:`outputs` (stage 6): the GDOP at the truth and at the prediction, the errors and the
-  per-UAV constraint flags.
+- :func:`finish`, stages 5-6: :func:`fix_covariance`, the fix's CRLB; :func:`track_update`, the
+  gated Kalman update with its restart; :func:`outputs`, the GDOP at the truth and at the
+  prediction, the errors and the per-UAV constraint flags.
 
 Covered: sets of four (no ``n_select_max``), synchronised clocks without NLOS or beacon, the
 ordinary locator, no altitude constraint; constant or range noise, receiver classes, every
@@ -24,11 +22,16 @@ emitter motion, selections "best", "fixed" and "scores". Every other scenario (a
 
 The operations are the numpy step's, in its order: sums of three in the order numpy's einsum
 takes here, (0 + 2) + 1 (:func:`_dot3`, so :func:`_norm3` is ``_util.norm``), sums over the
-receivers in sequence, and the Kalman update is the numpy step's own. So the compiled step
-gives the numpy step's bits: every field of 10^4 random steps of every covered variant, and
-the recorded episodes, are equal (``tests/test_compiled_step.py``). The orders are this
-numpy's (2.x, on x86-64): a numpy that sums otherwise would move both steps' results in the
-last bit, and the test would say so.
+receivers in sequence. So the compiled step gives the numpy step's bits in everything but the
+tracker: every other field of 10^4 random steps of every covered variant is equal, and so are
+the recorded v0 episodes (``tests/test_compiled_step.py``). The orders are this numpy's (2.x, on
+x86-64): a numpy that sums otherwise would move both steps' results in the last bit, and the
+test would say so. The Kalman update's inverse and products are LAPACK and BLAS calls in numpy,
+whose orders a kernel cannot follow (numba reaches BLAS only through SciPy, no core dependency),
+so :func:`track_update` is loops, and the track's mean and covariance agree with numpy's within
+a bound of eps times the innovation covariance's condition number (the test states it). From
+the next step on, what reads the track (the set ranked at the prediction, the fix's root
+chosen by it, the GDOP there, the observation) carries that difference (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -434,6 +437,168 @@ def outputs(pos, predicted, track, sel, e_pos, fix, base, zones, par):
                 if math.hypot(pos[b, i, 0] - zones[zi, 0], pos[b, i, 1] - zones[zi, 1]) < zones[zi, 2]:
                     nofly[b, i] = True
     return g_true, g_est, fix_err, track_err, sep, comm, nofly
+
+
+TRACK_PARAMS = ("gate", "max_misses", "init_speed_std")
+"""The scalars of :func:`track_update`, in its ``tpar``'s order (:class:`~tdoa_env.core.config.TrackerConfig`)."""
+
+
+@njit()
+def _solve3(s: np.ndarray, out: np.ndarray) -> bool:
+    """``out`` (3, 3) = s^-1 by LU with partial pivoting (as LAPACK's ``gesv`` on the identity,
+    which ``np.linalg.inv`` calls: the pivot the first of the largest magnitudes, the column below
+    it scaled by the pivot's reciprocal, the substitutions by the diagonal's reciprocals). False
+    (``out`` unwritten) where a pivot is 0 (a singular ``s``, where ``np.linalg.inv`` raises)."""
+    a = np.empty((3, 3))
+    a[:] = s
+    perm = np.arange(3)
+    for j in range(3):
+        piv, big = j, abs(a[j, j])
+        for i in range(j + 1, 3):
+            if abs(a[i, j]) > big:
+                piv, big = i, abs(a[i, j])
+        if a[piv, j] == 0.0:
+            return False
+        if piv != j:
+            for c in range(3):
+                a[j, c], a[piv, c] = a[piv, c], a[j, c]
+            perm[j], perm[piv] = perm[piv], perm[j]
+        r = 1.0 / a[j, j]
+        for i in range(j + 1, 3):
+            a[i, j] *= r
+            for c in range(j + 1, 3):
+                a[i, c] -= a[i, j] * a[j, c]
+    for col in range(3):  # the identity's columns, permuted: L y = P e_col, then U x = y
+        y = np.zeros(3)
+        for i in range(3):
+            acc = 1.0 if perm[i] == col else 0.0
+            for c in range(i):
+                acc -= a[i, c] * y[c]
+            y[i] = acc
+        for i in range(2, -1, -1):
+            acc = y[i]
+            for c in range(i + 1, 3):
+                acc -= a[i, c] * out[c, col]
+            out[i, col] = acc * (1.0 / a[i, i])
+    return True
+
+
+@njit()
+def track_update(mean, cov, fix, fix_cov, misses, tpar):
+    """The tracker's step (``sim._track_update``: ``tracker.kf_update``'s gated Joseph-form update
+    of the predicted track ``mean`` (B, 6), ``cov`` (B, 6, 6) by the fixes (B, 3) with their CRLB
+    (B, 3, 3), then a restart from the fix of a track that rejected ``max_misses`` in a row;
+    ``tpar``: :data:`TRACK_PARAMS`). Returns the new mean, cov, accepted (B,), misses (B,) and
+    singular (B,): rows whose innovation covariance has no inverse, which the caller hands to the
+    numpy update (it raises as ``np.linalg.inv`` does).
+
+    The same operations as the numpy update, but not its bits: its inverse and products are LAPACK
+    and BLAS calls, which sum in their own orders. Both are backward stable, so they differ by
+    rounding amplified by the innovation covariance's condition number
+    (``tests/test_compiled_step.py`` states and checks the bound)."""
+    gate, max_misses, speed_var = tpar[0], int(tpar[1]), tpar[2] * tpar[2]
+    nb = mean.shape[0]
+    new_mean = mean.copy()
+    new_cov = cov.copy()
+    accepted = np.zeros(nb, dtype=np.bool_)
+    out_misses = np.empty(nb, dtype=np.int64)
+    singular = np.zeros(nb, dtype=np.bool_)
+    s = np.empty((3, 3))
+    s_inv = np.empty((3, 3))
+    innov = np.empty(3)
+    gain = np.empty((6, 3))
+    ikh = np.empty((6, 6))
+    left = np.empty((6, 6))
+    joseph = np.empty((6, 6))
+    kr = np.empty((6, 3))
+    for b in range(nb):
+        finite = True
+        for i in range(3):
+            finite = finite and np.isfinite(fix[b, i])
+            for j in range(3):
+                finite = finite and np.isfinite(fix_cov[b, i, j])
+        ok = False
+        if finite:
+            for i in range(3):
+                innov[i] = fix[b, i] - mean[b, i]
+                for j in range(3):
+                    s[i, j] = cov[b, i, j] + fix_cov[b, i, j]
+            if not _solve3(s, s_inv):
+                singular[b] = True
+                continue
+            nis = 0.0
+            for i in range(3):
+                for j in range(3):
+                    nis += innov[i] * s_inv[i, j] * innov[j]
+            ok = nis <= gate
+        if ok:
+            for i in range(6):
+                for j in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        acc += cov[b, i, c] * s_inv[c, j]
+                    gain[i, j] = acc
+            for i in range(6):
+                acc = 0.0
+                for j in range(3):
+                    acc += gain[i, j] * innov[j]
+                new_mean[b, i] = mean[b, i] + acc
+            for i in range(6):
+                for j in range(6):
+                    ikh[i, j] = (1.0 if i == j else 0.0) - (gain[i, j] if j < 3 else 0.0)
+            for i in range(6):
+                for j in range(6):
+                    acc = 0.0
+                    for c in range(6):
+                        acc += ikh[i, c] * cov[b, c, j]
+                    left[i, j] = acc
+                for j in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        acc += gain[i, c] * fix_cov[b, c, j]
+                    kr[i, j] = acc
+            for i in range(6):
+                for j in range(6):
+                    acc = 0.0
+                    for c in range(6):
+                        acc += left[i, c] * ikh[j, c]
+                    noise = 0.0
+                    for c in range(3):
+                        noise += kr[i, c] * gain[j, c]
+                    joseph[i, j] = acc + noise
+            for i in range(6):
+                for j in range(6):
+                    new_cov[b, i, j] = 0.5 * (joseph[i, j] + joseph[j, i])
+        accepted[b] = ok
+        out_misses[b] = 0 if ok else misses[b] + 1
+        if out_misses[b] >= max_misses and finite:  # restart from the (finite) fix
+            for i in range(3):
+                new_mean[b, i] = fix[b, i]
+                new_mean[b, i + 3] = 0.0
+            for i in range(6):
+                for j in range(6):
+                    new_cov[b, i, j] = 0.0
+            for i in range(3):
+                for j in range(3):
+                    new_cov[b, i, j] = fix_cov[b, i, j]
+                new_cov[b, i + 3, i + 3] = speed_var
+            out_misses[b] = 0
+            accepted[b] = True
+    return new_mean, new_cov, accepted, out_misses, singular
+
+
+@njit()
+def finish(pos, selected, believed, fix, e_pos, mean, cov, misses, base, zones, fin, tpar):
+    """Stages 5-6 in one call: :func:`fix_covariance`, :func:`track_update` and :func:`outputs`
+    (the predicted track ``mean`` (B, 6), ``cov`` (B, 6, 6)). Returns fix_cov, the tracker's five
+    results and the seven of :func:`outputs`."""
+    fix_cov = fix_covariance(selected, believed, fix, base, fin)
+    new_mean, new_cov, accepted, new_misses, singular = track_update(mean, cov, fix, fix_cov, misses, tpar)
+    predicted = np.ascontiguousarray(mean[:, :3])
+    g_true, g_est, fix_err, track_err, sep, comm, nofly = outputs(pos, predicted, new_mean, selected, e_pos, fix,
+                                                                  base, zones, fin)
+    return (fix_cov, new_mean, new_cov, accepted, new_misses, singular, g_true, g_est, fix_err, track_err, sep,
+            comm, nofly)
 
 
 @njit()

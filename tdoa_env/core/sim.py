@@ -969,7 +969,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         given, use_given = state.selected, False
     if action.shape != (b, cfg.n_uavs, 3):  # as numpy broadcasts an (M, 3) action of one episode
         action = np.broadcast_to(action, (b, cfg.n_uavs, 3))
-    base, wps, seg, cum, par, fin, zones = cfg.derived("compiled_step", _kernel_constants)
+    base, wps, seg, cum, par, fin, zones, tpar = cfg.derived("compiled_step", _kernel_constants)
     f64 = np.ascontiguousarray
     (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
      near) = _step.advance(
@@ -984,10 +984,11 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         wps, cum, seg, par)
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
-    fix_cov = _step.fix_covariance(selected, believed, fix, base, fin)
-    new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
-    g_true, g_est, fix_err, track_err, sep, comm, nofly = _step.outputs(
-        pos, np.ascontiguousarray(mean[:, :3]), new_mean, selected, e_pos, fix, base, zones, fin)
+    (fix_cov, new_mean, new_cov, accepted, misses, singular, g_true, g_est, fix_err, track_err, sep, comm,
+     nofly) = _step.finish(pos, selected, believed, fix, e_pos, mean, cov, state.track_misses.astype(np.int64),
+                           base, zones, fin, tpar)
+    if singular.any():  # an innovation covariance without an inverse: the numpy update's answer (it raises)
+        new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
     selected = selected.astype(np.intp, copy=False)
     new_state = SwarmState(
         step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb, emitter_pos=e_pos,
@@ -1014,7 +1015,7 @@ def rollout_gdop(cfg: ScenarioConfig, pos: FloatArray, speed: FloatArray, headin
         from . import _step
 
         n, k = pos.shape[:2]
-        timing, _, _, _, par, _, _ = cfg.derived("compiled_step", _kernel_constants)
+        timing, _, _, _, par, _, _, _ = cfg.derived("compiled_step", _kernel_constants)
         base = timing[np.broadcast_to(np.arange(k) if members is None else members, (n, k))]
         f64 = np.ascontiguousarray
         return _step.rollout(f64(np.broadcast_to(pos, (n, k, 3)), dtype=np.float64),
@@ -1037,8 +1038,8 @@ def _kernel_constants(cfg: ScenarioConfig) -> tuple[FloatArray, ...]:
     """What the compiled step reads of ``cfg`` at every step, built once per config
     (:meth:`~tdoa_env.core.config.ScenarioConfig.derived`), never written: each UAV's timing std (M,),
     the emitter's waypoints (W, 3) with their legs and cumulative lengths, the kernels' scalars
-    (:func:`_kernel_params`), the noise scalars followed by the separation and comm limits, and the
-    no-fly zones (Z, 3)."""
+    (:func:`_kernel_params`), the noise scalars followed by the separation and comm limits, the
+    no-fly zones (Z, 3) and the tracker's scalars (``_step.TRACK_PARAMS``)."""
     wps = np.asarray(cfg.emitter_waypoints, dtype=np.float64).reshape(-1, 3)
     seg, cum = waypoint_legs(wps)
     par = _kernel_params(cfg)
@@ -1046,7 +1047,8 @@ def _kernel_constants(cfg: ScenarioConfig) -> tuple[FloatArray, ...]:
     zones = np.asarray(cfg.no_fly_zones, dtype=np.float64).reshape(-1, 3)
     # writable, as numba's signatures for these arguments expect (a read-only array is another
     # type, compiled again): the kernels and the callers only read them
-    parts = (uav_timing_std(cfg), wps, seg, cum, par, fin, zones)
+    t = cfg.tracker
+    parts = (uav_timing_std(cfg), wps, seg, cum, par, fin, zones, [t.gate, t.max_misses, t.init_speed_std])
     return tuple(np.ascontiguousarray(a, dtype=np.float64) for a in parts)
 
 
@@ -1123,9 +1125,11 @@ def step_state(
             selection (:func:`compiled_covers`), this numpy step elsewhere (and for an empty
             batch or a state of other than float64 fields); False (default): this numpy step,
             the reference. The compiled step does the same operations in the same order (its
-            sums in numpy's einsum order; the Kalman update is this step's own numpy code), so
-            here it gives the same bits: ``tests/test_compiled_step.py`` checks 10^4 random
-            steps and the recorded episodes (docs/performance.md).
+            sums in numpy's einsum order), so here it gives the same bits but the tracker's:
+            the Kalman update's LAPACK inverse and BLAS products are loops in the kernel, and
+            the track agrees within eps times its innovation covariance's condition number.
+            ``tests/test_compiled_step.py`` checks 10^4 random steps and the recorded episodes
+            (docs/performance.md).
 
     Returns:
         the new state and its :class:`StepOutput`.
