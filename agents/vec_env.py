@@ -179,12 +179,13 @@ class _BatchVecEnv(SB3VecEnvPlumbing, VecEnv):
             rows = np.arange(len(members))
             before = batch.state
             out = batch.step(rows, motion[members][:, :m], None if scores is None else scores[members][:, :m])
-            step_rewards = api.rewards(cfg, out, self.reward)
+            step_rewards = api.rewards(cfg, out, self.reward, compiled=batch.compiled)
             logged[members] = self._copy_reward(self._rewards(step_rewards)[0], m)  # the shared one
             state = batch.state
             if self.credit != "shared":
                 step_rewards = api.credited_rewards(cfg, out, self.reward, self.credit, before, state,
-                                                    None if scores is None else scores[members][:, :m])
+                                                    None if scores is None else scores[members][:, :m],
+                                                    batch.compiled)
             part_rewards, part_costs = self._rewards(step_rewards)
             subs = self._subs(members, m)
             rewards[subs], costs[subs] = part_rewards, part_costs

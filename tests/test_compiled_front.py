@@ -195,3 +195,79 @@ def test_an_index_out_of_the_swarm_raises_in_both_and_a_fractional_step_takes_nu
     half = dataclasses.replace(view, step=np.array([10.5]))
     for layout in LAYOUTS:
         assert observe(cfg, half, layout, compiled=True).tobytes() == observe(cfg, half, layout).tobytes()
+
+
+# ------------------------------------------------------------------ the compiled reward terms
+def _same_rewards(cfg, out, what):
+    from tdoa_env.envs.rewards import rewards
+
+    for reward in ("penalised", "accuracy"):
+        ref, got = rewards(cfg, out, reward), rewards(cfg, out, reward, compiled=True)
+        for f in dataclasses.fields(ref):
+            x, y = getattr(ref, f.name), getattr(got, f.name)
+            assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes(), (what, reward, f.name)
+
+
+def _output(gdop, flags):
+    b, m = flags.shape[1:]
+    return sim.StepOutput(gdop=gdop, gdop_estimate=gdop, fix_error=gdop, track_error=gdop,
+                          fix_accepted=np.ones(b, bool), selected=np.tile(np.arange(4), (b, 1)),
+                          violations={"separation": flags[0], "comm": flags[1], "no_fly": flags[2]},
+                          support=np.zeros((b, 0), dtype=np.intp))
+
+
+@pytest.mark.parametrize("name", ["paper", "no-fly-wall", "partial", "relay"])
+def test_the_compiled_reward_terms_give_numpys_bytes_on_random_steps(name):
+    """The accuracy term and the costs of random steps (violations included: the swarm starts
+    close, and no-fly-wall's zones are in the way), both rewards, weighted and not."""
+    preset = tdoa_env.SCENARIO_PRESETS[name]()
+    cfg = preset.replace(min_separation=1_500.0, comm_range=max(preset.comm_range / 8, 2_000.0))  # violated often
+    weighted = cfg.replace(penalty_separation=0.3, penalty_comm=1e-7, penalty_no_fly=123.456)
+    rngs = [np.random.default_rng([7, i]) for i in range(4)]
+    state, out = sim.reset_state(cfg, sim.stack_draws([sim.draw_reset(cfg, r) for r in rngs]), sim.subset_table(cfg))
+    act = np.random.default_rng(8)
+    seen = 0
+    for t in range(12):
+        draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+        state, out = sim.step_state(cfg, state, act.uniform(-1, 1, (4, cfg.n_uavs, 3)), draws, compiled=True)
+        seen += sum(int(v.sum()) for v in out.violations.values())
+        _same_rewards(cfg, out, f"{name} step {t}")
+        _same_rewards(weighted, out, f"{name} weighted step {t}")
+    assert seen > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(gdop=arrays(np.float64, st.integers(1, 6), elements=st.one_of(
+           st.floats(min_value=0.0, allow_infinity=True), st.sampled_from([np.nan, -0.0, 1e-300, 5e-324, 1e308]))),
+       m=st.integers(1, 40), seed=st.integers(0, 2**31),
+       weights=st.tuples(*[st.sampled_from([0.0, 1.0, 0.1, 3.7, 1e6, 1e-9])] * 3))
+def test_any_gdop_and_flags_give_the_same_reward_bytes(gdop, m, seed, weights):
+    """Any GDOP (0 and -0, NaN, inf, subnormal: each to its term as numpy gives it; a GDOP is never
+    negative) and any flags, any weights; every row alone as in the batch."""
+    flags = np.random.default_rng(seed).random((3, len(gdop), m)) < 0.3
+    cfg = tdoa_env.ScenarioConfig().replace(penalty_separation=weights[0], penalty_comm=weights[1],
+                                            penalty_no_fly=weights[2])
+    _same_rewards(cfg, _output(gdop, flags), "arbitrary")
+    from tdoa_env.envs.rewards import rewards
+
+    whole = rewards(cfg, _output(gdop, flags), compiled=True)
+    for b in range(len(gdop)):
+        alone = rewards(cfg, _output(gdop[b:b + 1], flags[:, b:b + 1]), compiled=True)
+        assert alone.agents.tobytes() == whole.agents[b:b + 1].tobytes()
+        assert alone.team.tobytes() == whole.team[b:b + 1].tobytes()
+
+
+def test_int_weights_and_float32_gdop_take_numpys_path(monkeypatch):
+    """An int weight gives numpy's costs an int dtype, a float32 GDOP a float32 term: both take the
+    numpy path with ``compiled=True`` (the kernel computes float64), so the dtypes stay numpy's."""
+    from tdoa_env.envs import _compiled
+    from tdoa_env.envs.rewards import rewards
+
+    flags = np.random.default_rng(0).random((3, 2, 5)) < 0.5
+    cfg = tdoa_env.ScenarioConfig().replace(penalty_comm=2)
+    _same_rewards(cfg, _output(np.array([3.0, 70.0]), flags), "int weight")
+    _same_rewards(tdoa_env.ScenarioConfig(), _output(np.array([3.0, 70.0], np.float32), flags), "float32")
+    calls = []
+    monkeypatch.setattr(_compiled, "reward_terms", lambda *a: calls.append(1) or (_ for _ in ()).throw(AssertionError))
+    rewards(cfg, _output(np.array([3.0, 70.0]), flags), compiled=True)
+    assert calls == []

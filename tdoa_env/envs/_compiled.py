@@ -237,3 +237,25 @@ def local_rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, 
     :func:`relative_rows`')."""
     return _rows(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, n_near, comm_range,
                  True)
+
+
+@njit()
+def reward_terms(gdop, sep, comm, nofly, par):
+    """:func:`~tdoa_env.envs.rewards.gdop_reward` of ``gdop`` (B,) and
+    :func:`~tdoa_env.envs.rewards.costs` of the per-UAV flags ``sep``, ``comm``, ``nofly`` (B, M)
+    in one call: (B,) the accuracy term and (B, M) each UAV's cost. ``par`` = (sigma_eff m,
+    REWARD_FLOOR, penalty_separation, penalty_comm, penalty_no_fly). numpy's operations in its
+    order: ``-log10(g / sigma_eff)``, a non-finite term to the floor, then the maximum with it;
+    each weight times its flag as 1.0 or 0.0, summed left to right."""
+    sigma_eff, floor, w_sep, w_comm, w_nofly = par[0], par[1], par[2], par[3], par[4]
+    nb, m = sep.shape
+    shared = np.empty(nb)
+    per_uav = np.empty((nb, m))
+    for b in range(nb):
+        r = -np.log10(gdop[b] / sigma_eff)
+        v = r if np.isfinite(r) else floor
+        shared[b] = v if v >= floor else floor
+        for i in range(m):
+            per_uav[b, i] = ((w_sep * (1.0 if sep[b, i] else 0.0) + w_comm * (1.0 if comm[b, i] else 0.0))
+                             + w_nofly * (1.0 if nofly[b, i] else 0.0))
+    return shared, per_uav

@@ -195,7 +195,8 @@ class TdoaSwarmParallelEnv(SwarmAgents):
         assert state is not None and before is not None
         self._recorder.record(state)
         obs = self._observe(self._layout)
-        step_rewards = api.credited_rewards(self.config, out, self.reward, self.credit, before, state, scores)
+        step_rewards = api.credited_rewards(self.config, out, self.reward, self.credit, before, state, scores,
+                                            self._batch.compiled)
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
         info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)

@@ -56,18 +56,19 @@ def check_credit(credit: str, selection: str | None = None, scenario: Any = None
 
 
 def credited_rewards(cfg: ScenarioConfig, out: StepOutput, reward: str, credit: str, before: SwarmState,
-                     after: SwarmState, scores: np.ndarray | None) -> Rewards:
+                     after: SwarmState, scores: np.ndarray | None, compiled: bool = False) -> Rewards:
     """:func:`rewards` of a step with ``credit``'s counterfactual: ``"difference"`` the held
     course (:func:`~tdoa_env.core.sim.held_course_gdop` from ``before`` to ``after``), ``"bids"``
     the flipped bids (:func:`~tdoa_env.core.sim.flipped_bid_gdop` of ``scores`` (B, M), the
-    step's bids), ``"shared"`` none. Every front-end's per-agent rewards."""
+    step's bids), ``"shared"`` none. Every front-end's per-agent rewards (``compiled`` as
+    :func:`rewards`')."""
     if credit == "difference":
-        return rewards(cfg, out, reward, held=held_course_gdop(cfg, before, after))
+        return rewards(cfg, out, reward, held=held_course_gdop(cfg, before, after), compiled=compiled)
     if credit == "bids":
         if scores is None:
             raise ValueError("credit='bids' needs the step's bids (selection='action')")
-        return rewards(cfg, out, reward, flipped=flipped_bid_gdop(cfg, after, scores))
-    return rewards(cfg, out, reward)
+        return rewards(cfg, out, reward, flipped=flipped_bid_gdop(cfg, after, scores), compiled=compiled)
+    return rewards(cfg, out, reward, compiled=compiled)
 
 
 def difference_rewards(cfg: ScenarioConfig, out: StepOutput, held: np.ndarray) -> np.ndarray:
@@ -139,7 +140,7 @@ penalties = costs
 
 
 def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", held: np.ndarray | None = None,
-            flipped: np.ndarray | None = None) -> Rewards:
+            flipped: np.ndarray | None = None, compiled: bool = False) -> Rewards:
     """The rewards and costs of a step. ``reward="penalised"``: ``team`` = accuracy term minus
     every UAV's cost (the v0 central env's reward), ``agents`` = accuracy term minus the agent's
     own cost; ``reward="accuracy"``: both are the accuracy term alone (the v1 ids). ``cost`` and
@@ -149,11 +150,12 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
     (``credit="difference"``, :func:`~tdoa_env.core.sim.held_course_gdop`), ``agents``' accuracy
     term is each agent's :func:`difference_rewards` instead of the shared one; with ``flipped``
     (B, M) (``credit="bids"``, :func:`~tdoa_env.core.sim.flipped_bid_gdop`), the shared term
-    plus each agent's :func:`bid_rewards`; ``team`` is unchanged."""
-    shared = gdop_reward(cfg, out.gdop)
+    plus each agent's :func:`bid_rewards`; ``team`` is unchanged. ``compiled``: the accuracy
+    term and the costs by one compiled call (:func:`~tdoa_env.envs._compiled.reward_terms`, the
+    same bits, tested; the envs' ``compiled=True``) where ``out`` is float64."""
+    shared, per_uav = _terms(cfg, out, compiled)
     if cfg.receiver_cost:  # the price of the support receivers (n_select_max): decades per receiver
         shared = np.maximum(shared - cfg.receiver_cost * (out.set_size - cfg.n_select), REWARD_FLOOR)
-    per_uav = costs(cfg, out)
     team_cost = per_uav.sum(-1)
     if held is not None:
         own = difference_rewards(cfg, out, held)
@@ -164,6 +166,30 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
     if check_reward(reward) == "accuracy":
         return Rewards(team=shared, agents=own, cost=team_cost, agent_costs=per_uav)
     return Rewards(team=shared - team_cost, agents=own - per_uav, cost=team_cost, agent_costs=per_uav)
+
+
+def _terms(cfg: ScenarioConfig, out: StepOutput, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gdop_reward` of the step and its :func:`costs`, by the compiled kernel with
+    ``compiled`` where the arrays are its types (float64 GDOP, bool flags of one (B, M) shape)."""
+    v = out.violations
+    gdop = out.gdop
+    par = cfg.derived("reward_terms", _reward_params) if compiled else None
+    if par is not None and gdop.dtype == np.float64 and gdop.ndim == 1 and all(
+            v[key].dtype == np.bool_ and v[key].shape == (gdop.shape[0], v["separation"].shape[-1])
+            for key in COST_KEYS):
+        from . import _compiled  # numba, loaded on first use
+
+        return _compiled.reward_terms(gdop, v["separation"], v["comm"], v["no_fly"], par)
+    return gdop_reward(cfg, gdop), costs(cfg, out)
+
+
+def _reward_params(cfg: ScenarioConfig) -> np.ndarray | None:
+    """The scalars of :func:`~tdoa_env.envs._compiled.reward_terms` (built once per config), or
+    None where a weight is not a float (an int weight gives numpy's costs another dtype)."""
+    weights = (cfg.penalty_separation, cfg.penalty_comm, cfg.penalty_no_fly)
+    if not all(isinstance(w, float) for w in weights):
+        return None
+    return np.array([cfg.sigma_eff, REWARD_FLOOR, *weights], dtype=np.float64)
 
 
 def emitter_accuracy(cfg: ScenarioConfig, out: MultiOutput) -> np.ndarray:

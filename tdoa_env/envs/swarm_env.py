@@ -185,7 +185,7 @@ class TdoaSwarmEnv(gym.Env):
         out = self._batch.step(np.array([0]), motion, scores)
         state = self._batch.state
         self._recorder.record(state)
-        step_rewards = api.rewards(self.config, out, self.reward)
+        step_rewards = api.rewards(self.config, out, self.reward, compiled=self._batch.compiled)
         reward = float(step_rewards.team[0])
         truncated = bool(state.step[0] >= self.config.n_steps)
         if self.render_mode == "human":

@@ -123,7 +123,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
             act = check_action(a[stepping], (len(stepping),) + self._action_shape, name="actions")
             motion, scores = api.split_action(act, self.selection)
             out = self._batch.step(stepping, motion, scores)
-            rewards[stepping] = api.rewards(self.config, out, self.reward).team
+            rewards[stepping] = api.rewards(self.config, out, self.reward, compiled=self._batch.compiled).team
             self._elapsed[stepping] += 1
         if len(resetting):
             self._batch.reset(resetting)
