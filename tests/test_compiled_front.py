@@ -133,20 +133,26 @@ def test_any_view_gives_the_same_bytes(pos, heading, mean, diag, gdop, seed):
                                   gdop_estimate=gdop), cfg, "hypothesis")
 
 
-@pytest.mark.parametrize(("observation", "kernel"), [("slots", "slot_features"), ("relative", "relative_rows"),
-                                                     ("local", "local_rows")])
-def test_the_compiled_envs_observe_with_the_kernel(monkeypatch, observation, kernel):
-    """compiled=True reaches the kernel from the Gymnasium and PettingZoo envs; the default does not."""
+@pytest.mark.parametrize(("observation", "kernels"), [("slots", ("central_observation", "slot_features")),
+                                                      ("relative", ("relative_rows", "finish")),
+                                                      ("local", ("local_rows", "finish"))])
+def test_the_compiled_envs_observe_with_the_kernel(monkeypatch, observation, kernels):
+    """compiled=True reaches the kernels from the Gymnasium and PettingZoo envs (the central slots
+    in one call, the PettingZoo env's agent slots by the features kernel; the rows by theirs and
+    then the finish); the default does not."""
     from tdoa_env.envs import _compiled
 
     calls = []
-    fn = getattr(_compiled, kernel)
-    monkeypatch.setattr(_compiled, kernel, lambda *a: calls.append(1) or fn(*a))
+    for kernel in kernels:
+        fn = getattr(_compiled, kernel)
+        monkeypatch.setattr(_compiled, kernel, lambda *a, fn=fn, kernel=kernel: calls.append(kernel) or fn(*a))
     cfg = tdoa_env.SCENARIO_PRESETS["paper"]().replace(duration=120.0)
     for compiled in (False, True):
+        calls.clear()
         tdoa_env.TdoaSwarmEnv(cfg, compiled=compiled, observation=observation).reset(seed=0)
         tdoa_env.TdoaSwarmParallelEnv(cfg, compiled=compiled, observation=observation).reset(seed=0)
-        assert len(calls) == (2 if compiled else 0)
+        want = [] if not compiled else ([kernels[0], kernels[1]] if observation == "slots" else list(kernels) * 2)
+        assert calls == want, (compiled, calls)
 
 
 def test_the_registry_names_a_kernel_that_exists():

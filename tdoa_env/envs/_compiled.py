@@ -83,6 +83,42 @@ def slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selecte
 
 
 @njit(inline="always")
+def _bounded(x: float, bound: float) -> np.float32:
+    """``observations._finish`` of one value: clipped to +-``bound`` (+-inf to the bounds), NaN to
+    0, rounded to float32 as ``astype`` rounds."""
+    if x != x:
+        return np.float32(0.0)
+    return np.float32(min(max(x, -bound), bound))
+
+
+@njit()
+def finish(x, bound):
+    """``observations._finish`` of a flat float64 array: float32, clipped to +-``bound``, NaN to 0."""
+    out = np.empty(x.shape[0], dtype=np.float32)
+    for i in range(x.shape[0]):
+        out[i] = _bounded(x[i], bound)
+    return out
+
+
+@njit()
+def central_observation(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par, bound):
+    """The ``"central"`` observation (B, M 8 + 11) float32 in one call: :func:`slot_features`
+    concatenated as ``observations.observe`` concatenates them (every UAV's 8 features in index
+    order, then the 11 global ones), then ``observations._finish`` of every value."""
+    u, g = slot_features(pos, speed, heading, climb, step, mean, cov, gdop_est, selected, support, par)
+    b, m, f = u.shape
+    n_g = g.shape[1]
+    out = np.empty((b, m * f + n_g), dtype=np.float32)
+    for i in range(b):
+        for j in range(m):
+            for c in range(f):
+                out[i, j * f + c] = _bounded(u[i, j, c], bound)
+        for c in range(n_g):
+            out[i, m * f + c] = _bounded(g[i, c], bound)
+    return out
+
+
+@njit(inline="always")
 def _linalg_norm3(x: float, y: float, z: float) -> float:
     """``np.linalg.norm(v, axis=-1)`` of one 3-vector: sqrt of the squares summed in index order."""
     return np.sqrt((x * x + y * y) + z * z)

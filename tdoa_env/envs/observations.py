@@ -345,8 +345,13 @@ def _compiled_rows(cfg: ScenarioConfig, view: SwarmView, spec: ObservationSpec) 
     return getattr(_compiled, spec.kernel)(*args, spec.neighbours, float(cfg.comm_range))
 
 
-def _finish(x: np.ndarray) -> np.ndarray:
-    """float32 in [-OBS_BOUND, OBS_BOUND]: +-inf at the bounds, NaN at 0."""
+def _finish(x: np.ndarray, compiled: bool = False) -> np.ndarray:
+    """float32 in [-OBS_BOUND, OBS_BOUND]: +-inf at the bounds, NaN at 0 (by one compiled call,
+    the same bits, with ``compiled`` where ``x`` is float64)."""
+    if compiled and x.dtype == np.float64:
+        from ._compiled import finish  # numba, loaded on first use
+
+        return finish(np.ascontiguousarray(x).reshape(-1), OBS_BOUND).reshape(x.shape)
     out = np.clip(x, -OBS_BOUND, OBS_BOUND)  # +-inf to the bounds; NaN stays NaN ...
     out[np.isnan(out)] = 0.0  # ... and becomes 0
     return out.astype(np.float32)
@@ -377,11 +382,18 @@ def observe(cfg: ScenarioConfig, view: SwarmView, layout: str = "central", truth
     spec = OBSERVATION_SPECS.get(layout)
     if spec is not None and spec.rows is not None:
         rows = _compiled_rows(cfg, view, spec) if compiled else None
+        kernel_rows = rows is not None
         rows = spec.rows(cfg, view) if rows is None else rows
         if truth is not None:
             err = (np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)
             rows = np.concatenate([rows, np.broadcast_to(err[:, None], (b, cfg.n_uavs, 3))], -1)
-        return _finish(rows)
+        return _finish(rows, kernel_rows)
+    if layout == "central" and truth is None and compiled:
+        args = _kernel_args(cfg, view, compiled)
+        if args is not None:  # the features, concatenated and finished, in one call
+            from ._compiled import central_observation  # numba, loaded on first use
+
+            return central_observation(*args, OBS_BOUND)
     u, g = _slot_features(cfg, view, compiled)  # (B, M, F), (B, 11)
     extra = [] if truth is None else [(np.asarray(truth) - view.track_mean[:, :3]) / (100.0 * cfg.sigma_eff)]
     if layout == "central":
