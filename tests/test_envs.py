@@ -377,6 +377,36 @@ def test_subset_table_is_built_lazily_and_cached():
     assert env.subset_table is combinations_index(8, 4)
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_info_shares_no_memory_with_the_env(compiled):
+    """What an env hands out in its infos is the user's to keep and change: the batched infos
+    (copy=True, the vector env's), the single env's row and the PettingZoo env's rows share no
+    array with the state or the step's output, and writing into them changes nothing."""
+    from tdoa_env.envs.interface import infos
+
+    env = TdoaSwarmEnv(SMALL, compiled=compiled)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros((8, 3)))
+    batch = env.unwrapped._batch
+    held = [a for a in (*vars(batch.state).values(), *vars(batch.last).values(), *batch.last.violations.values())
+            if isinstance(a, np.ndarray)]
+    for key, value in infos(batch.cfg, batch.state, batch.last).items():
+        assert not any(np.shares_memory(value, a) for a in held), key
+    before = batch.state.track_mean.copy()
+    for key, value in info.items():
+        if isinstance(value, np.ndarray):
+            assert not any(np.shares_memory(value, a) for a in held), key
+            value[...] = 0
+    np.testing.assert_array_equal(batch.state.track_mean, before)
+    par = tdoa_env.parallel_env(config=SMALL, compiled=compiled)
+    par.reset(seed=0)
+    *_, pinfos = par.step({a: np.zeros(par.action_space(a).shape, np.float32) for a in par.agents})
+    pb = par.unwrapped._batch
+    pheld = [a for a in (*vars(pb.state).values(), *vars(pb.last).values()) if isinstance(a, np.ndarray)]
+    for row in pinfos.values():
+        assert not any(np.shares_memory(v, a) for v in row.values() if isinstance(v, np.ndarray) for a in pheld)
+
+
 def test_infos_are_flat_numeric_and_documented():
     from tdoa_env.envs.interface import INFO_KEYS
 

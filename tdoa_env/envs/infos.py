@@ -36,32 +36,35 @@ INFO_KEYS: dict[str, str] = {
 """Every info entry: shape per episode (batched envs add a leading axis), unit, meaning."""
 
 
-def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput, agent_costs: np.ndarray | None = None
-          ) -> dict[str, np.ndarray]:
-    """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies);
-    ``cost`` is the team's (the PettingZoo envs put each agent's own, :func:`costs`, in its info).
-    ``agent_costs``: the step's :func:`costs` (B, M) where the caller has them already (the
+def infos(cfg: ScenarioConfig, state: SwarmState, out: StepOutput, agent_costs: np.ndarray | None = None,
+          copy: bool = True) -> dict[str, np.ndarray]:
+    """Every entry of :data:`INFO_KEYS`, batched: arrays with leading axis B (fresh copies;
+    with ``copy=False`` some are the state's and the output's own arrays, for a caller that
+    copies what it keeps, such as :func:`info_row`); ``cost`` is the team's (the PettingZoo
+    envs put each agent's own, :func:`costs`, in its info). ``agent_costs``: the step's
+    :func:`costs` (B, M) where the caller has them already (the
     :class:`~tdoa_env.envs.rewards.Rewards` of the step), else computed here."""
     v = out.violations
     mask = member_mask(out.selected, out.support, state.uav_speed.shape[-1], np.int8)
+    own = np.array if copy else np.asarray
     return {
-        "gdop": np.array(out.gdop),
-        "gdop_estimate": np.array(out.gdop_estimate),
-        "selected": np.array(out.selected),
+        "gdop": own(out.gdop),
+        "gdop_estimate": own(out.gdop_estimate),
+        "selected": own(out.selected),
         "selected_mask": mask,
-        "support": np.array(out.support),
-        "set_size": np.array(out.set_size),
-        "fix": np.array(state.fix),
-        "fix_error_m": np.array(out.fix_error),
-        "track_error_m": np.array(out.track_error),
-        "track": np.array(state.track_mean),
-        "fix_accepted": np.array(out.fix_accepted),
+        "support": own(out.support),
+        "set_size": out.set_size,  # computed: a fresh array
+        "fix": own(state.fix),
+        "fix_error_m": own(out.fix_error),
+        "track_error_m": own(out.track_error),
+        "track": own(state.track_mean),
+        "fix_accepted": own(out.fix_accepted),
         "violations_separation": v["separation"].sum(-1),
         "violations_comm": v["comm"].sum(-1),
         "violations_no_fly": v["no_fly"].sum(-1),
         "cost": (costs(cfg, out) if agent_costs is None else agent_costs).sum(-1).astype(float),
-        "step": np.array(state.step),
-        "emitter_true": np.array(state.emitter_pos),
+        "step": own(state.step),
+        "emitter_true": own(state.emitter_pos),
     }
 
 
@@ -109,9 +112,9 @@ def emitter_infos(cfg: ScenarioConfig, state: MultiState, out: MultiOutput) -> d
 
 
 def info_row(batched: dict[str, np.ndarray], b: int) -> dict[str, Any]:
-    """Episode b of :func:`infos`: scalars as Python numbers, the rest as arrays."""
+    """Episode b of :func:`infos` (of ``copy=False`` too): scalars as Python numbers, the rest as
+    arrays of their own."""
     row: dict[str, Any] = {}
     for key, value in batched.items():
-        x = value[b]
-        row[key] = x.item() if x.ndim == 0 else x.copy()  # every entry is an array: its rows have ndim
+        row[key] = value.item(b) if value.ndim == 1 else value[b].copy()  # every entry is an array
     return row

@@ -199,7 +199,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
                                             self._batch.compiled)
         per_agent, own = step_rewards.agents[0], step_rewards.agent_costs[0]
         done = bool(state.step[0] >= self.config.n_steps)
-        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)
+        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs, copy=False), 0)
         result = self._step_dicts(obs, per_agent, own, info, done)
         if self.render_mode == "human":
             self.render()

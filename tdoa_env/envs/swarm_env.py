@@ -190,7 +190,7 @@ class TdoaSwarmEnv(gym.Env):
         truncated = bool(state.step[0] >= self.config.n_steps)
         if self.render_mode == "human":
             self.render()
-        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs), 0)
+        info = api.info_row(api.infos(self.config, state, out, step_rewards.agent_costs, copy=False), 0)
         return self._observe(), reward, False, truncated, info
 
     def _observe(self) -> np.ndarray:
