@@ -412,3 +412,22 @@ def test_a_singular_innovation_covariance_takes_the_numpy_update():
     assert singular.tolist() == [False, True]
     with pytest.raises(np.linalg.LinAlgError):
         sim._track_update(cfg, mean, cov, fix, fix_cov, misses)
+
+
+@pytest.mark.parametrize("name", sorted(n for n, f in tdoa_env.SCENARIO_PRESETS.items() if f().n_emitters == 1))
+def test_the_batched_step_draws_are_the_episodes_own(name):
+    """draw_steps (the envs' per-step draws) gives what draw_step gives each episode, stacked: the
+    same keys, shapes and values, and leaves every generator where draw_step leaves it (every
+    preset: those with clock, NLOS, beacon or support draws take the loop)."""
+    cfg = tdoa_env.SCENARIO_PRESETS[name]()
+    for b in (1, 3):
+        mine = [np.random.default_rng([b, i, 5]) for i in range(b)]
+        theirs = [np.random.default_rng([b, i, 5]) for i in range(b)]
+        for _ in range(3):
+            got = sim.draw_steps(cfg, mine)
+            want = sim.stack_draws([sim.draw_step(cfg, r) for r in theirs])
+            assert sorted(got) == sorted(want)
+            for key in want:
+                assert got[key].shape == want[key].shape and got[key].dtype == want[key].dtype, key
+                np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+        assert [r.bit_generator.state for r in mine] == [r.bit_generator.state for r in theirs]

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -81,6 +82,7 @@ __all__ = [
     "draw_acquisition",
     "draw_step",
     "stack_draws",
+    "draw_steps",
     "reset_state",
     "step_state",
     "compiled_covers",
@@ -441,6 +443,23 @@ def draw_step(cfg: ScenarioConfig, rng: np.random.Generator) -> dict[str, FloatA
         more = {"toa": extra[:e], "pos_noise": extra[e:].reshape(e, 3)} | _receiver_error_draws(cfg, child, e)
         for key, v in more.items():
             out[key] = np.concatenate([out[key], v])
+    return out
+
+
+def draw_steps(cfg: ScenarioConfig, rngs: Sequence[np.random.Generator]) -> dict[str, FloatArray]:
+    """The step's draws of B episodes, one generator each: ``stack_draws([draw_step(cfg, r) for r
+    in rngs])``, the same values. Where the step draws one block of normals (no clock, beacon,
+    NLOS or support draws) each generator fills its row of one (B, n) array in place, with no
+    dict per episode; the keys are then views of it."""
+    if clocks_on(cfg) or beacon_on(cfg) or nlos_on(cfg) or cfg.n_support:
+        return stack_draws([draw_step(cfg, r) for r in rngs])
+    k = cfg.n_select
+    z = np.empty((len(rngs), k * 4 + 1 + int(cfg.altitude_constraint)))
+    for row, rng in zip(z, rngs, strict=True):
+        rng.standard_normal(out=row)  # the n normals draw_step draws, in its order
+    out = {"toa": z[:, :k], "pos_noise": z[:, k : 4 * k].reshape(-1, k, 3), "turn": z[:, 4 * k]}
+    if cfg.altitude_constraint:
+        out["altitude"] = z[:, 4 * k + 1]
     return out
 
 

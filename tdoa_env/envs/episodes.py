@@ -22,7 +22,7 @@ from ..core import (
     draw_multi_reset,
     draw_multi_step,
     draw_reset,
-    draw_step,
+    draw_steps,
     multi_reset,
     multi_step,
     multi_views,
@@ -128,7 +128,7 @@ class EpisodeBatch:
     def step(self, indices: NDArray[np.intp], motion: np.ndarray, scores: np.ndarray | None) -> StepOutput:
         """Step the episodes at ``indices`` with motion (len, M, 3) and scores (len, M) or None."""
         assert self.state is not None
-        draws = stack_draws([draw_step(self.cfg, self.rngs[i]) for i in indices])
+        draws = draw_steps(self.cfg, [self.rngs[i] for i in indices])
         whole = len(indices) == self.batch
         sub = self.state if whole else self.state.take(indices)
         new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table,
