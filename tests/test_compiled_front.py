@@ -277,3 +277,17 @@ def test_int_weights_and_float32_gdop_take_numpys_path(monkeypatch):
     monkeypatch.setattr(_compiled, "reward_terms", lambda *a: calls.append(1) or (_ for _ in ()).throw(AssertionError))
     rewards(cfg, _output(np.array([3.0, 70.0]), flags), compiled=True)
     assert calls == []
+
+
+def test_flags_in_another_layout_take_numpys_path():
+    """numpy's costs of Fortran-ordered flags keep that order and sum in another; such flags (never
+    the step's) take the numpy path, so the bytes stay numpy's."""
+    rng = np.random.default_rng(2)
+    flags = np.asfortranarray(rng.random((3, 64, 20)) < 0.4)
+    cfg = tdoa_env.ScenarioConfig().replace(penalty_separation=0.1, penalty_comm=0.7, penalty_no_fly=0.3)
+    out = _output(rng.uniform(1, 1e3, 64), flags)
+    out = dataclasses.replace(out, violations={k: np.asfortranarray(v) for k, v in out.violations.items()})
+    assert not out.violations["comm"].flags.c_contiguous
+    _same_rewards(cfg, out, "fortran flags")
+    strided = _output(rng.uniform(1, 1e3, 32), (rng.random((3, 32, 40)) < 0.4)[:, :, ::2])
+    _same_rewards(cfg, strided, "strided flags")

@@ -431,3 +431,60 @@ def test_the_batched_step_draws_are_the_episodes_own(name):
                 assert got[key].shape == want[key].shape and got[key].dtype == want[key].dtype, key
                 np.testing.assert_array_equal(got[key], want[key], err_msg=key)
         assert [r.bit_generator.state for r in mine] == [r.bit_generator.state for r in theirs]
+
+
+def test_a_row_the_kernel_finds_singular_takes_the_numpy_update_whole(monkeypatch):
+    """Where the kernel's LU meets a zero pivot, the step takes numpy's update for the batch (its
+    state bit for bit) and the track error of that state, not of the kernel's."""
+    cfg = COVERED["paper"]
+    state, rngs = _start(cfg, 3, 4)
+    draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+    action = np.random.default_rng(1).uniform(-1, 1, (3, cfg.n_uavs, 3))
+    finish = _step.finish
+
+    def flagged(*args):
+        out = list(finish(*args))
+        out[5] = np.array([False, True, False])  # singular
+        out[9] = np.full(3, -1.0)  # the kernel's track error, which must not survive
+        return tuple(out)
+
+    ref, out_ref = sim.step_state(cfg, state, action, draws, compiled=False)
+    monkeypatch.setattr(_step, "finish", flagged)
+    got, out = sim.step_state(cfg, state, action, draws, compiled=True)
+    for name in ("track_mean", "track_cov", "track_misses"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    np.testing.assert_array_equal(out.fix_accepted, out_ref.fix_accepted)
+    np.testing.assert_array_equal(out.track_error, out_ref.track_error)
+
+
+def test_the_compiled_step_keeps_the_misses_dtype():
+    cfg = COVERED["paper"]
+    state, rngs = _start(cfg, 2, 0)
+    draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+    for dtype in (np.int32, np.int16, np.int64):
+        mine = state.replace(track_misses=state.track_misses.astype(dtype))
+        (s1, _), (s2, _) = _both(cfg, mine, np.zeros((2, cfg.n_uavs, 3)), draws, "best", None)
+        assert s1.track_misses.dtype == s2.track_misses.dtype == dtype
+
+
+def test_the_gate_decides_alike_but_within_rounding_of_it():
+    """With the gate set at numpy's own normalised innovation of each row (a legal tracker), the
+    two updates may decide either way; every row where they differ lies within the stated
+    rounding (TRACK_BOUND eps cond(S)) of the gate, and rows away from it decide alike."""
+    base = tdoa_env.ScenarioConfig()
+    mean, cov, fix, fix_cov, misses = _updates(11, b=200)
+    s = cov[:, :3, :3] + fix_cov
+    innov = fix - mean[:, :3]
+    nis = np.einsum("bi,bij,bj->b", innov, np.linalg.inv(s), innov)
+    kappa = np.linalg.cond(s)
+    flips = 0
+    for row in range(0, 200, 10):
+        for gate, near in ((nis[row], True), (nis[row] * (1 + 1e-3), False)):
+            cfg = base.replace(tracker=dataclasses.replace(base.tracker, gate=float(gate)))
+            one = slice(row, row + 1)
+            _, _, a1, _ = sim._track_update(cfg, mean[one], cov[one], fix[one], fix_cov[one], misses[one])
+            _, _, a2, _, _ = _kernel_update(cfg, mean[one], cov[one], fix[one], fix_cov[one], misses[one])
+            if a1[0] != a2[0]:
+                flips += 1
+                assert near and abs(nis[row] - gate) <= TRACK_BOUND * EPS * kappa[row] * nis[row]
+    assert flips < 20  # most rows decide alike even at the gate itself

@@ -398,7 +398,7 @@ def test_ppo_fine_tunes_the_cloned_learner_on_the_several_emitter_vec_env(tmp_pa
 
 
 @pytest.mark.parametrize("channel", ["single", "multi"])
-def test_the_compiled_step_gives_every_emitter_the_same_bits(channel):
+def test_the_compiled_step_gives_every_emitter_the_same_episode(channel):
     """Each emitter's rows step with the one-emitter step's ``compiled`` (tests/test_compiled_step.py
     checks it: bit for bit, but the Kalman update within its conditioning bound): a several-emitter
     batch flown both ways is the same, step after step: the motion and the sets bit for bit, the

@@ -445,10 +445,14 @@ TRACK_PARAMS = ("gate", "max_misses", "init_speed_std")
 
 @njit()
 def _solve3(s: np.ndarray, out: np.ndarray) -> bool:
-    """``out`` (3, 3) = s^-1 by LU with partial pivoting (as LAPACK's ``gesv`` on the identity,
-    which ``np.linalg.inv`` calls: the pivot the first of the largest magnitudes, the column below
-    it scaled by the pivot's reciprocal, the substitutions by the diagonal's reciprocals). False
-    (``out`` unwritten) where a pivot is 0 (a singular ``s``, where ``np.linalg.inv`` raises)."""
+    """``out`` (3, 3) = s^-1 by LU with partial pivoting (the algorithm of LAPACK's ``gesv`` on the
+    identity, which ``np.linalg.inv`` calls: the pivot the first of the largest magnitudes, the
+    column below it scaled by the pivot's reciprocal, the substitutions by the diagonal's
+    reciprocals; not its rounding, which is OpenBLAS's). False (``out`` unwritten) where a pivot
+    is exactly 0. An exactly singular ``s`` can meet a zero pivot in one LU and a tiny one in
+    the other, so where ``np.linalg.inv`` raises this may return a huge inverse, and the
+    reverse; the innovation covariance of a positive semidefinite track covariance and a
+    positive definite CRLB is positive definite and never singular."""
     a = np.empty((3, 3))
     a[:] = s
     perm = np.arange(3)
@@ -489,13 +493,14 @@ def track_update(mean, cov, fix, fix_cov, misses, tpar):
     of the predicted track ``mean`` (B, 6), ``cov`` (B, 6, 6) by the fixes (B, 3) with their CRLB
     (B, 3, 3), then a restart from the fix of a track that rejected ``max_misses`` in a row;
     ``tpar``: :data:`TRACK_PARAMS`). Returns the new mean, cov, accepted (B,), misses (B,) and
-    singular (B,): rows whose innovation covariance has no inverse, which the caller hands to the
-    numpy update (it raises as ``np.linalg.inv`` does).
+    singular (B,): rows where :func:`_solve3` met a zero pivot, which the caller hands to the
+    numpy update (it raises where ``np.linalg.inv`` does).
 
     The same operations as the numpy update, but not its bits: its inverse and products are LAPACK
     and BLAS calls, which sum in their own orders. Both are backward stable, so they differ by
     rounding amplified by the innovation covariance's condition number
-    (``tests/test_compiled_step.py`` states and checks the bound)."""
+    (``tests/test_compiled_step.py`` states and checks the bound), and the gate decides alike
+    except where the normalised innovation is within that rounding of the gate."""
     gate, max_misses, speed_var = tpar[0], int(tpar[1]), tpar[2] * tpar[2]
     nb = mean.shape[0]
     new_mean = mean.copy()

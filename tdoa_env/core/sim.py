@@ -1008,6 +1008,8 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
                            base, zones, fin, tpar)
     if singular.any():  # an innovation covariance without an inverse: the numpy update's answer (it raises)
         new_mean, new_cov, accepted, misses = _track_update(cfg, mean, cov, fix, fix_cov, state.track_misses)
+        track_err = norm(new_mean[:, :3] - e_pos)  # of the state returned
+    misses = misses.astype(state.track_misses.dtype, copy=False)
     selected = selected.astype(np.intp, copy=False)
     new_state = SwarmState(
         step=step, uav_pos=pos, uav_speed=speed, uav_heading=heading, uav_climb=climb, emitter_pos=e_pos,

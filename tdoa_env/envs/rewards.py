@@ -151,8 +151,11 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
     term is each agent's :func:`difference_rewards` instead of the shared one; with ``flipped``
     (B, M) (``credit="bids"``, :func:`~tdoa_env.core.sim.flipped_bid_gdop`), the shared term
     plus each agent's :func:`bid_rewards`; ``team`` is unchanged. ``compiled``: the accuracy
-    term and the costs by one compiled call (:func:`~tdoa_env.envs._compiled.reward_terms`, the
-    same bits, tested; the envs' ``compiled=True``) where ``out`` is float64."""
+    term and the costs by one compiled call (:func:`~tdoa_env.envs._compiled.reward_terms`; the
+    envs' ``compiled=True``) where ``out``'s GDOP is float64 and its flags bool and C-ordered,
+    as the step makes them: the same bits, tested (``log10`` is the C library's in numpy and
+    numba on this CPU; a numpy whose SIMD ``log10`` rounds otherwise, as on some AVX-512 hosts,
+    would differ in the last bit, and the test would say so)."""
     shared, per_uav = _terms(cfg, out, compiled)
     if cfg.receiver_cost:  # the price of the support receivers (n_select_max): decades per receiver
         shared = np.maximum(shared - cfg.receiver_cost * (out.set_size - cfg.n_select), REWARD_FLOOR)
@@ -170,13 +173,15 @@ def rewards(cfg: ScenarioConfig, out: StepOutput, reward: str = "penalised", hel
 
 def _terms(cfg: ScenarioConfig, out: StepOutput, compiled: bool) -> tuple[np.ndarray, np.ndarray]:
     """:func:`gdop_reward` of the step and its :func:`costs`, by the compiled kernel with
-    ``compiled`` where the arrays are its types (float64 GDOP, bool flags of one (B, M) shape)."""
+    ``compiled`` where the arrays are its types (float64 GDOP, C-ordered bool flags of one
+    (B, M) shape: numpy's costs of Fortran-ordered flags keep that order, and their sum adds in
+    another)."""
     v = out.violations
     gdop = out.gdop
     par = cfg.derived("reward_terms", _reward_params) if compiled else None
     if par is not None and gdop.dtype == np.float64 and gdop.ndim == 1 and all(
             v[key].dtype == np.bool_ and v[key].shape == (gdop.shape[0], v["separation"].shape[-1])
-            for key in COST_KEYS):
+            and v[key].flags.c_contiguous for key in COST_KEYS):  # numpy's costs keep another layout
         from . import _compiled  # numba, loaded on first use
 
         return _compiled.reward_terms(gdop, v["separation"], v["comm"], v["no_fly"], par)
