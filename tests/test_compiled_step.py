@@ -43,8 +43,11 @@ def _start(cfg, b, seed):
     return state, rngs
 
 
-def _assert_same(a, b, what):
+def _assert_same(a, b, what, skip=()):
+    """Every field of two states (or outputs) bit for bit, but those named in ``skip``."""
     for f in dataclasses.fields(a):
+        if f.name in skip:
+            continue
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(x, dict):
             for key in x:
@@ -94,16 +97,7 @@ TRACK_FIELDS = {"track_mean", "track_cov", "track_misses", "track_error", "fix_a
 
 def _assert_same_but_track(a, b, bounds, what):
     """Every field bit for bit, but the tracker's: those within ``bounds``."""
-    for f in dataclasses.fields(a):
-        if f.name not in TRACK_FIELDS:
-            x, y = getattr(a, f.name), getattr(b, f.name)
-            if isinstance(x, dict):
-                for key in x:
-                    np.testing.assert_array_equal(x[key], y[key], err_msg=f"{what}: {f.name}[{key}]")
-                continue
-            assert x.shape == y.shape and x.dtype.kind == y.dtype.kind, (what, f.name)
-            assert not (x.dtype.kind == "f" and np.isnan(y).any()), (what, f.name)
-            np.testing.assert_array_equal(y, x, err_msg=f"{what}: {f.name}")
+    _assert_same(a, b, what, skip=TRACK_FIELDS)
     _assert_track_close(a, b, bounds, what)
 
 
