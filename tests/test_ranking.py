@@ -297,3 +297,24 @@ def test_pruning_keeps_the_near_ties_whose_computed_value_undercuts_a_bound(case
     pruned = _rank.rank_all(feats, bad, zinfo, k, 1, True)
     np.testing.assert_array_equal(pruned[0], full[0])
     np.testing.assert_array_equal(pruned[1], full[1])
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(st.sampled_from([0.0, -0.0, 1.0, 2.0, 2.5, np.inf, np.nan]) | st.floats(0, 10), min_size=1,
+                       max_size=40), seed=st.integers(0, 2**31))
+def test_the_heap_is_written_in_numpys_sort_order(values, seed):
+    """The kernel's merge sort of the heap (value ascending, NaN last, ties by enumeration order)
+    gives the order of ``np.argsort`` by order, then a stable sort by value, that it replaced."""
+    from tdoa_env.core import _rank
+
+    rng = np.random.default_rng(seed)
+    hv = np.array(values, dtype=np.float64)
+    n = len(hv)
+    ho = rng.permutation(10 * n + 7)[:n].astype(np.int64)
+    hs = rng.integers(0, 20, (n, 4)).astype(np.int64)
+    keys = np.argsort(ho)
+    order = keys[np.argsort(hv[keys], kind="mergesort")]
+    out_sets, out_vals = np.empty((n, 4), dtype=np.int64), np.empty(n)
+    _rank._sorted_heap(hv, ho, hs, out_sets, out_vals)
+    np.testing.assert_array_equal(out_sets, hs[order])
+    assert out_vals.tobytes() == hv[order].tobytes()

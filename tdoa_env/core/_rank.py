@@ -131,17 +131,56 @@ def _heap_push(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, members: np.ndarr
         hs[i, j] = members[j]
 
 
+@njit(inline="always")
+def _before(va: float, oa: int, vb: float, ob: int) -> bool:
+    """Entry a sorts before entry b: the smaller value first, NaN last (as numpy sorts), equal
+    values (NaN among them) by enumeration order."""
+    if va != va:
+        return vb != vb and oa < ob
+    if vb != vb:
+        return True
+    return va < vb or (va == vb and oa < ob)
+
+
 @njit()
 def _sorted_heap(hv: np.ndarray, ho: np.ndarray, hs: np.ndarray, out_sets: np.ndarray, out_vals: np.ndarray) -> None:
-    """Write the heap's entries best first (value, then enumeration order)."""
+    """Write the heap's entries best first (value, NaN last, then enumeration order): a bottom-up
+    merge sort by :func:`_before`, the order of ``np.argsort`` by order and then a stable sort by
+    value (the orders are distinct, so the two orders are one). numba's ``np.argsort`` took ~3 s
+    of this module's first compile."""
     n = hv.shape[0]
-    keys = np.argsort(ho)  # stable secondary order ...
-    vals = hv[keys]
-    order = keys[np.argsort(vals, kind="mergesort")]  # ... then by value (stable)
+    idx = np.empty(n, dtype=np.int64)
+    tmp = np.empty(n, dtype=np.int64)
     for r in range(n):
-        out_vals[r] = hv[order[r]]
+        idx[r] = r
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            a, c, t = lo, mid, lo
+            while a < mid and c < hi:
+                if _before(hv[idx[c]], ho[idx[c]], hv[idx[a]], ho[idx[a]]):
+                    tmp[t] = idx[c]
+                    c += 1
+                else:
+                    tmp[t] = idx[a]
+                    a += 1
+                t += 1
+            while a < mid:
+                tmp[t] = idx[a]
+                a += 1
+                t += 1
+            while c < hi:
+                tmp[t] = idx[c]
+                c += 1
+                t += 1
+        idx, tmp = tmp, idx
+        width *= 2
+    for r in range(n):
+        out_vals[r] = hv[idx[r]]
         for j in range(hs.shape[1]):
-            out_sets[r, j] = hs[order[r], j]
+            out_sets[r, j] = hs[idx[r], j]
 
 
 @njit()

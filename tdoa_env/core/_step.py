@@ -217,7 +217,8 @@ def _locate4(b: np.ndarray, dr: np.ndarray, prior: np.ndarray, out: np.ndarray) 
     if not (usable[0] or usable[1]) or not finite[best]:
         out[:] = np.inf
     else:
-        out[:] = cand[best]
+        for c in range(3):  # element by element: an array-to-array slice assignment costs numba ~4 s to compile
+            out[c] = cand[best, c]
     return False
 
 
@@ -371,7 +372,8 @@ def fix_covariance(sel, believed, fix, base, par):
             mb[j] = base[sel[b, j]]
         ok = np.isfinite(fix[b, 0]) and np.isfinite(fix[b, 1]) and np.isfinite(fix[b, 2])
         if ok:
-            at[:] = fix[b]
+            for c in range(3):
+                at[c] = fix[b, c]
         else:  # the believed receivers' centroid, 1 m down
             for c in range(3):
                 acc = 0.0
@@ -454,7 +456,9 @@ def _solve3(s: np.ndarray, out: np.ndarray) -> bool:
     reverse; the innovation covariance of a positive semidefinite track covariance and a
     positive definite CRLB is positive definite and never singular."""
     a = np.empty((3, 3))
-    a[:] = s
+    for i in range(3):  # element by element: a slice assignment costs numba seconds to compile
+        for j in range(3):
+            a[i, j] = s[i, j]
     perm = np.arange(3)
     for j in range(3):
         piv, big = j, abs(a[j, j])
