@@ -7,7 +7,8 @@ extra). Prints, per env step and per agent step (an env step of M agents is M ag
   ``compiled=True`` (the compiled step and features);
 - one PettingZoo ``TdoaSwarmParallelEnv`` on the relative observation, numpy and compiled;
 - the native ``TdoaSwarmVectorEnv`` at N = 1, 64, 256 and 1024 (``--num-envs``), each step,
-  and Gymnasium's ``SyncVectorEnv`` of 64 single envs beside it;
+  and Gymnasium's ``SyncVectorEnv`` of 64 single envs beside it; at N >= 64 also the compiled
+  step on 2 threads (``threads=2``: both of this machine's cores, every other row one);
 - MPE2's ``simple_spread`` parallel env, whichever version the installed MPE2 ships (named in
   the output), with its default 3 agents and with 20 (the swarm's count);
 - VMAS on CPU (``navigation``, 20 agents, torch on 1 thread), batched at the same N;
@@ -43,6 +44,11 @@ def has_compiled() -> bool:
     """Whether this tdoa_env has the compiled step (the envs' ``compiled`` argument): an older
     commit, measured through ``compare_commits.sh``, has not."""
     return "compiled" in inspect.signature(tdoa_env.TdoaSwarmEnv.__init__).parameters
+
+
+def has_threads() -> bool:
+    """Whether this tdoa_env's vector env steps parts of its batch in threads (``threads``)."""
+    return "threads" in inspect.signature(tdoa_env.TdoaSwarmVectorEnv.__init__).parameters
 
 
 def compiled_kw(compiled: bool) -> dict[str, Any]:
@@ -230,6 +236,12 @@ def main() -> None:
             fast_vec = vector_rate(vec, args.seconds)
             line(f"TdoaSwarmVectorEnv, N = {n}, compiled=True", fast_vec, AGENTS, "env-steps/s")
             print(f"    compiled / numpy step at N = {n}: {fast_vec / native:.2f}x")
+            if has_threads() and n >= 64:  # both cores: not beside a training (the other rows use one)
+                vec = gym.make_vec(tdoa_env.ENV_ID, num_envs=n, **compiled_kw(True), threads=2)
+                threaded = vector_rate(vec, args.seconds)
+                vec.close()
+                line(f"TdoaSwarmVectorEnv, N = {n}, compiled=True, 2 threads", threaded, AGENTS, "env-steps/s")
+                print(f"    2 threads / 1 at N = {n}: {threaded / fast_vec:.2f}x")
         if n == 64:
             print(f"    native / sync at N = 64: {native / sync:.1f}x")
         peer = vmas_rate(n, args.seconds)

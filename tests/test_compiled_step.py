@@ -482,3 +482,51 @@ def test_the_gate_decides_alike_but_within_rounding_of_it():
                 flips += 1
                 assert near and abs(nis[row] - gate) <= TRACK_BOUND * EPS * kappa[row] * nis[row]
     assert flips < 20  # most rows decide alike even at the gate itself
+
+
+@pytest.mark.parametrize("name", ["paper", "range-noise", "classes", "manoeuvring"])
+def test_threads_on_parts_of_the_batch_give_the_same_bits(name):
+    """step_state's executor runs the first kernel on parts of the batch in threads: every field
+    of every step equals the one-call step's, bit for bit, for each selection (and a batch too
+    small to split takes one call)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    cfg = COVERED[name]
+    table = sim.subset_table(cfg)
+    with ThreadPoolExecutor(2) as pool:
+        for k, (selection, b) in enumerate((("best", 40), ("fixed", 33), ("scores", 24), ("best", 9))):
+            state, rngs = _start(cfg, b, 20 + k)
+            act = np.random.default_rng(k)
+            for t in range(4):
+                action = act.uniform(-1, 1, (b, cfg.n_uavs, 3))
+                scores = act.standard_normal((b, cfg.n_uavs)) if selection == "scores" else None
+                draws = sim.stack_draws([sim.draw_step(cfg, r) for r in rngs])
+                one = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=True)
+                split = sim.step_state(cfg, state, action, draws, selection, scores, table, compiled=True,
+                                       executor=pool)
+                _assert_same(one[0], split[0], f"{name} {selection} step {t}")
+                _assert_same(one[1], split[1], f"{name} {selection} step {t} output")
+                state = one[0]
+
+
+def test_the_vector_env_on_two_threads_flies_the_same_episodes():
+    from tdoa_env import TdoaSwarmVectorEnv
+
+    short = COVERED["paper"].replace(duration=900.0)  # 15 steps: the run crosses the autoreset
+    runs = []
+    for threads in (1, 2):
+        env = TdoaSwarmVectorEnv(32, short, compiled=True, threads=threads)
+        obs, _ = env.reset(seed=3)
+        rng = np.random.default_rng(0)
+        trace = [obs.ravel()]
+        for _ in range(20):
+            obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+            trace += [obs.ravel(), reward, trunc.astype(float), info["fix_error_m"], info["track_error_m"]]
+        env.close()
+        runs.append(np.concatenate(trace))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    for bad in (0, 2.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            TdoaSwarmVectorEnv(4, short, compiled=True, threads=bad)
+    with pytest.raises(ValueError, match="compiled=True"):
+        TdoaSwarmVectorEnv(4, short, threads=2)

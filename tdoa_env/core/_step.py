@@ -253,7 +253,7 @@ FINISH_PARAMS = ("sigma_pos", "range_model", "noise_reference_range", "noise_ran
 """The scalars of :func:`fix_covariance` and :func:`outputs`, in the order of their ``par`` array."""
 
 
-@njit()
+@njit(nogil=True)  # without the GIL: a step's parts can run on several threads (sim.step_state's executor)
 def advance(pos, speed, heading, climb, step, e_pos, e_heading, mean, cov, given, use_given, action, toa,
             pos_noise, turn, base, k, e_model, waypoints, cum, seg, par):
     """Stages 1-5 up to the fix for B swarms (shapes as :class:`~tdoa_env.core.sim.SwarmState`;

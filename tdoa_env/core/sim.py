@@ -34,7 +34,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Any
 
@@ -971,8 +973,10 @@ def compiled_covers(cfg: ScenarioConfig, selection: str = "best", table: SubsetT
 
 
 def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, draws: dict[str, FloatArray],
-                   selection: str, scores: FloatArray | None) -> tuple[SwarmState, StepOutput]:
-    """:func:`step_state` by the kernels of :mod:`._step` (for what :func:`compiled_covers`)."""
+                   selection: str, scores: FloatArray | None, executor: Executor | None = None
+                   ) -> tuple[SwarmState, StepOutput]:
+    """:func:`step_state` by the kernels of :mod:`._step` (for what :func:`compiled_covers`);
+    ``advance`` on parts of the batch in ``executor``'s threads where one is given."""
     from . import _step  # the compiled kernels (numba), loaded on first use
 
     b = state.batch_size
@@ -990,17 +994,27 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         action = np.broadcast_to(action, (b, cfg.n_uavs, 3))
     base, wps, seg, cum, par, fin, zones, tpar = cfg.derived("compiled_step", _kernel_constants)
     f64 = np.ascontiguousarray
-    (pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix,
-     near) = _step.advance(
-        f64(state.uav_pos, dtype=np.float64), f64(state.uav_speed, dtype=np.float64),
-        f64(state.uav_heading, dtype=np.float64), f64(state.uav_climb, dtype=np.float64),
-        state.step.astype(np.int64), f64(state.emitter_pos, dtype=np.float64),
-        f64(state.emitter_heading, dtype=np.float64), f64(state.track_mean, dtype=np.float64),
-        f64(state.track_cov, dtype=np.float64), f64(given, dtype=np.int64), use_given,
-        f64(action, dtype=np.float64), f64(np.reshape(draws["toa"], (b, -1)), dtype=np.float64),
-        f64(np.reshape(draws["pos_noise"], (b, -1, 3)), dtype=np.float64),
-        f64(np.reshape(draws["turn"], (b,)), dtype=np.float64), base, cfg.n_select, EMITTER_CODES[cfg.emitter_motion],
-        wps, cum, seg, par)
+    rows = (f64(state.uav_pos, dtype=np.float64), f64(state.uav_speed, dtype=np.float64),
+            f64(state.uav_heading, dtype=np.float64), f64(state.uav_climb, dtype=np.float64),
+            state.step.astype(np.int64), f64(state.emitter_pos, dtype=np.float64),
+            f64(state.emitter_heading, dtype=np.float64), f64(state.track_mean, dtype=np.float64),
+            f64(state.track_cov, dtype=np.float64), f64(given, dtype=np.int64))
+    per_row = (f64(action, dtype=np.float64), f64(np.reshape(draws["toa"], (b, -1)), dtype=np.float64),
+               f64(np.reshape(draws["pos_noise"], (b, -1, 3)), dtype=np.float64),
+               f64(np.reshape(draws["turn"], (b,)), dtype=np.float64))
+    shared = (base, cfg.n_select, EMITTER_CODES[cfg.emitter_motion], wps, cum, seg, par)
+
+    def part(lo: int, hi: int) -> tuple[Any, ...]:
+        return _step.advance(*(a[lo:hi] for a in rows), use_given, *(a[lo:hi] for a in per_row), *shared)
+
+    parts = 1 if executor is None else min(os.cpu_count() or 1, b // _MIN_THREAD_ROWS)
+    if executor is not None and parts > 1:  # each row is computed alone (a mixed batch gives each row its own)
+        cuts = [b * i // parts for i in range(parts + 1)]
+        done = list(executor.map(part, cuts[:-1], cuts[1:]))
+        results = tuple(np.concatenate(pieces) for pieces in zip(*done, strict=True))
+    else:
+        results = part(0, b)
+    pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix, near = results
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
     (fix_cov, new_mean, new_cov, accepted, misses, singular, g_true, g_est, fix_err, track_err, sep, comm,
@@ -1118,6 +1132,9 @@ def _float64_state(state: SwarmState) -> bool:
 
 
 _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmState))
+_MIN_THREAD_ROWS = 8
+"""The fewest rows a thread of :func:`step_state`'s ``executor`` takes (a smaller part costs more
+to hand over than it saves)."""
 
 EMITTER_CODES = {"waypoints": 0, "static": 1, "random": 2}
 """The compiled step's code of each emitter motion model (:data:`~tdoa_env.core.emitter.EMITTER_MODELS`)."""
@@ -1132,6 +1149,7 @@ def step_state(
     scores: FloatArray | None = None,
     table: SubsetTable | None = None,
     compiled: bool = False,
+    executor: Executor | None = None,
 ) -> tuple[SwarmState, StepOutput]:
     """Advance B episodes one step.
 
@@ -1151,12 +1169,18 @@ def step_state(
             the track agrees within eps times its innovation covariance's condition number.
             ``tests/test_compiled_step.py`` checks 10^4 random steps and the recorded episodes
             (docs/performance.md).
+        executor: with ``compiled``, a ``concurrent.futures.ThreadPoolExecutor`` whose threads
+            run the compiled step's first kernel (the motion, the ranking, the measurement and
+            the fix; it releases the GIL) on contiguous parts of the batch, one per CPU and at
+            least ``_MIN_THREAD_ROWS`` rows each (the executor's own size sets how many run at
+            once): the same bits as one call (every row is computed alone). None (default): one
+            call.
 
     Returns:
         the new state and its :class:`StepOutput`.
     """
     if compiled and state.batch_size and compiled_covers(cfg, selection, table) and _float64_state(state):
-        return _compiled_step(cfg, state, action, draws, selection, scores)
+        return _compiled_step(cfg, state, action, draws, selection, scores, executor)
     table = subset_table(cfg) if table is None else table
     ahead = preview_step(cfg, state, action, selection, scores, table)
     pos, speed, heading, climb = ahead.uav_pos, ahead.uav_speed, ahead.uav_heading, ahead.uav_climb

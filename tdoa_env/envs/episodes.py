@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import Executor
 from typing import Any
 
 import numpy as np
@@ -59,14 +60,16 @@ class EpisodeBatch:
     distribution. ``compiled``: step with the compiled step where it covers the scenario
     (:func:`~tdoa_env.core.sim.step_state`'s ``compiled``) and observe with the compiled features
     (:func:`~tdoa_env.envs.observations.observe`'s); the numpy step and features, the reference,
-    by default.
+    by default. ``executor``: with ``compiled``, the threads that step parts of the batch
+    (:func:`~tdoa_env.core.sim.step_state`'s ``executor``).
     """
 
     def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str,
-                 compiled: bool = False) -> None:
+                 compiled: bool = False, executor: Executor | None = None) -> None:
         if not isinstance(compiled, bool):
             raise ValueError(f"compiled must be a bool, got {compiled!r}")
         self.compiled = compiled
+        self.executor = executor
         self.scenario = cfg
         if isinstance(cfg, ScenarioDistribution) and batch != 1:
             raise ValueError(f"a scenario distribution runs in batches of one episode (each draws its own "
@@ -132,7 +135,7 @@ class EpisodeBatch:
         whole = len(indices) == self.batch
         sub = self.state if whole else self.state.take(indices)
         new, out = step_state(self.cfg, sub, motion, draws, CORE_SELECTION[self.selection], scores, self.table,
-                              self.compiled)
+                              self.compiled, self.executor)
         if whole:
             self.state, self.last = new, out
         else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,9 @@ class TdoaSwarmVectorEnv(VectorEnv):
     - ``num_envs``: N >= 1.
     - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``, ``reward``, ``compiled``: as
       for the single env.
+    - ``threads``: with ``compiled=True``, the threads that step parts of the batch (the compiled
+      motion, ranking, measurement and fix release the GIL; the same episodes at any count, tested).
+      Default 1. They take the machine's other cores: leave 1 beside a training that uses them.
     - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
       default ``config.n_steps``). Copies also truncate when the mission ends.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
@@ -62,9 +66,15 @@ class TdoaSwarmVectorEnv(VectorEnv):
         flat_action: bool = False,
         reward: str = "penalised",
         compiled: bool = False,
+        threads: int = 1,
     ) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or threads < 1:
+            raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+        if threads > 1 and compiled is not True:
+            raise ValueError(f"threads={threads} steps parts of the batch on the compiled step: it needs compiled=True")
+        self._pool = ThreadPoolExecutor(int(threads), thread_name_prefix="tdoa-step") if threads > 1 else None
         scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.config = api.check_config(scenario)  # one scenario for every copy (a distribution: ParallelVecEnv)
@@ -82,7 +92,7 @@ class TdoaSwarmVectorEnv(VectorEnv):
                                                                  self.privileged)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection, compiled)
+        self._batch = api.EpisodeBatch(self.config, self.num_envs, self.selection, compiled, self._pool)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._recorder = Recorder(self.config, self.render_mode)
@@ -165,3 +175,5 @@ class TdoaSwarmVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._recorder.close()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
