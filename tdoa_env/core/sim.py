@@ -1013,7 +1013,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         done = list(executor.map(part, cuts[:-1], cuts[1:]))
         results = tuple(np.concatenate(pieces) for pieces in zip(*done, strict=True))
     else:
-        results = part(0, b)
+        results = _step.advance(*rows, use_given, *per_row, *shared)
     pos, speed, heading, climb, step, mean, cov, selected, e_pos, e_heading, believed, dr, fix, near = results
     if near.any():  # nearly coplanar sets: the numpy locator's refinement
         fix[near] = unchecked_locate(believed[near], dr[near], mean[near, :3], np.ones(believed[near].shape[:-1]))
