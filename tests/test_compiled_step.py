@@ -525,6 +525,23 @@ def test_the_vector_env_on_two_threads_flies_the_same_episodes():
         env.close()
         runs.append(np.concatenate(trace))
     np.testing.assert_array_equal(runs[0], runs[1])
+    # a copy (pickle, deepcopy) makes its own pool and flies on as the original does; after close
+    # the env steps on one thread
+    import copy
+    import pickle
+
+    env = TdoaSwarmVectorEnv(32, short, compiled=True, threads=2)
+    env.reset(seed=5)
+    action = np.random.default_rng(1).uniform(-1, 1, env.action_space.shape).astype(np.float32)
+    twins = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    assert all(t._pool is not None and t._pool is not env._pool for t in twins)
+    steps = [e.step(action)[0] for e in [env, *twins]]
+    for got in steps[1:]:
+        np.testing.assert_array_equal(got, steps[0])
+    for e in [env, *twins]:
+        e.close()
+    after = env.step(action)[0]  # on one thread now
+    assert after.shape == steps[0].shape and env._batch.executor is None
     for bad in (0, 2.5, True, "2"):
         with pytest.raises(ValueError, match="threads"):
             TdoaSwarmVectorEnv(4, short, compiled=True, threads=bad)

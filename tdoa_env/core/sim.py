@@ -36,7 +36,7 @@ import dataclasses
 import math
 import os
 from collections.abc import Sequence
-from concurrent.futures import Executor
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -973,7 +973,7 @@ def compiled_covers(cfg: ScenarioConfig, selection: str = "best", table: SubsetT
 
 
 def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, draws: dict[str, FloatArray],
-                   selection: str, scores: FloatArray | None, executor: Executor | None = None
+                   selection: str, scores: FloatArray | None, executor: ThreadPoolExecutor | None = None
                    ) -> tuple[SwarmState, StepOutput]:
     """:func:`step_state` by the kernels of :mod:`._step` (for what :func:`compiled_covers`);
     ``advance`` on parts of the batch in ``executor``'s threads where one is given."""
@@ -1007,7 +1007,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
     def part(lo: int, hi: int) -> tuple[Any, ...]:
         return _step.advance(*(a[lo:hi] for a in rows), use_given, *(a[lo:hi] for a in per_row), *shared)
 
-    parts = 1 if executor is None else min(os.cpu_count() or 1, b // _MIN_THREAD_ROWS)
+    parts = 1 if executor is None else min(_usable_cpus(), b // _MIN_THREAD_ROWS)
     if executor is not None and parts > 1:  # each row is computed alone (a mixed batch gives each row its own)
         cuts = [b * i // parts for i in range(parts + 1)]
         done = list(executor.map(part, cuts[:-1], cuts[1:]))
@@ -1132,6 +1132,12 @@ def _float64_state(state: SwarmState) -> bool:
 
 
 _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmState))
+def _usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the OS says; else all)."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+
+
 _MIN_THREAD_ROWS = 8
 """The fewest rows a thread of :func:`step_state`'s ``executor`` takes (a smaller part costs more
 to hand over than it saves)."""
@@ -1149,7 +1155,7 @@ def step_state(
     scores: FloatArray | None = None,
     table: SubsetTable | None = None,
     compiled: bool = False,
-    executor: Executor | None = None,
+    executor: ThreadPoolExecutor | None = None,
 ) -> tuple[SwarmState, StepOutput]:
     """Advance B episodes one step.
 
@@ -1171,10 +1177,10 @@ def step_state(
             (docs/performance.md).
         executor: with ``compiled``, a ``concurrent.futures.ThreadPoolExecutor`` whose threads
             run the compiled step's first kernel (the motion, the ranking, the measurement and
-            the fix; it releases the GIL) on contiguous parts of the batch, one per CPU and at
-            least ``_MIN_THREAD_ROWS`` rows each (the executor's own size sets how many run at
-            once): the same bits as one call (every row is computed alone). None (default): one
-            call.
+            the fix; it releases the GIL) on contiguous parts of the batch, one per CPU this
+            process may use and at least ``_MIN_THREAD_ROWS`` rows each (the executor's own size
+            sets how many run at once): the same bits as one call (every row is computed alone).
+            None (default): one call.
 
     Returns:
         the new state and its :class:`StepOutput`.

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from concurrent.futures import Executor
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -65,7 +65,7 @@ class EpisodeBatch:
     """
 
     def __init__(self, cfg: ScenarioConfig | ScenarioDistribution, batch: int, selection: str,
-                 compiled: bool = False, executor: Executor | None = None) -> None:
+                 compiled: bool = False, executor: ThreadPoolExecutor | None = None) -> None:
         if not isinstance(compiled, bool):
             raise ValueError(f"compiled must be a bool, got {compiled!r}")
         self.compiled = compiled

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -45,8 +46,10 @@ class TdoaSwarmVectorEnv(VectorEnv):
     - ``config``, ``selection``, ``privileged``, ``observation``, ``flat_action``, ``reward``, ``compiled``: as
       for the single env.
     - ``threads``: with ``compiled=True``, the threads that step parts of the batch (the compiled
-      motion, ranking, measurement and fix release the GIL; the same episodes at any count, tested).
-      Default 1. They take the machine's other cores: leave 1 beside a training that uses them.
+      motion, ranking, measurement and fix release the GIL; the same episodes at any count, tested)
+      where the compiled step covers the scenario (``tdoa_env.core.compiled_covers``; elsewhere
+      one thread steps). Default 1. They take the machine's other cores: leave 1 beside a
+      training that uses them.
     - ``max_episode_steps``: truncation length (``gymnasium.make_vec`` passes the registered 100;
       default ``config.n_steps``). Copies also truncate when the mission ends.
     - ``render_mode``: ``None`` or ``"rgb_array"`` (renders copy 0).
@@ -74,7 +77,8 @@ class TdoaSwarmVectorEnv(VectorEnv):
             raise ValueError(f"threads must be an int >= 1, got {threads!r}")
         if threads > 1 and compiled is not True:
             raise ValueError(f"threads={threads} steps parts of the batch on the compiled step: it needs compiled=True")
-        self._pool = ThreadPoolExecutor(int(threads), thread_name_prefix="tdoa-step") if threads > 1 else None
+        self._threads = int(threads)
+        self._pool = self._thread_pool()
         scenario, self.selection, self.privileged, self.render_mode = api.check_common(
             config, selection, privileged, render_mode, self.metadata["render_modes"])
         self.config = api.check_config(scenario)  # one scenario for every copy (a distribution: ParallelVecEnv)
@@ -175,5 +179,23 @@ class TdoaSwarmVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._recorder.close()
-        if self._pool is not None:
+        if self._pool is not None:  # a step after close runs on one thread, as with threads=1
             self._pool.shutdown(wait=True)
+            self._pool = self._batch.executor = None
+
+    def _thread_pool(self) -> ThreadPoolExecutor | None:
+        return ThreadPoolExecutor(self._threads, thread_name_prefix="tdoa-step") if self._threads > 1 else None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and copying leave the thread pool out (it cannot be copied) ..."""
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        state["_batch"] = copy.copy(self._batch)
+        state["_batch"].executor = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """... and the copy makes its own."""
+        self.__dict__.update(state)
+        self._pool = self._thread_pool()
+        self._batch.executor = self._pool
