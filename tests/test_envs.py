@@ -405,6 +405,13 @@ def test_an_info_shares_no_memory_with_the_env(compiled):
     pheld = [a for a in (*vars(pb.state).values(), *vars(pb.last).values()) if isinstance(a, np.ndarray)]
     for row in pinfos.values():
         assert not any(np.shares_memory(v, a) for v in row.values() if isinstance(v, np.ndarray) for a in pheld)
+    # the agents share one info's arrays: read-only, so that a write cannot change every agent's
+    arrays = [v for v in pinfos["uav_0"].values() if isinstance(v, np.ndarray)]
+    assert arrays and not any(v.flags.writeable for v in arrays)
+    with pytest.raises(ValueError, match="read-only"):
+        pinfos["uav_0"]["track"][0] = 0.0
+    own = tdoa_env.envs.interface.costs(par.unwrapped.config, par.unwrapped._batch.last)[0]
+    assert [pinfos[a]["cost"] for a in par.possible_agents] == [float(c) for c in own]
 
 
 def test_infos_are_flat_numeric_and_documented():

@@ -9,7 +9,7 @@ import numpy as np
 from ..core import MultiOutput, MultiState, ScenarioConfig, StepOutput, SwarmState, member_mask
 from .rewards import costs
 
-__all__ = ["INFO_KEYS", "VIOLATION_INFO_KEYS", "SWARM_INFO_KEYS", "infos", "info_row", "emitter_infos"]
+__all__ = ["INFO_KEYS", "VIOLATION_INFO_KEYS", "SWARM_INFO_KEYS", "infos", "info_row", "agent_infos", "emitter_infos"]
 
 INFO_KEYS: dict[str, str] = {
     "gdop": "(,) m: sqrt(trace CRLB) of the set at the true emitter, the predicted RMS fix error "
@@ -109,6 +109,16 @@ def emitter_infos(cfg: ScenarioConfig, state: MultiState, out: MultiOutput) -> d
     res["emitter_valid"] = valid
     res["team_accuracy"] = emitter_rewards(cfg, out, "accuracy").team.astype(float)
     return res
+
+
+def agent_infos(info: dict[str, Any], agents: list[str], own_costs: np.ndarray) -> dict[str, dict[str, Any]]:
+    """The PettingZoo envs' per-agent infos: every agent's is ``info`` (:func:`info_row`) with its
+    own ``cost`` (``own_costs`` (len(agents),), in agent order). The agents share ``info``'s
+    arrays, which are made read-only: a write raises instead of changing every agent's info."""
+    for value in info.values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return {a: dict(info, cost=float(own_costs[i])) for i, a in enumerate(agents)}
 
 
 def info_row(batched: dict[str, np.ndarray], b: int) -> dict[str, Any]:

@@ -45,7 +45,7 @@ from .checks import (
     split_action,
 )
 from .episodes import RESET_OPTIONS, EmitterBatch, EpisodeBatch
-from .infos import INFO_KEYS, SWARM_INFO_KEYS, VIOLATION_INFO_KEYS, emitter_infos, info_row, infos
+from .infos import INFO_KEYS, SWARM_INFO_KEYS, VIOLATION_INFO_KEYS, agent_infos, emitter_infos, info_row, infos
 from .observations import (
     GLOBAL_FEATURES,
     LAYOUTS,
@@ -104,7 +104,8 @@ __all__ = [
     "RESET_OPTIONS", "INFO_KEYS", "REWARD_FLOOR", "EpisodeBatch", "Rewards", "check_config", "check_scenario",
     "check_selection",
     "check_common", "action_width", "split_action", "observation_dim", "observe", "uav_features",
-    "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "REWARDS", "check_reward",
+    "global_features", "gdop_reward", "penalties", "costs", "rewards", "infos", "info_row", "agent_infos", "REWARDS",
+    "check_reward",
     "COST_KEYS", "CORE_SELECTION", "action_hint", "check_env_action", "CREDITS", "check_credit", "difference_rewards",
     "credited_rewards", "bid_rewards",
     "EmitterBatch", "SWARM_INFO_KEYS", "VIOLATION_INFO_KEYS", "emitter_infos", "emitters_space", "observe_emitters",

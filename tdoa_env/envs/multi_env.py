@@ -217,7 +217,7 @@ class TdoaMultiEmitterParallelEnv(SwarmAgents):
         info = api.info_row(emitter_infos(self.config, self._batch.state, out), 0)
         own = emitter_rewards(self.config, out).agent_costs[0]
         return ({a: obs[i] for i, a in enumerate(self.agents)},
-                {a: dict(info, cost=float(own[i])) for i, a in enumerate(self.agents)})
+                api.agent_infos(info, self.agents, own))
 
     def step(self, actions: dict[str, Any]):
         a = self._actions(actions, 3, "best")

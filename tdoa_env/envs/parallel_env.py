@@ -61,7 +61,7 @@ class SwarmAgents(ParallelEnv):
         out = ({ag: obs[self._index[ag]] for ag in agents},
                {ag: float(per_agent[self._index[ag]]) for ag in agents},
                {ag: False for ag in agents}, {ag: done for ag in agents},
-               {ag: dict(info, cost=float(own[self._index[ag]])) for ag in agents})
+               api.agent_infos(info, agents, own[[self._index[ag] for ag in agents]]))
         if done:
             self.agents = []
         return out
@@ -184,7 +184,7 @@ class TdoaSwarmParallelEnv(SwarmAgents):
         info = api.info_row(api.infos(self.config, self._batch.state, out), 0)
         own = api.costs(self.config, out)[0]
         return ({a: obs[i] for i, a in enumerate(self.agents)},
-                {a: dict(info, cost=float(own[i])) for i, a in enumerate(self.agents)})
+                api.agent_infos(info, self.agents, own))
 
     def step(self, actions: dict[str, Any]):
         a = self._actions(actions, self._width, self.selection)
