@@ -1008,7 +1008,7 @@ def _compiled_step(cfg: ScenarioConfig, state: SwarmState, action: FloatArray, d
         return _step.advance(*(a[lo:hi] for a in rows), use_given, *(a[lo:hi] for a in per_row), *shared)
 
     parts = 1 if executor is None else min(_usable_cpus(), b // _MIN_THREAD_ROWS)
-    if executor is not None and parts > 1:  # each row is computed alone (a mixed batch gives each row its own)
+    if parts > 1 and executor is not None:  # each row is computed alone (a mixed batch gives each row its own)
         cuts = [b * i // parts for i in range(parts + 1)]
         done = list(executor.map(part, cuts[:-1], cuts[1:]))
         results = tuple(np.concatenate(pieces) for pieces in zip(*done, strict=True))
@@ -1132,6 +1132,8 @@ def _float64_state(state: SwarmState) -> bool:
 
 
 _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(SwarmState))
+
+
 def _usable_cpus() -> int:
     """The CPUs this process may run on (its affinity where the OS says; else all)."""
     affinity = getattr(os, "sched_getaffinity", None)

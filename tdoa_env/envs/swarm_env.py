@@ -128,9 +128,10 @@ class TdoaSwarmEnv(gym.Env):
     - ``compiled``: step with the compiled (numba) simulation step where it covers the scenario
       (``tdoa_env.core.compiled_covers``: sets of four, no clock, NLOS or altitude models), else
       the numpy step, and observe with the compiled features (every scenario; the slot,
-      relative and local layouts). The same episodes bit for bit (the recorded ones are
-      tested), ~3.2x the steps/s of the numpy step; its kernels compile once (~20-25 s here,
-      then cached on disk). Default False (docs/performance.md).
+      relative and local layouts). The same episodes but the track's last bits (its Kalman
+      update is loops, not LAPACK: within a stated tolerance; the recorded episodes replay
+      unchanged, tested), ~5x the steps/s of the numpy step; its kernels compile once
+      (~20-25 s here, then cached on disk). Default False (docs/performance.md).
 
     Reset ``options``: ``{"uav_positions": (M, 3) array}`` starts the swarm there; any other
     key raises ``ValueError``.
