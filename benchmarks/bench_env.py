@@ -1,7 +1,8 @@
 """Environment throughput beside its peers, measured in one process on this machine.
 
 Run: ``python benchmarks/bench_env.py`` (``make bench``; the peers come with the ``bench``
-extra). Prints, per env step and per agent step (an env step of M agents is M agent steps):
+extra); ``--single [--scenario S]`` one env only, ``--vector S`` the vector env only, on
+preset S. Prints, per env step and per agent step (an env step of M agents is M agent steps):
 
 - one ``TdoaSwarmEnv`` (M = 20, selection ``"best"``), with the numpy step and with
   ``compiled=True`` (the compiled step and features);
@@ -177,7 +178,22 @@ def main() -> None:
                         help="one env only: the best of 3 measurements (to compare commits in turn)")
     parser.add_argument("--scenario", default=None,
                         help="with --single: a preset other than the paper's (a scenario not tuned on)")
+    parser.add_argument("--vector", default=None, metavar="PRESET",
+                        help="the native vector env only, on this preset, at each --num-envs: numpy, compiled and "
+                             "compiled on 2 threads (those the tree has)")
     args = parser.parse_args()
+    if args.vector is not None:
+        cfg = tdoa_env.ScenarioConfig.from_spec(args.vector)
+        modes = [{}] + ([compiled_kw(True)] if has_compiled() else []) + (
+            [{**compiled_kw(True), "threads": 2}] if has_threads() else [])
+        for n in (int(x) for x in args.num_envs.split(",")):
+            for kw in modes:
+                vec = tdoa_env.TdoaSwarmVectorEnv(n, cfg, **kw)
+                best = max(vector_rate(vec, args.seconds) for _ in range(3))
+                vec.close()
+                label = ", ".join(f"{k}={v}" for k, v in kw.items()) or "numpy"
+                print(f"TdoaSwarmVectorEnv, {args.vector}, N = {n}, {label}: {best:.0f} env-steps/s")
+        return
     if args.single:
         where = "" if args.scenario is None else f", {args.scenario}"
         best = max(single_env_rate(args.seconds, scenario=args.scenario) for _ in range(3))
